@@ -1,0 +1,51 @@
+cmake_minimum_required(VERSION 3.18)
+project(gpsafe LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(GPSAFE_BUILD_TESTS "Build the C++ tests (ctest)" OFF)
+option(GPSAFE_NATIVE_ARCH "Optimise for this CPU (-march=native); turn off for portable wheels" OFF)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(Eigen3 3.3 CONFIG REQUIRED)
+find_package(SUNDIALS CONFIG REQUIRED)
+
+add_library(gpsafe_core STATIC cpp/src/kernels.cpp cpp/src/cholesky.cpp cpp/src/gp.cpp)
+target_include_directories(gpsafe_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
+# SUNDIALS is found here for the integrator core (closed-loop issue); linked once it is used.
+target_link_libraries(gpsafe_core PUBLIC Eigen3::Eigen)
+target_compile_options(gpsafe_core PUBLIC -Wall -Wextra)
+if(GPSAFE_NATIVE_ARCH)
+  target_compile_options(gpsafe_core PUBLIC -march=native)
+endif()
+
+if(SKBUILD OR GPSAFE_BUILD_PYTHON)
+  find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core cpp/bindings/module.cpp)
+  target_link_libraries(_core PRIVATE gpsafe_core)
+  install(TARGETS _core LIBRARY DESTINATION gpsafe)
+endif()
+
+if(GPSAFE_BUILD_TESTS)
+  enable_testing()
+  find_package(doctest CONFIG REQUIRED)
+  add_executable(gpsafe_cpp_tests cpp/tests/main.cpp cpp/tests/test_kernels.cpp cpp/tests/test_cholesky.cpp
+                                  cpp/tests/test_gp.cpp)
+  target_link_libraries(gpsafe_cpp_tests PRIVATE gpsafe_core doctest::doctest)
+  include(${doctest_DIR}/doctest.cmake OPTIONAL RESULT_VARIABLE DOCTEST_CMAKE)
+  if(DOCTEST_CMAKE)
+    doctest_discover_tests(gpsafe_cpp_tests)
+  else()
+    add_test(NAME gpsafe_cpp_tests COMMAND gpsafe_cpp_tests)
+  endif()
+endif()

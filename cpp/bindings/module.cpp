@@ -1,0 +1,108 @@
+// pybind11 glue for gpsafe._core: conversions and argument names only, no logic.
+#include "gpsafe/gp.hpp"
+#include "gpsafe/kernels.hpp"
+
+#include <pybind11/eigen.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+namespace py = pybind11;
+using gpsafe::RowMatrixXd;
+using gpsafe::SEKernel;
+using gpsafe::StructuredGP;
+
+namespace {
+
+py::tuple gp_state(const StructuredGP& gp) {
+  const auto& j = gp.jitter_policy();
+  return py::make_tuple(gp.parts(), gp.noise_std(), gp.weighted(),
+                        py::make_tuple(j.first, j.factor, j.max, j.min_pivot_rel), gp.X(), gp.W(), gp.y());
+}
+
+StructuredGP gp_from_state(const py::tuple& t) {
+  if (t.size() != 7) throw std::runtime_error("StructuredGP: bad pickle state");
+  const auto jt = t[3].cast<py::tuple>();
+  gpsafe::JitterPolicy jp{jt[0].cast<double>(), jt[1].cast<double>(), jt[2].cast<double>(), jt[3].cast<double>()};
+  StructuredGP gp(t[0].cast<std::vector<SEKernel>>(), t[1].cast<double>(), t[2].cast<bool>(), jp);
+  gp.fit(t[4].cast<RowMatrixXd>(), t[5].cast<RowMatrixXd>(), t[6].cast<Eigen::VectorXd>());
+  return gp;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "gpsafe C++ core: GP regression with incrementally maintained Cholesky factors";
+
+  py::register_exception<gpsafe::NotPositiveDefinite>(m, "NotPositiveDefiniteError", PyExc_ValueError);
+
+  py::class_<SEKernel>(m, "SEKernel")
+      .def(py::init<const Eigen::VectorXd&, double>(), py::arg("length_scales"), py::arg("signal_std"))
+      .def_property_readonly("length_scales", &SEKernel::length_scales)
+      .def_property_readonly("signal_std", &SEKernel::signal_std)
+      .def_property_readonly("dim", &SEKernel::dim)
+      .def("log_params", &SEKernel::log_params)
+      .def("__call__", &SEKernel::operator(), py::arg("a"), py::arg("b"))
+      .def("matrix", &SEKernel::matrix, py::arg("A"), py::arg("B"))
+      .def("gradient", &SEKernel::gradient, py::arg("a"), py::arg("b"))
+      .def(py::pickle([](const SEKernel& k) { return py::make_tuple(k.length_scales(), k.signal_std()); },
+                      [](const py::tuple& t) { return SEKernel(t[0].cast<Eigen::VectorXd>(), t[1].cast<double>()); }));
+
+  py::class_<gpsafe::JitterPolicy>(m, "JitterPolicy")
+      .def(py::init<>())
+      .def_readwrite("first", &gpsafe::JitterPolicy::first)
+      .def_readwrite("factor", &gpsafe::JitterPolicy::factor)
+      .def_readwrite("max", &gpsafe::JitterPolicy::max)
+      .def_readwrite("min_pivot_rel", &gpsafe::JitterPolicy::min_pivot_rel);
+
+  py::class_<StructuredGP>(m, "StructuredGP")
+      .def(py::init<std::vector<SEKernel>, double, bool, gpsafe::JitterPolicy>(), py::arg("parts"),
+           py::arg("noise_std"), py::arg("weighted"), py::arg("jitter") = gpsafe::JitterPolicy{})
+      .def_property_readonly("dim", &StructuredGP::dim)
+      .def_property_readonly("n_parts", &StructuredGP::n_parts)
+      .def_property_readonly("weighted", &StructuredGP::weighted)
+      .def_property_readonly("size", &StructuredGP::size)
+      .def_property_readonly("noise_std", &StructuredGP::noise_std)
+      .def_property_readonly("jitter", &StructuredGP::jitter)
+      .def_property_readonly("parts", &StructuredGP::parts)
+      .def_property_readonly("X", &StructuredGP::X)
+      .def_property_readonly("W", &StructuredGP::W)
+      .def_property_readonly("y", &StructuredGP::y)
+      .def_property_readonly("n_params", &StructuredGP::n_params)
+      .def("log_params", &StructuredGP::log_params)
+      .def("set_log_params", &StructuredGP::set_log_params, py::arg("theta"))
+      .def("fit", &StructuredGP::fit, py::arg("X"), py::arg("W"), py::arg("y"))
+      .def("add", &StructuredGP::add, py::arg("x"), py::arg("w"), py::arg("y"))
+      .def("remove", &StructuredGP::remove, py::arg("i"))
+      .def("refactor", &StructuredGP::refactor)
+      .def(
+          "predict",
+          [](const StructuredGP& gp, const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<const RowMatrixXd>& W,
+             bool want_var, bool want_cov) {
+            Eigen::VectorXd mean, var;
+            Eigen::MatrixXd cov;
+            gp.predict(X, W, mean, want_var ? &var : nullptr, want_cov ? &cov : nullptr);
+            return py::make_tuple(mean, want_var ? py::cast(var) : py::none(), want_cov ? py::cast(cov) : py::none());
+          },
+          py::arg("X"), py::arg("W"), py::arg("return_var") = false, py::arg("return_cov") = false)
+      .def(
+          "predict_one",
+          [](const StructuredGP& gp, const Eigen::Ref<const Eigen::VectorXd>& x,
+             const Eigen::Ref<const Eigen::VectorXd>& w) {
+            double mean = 0, var = 0;
+            gp.predict_one(x, w, mean, var);
+            return py::make_tuple(mean, var);
+          },
+          py::arg("x"), py::arg("w"))
+      .def(
+          "parts_posterior",
+          [](const StructuredGP& gp, const Eigen::Ref<const Eigen::VectorXd>& x) {
+            Eigen::VectorXd mean;
+            Eigen::MatrixXd cov;
+            gp.parts_posterior(x, mean, cov);
+            return py::make_tuple(mean, cov);
+          },
+          py::arg("x"))
+      .def("log_marginal_likelihood", &StructuredGP::log_marginal_likelihood)
+      .def("lml_gradient", &StructuredGP::lml_gradient)
+      .def(py::pickle(&gp_state, &gp_from_state));
+}

@@ -1,0 +1,51 @@
+// A lower Cholesky factor L (A = L L^T) kept up to date as rows/columns of A are appended
+// or removed, each in O(n^2), so a GP can learn online without refactoring.
+//
+// Storage has spare capacity (doubled when full) so appends do not reallocate each time.
+#pragma once
+
+#include <Eigen/Dense>
+
+#include <stdexcept>
+
+namespace gpsafe {
+
+// Raised when a matrix is not positive definite even after the jitter policy is exhausted.
+class NotPositiveDefinite : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class IncrementalCholesky {
+ public:
+  int size() const { return n_; }
+  // The active factor (n x n, lower triangle meaningful).
+  Eigen::Block<const Eigen::MatrixXd> L() const { return buf_.topLeftCorner(n_, n_); }
+
+  // Factor A from scratch. Returns false (factor left empty) if A is not numerically PD.
+  bool factor(const Eigen::Ref<const Eigen::MatrixXd>& A);
+  // Append a row/column: cross = A[new, 0:n], diag = A[new, new]. Returns false, leaving the
+  // factor unchanged, when the new pivot would be <= min_pivot (matrix not numerically PD).
+  bool append(const Eigen::Ref<const Eigen::VectorXd>& cross, double diag, double min_pivot);
+  // Remove row/column i: the factor of A with row and column i deleted (a rank-1 update).
+  void remove(int i);
+  void clear() { n_ = 0; }
+
+  // In-place solves with L and L^T on a vector or a block of columns.
+  template <typename Derived>
+  void solve_lower_in_place(Eigen::MatrixBase<Derived>& b) const {
+    L().triangularView<Eigen::Lower>().solveInPlace(b);
+  }
+  template <typename Derived>
+  void solve_upper_in_place(Eigen::MatrixBase<Derived>& b) const {
+    L().transpose().triangularView<Eigen::Upper>().solveInPlace(b);
+  }
+  double log_det() const { return 2.0 * L().diagonal().array().log().sum(); }
+
+ private:
+  void reserve(int n);
+  Eigen::MatrixXd buf_;
+  int n_ = 0;
+};
+
+}  // namespace gpsafe

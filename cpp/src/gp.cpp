@@ -1,0 +1,410 @@
+#include "gpsafe/gp.hpp"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+namespace gpsafe {
+
+namespace {
+constexpr double kLog2Pi = 1.8378770664093453;
+
+void require(bool ok, const std::string& msg) {
+  if (!ok) throw std::invalid_argument(msg);
+}
+}  // namespace
+
+StructuredGP::StructuredGP(std::vector<SEKernel> parts, double noise_std, bool weighted, JitterPolicy jitter)
+    : parts_(std::move(parts)), noise_std_(noise_std), weighted_(weighted), policy_(jitter) {
+  require(!parts_.empty(), "StructuredGP: need at least one kernel part");
+  require(weighted_ || parts_.size() == 1, "StructuredGP: an unweighted GP has exactly one kernel part");
+  for (const auto& k : parts_)
+    require(k.dim() == parts_.front().dim(), "StructuredGP: every kernel part must have the same input dimension");
+  require(std::isfinite(noise_std_) && noise_std_ > 0.0, "StructuredGP: noise std must be finite and > 0");
+  require(policy_.first > 0 && policy_.factor > 1 && policy_.max >= policy_.first && policy_.min_pivot_rel >= 0,
+          "StructuredGP: jitter policy needs 0 < first <= max, factor > 1, min_pivot_rel >= 0");
+  Xs_.resize(parts_.size());
+}
+
+int StructuredGP::n_params() const {
+  int n = 1;
+  for (const auto& k : parts_) n += k.n_params();
+  return n;
+}
+
+Eigen::VectorXd StructuredGP::log_params() const {
+  Eigen::VectorXd theta(n_params());
+  int o = 0;
+  for (const auto& k : parts_) {
+    theta.segment(o, k.n_params()) = k.log_params();
+    o += k.n_params();
+  }
+  theta[o] = std::log(noise_std_);
+  return theta;
+}
+
+void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  require(theta.size() == n_params(), "StructuredGP: expected " + std::to_string(n_params()) +
+                                          " log-parameters, got " + std::to_string(theta.size()));
+  require(theta.allFinite(), "StructuredGP: log-parameters must be finite");
+  StructuredGP backup = *this;
+  try {
+    int o = 0;
+    for (auto& k : parts_) {
+      k.set_log_params(theta.segment(o, k.n_params()));
+      o += k.n_params();
+    }
+    noise_std_ = std::exp(theta[o]);
+    require(noise_std_ > 0.0, "StructuredGP: noise std underflowed to zero");
+    rescale_inputs();
+    jitter_ = 0.0;
+    if (n_ > 0) {
+      factor_with_policy();
+      update_weights();
+    }
+  } catch (...) {
+    *this = std::move(backup);
+    throw;
+  }
+}
+
+void StructuredGP::reserve(int n) {
+  if (n <= X_.rows()) return;
+  const int cap = std::max<int>(n, std::max<int>(16, 2 * static_cast<int>(X_.rows())));
+  const int P = n_parts(), d = dim();
+  RowMatrixXd X(cap, d), W(cap, P);
+  Eigen::VectorXd y(cap), white(cap);
+  X.topRows(n_) = X_.topRows(n_);
+  W.topRows(n_) = W_.topRows(n_);
+  y.head(n_) = y_.head(n_);
+  if (white_.size() >= n_) white.head(n_) = white_.head(n_);
+  X_.swap(X);
+  W_.swap(W);
+  y_.swap(y);
+  white_.swap(white);
+  for (int p = 0; p < P; ++p) {
+    Eigen::MatrixXd Xs(d, cap);
+    if (Xs_[p].cols() >= n_) Xs.leftCols(n_) = Xs_[p].leftCols(n_);
+    Xs_[p].swap(Xs);
+  }
+}
+
+void StructuredGP::rescale_inputs() {
+  for (int p = 0; p < n_parts(); ++p) {
+    if (Xs_[p].cols() < X_.rows()) Xs_[p].resize(dim(), X_.rows());
+    if (n_ > 0) Xs_[p].leftCols(n_) = parts_[p].scale(X_.topRows(n_));
+  }
+}
+
+void StructuredGP::check_point(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
+                               const char* where) const {
+  require(x.size() == dim(), std::string(where) + ": x has " + std::to_string(x.size()) + " entries, expected " +
+                                 std::to_string(dim()));
+  require(x.allFinite(), std::string(where) + ": x contains NaN or Inf");
+  if (weighted_) {
+    require(w.size() == n_parts(), std::string(where) + ": weights have " + std::to_string(w.size()) +
+                                       " entries, expected " + std::to_string(n_parts()));
+    require(w.allFinite(), std::string(where) + ": weights contain NaN or Inf");
+  }
+}
+
+double StructuredGP::prior_var_sum(const Eigen::Ref<const Eigen::VectorXd>& w) const {
+  if (!weighted_) return parts_[0].variance();
+  double v = 0.0;
+  for (int p = 0; p < n_parts(); ++p) v += w[p] * w[p] * parts_[p].variance();
+  return v;
+}
+
+void StructuredGP::cross_sum(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
+                             Eigen::Ref<Eigen::VectorXd> out) const {
+  if (!weighted_) {
+    const Eigen::VectorXd qs = x.array() / parts_[0].length_scales().array();
+    parts_[0].cross_scaled(Xs_[0].leftCols(n_), qs, out);
+    return;
+  }
+  out.setZero();
+  Eigen::VectorXd tmp(n_);
+  for (int p = 0; p < n_parts(); ++p) {
+    if (w[p] == 0.0) continue;
+    const Eigen::VectorXd qs = x.array() / parts_[p].length_scales().array();
+    parts_[p].cross_scaled(Xs_[p].leftCols(n_), qs, tmp);
+    out.array() += w[p] * W_.col(p).head(n_).array() * tmp.array();
+  }
+}
+
+Eigen::MatrixXd StructuredGP::gram() const {
+  Eigen::MatrixXd K = Eigen::MatrixXd::Zero(n_, n_);
+  Eigen::VectorXd col(n_);
+  for (int p = 0; p < n_parts(); ++p) {
+    const auto Xs = Xs_[p].leftCols(n_);
+    for (int j = 0; j < n_; ++j) {
+      parts_[p].cross_scaled(Xs, Xs.col(j), col);
+      if (weighted_)
+        K.col(j).array() += W_(j, p) * W_.col(p).head(n_).array() * col.array();
+      else
+        K.col(j) += col;
+    }
+  }
+  return K;
+}
+
+double StructuredGP::target_scale() const {
+  double s = 0.0;
+  for (int j = 0; j < n_; ++j) s += prior_var_sum(W_.row(j).transpose());
+  return s / std::max(n_, 1) + noise_std_ * noise_std_;
+}
+
+void StructuredGP::factor_with_policy() {
+  Eigen::MatrixXd K = gram();
+  K.diagonal().array() += noise_std_ * noise_std_;
+  const double s = target_scale();
+  double j = jitter_;
+  for (;;) {
+    Eigen::MatrixXd A = K;
+    if (j > 0.0) A.diagonal().array() += j;
+    if (chol_.factor(A)) {
+      jitter_ = j;
+      return;
+    }
+    j = (j == 0.0) ? policy_.first * s : j * policy_.factor;
+    if (j > policy_.max * s * (1.0 + 1e-12)) {
+      std::ostringstream msg;
+      msg << "kernel matrix of " << n_ << " points is not positive definite even with jitter "
+          << policy_.max * s << " (" << policy_.max
+          << " x the mean prior variance); duplicated inputs with tiny noise, or extreme hyperparameters?";
+      throw NotPositiveDefinite(msg.str());
+    }
+  }
+}
+
+void StructuredGP::update_weights() {
+  white_.head(n_) = y_.head(n_);
+  auto wv = white_.head(n_);
+  chol_.solve_lower_in_place(wv);
+  alpha_valid_ = false;
+}
+
+const Eigen::VectorXd& StructuredGP::alpha() const {
+  if (!alpha_valid_) {
+    alpha_ = white_.head(n_);
+    chol_.solve_upper_in_place(alpha_);
+    alpha_valid_ = true;
+  }
+  return alpha_;
+}
+
+void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<const RowMatrixXd>& W,
+                       const Eigen::Ref<const Eigen::VectorXd>& y) {
+  const int n = static_cast<int>(X.rows());
+  require(X.cols() == dim(), "fit: X has " + std::to_string(X.cols()) + " columns, expected " + std::to_string(dim()));
+  require(y.size() == n, "fit: X has " + std::to_string(n) + " rows but y has " + std::to_string(y.size()));
+  require(X.allFinite() && y.allFinite(), "fit: X and y must not contain NaN or Inf");
+  if (weighted_) {
+    require(W.rows() == n && W.cols() == n_parts(),
+            "fit: weights must be " + std::to_string(n) + " x " + std::to_string(n_parts()));
+    require(W.allFinite(), "fit: weights must not contain NaN or Inf");
+  }
+  StructuredGP backup = *this;
+  try {
+    n_ = 0;
+    reserve(n);
+    n_ = n;
+    X_.topRows(n) = X;
+    if (weighted_)
+      W_.topRows(n) = W;
+    else
+      W_.topRows(n).setOnes();
+    y_.head(n) = y;
+    rescale_inputs();
+    jitter_ = 0.0;
+    if (n > 0) factor_with_policy();
+    else chol_.clear();
+    update_weights();
+  } catch (...) {
+    *this = std::move(backup);
+    throw;
+  }
+}
+
+void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
+                       double y) {
+  check_point(x, w, "add");
+  require(std::isfinite(y), "add: y must be finite");
+  reserve(n_ + 1);
+  const int n = n_;
+  X_.row(n) = x.transpose();
+  if (weighted_)
+    W_.row(n) = w.transpose();
+  else
+    W_.row(n).setOnes();
+  y_[n] = y;
+  for (int p = 0; p < n_parts(); ++p) Xs_[p].col(n) = x.array() / parts_[p].length_scales().array();
+  Eigen::VectorXd cross(n);
+  cross_sum(x, W_.row(n).transpose(), cross);
+  const double diag = prior_var_sum(W_.row(n).transpose()) + noise_std_ * noise_std_ + jitter_;
+  if (chol_.append(cross, diag, policy_.min_pivot_rel * diag)) {
+    const auto L = chol_.L();
+    white_[n] = (y - L.row(n).head(n).dot(white_.head(n))) / L(n, n);
+    n_ = n + 1;
+    alpha_valid_ = false;
+    return;
+  }
+  // The appended pivot was numerically zero: escalate jitter over the whole matrix.
+  n_ = n + 1;
+  try {
+    factor_with_policy();
+  } catch (...) {
+    n_ = n;
+    factor_with_policy();  // restores the previous factor (its jitter worked before)
+    update_weights();
+    throw;
+  }
+  update_weights();
+}
+
+void StructuredGP::remove(int i) {
+  if (i < 0 || i >= n_)
+    throw std::out_of_range("remove: index " + std::to_string(i) + " out of range for " + std::to_string(n_) +
+                            " training points");
+  const int tail = n_ - i - 1;
+  if (tail > 0) {
+    X_.middleRows(i, tail) = X_.middleRows(i + 1, tail).eval();
+    W_.middleRows(i, tail) = W_.middleRows(i + 1, tail).eval();
+    y_.segment(i, tail) = y_.segment(i + 1, tail).eval();
+    for (auto& Xs : Xs_) Xs.middleCols(i, tail) = Xs.middleCols(i + 1, tail).eval();
+  }
+  chol_.remove(i);
+  --n_;
+  update_weights();
+}
+
+void StructuredGP::refactor() {
+  jitter_ = 0.0;
+  rescale_inputs();
+  if (n_ > 0) factor_with_policy();
+  else chol_.clear();
+  update_weights();
+}
+
+void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
+                           Eigen::VectorXd& mean, Eigen::VectorXd* var, Eigen::MatrixXd* cov) const {
+  const int M = static_cast<int>(Xq.rows());
+  require(Xq.cols() == dim(), "predict: X has " + std::to_string(Xq.cols()) + " columns, expected " +
+                                  std::to_string(dim()));
+  require(Xq.allFinite(), "predict: X contains NaN or Inf");
+  if (weighted_) {
+    require(Wq.rows() == M && Wq.cols() == n_parts(),
+            "predict: weights must be " + std::to_string(M) + " x " + std::to_string(n_parts()));
+    require(Wq.allFinite(), "predict: weights contain NaN or Inf");
+  }
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n_parts());
+  auto wrow = [&](int j) -> Eigen::VectorXd { return weighted_ ? Eigen::VectorXd(Wq.row(j).transpose()) : ones; };
+  Eigen::MatrixXd Ks(n_, M);
+  for (int j = 0; j < M; ++j) cross_sum(Xq.row(j).transpose(), wrow(j), Ks.col(j));
+  mean = (n_ > 0) ? Eigen::VectorXd(Ks.transpose() * alpha()) : Eigen::VectorXd::Zero(M);
+  if (!var && !cov) return;
+  if (n_ > 0) chol_.solve_lower_in_place(Ks);  // Ks now holds V = L^{-1} K(X, Xq)
+  if (var) {
+    var->resize(M);
+    for (int j = 0; j < M; ++j)
+      (*var)[j] = std::max(0.0, prior_var_sum(wrow(j)) - (n_ > 0 ? Ks.col(j).squaredNorm() : 0.0));
+  }
+  if (cov) {
+    cov->resize(M, M);
+    for (int a = 0; a < M; ++a)
+      for (int b = 0; b <= a; ++b) {
+        double k = 0.0;
+        for (int p = 0; p < n_parts(); ++p) {
+          const double wa = weighted_ ? Wq(a, p) : 1.0, wb = weighted_ ? Wq(b, p) : 1.0;
+          if (wa != 0.0 && wb != 0.0) k += wa * wb * parts_[p](Xq.row(a).transpose(), Xq.row(b).transpose());
+        }
+        (*cov)(a, b) = (*cov)(b, a) = k;
+      }
+    if (n_ > 0) cov->noalias() -= Ks.transpose() * Ks;
+    for (int a = 0; a < M; ++a) (*cov)(a, a) = std::max(0.0, (*cov)(a, a));
+  }
+}
+
+void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
+                               double& mean, double& var) const {
+  check_point(x, w, "predict");
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n_parts());
+  const Eigen::Ref<const Eigen::VectorXd> ww = weighted_ ? w : Eigen::Ref<const Eigen::VectorXd>(ones);
+  if (n_ == 0) {
+    mean = 0.0;
+    var = prior_var_sum(ww);
+    return;
+  }
+  scratch_.resize(n_);
+  cross_sum(x, ww, scratch_);
+  mean = scratch_.dot(alpha());
+  chol_.solve_lower_in_place(scratch_);
+  var = std::max(0.0, prior_var_sum(ww) - scratch_.squaredNorm());
+}
+
+void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
+                                   Eigen::MatrixXd& cov) const {
+  const int P = n_parts();
+  require(x.size() == dim(), "posterior: x has " + std::to_string(x.size()) + " entries, expected " +
+                                 std::to_string(dim()));
+  require(x.allFinite(), "posterior: x contains NaN or Inf");
+  cov = Eigen::MatrixXd::Zero(P, P);
+  for (int p = 0; p < P; ++p) cov(p, p) = parts_[p].variance();
+  mean = Eigen::VectorXd::Zero(P);
+  if (n_ == 0) return;
+  Eigen::MatrixXd C(n_, P);  // C(:, p) = cov(y, f_p(x)) = w_p(X) .* k_p(X, x)
+  for (int p = 0; p < P; ++p) {
+    const Eigen::VectorXd qs = x.array() / parts_[p].length_scales().array();
+    parts_[p].cross_scaled(Xs_[p].leftCols(n_), qs, C.col(p));
+    if (weighted_) C.col(p).array() *= W_.col(p).head(n_).array();
+  }
+  mean = C.transpose() * alpha();
+  chol_.solve_lower_in_place(C);
+  cov.noalias() -= C.transpose() * C;
+  for (int p = 0; p < P; ++p) cov(p, p) = std::max(0.0, cov(p, p));
+}
+
+double StructuredGP::log_marginal_likelihood() const {
+  const auto wv = white_.head(n_);
+  return -0.5 * wv.squaredNorm() - 0.5 * chol_.log_det() - 0.5 * n_ * kLog2Pi;
+}
+
+Eigen::VectorXd StructuredGP::lml_gradient() const {
+  Eigen::VectorXd grad = Eigen::VectorXd::Zero(n_params());
+  if (n_ == 0) return grad;
+  Eigen::MatrixXd Kinv = Eigen::MatrixXd::Identity(n_, n_);
+  chol_.solve_lower_in_place(Kinv);
+  chol_.solve_upper_in_place(Kinv);
+  const Eigen::VectorXd& a = alpha();
+  Eigen::MatrixXd M = a * a.transpose() - Kinv;  // d lml / dK = M / 2
+  int o = 0;
+  const int d = dim();
+  for (int p = 0; p < n_parts(); ++p) {
+    const auto& k = parts_[p];
+    const auto Xs = Xs_[p].leftCols(n_);
+    const double sf2 = k.variance();
+    Eigen::VectorXd g = Eigen::VectorXd::Zero(k.n_params());
+    Eigen::VectorXd s2(d);
+    for (int j = 0; j < n_; ++j) {
+      const double wj = W_(j, p);
+      // diagonal: only the signal variance contributes
+      g[d] += 0.5 * M(j, j) * wj * wj * 2.0 * sf2;
+      for (int i = j + 1; i < n_; ++i) {
+        const double ww = W_(i, p) * wj;
+        if (ww == 0.0) continue;
+        s2 = (Xs.col(i) - Xs.col(j)).array().square().matrix();
+        const double kij = sf2 * std::exp(-0.5 * s2.sum());
+        const double c = M(i, j) * ww * kij;  // 2 (symmetry) * 1/2
+        g.head(d) += c * s2;
+        g[d] += 2.0 * c;
+      }
+    }
+    grad.segment(o, k.n_params()) = g;
+    o += k.n_params();
+  }
+  grad[o] = M.trace() * noise_std_ * noise_std_;
+  return grad;
+}
+
+}  // namespace gpsafe

@@ -1,0 +1,74 @@
+#include "gpsafe/kernels.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace gpsafe {
+
+SEKernel::SEKernel(const Eigen::VectorXd& length_scales, double signal_std)
+    : length_scales_(length_scales), signal_std_(signal_std) {
+  if (length_scales_.size() == 0) throw std::invalid_argument("SEKernel: need at least one length-scale");
+  for (Eigen::Index i = 0; i < length_scales_.size(); ++i) {
+    const double l = length_scales_[i];
+    if (!std::isfinite(l) || l <= 0.0)
+      throw std::invalid_argument("SEKernel: length-scale " + std::to_string(i) +
+                                  " must be finite and > 0, got " + std::to_string(l));
+  }
+  if (!std::isfinite(signal_std_) || signal_std_ <= 0.0)
+    throw std::invalid_argument("SEKernel: signal std must be finite and > 0, got " +
+                                std::to_string(signal_std_));
+}
+
+Eigen::VectorXd SEKernel::log_params() const {
+  Eigen::VectorXd theta(n_params());
+  theta.head(dim()) = length_scales_.array().log().matrix();
+  theta[dim()] = std::log(signal_std_);
+  return theta;
+}
+
+void SEKernel::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  if (theta.size() != n_params())
+    throw std::invalid_argument("SEKernel: expected " + std::to_string(n_params()) + " log-parameters, got " +
+                                std::to_string(theta.size()));
+  *this = SEKernel(theta.head(dim()).array().exp().matrix(), std::exp(theta[dim()]));
+}
+
+double SEKernel::operator()(const Eigen::Ref<const Eigen::VectorXd>& a,
+                            const Eigen::Ref<const Eigen::VectorXd>& b) const {
+  const double r2 = ((a - b).array() / length_scales_.array()).square().sum();
+  return variance() * std::exp(-0.5 * r2);
+}
+
+Eigen::MatrixXd SEKernel::scale(const Eigen::Ref<const RowMatrixXd>& X) const {
+  if (X.cols() != dim())
+    throw std::invalid_argument("SEKernel: inputs have " + std::to_string(X.cols()) + " columns, kernel has " +
+                                std::to_string(dim()));
+  return (X.transpose().array().colwise() / length_scales_.array()).matrix();
+}
+
+void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs,
+                            const Eigen::Ref<const Eigen::VectorXd>& qs, Eigen::Ref<Eigen::VectorXd> out) const {
+  const double sf2 = variance();
+  out = (sf2 * (-0.5 * (Xs.colwise() - qs).colwise().squaredNorm().array()).exp()).matrix().transpose();
+}
+
+Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A,
+                                 const Eigen::Ref<const RowMatrixXd>& B) const {
+  const Eigen::MatrixXd As = scale(A), Bs = scale(B);
+  Eigen::MatrixXd K(A.rows(), B.rows());
+  for (Eigen::Index j = 0; j < B.rows(); ++j) cross_scaled(As, Bs.col(j), K.col(j));
+  return K;
+}
+
+Eigen::VectorXd SEKernel::gradient(const Eigen::Ref<const Eigen::VectorXd>& a,
+                                   const Eigen::Ref<const Eigen::VectorXd>& b) const {
+  Eigen::VectorXd g(n_params());
+  const Eigen::ArrayXd s2 = ((a - b).array() / length_scales_.array()).square();
+  const double k = variance() * std::exp(-0.5 * s2.sum());
+  g.head(dim()) = (k * s2).matrix();
+  g[dim()] = 2.0 * k;
+  return g;
+}
+
+}  // namespace gpsafe

@@ -1,0 +1,96 @@
+#include "gpsafe/cholesky.hpp"
+#include "test_util.hpp"
+
+#include <doctest/doctest.h>
+
+#include <random>
+#include <vector>
+
+using gpsafe::IncrementalCholesky;
+
+namespace {
+
+Eigen::MatrixXd random_spd(int n, unsigned seed) {
+  const Eigen::MatrixXd A = gpsafe_test::random_matrix(n, n, seed);
+  return A * A.transpose() + n * Eigen::MatrixXd::Identity(n, n);
+}
+
+Eigen::MatrixXd lower(const IncrementalCholesky& c) { return c.L().triangularView<Eigen::Lower>(); }
+
+Eigen::MatrixXd scratch_factor(const Eigen::MatrixXd& A) { return A.llt().matrixL(); }
+
+Eigen::MatrixXd submatrix(const Eigen::MatrixXd& A, const std::vector<int>& idx) {
+  Eigen::MatrixXd S(idx.size(), idx.size());
+  for (size_t i = 0; i < idx.size(); ++i)
+    for (size_t j = 0; j < idx.size(); ++j) S(i, j) = A(idx[i], idx[j]);
+  return S;
+}
+
+}  // namespace
+
+TEST_CASE("appending rows one by one reproduces the from-scratch factor") {
+  const int n = 40;
+  const Eigen::MatrixXd A = random_spd(n, 11);
+  IncrementalCholesky c;
+  for (int k = 0; k < n; ++k) REQUIRE(c.append(A.row(k).head(k).transpose(), A(k, k), 0.0));
+  CHECK((lower(c) - scratch_factor(A)).cwiseAbs().maxCoeff() < 1e-10);
+}
+
+TEST_CASE("removing any row reproduces the factor of the reduced matrix") {
+  const int n = 25;
+  const Eigen::MatrixXd A = random_spd(n, 12);
+  for (int i : {0, 7, n - 1}) {
+    IncrementalCholesky c;
+    REQUIRE(c.factor(A));
+    c.remove(i);
+    std::vector<int> keep;
+    for (int k = 0; k < n; ++k)
+      if (k != i) keep.push_back(k);
+    CHECK(c.size() == n - 1);
+    CHECK((lower(c) - scratch_factor(submatrix(A, keep))).cwiseAbs().maxCoeff() < 1e-10);
+  }
+}
+
+TEST_CASE("a random sequence of appends and removes stays equal to a refactorisation") {
+  const int pool = 60;
+  const Eigen::MatrixXd A = random_spd(pool, 13);
+  std::mt19937 gen(5);
+  std::vector<int> active;
+  std::vector<int> unused;
+  for (int k = 0; k < pool; ++k) unused.push_back(k);
+  IncrementalCholesky c;
+  for (int step = 0; step < 300; ++step) {
+    const bool add = active.size() < 3 || (!unused.empty() && gen() % 3 != 0);
+    if (add) {
+      const int pick = static_cast<int>(gen() % unused.size());
+      const int idx = unused[pick];
+      unused.erase(unused.begin() + pick);
+      Eigen::VectorXd cross(active.size());
+      for (size_t j = 0; j < active.size(); ++j) cross[j] = A(idx, active[j]);
+      REQUIRE(c.append(cross, A(idx, idx), 0.0));
+      active.push_back(idx);
+    } else {
+      const int pos = static_cast<int>(gen() % active.size());
+      c.remove(pos);
+      unused.push_back(active[pos]);
+      active.erase(active.begin() + pos);
+    }
+    REQUIRE(c.size() == static_cast<int>(active.size()));
+    if (step % 25 == 0 || step == 299)
+      CHECK((lower(c) - scratch_factor(submatrix(A, active))).cwiseAbs().maxCoeff() < 1e-10);
+  }
+}
+
+TEST_CASE("factor refuses a matrix that is not positive definite, append a zero pivot") {
+  Eigen::MatrixXd A(2, 2);
+  A << 1.0, 2.0, 2.0, 1.0;
+  IncrementalCholesky c;
+  CHECK_FALSE(c.factor(A));
+  CHECK(c.size() == 0);
+  Eigen::MatrixXd B = Eigen::MatrixXd::Identity(1, 1);
+  REQUIRE(c.factor(B));
+  Eigen::VectorXd cross(1);
+  cross << 1.0;
+  CHECK_FALSE(c.append(cross, 1.0, 1e-12));  // [[1,1],[1,1]] is singular
+  CHECK(c.size() == 1);
+}

@@ -1,0 +1,231 @@
+#include "gpsafe/gp.hpp"
+#include "test_util.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <vector>
+
+using gpsafe::RowMatrixXd;
+using gpsafe::SEKernel;
+using gpsafe::StructuredGP;
+
+namespace {
+
+constexpr double kLog2Pi = 1.8378770664093453;
+
+StructuredGP plain_gp(int d) {
+  Eigen::VectorXd ell = Eigen::VectorXd::LinSpaced(d, 0.8, 1.6);
+  return StructuredGP({SEKernel(ell, 1.3)}, 0.2, false);
+}
+
+// Compound GP with m inputs: part 0 for the drift, parts 1..m for the gains.
+StructuredGP compound_gp(int d, int m) {
+  std::vector<SEKernel> parts;
+  parts.emplace_back(Eigen::VectorXd::Constant(d, 1.0), 1.0);
+  for (int i = 0; i < m; ++i) parts.emplace_back(Eigen::VectorXd::Constant(d, 0.6 + 0.3 * i), 0.5 + 0.2 * i);
+  return StructuredGP(parts, 0.1, true);
+}
+
+RowMatrixXd affine_weights(const RowMatrixXd& U) {
+  RowMatrixXd W(U.rows(), U.cols() + 1);
+  W.col(0).setOnes();
+  W.rightCols(U.cols()) = U;
+  return W;
+}
+
+void check_same_model(const StructuredGP& a, const StructuredGP& b, const RowMatrixXd& Xq, const RowMatrixXd& Wq) {
+  Eigen::VectorXd ma, mb, va, vb;
+  Eigen::MatrixXd ca, cb;
+  a.predict(Xq, Wq, ma, &va, &ca);
+  b.predict(Xq, Wq, mb, &vb, &cb);
+  CHECK((ma - mb).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((va - vb).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((ca - cb).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK(std::abs(a.log_marginal_likelihood() - b.log_marginal_likelihood()) < 1e-10);
+}
+
+}  // namespace
+
+TEST_CASE("posterior and likelihood match a dense textbook computation") {
+  const int n = 30, d = 2;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 21);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 22);
+  StructuredGP gp = plain_gp(d);
+  gp.fit(X, RowMatrixXd(), y);
+  const auto& k = gp.parts()[0];
+  Eigen::MatrixXd K = k.matrix(X, X);
+  K.diagonal().array() += 0.04;
+  const Eigen::MatrixXd Kinv = K.inverse();
+  const RowMatrixXd Xq = gpsafe_test::random_matrix(5, d, 23);
+  const Eigen::MatrixXd Ks = k.matrix(X, Xq);
+  const Eigen::VectorXd mean_ref = Ks.transpose() * Kinv * y;
+  const Eigen::MatrixXd cov_ref = k.matrix(Xq, Xq) - Ks.transpose() * Kinv * Ks;
+  Eigen::VectorXd mean, var;
+  Eigen::MatrixXd cov;
+  gp.predict(Xq, RowMatrixXd(), mean, &var, &cov);
+  CHECK((mean - mean_ref).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((cov - cov_ref).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((var - cov_ref.diagonal()).cwiseAbs().maxCoeff() < 1e-10);
+  const double lml_ref = -0.5 * y.dot(Kinv * y) - 0.5 * std::log(K.determinant()) - 0.5 * n * kLog2Pi;
+  CHECK(gp.log_marginal_likelihood() == doctest::Approx(lml_ref).epsilon(1e-12));
+  double m1, v1;
+  gp.predict_one(Xq.row(2).transpose(), Eigen::VectorXd(), m1, v1);
+  CHECK(std::abs(m1 - mean_ref[2]) < 1e-10);
+  CHECK(std::abs(v1 - cov_ref(2, 2)) < 1e-10);
+}
+
+TEST_CASE("adding points one at a time equals fitting from scratch") {
+  const int n = 80, d = 4;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 31);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 32);
+  StructuredGP inc = plain_gp(d), full = plain_gp(d);
+  inc.fit(X.topRows(5), RowMatrixXd(), y.head(5));
+  for (int i = 5; i < n; ++i) inc.add(X.row(i).transpose(), Eigen::VectorXd(), y[i]);
+  full.fit(X, RowMatrixXd(), y);
+  check_same_model(inc, full, gpsafe_test::random_matrix(6, d, 33), RowMatrixXd());
+}
+
+TEST_CASE("removing points equals fitting the remaining data from scratch") {
+  const int n = 50, d = 3, m = 2;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 41);
+  const RowMatrixXd W = affine_weights(gpsafe_test::random_matrix(n, m, 42));
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 43);
+  StructuredGP inc = compound_gp(d, m);
+  inc.fit(X, W, y);
+  std::vector<int> keep;
+  for (int i = 0; i < n; ++i) keep.push_back(i);
+  for (int pos : {0, 17, 3, 40, 25}) {  // positions in the current (shrinking) data set
+    inc.remove(pos);
+    keep.erase(keep.begin() + pos);
+  }
+  RowMatrixXd Xk(keep.size(), d), Wk(keep.size(), m + 1);
+  Eigen::VectorXd yk(keep.size());
+  for (size_t i = 0; i < keep.size(); ++i) {
+    Xk.row(i) = X.row(keep[i]);
+    Wk.row(i) = W.row(keep[i]);
+    yk[i] = y[keep[i]];
+  }
+  StructuredGP full = compound_gp(d, m);
+  full.fit(Xk, Wk, yk);
+  const RowMatrixXd Xq = gpsafe_test::random_matrix(4, d, 44);
+  check_same_model(inc, full, Xq, affine_weights(gpsafe_test::random_matrix(4, m, 45)));
+  Eigen::VectorXd ma, mb;
+  Eigen::MatrixXd ca, cb;
+  inc.parts_posterior(Xq.row(0).transpose(), ma, ca);
+  full.parts_posterior(Xq.row(0).transpose(), mb, cb);
+  CHECK((ma - mb).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((ca - cb).cwiseAbs().maxCoeff() < 1e-10);
+}
+
+TEST_CASE("compound posterior of (f, g_1..g_m) matches the dense joint Gaussian of (6.12)-(6.14)") {
+  const int n = 35, d = 2, m = 2;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 51);
+  const RowMatrixXd U = gpsafe_test::random_matrix(n, m, 52);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 53);
+  StructuredGP gp = compound_gp(d, m);
+  gp.fit(X, affine_weights(U), y);
+  const auto& kf = gp.parts()[0];
+  // K_com = K_f + sum_i U_i K_g^i U_i + sn^2 I
+  Eigen::MatrixXd Kc = kf.matrix(X, X);
+  for (int i = 0; i < m; ++i) {
+    const Eigen::MatrixXd Ui = U.col(i).asDiagonal();
+    Kc += Ui * gp.parts()[i + 1].matrix(X, X) * Ui;
+  }
+  Kc.diagonal().array() += 0.01;
+  const Eigen::MatrixXd Kinv = Kc.inverse();
+  const RowMatrixXd xq = gpsafe_test::random_matrix(1, d, 54);
+  Eigen::MatrixXd C(n, m + 1);  // cov(y, z), z = (f(x*), g_1(x*), .., g_m(x*))
+  C.col(0) = kf.matrix(X, xq).col(0);
+  for (int i = 0; i < m; ++i) C.col(i + 1) = U.col(i).cwiseProduct(gp.parts()[i + 1].matrix(X, xq).col(0));
+  Eigen::MatrixXd prior = Eigen::MatrixXd::Zero(m + 1, m + 1);
+  for (int p = 0; p <= m; ++p) prior(p, p) = gp.parts()[p].variance();
+  const Eigen::VectorXd mean_ref = C.transpose() * Kinv * y;
+  const Eigen::MatrixXd cov_ref = prior - C.transpose() * Kinv * C;
+  Eigen::VectorXd mean;
+  Eigen::MatrixXd cov;
+  gp.parts_posterior(xq.row(0).transpose(), mean, cov);
+  CHECK((mean - mean_ref).cwiseAbs().maxCoeff() < 1e-10);
+  CHECK((cov - cov_ref).cwiseAbs().maxCoeff() < 1e-10);
+  // The latent sum at (x*, [1; u*]) is the linear image of the joint posterior.
+  Eigen::VectorXd w(m + 1);
+  w << 1.0, 0.7, -1.2;
+  double ms, vs;
+  gp.predict_one(xq.row(0).transpose(), w, ms, vs);
+  CHECK(std::abs(ms - w.dot(mean_ref)) < 1e-10);
+  CHECK(std::abs(vs - w.dot(cov_ref * w)) < 1e-10);
+}
+
+TEST_CASE("likelihood gradient matches central differences (plain and compound)") {
+  const int n = 25, d = 2;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 61);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 62);
+  const RowMatrixXd W = affine_weights(gpsafe_test::random_matrix(n, 1, 63));
+  for (bool compound : {false, true}) {
+    StructuredGP gp = compound ? compound_gp(d, 1) : plain_gp(d);
+    gp.fit(X, compound ? W : RowMatrixXd(), y);
+    const Eigen::VectorXd g = gp.lml_gradient();
+    const Eigen::VectorXd theta = gp.log_params();
+    const double h = 1e-5;
+    for (int i = 0; i < theta.size(); ++i) {
+      StructuredGP gpp = gp, gpm = gp;
+      Eigen::VectorXd tp = theta, tm = theta;
+      tp[i] += h;
+      tm[i] -= h;
+      gpp.set_log_params(tp);
+      gpm.set_log_params(tm);
+      const double fd = (gpp.log_marginal_likelihood() - gpm.log_marginal_likelihood()) / (2 * h);
+      CHECK(g[i] == doctest::Approx(fd).epsilon(1e-6).scale(1.0));
+    }
+  }
+}
+
+TEST_CASE("jitter policy: duplicated inputs with tiny noise get jitter, never NaN") {
+  const int d = 1;
+  RowMatrixXd X(6, d);
+  X << 0.0, 0.0, 0.0, 1.0, 1.0, 2.0;
+  Eigen::VectorXd y(6);
+  y << 1.0, 1.0, 1.0, 0.0, 0.0, 2.0;
+  StructuredGP gp({SEKernel(Eigen::VectorXd::Constant(1, 1e3), 1.0)}, 1e-12, false);
+  gp.fit(X, RowMatrixXd(), y);
+  CHECK(gp.jitter() > 0.0);
+  Eigen::VectorXd mean, var;
+  gp.predict(gpsafe_test::random_matrix(5, d, 71), RowMatrixXd(), mean, &var, nullptr);
+  CHECK(mean.allFinite());
+  CHECK(var.allFinite());
+  CHECK((var.array() >= 0.0).all());
+  CHECK(std::isfinite(gp.log_marginal_likelihood()));
+}
+
+TEST_CASE("jitter policy: past the limit a clear error, and the model keeps its previous state") {
+  gpsafe::JitterPolicy strict;
+  strict.first = 1e-30;
+  strict.max = 1e-29;
+  StructuredGP gp({SEKernel(Eigen::VectorXd::Constant(1, 1e3), 1.0)}, 1e-14, false, strict);
+  RowMatrixXd X1(2, 1);
+  X1 << 0.0, 5000.0;
+  gp.fit(X1, RowMatrixXd(), Eigen::Vector2d(1.0, 2.0));
+  const double lml = gp.log_marginal_likelihood();
+  RowMatrixXd X2(3, 1);
+  X2 << 0.0, 0.0, 0.0;
+  CHECK_THROWS_AS(gp.fit(X2, RowMatrixXd(), Eigen::Vector3d(1.0, 1.0, 1.0)), gpsafe::NotPositiveDefinite);
+  CHECK(gp.size() == 2);
+  CHECK(gp.log_marginal_likelihood() == doctest::Approx(lml));
+  CHECK_THROWS_AS(gp.add(Eigen::VectorXd::Constant(1, 0.0), Eigen::VectorXd(), 1.0), gpsafe::NotPositiveDefinite);
+  CHECK(gp.size() == 2);
+  CHECK(gp.log_marginal_likelihood() == doctest::Approx(lml));
+}
+
+TEST_CASE("bad input is rejected with invalid_argument") {
+  StructuredGP gp = plain_gp(2);
+  const RowMatrixXd X = gpsafe_test::random_matrix(4, 2, 81);
+  CHECK_THROWS_AS(gp.fit(X, RowMatrixXd(), Eigen::VectorXd::Zero(3)), std::invalid_argument);
+  RowMatrixXd Xn = X;
+  Xn(1, 1) = NAN;
+  CHECK_THROWS_AS(gp.fit(Xn, RowMatrixXd(), Eigen::VectorXd::Zero(4)), std::invalid_argument);
+  gp.fit(X, RowMatrixXd(), Eigen::VectorXd::Zero(4));
+  CHECK_THROWS_AS(gp.add(Eigen::VectorXd::Zero(3), Eigen::VectorXd(), 0.0), std::invalid_argument);
+  CHECK_THROWS_AS(gp.remove(4), std::out_of_range);
+  StructuredGP c = compound_gp(2, 1);
+  CHECK_THROWS_AS(c.fit(X, gpsafe_test::random_matrix(4, 1, 1), Eigen::VectorXd::Zero(4)), std::invalid_argument);
+}

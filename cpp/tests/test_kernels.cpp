@@ -1,0 +1,60 @@
+#include "gpsafe/kernels.hpp"
+#include "test_util.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <stdexcept>
+
+using gpsafe::SEKernel;
+
+TEST_CASE("SE kernel value matches the closed form of (2.5)") {
+  Eigen::VectorXd ell(2);
+  ell << 0.5, 2.0;
+  const SEKernel k(ell, 1.5);
+  Eigen::VectorXd a(2), b(2);
+  a << 0.3, -1.0;
+  b << -0.2, 0.7;
+  const double r2 = std::pow((0.3 + 0.2) / 0.5, 2) + std::pow((-1.0 - 0.7) / 2.0, 2);
+  CHECK(k(a, b) == doctest::Approx(2.25 * std::exp(-0.5 * r2)).epsilon(1e-14));
+  CHECK(k(a, a) == doctest::Approx(2.25));
+}
+
+TEST_CASE("SE kernel matrix equals pointwise evaluation and is symmetric") {
+  const auto X = gpsafe_test::random_matrix(7, 3, 1);
+  const auto Z = gpsafe_test::random_matrix(4, 3, 2);
+  const SEKernel k(Eigen::Vector3d(0.7, 1.1, 2.0), 0.8);
+  const Eigen::MatrixXd K = k.matrix(X, Z);
+  for (int i = 0; i < 7; ++i)
+    for (int j = 0; j < 4; ++j) CHECK(K(i, j) == doctest::Approx(k(X.row(i).transpose(), Z.row(j).transpose())));
+  const Eigen::MatrixXd G = k.matrix(X, X);
+  CHECK((G - G.transpose()).norm() < 1e-15);
+}
+
+TEST_CASE("SE kernel gradient with respect to log-parameters matches central differences") {
+  const Eigen::VectorXd a = gpsafe_test::random_vector(3, 3), b = gpsafe_test::random_vector(3, 4);
+  SEKernel k(Eigen::Vector3d(0.7, 1.1, 2.0), 0.8);
+  const Eigen::VectorXd g = k.gradient(a, b);
+  const Eigen::VectorXd theta = k.log_params();
+  const double h = 1e-6;
+  for (int i = 0; i < theta.size(); ++i) {
+    Eigen::VectorXd tp = theta, tm = theta;
+    tp[i] += h;
+    tm[i] -= h;
+    SEKernel kp = k, km = k;
+    kp.set_log_params(tp);
+    km.set_log_params(tm);
+    const double fd = (kp(a, b) - km(a, b)) / (2 * h);
+    CHECK(g[i] == doctest::Approx(fd).epsilon(1e-7));
+  }
+}
+
+TEST_CASE("SE kernel rejects non-positive or non-finite hyperparameters") {
+  CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, 0.0), 1.0), std::invalid_argument);
+  CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, NAN), 1.0), std::invalid_argument);
+  CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, 1.0), -1.0), std::invalid_argument);
+  CHECK_THROWS_AS(SEKernel(Eigen::VectorXd(0), 1.0), std::invalid_argument);
+  const SEKernel k(Eigen::Vector2d(1.0, 1.0), 1.0);
+  CHECK_THROWS_AS(k.matrix(gpsafe_test::random_matrix(3, 3, 1), gpsafe_test::random_matrix(3, 3, 1)),
+                  std::invalid_argument);
+}
