@@ -1,10 +1,10 @@
 // pybind11 glue for gpsafe._core: conversions and argument names only, no logic.
-#include "gpsafe/gp.hpp"
-#include "gpsafe/kernels.hpp"
-
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
+
+#include "gpsafe/gp.hpp"
+#include "gpsafe/kernels.hpp"
 
 namespace py = pybind11;
 using gpsafe::RowMatrixXd;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 namespace gpsafe {
 
@@ -42,28 +43,30 @@ bool IncrementalCholesky::append(const Eigen::Ref<const Eigen::VectorXd>& cross,
 void IncrementalCholesky::remove(int i) {
   if (i < 0 || i >= n_) throw std::out_of_range("IncrementalCholesky::remove: index out of range");
   const int t = n_ - i - 1;  // size of the trailing block
-  // The trailing block L33 must absorb the removed column l32: L33' L33'^T = L33 L33^T + l32 l32^T.
+  // The trailing block L33 absorbs the removed column l32: L33' L33'^T = L33 L33^T + l32 l32^T
+  // (a rank-1 update by Givens-like rotations). Each updated column kk is written one column to
+  // the left and one row up, which also closes the gap left by row/column i in one pass.
   Eigen::VectorXd x = buf_.col(i).segment(i + 1, t);
   for (int k = 0; k < t; ++k) {
     const int kk = i + 1 + k;
     const double lkk = buf_(kk, kk);
     const double r = std::hypot(lkk, x[k]);
     const double c = r / lkk, s = x[k] / lkk;
-    buf_(kk, kk) = r;
+    buf_(kk - 1, kk - 1) = r;
     const int rest = t - k - 1;
     if (rest > 0) {
-      auto col = buf_.col(kk).segment(kk + 1, rest);
+      auto src = buf_.col(kk).segment(kk + 1, rest);
+      auto dst = buf_.col(kk - 1).segment(kk, rest);
       auto xr = x.segment(k + 1, rest);
-      col = (col + s * xr) / c;
-      xr = c * xr - s * col;
+      dst = (src + s * xr) / c;
+      xr = c * xr - s * dst;
     }
   }
-  // Shift rows below i up by one in columns < i, and the trailing block up-left by one.
-  for (int c = 0; c < i; ++c)
-    for (int r = i; r < n_ - 1; ++r) buf_(r, c) = buf_(r + 1, c);
-  for (int c = i; c < n_ - 1; ++c)
-    for (int r = c; r < n_ - 1; ++r) buf_(r, c) = buf_(r + 1, c + 1);
+  // Rows below i move up by one in the columns left of i.
+  for (int c = 0; c < i && t > 0; ++c) {
+    double* col = buf_.col(c).data();
+    std::memmove(col + i, col + i + 1, sizeof(double) * t);
+  }
   --n_;
 }
-
 }  // namespace gpsafe

@@ -45,8 +45,8 @@ Eigen::VectorXd StructuredGP::log_params() const {
 }
 
 void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta) {
-  require(theta.size() == n_params(), "StructuredGP: expected " + std::to_string(n_params()) +
-                                          " log-parameters, got " + std::to_string(theta.size()));
+  require(theta.size() == n_params(), "StructuredGP: expected " + std::to_string(n_params()) + " log-parameters, got " +
+                                          std::to_string(theta.size()));
   require(theta.allFinite(), "StructuredGP: log-parameters must be finite");
   StructuredGP backup = *this;
   try {
@@ -99,8 +99,8 @@ void StructuredGP::rescale_inputs() {
 
 void StructuredGP::check_point(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                                const char* where) const {
-  require(x.size() == dim(), std::string(where) + ": x has " + std::to_string(x.size()) + " entries, expected " +
-                                 std::to_string(dim()));
+  require(x.size() == dim(),
+          std::string(where) + ": x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
   require(x.allFinite(), std::string(where) + ": x contains NaN or Inf");
   if (weighted_) {
     require(w.size() == n_parts(), std::string(where) + ": weights have " + std::to_string(w.size()) +
@@ -170,8 +170,8 @@ void StructuredGP::factor_with_policy() {
     j = (j == 0.0) ? policy_.first * s : j * policy_.factor;
     if (j > policy_.max * s * (1.0 + 1e-12)) {
       std::ostringstream msg;
-      msg << "kernel matrix of " << n_ << " points is not positive definite even with jitter "
-          << policy_.max * s << " (" << policy_.max
+      msg << "kernel matrix of " << n_ << " points is not positive definite even with jitter " << policy_.max * s
+          << " (" << policy_.max
           << " x the mean prior variance); duplicated inputs with tiny noise, or extreme hyperparameters?";
       throw NotPositiveDefinite(msg.str());
     }
@@ -218,8 +218,10 @@ void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<
     y_.head(n) = y;
     rescale_inputs();
     jitter_ = 0.0;
-    if (n > 0) factor_with_policy();
-    else chol_.clear();
+    if (n > 0)
+      factor_with_policy();
+    else
+      chol_.clear();
     update_weights();
   } catch (...) {
     *this = std::move(backup);
@@ -282,16 +284,18 @@ void StructuredGP::remove(int i) {
 void StructuredGP::refactor() {
   jitter_ = 0.0;
   rescale_inputs();
-  if (n_ > 0) factor_with_policy();
-  else chol_.clear();
+  if (n_ > 0)
+    factor_with_policy();
+  else
+    chol_.clear();
   update_weights();
 }
 
 void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
                            Eigen::VectorXd& mean, Eigen::VectorXd* var, Eigen::MatrixXd* cov) const {
   const int M = static_cast<int>(Xq.rows());
-  require(Xq.cols() == dim(), "predict: X has " + std::to_string(Xq.cols()) + " columns, expected " +
-                                  std::to_string(dim()));
+  require(Xq.cols() == dim(),
+          "predict: X has " + std::to_string(Xq.cols()) + " columns, expected " + std::to_string(dim()));
   require(Xq.allFinite(), "predict: X contains NaN or Inf");
   if (weighted_) {
     require(Wq.rows() == M && Wq.cols() == n_parts(),
@@ -304,7 +308,18 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
   for (int j = 0; j < M; ++j) cross_sum(Xq.row(j).transpose(), wrow(j), Ks.col(j));
   mean = (n_ > 0) ? Eigen::VectorXd(Ks.transpose() * alpha()) : Eigen::VectorXd::Zero(M);
   if (!var && !cov) return;
-  if (n_ > 0) chol_.solve_lower_in_place(Ks);  // Ks now holds V = L^{-1} K(X, Xq)
+  // Ks becomes V = L^{-1} K(X, Xq). Eigen's blocked matrix solve is slow for a few columns, so
+  // those are solved one vector at a time.
+  if (n_ > 0 && M <= 4) {
+    Eigen::VectorXd v(n_);
+    for (int j = 0; j < M; ++j) {
+      v = Ks.col(j);
+      chol_.solve_lower_in_place(v);
+      Ks.col(j) = v;
+    }
+  } else if (n_ > 0) {
+    chol_.solve_lower_in_place(Ks);
+  }
   if (var) {
     var->resize(M);
     for (int j = 0; j < M; ++j)
@@ -346,8 +361,8 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
 void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
                                    Eigen::MatrixXd& cov) const {
   const int P = n_parts();
-  require(x.size() == dim(), "posterior: x has " + std::to_string(x.size()) + " entries, expected " +
-                                 std::to_string(dim()));
+  require(x.size() == dim(),
+          "posterior: x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
   require(x.allFinite(), "posterior: x contains NaN or Inf");
   cov = Eigen::MatrixXd::Zero(P, P);
   for (int p = 0; p < P; ++p) cov(p, p) = parts_[p].variance();

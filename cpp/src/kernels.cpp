@@ -12,12 +12,11 @@ SEKernel::SEKernel(const Eigen::VectorXd& length_scales, double signal_std)
   for (Eigen::Index i = 0; i < length_scales_.size(); ++i) {
     const double l = length_scales_[i];
     if (!std::isfinite(l) || l <= 0.0)
-      throw std::invalid_argument("SEKernel: length-scale " + std::to_string(i) +
-                                  " must be finite and > 0, got " + std::to_string(l));
+      throw std::invalid_argument("SEKernel: length-scale " + std::to_string(i) + " must be finite and > 0, got " +
+                                  std::to_string(l));
   }
   if (!std::isfinite(signal_std_) || signal_std_ <= 0.0)
-    throw std::invalid_argument("SEKernel: signal std must be finite and > 0, got " +
-                                std::to_string(signal_std_));
+    throw std::invalid_argument("SEKernel: signal std must be finite and > 0, got " + std::to_string(signal_std_));
 }
 
 Eigen::VectorXd SEKernel::log_params() const {
@@ -47,14 +46,13 @@ Eigen::MatrixXd SEKernel::scale(const Eigen::Ref<const RowMatrixXd>& X) const {
   return (X.transpose().array().colwise() / length_scales_.array()).matrix();
 }
 
-void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs,
-                            const Eigen::Ref<const Eigen::VectorXd>& qs, Eigen::Ref<Eigen::VectorXd> out) const {
+void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const Eigen::Ref<const Eigen::VectorXd>& qs,
+                            Eigen::Ref<Eigen::VectorXd> out) const {
   const double sf2 = variance();
   out = (sf2 * (-0.5 * (Xs.colwise() - qs).colwise().squaredNorm().array()).exp()).matrix().transpose();
 }
 
-Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A,
-                                 const Eigen::Ref<const RowMatrixXd>& B) const {
+Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A, const Eigen::Ref<const RowMatrixXd>& B) const {
   const Eigen::MatrixXd As = scale(A), Bs = scale(B);
   Eigen::MatrixXd K(A.rows(), B.rows());
   for (Eigen::Index j = 0; j < B.rows(); ++j) cross_scaled(As, Bs.col(j), K.col(j));

@@ -1,10 +1,10 @@
-#include "gpsafe/cholesky.hpp"
-#include "test_util.hpp"
-
 #include <doctest/doctest.h>
 
 #include <random>
 #include <vector>
+
+#include "gpsafe/cholesky.hpp"
+#include "test_util.hpp"
 
 using gpsafe::IncrementalCholesky;
 

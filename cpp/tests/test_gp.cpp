@@ -1,10 +1,10 @@
-#include "gpsafe/gp.hpp"
-#include "test_util.hpp"
-
 #include <doctest/doctest.h>
 
 #include <cmath>
 #include <vector>
+
+#include "gpsafe/gp.hpp"
+#include "test_util.hpp"
 
 using gpsafe::RowMatrixXd;
 using gpsafe::SEKernel;

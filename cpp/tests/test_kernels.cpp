@@ -1,10 +1,10 @@
-#include "gpsafe/kernels.hpp"
-#include "test_util.hpp"
-
 #include <doctest/doctest.h>
 
 #include <cmath>
 #include <stdexcept>
+
+#include "gpsafe/kernels.hpp"
+#include "test_util.hpp"
 
 using gpsafe::SEKernel;
 

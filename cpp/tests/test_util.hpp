@@ -1,11 +1,10 @@
 // Shared helpers for the C++ tests: seeded random data.
 #pragma once
 
-#include "gpsafe/kernels.hpp"
-
 #include <Eigen/Dense>
-
 #include <random>
+
+#include "gpsafe/kernels.hpp"
 
 namespace gpsafe_test {
 

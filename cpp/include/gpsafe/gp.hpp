@@ -16,12 +16,11 @@
 // only ever grows until the next fit() or set_log_params(), which restart from zero.
 #pragma once
 
+#include <Eigen/Dense>
+#include <vector>
+
 #include "gpsafe/cholesky.hpp"
 #include "gpsafe/kernels.hpp"
-
-#include <Eigen/Dense>
-
-#include <vector>
 
 namespace gpsafe {
 
@@ -65,14 +64,13 @@ class StructuredGP {
 
   // Posterior of the latent sum f(x, w) = sum_p w_p f_p(x) at M query rows.
   // var and cov are filled only when requested (non-null).
-  void predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
-               Eigen::VectorXd& mean, Eigen::VectorXd* var, Eigen::MatrixXd* cov) const;
+  void predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq, Eigen::VectorXd& mean,
+               Eigen::VectorXd* var, Eigen::MatrixXd* cov) const;
   // Fast path for one query: mean and variance.
-  void predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
-                   double& mean, double& var) const;
+  void predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w, double& mean,
+                   double& var) const;
   // Joint posterior of the parts (f_0(x), ..., f_{P-1}(x)) at one x: mean P, covariance P x P.
-  void parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
-                       Eigen::MatrixXd& cov) const;
+  void parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const;
 
   // log p(y | X, theta) of (2.6) (with the N/2 log 2 pi term the thesis prints as 1/2 log 2 pi).
   double log_marginal_likelihood() const;
@@ -90,8 +88,8 @@ class StructuredGP {
   double prior_var_sum(const Eigen::Ref<const Eigen::VectorXd>& w) const;
   Eigen::MatrixXd gram() const;  // K (without noise) on the active data
   double target_scale() const;
-  void factor_with_policy();     // full factorisation, escalating jitter; throws on failure
-  void update_weights();         // w_ = L^{-1} y and alpha_ = K^{-1} y
+  void factor_with_policy();  // full factorisation, escalating jitter; throws on failure
+  void update_weights();      // w_ = L^{-1} y and alpha_ = K^{-1} y
   const Eigen::VectorXd& alpha() const;
 
   std::vector<SEKernel> parts_;
@@ -101,14 +99,14 @@ class StructuredGP {
   double jitter_ = 0.0;
 
   int n_ = 0;
-  RowMatrixXd X_, W_;                  // capacity rows
-  std::vector<Eigen::MatrixXd> Xs_;    // per part: d x capacity scaled inputs
+  RowMatrixXd X_, W_;                // capacity rows
+  std::vector<Eigen::MatrixXd> Xs_;  // per part: d x capacity scaled inputs
   Eigen::VectorXd y_;
   IncrementalCholesky chol_;
-  Eigen::VectorXd white_;              // L^{-1} y
-  mutable Eigen::VectorXd alpha_;      // K^{-1} y, computed lazily
+  Eigen::VectorXd white_;          // L^{-1} y
+  mutable Eigen::VectorXd alpha_;  // K^{-1} y, computed lazily
   mutable bool alpha_valid_ = false;
-  mutable Eigen::VectorXd scratch_;    // cross-covariance buffer for single-point queries
+  mutable Eigen::VectorXd scratch_;  // cross-covariance buffer for single-point queries
 };
 
 }  // namespace gpsafe

@@ -5,7 +5,6 @@
 #pragma once
 
 #include <Eigen/Dense>
-
 #include <vector>
 
 namespace gpsafe {
@@ -28,16 +27,14 @@ class SEKernel {
   Eigen::VectorXd log_params() const;
   void set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta);
 
-  double operator()(const Eigen::Ref<const Eigen::VectorXd>& a,
-                    const Eigen::Ref<const Eigen::VectorXd>& b) const;
+  double operator()(const Eigen::Ref<const Eigen::VectorXd>& a, const Eigen::Ref<const Eigen::VectorXd>& b) const;
   // Gram/cross matrix between the rows of A (n x d) and the rows of B (m x d).
-  Eigen::MatrixXd matrix(const Eigen::Ref<const RowMatrixXd>& A,
-                         const Eigen::Ref<const RowMatrixXd>& B) const;
+  Eigen::MatrixXd matrix(const Eigen::Ref<const RowMatrixXd>& A, const Eigen::Ref<const RowMatrixXd>& B) const;
   // Scaled inputs: column j is row j of X divided elementwise by the length-scales.
   Eigen::MatrixXd scale(const Eigen::Ref<const RowMatrixXd>& X) const;
   // k(x_j, q) for every column x_j of scaled inputs Xs (d x n), q already scaled.
-  void cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs,
-                    const Eigen::Ref<const Eigen::VectorXd>& qs, Eigen::Ref<Eigen::VectorXd> out) const;
+  void cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const Eigen::Ref<const Eigen::VectorXd>& qs,
+                    Eigen::Ref<Eigen::VectorXd> out) const;
   // d k(a, b) / d log-params, in the order of log_params().
   Eigen::VectorXd gradient(const Eigen::Ref<const Eigen::VectorXd>& a,
                            const Eigen::Ref<const Eigen::VectorXd>& b) const;

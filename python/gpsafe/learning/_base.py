@@ -1,0 +1,82 @@
+"""Behaviour shared by every model backed by a ``gpsafe._core.StructuredGP``: online removal,
+refactoring, likelihood inspection and the likelihood fit. Subclasses build the core in ``fit``."""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from gpsafe import _core
+from gpsafe.learning._hyperparameters import FitResult, maximise_likelihood
+
+
+class CoreBackedGP:
+    """Mixin: everything that only needs ``self._core`` and ``self.random_state``."""
+
+    _core: _core.StructuredGP
+
+    def _fit_hyperparameters(self, tie: np.ndarray, phi0: np.ndarray, bounds: np.ndarray) -> FitResult:
+        rng = np.random.default_rng(self.random_state)  # type: ignore[attr-defined]
+        result = maximise_likelihood(self._core, tie, phi0, bounds, int(self.n_restarts), rng)  # type: ignore[attr-defined]
+        self.optimizer_result_ = result
+        return result
+
+    def _after_update(self) -> None:
+        self.log_marginal_likelihood_value_ = self._core.log_marginal_likelihood()
+
+    def remove(self, i: int):
+        """Remove training point ``i`` (negative counts from the end) in O(N^2)."""
+        check_is_fitted(self, "_core")
+        n = self._core.size
+        if not -n <= int(i) < n:
+            raise IndexError(f"index {i} out of range for {n} training points")
+        if n == 1:
+            raise ValueError("cannot remove the last training point; fit new data instead")
+        self._core.remove(int(i) % n)
+        self._after_update()
+        return self
+
+    def refactor(self):
+        """Recompute the Cholesky factor from scratch (resets any jitter added so far)."""
+        check_is_fitted(self, "_core")
+        self._core.refactor()
+        self._after_update()
+        return self
+
+    def log_marginal_likelihood(self, theta: object | None = None) -> float:
+        """LML (2.6) of the training data at the fitted, or the given, core log-parameters."""
+        check_is_fitted(self, "_core")
+        if theta is None:
+            return self._core.log_marginal_likelihood()
+        saved = self._core.log_params()
+        try:
+            self._core.set_log_params(np.asarray(theta, dtype=float))
+            return self._core.log_marginal_likelihood()
+        finally:
+            self._core.set_log_params(saved)
+
+    @property
+    def n_train_(self) -> int:
+        check_is_fitted(self, "_core")
+        return self._core.size
+
+    @property
+    def X_train_(self) -> np.ndarray:
+        check_is_fitted(self, "_core")
+        return self._core.X
+
+    @property
+    def y_train_(self) -> np.ndarray:
+        check_is_fitted(self, "_core")
+        return self._core.y
+
+    @property
+    def noise_std_(self) -> float:
+        check_is_fitted(self, "_core")
+        return self._core.noise_std
+
+    @property
+    def jitter_(self) -> float:
+        """Jitter currently added to the kernel diagonal (0 unless the matrix needed it)."""
+        check_is_fitted(self, "_core")
+        return self._core.jitter

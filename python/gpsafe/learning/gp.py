@@ -1,0 +1,147 @@
+"""Exact GP regression (SE-ARD kernel) as a scikit-learn regressor with online updates.
+
+``GaussianProcess`` behaves like ``sklearn.gaussian_process.GaussianProcessRegressor`` with
+kernel ``ConstantKernel(signal_std**2) * RBF(length_scale)`` and ``alpha = noise_std**2`` (zero
+prior mean, no target normalisation), but its Cholesky factor lives in C++ and is updated in
+O(N^2) when a point is added or removed, so a controller can learn online.
+
+``predict(..., return_std=True)`` returns the std of the latent function, without the noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from sklearn.base import BaseEstimator, RegressorMixin
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from gpsafe import _core
+from gpsafe.learning._base import CoreBackedGP
+from gpsafe.learning._hyperparameters import log_bounds
+from gpsafe.learning._validation import as_point, as_scalar, positive_array, positive_scalar
+
+_EMPTY = np.empty((0, 0))  # no weights: the plain GP has one unit-weight part
+_NO_WEIGHT = np.empty(0)
+
+NotPositiveDefiniteError = _core.NotPositiveDefiniteError
+
+
+class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
+    """Exact GP regressor with an SE kernel, analytic-gradient likelihood fit and O(N^2) updates.
+
+    Parameters
+    ----------
+    length_scale : float or array of shape (n_features,)
+        A float gives an isotropic kernel (one length-scale), an array an ARD kernel.
+    signal_std, noise_std : float
+        Kernel signal standard deviation ``sigma_f`` and observation noise ``sigma_n`` of (2.5).
+    optimize : bool
+        Default for ``fit(..., optimize=None)``: maximise the log marginal likelihood.
+    length_scale_bounds, signal_std_bounds, noise_std_bounds : (low, high)
+        Box bounds for the optimiser (positive values; searched in log-space).
+    n_restarts : int
+        Extra L-BFGS-B starts drawn uniformly in the log-bounds.
+    random_state : int or None
+        Seed of the restarts.
+    """
+
+    def __init__(
+        self,
+        length_scale: float | Sequence[float] = 1.0,
+        signal_std: float = 1.0,
+        noise_std: float = 0.1,
+        optimize: bool = False,
+        length_scale_bounds: tuple[float, float] = (1e-3, 1e3),
+        signal_std_bounds: tuple[float, float] = (1e-3, 1e3),
+        noise_std_bounds: tuple[float, float] = (1e-6, 1e1),
+        n_restarts: int = 0,
+        random_state: int | None = None,
+    ) -> None:
+        self.length_scale = length_scale
+        self.signal_std = signal_std
+        self.noise_std = noise_std
+        self.optimize = optimize
+        self.length_scale_bounds = length_scale_bounds
+        self.signal_std_bounds = signal_std_bounds
+        self.noise_std_bounds = noise_std_bounds
+        self.n_restarts = n_restarts
+        self.random_state = random_state
+
+    # ----------------------------------------------------------------- fitting
+    def fit(self, X: object, y: object, optimize: bool | None = None) -> GaussianProcess:
+        """Fit to (X, y); with ``optimize`` (default ``self.optimize``) maximise the likelihood."""
+        X, y = validate_data(self, X, y, y_numeric=True, dtype=np.float64, ensure_min_samples=1)
+        d = X.shape[1]
+        isotropic = np.ndim(self.length_scale) == 0
+        ell = positive_array(self.length_scale, d, "length_scale")
+        kernel = _core.SEKernel(ell, positive_scalar(self.signal_std, "signal_std"))
+        self._core = _core.StructuredGP([kernel], positive_scalar(self.noise_std, "noise_std"), False)
+        self._core.fit(np.ascontiguousarray(X), _EMPTY, np.ascontiguousarray(y))
+        if self.optimize if optimize is None else optimize:
+            self._optimize(d, isotropic)
+        self._after_update()
+        return self
+
+    def _optimize(self, d: int, isotropic: bool) -> None:
+        n_ell = 1 if isotropic else d
+        tie = np.zeros((d + 2, n_ell + 2))  # theta = [log l_1..l_d, log sf, log sn]
+        tie[:d, :n_ell] = np.ones((d, 1)) if isotropic else np.eye(d)
+        tie[d, n_ell] = tie[d + 1, n_ell + 1] = 1.0
+        theta0 = self._core.log_params()
+        phi0 = np.concatenate([theta0[:1] if isotropic else theta0[:d], theta0[d:]])
+        bounds = log_bounds(
+            [self.length_scale_bounds] * n_ell + [self.signal_std_bounds, self.noise_std_bounds]
+        )
+        self._fit_hyperparameters(tie, phi0, bounds)
+
+    # ------------------------------------------------------------- prediction
+    def _queries(self, X: object) -> np.ndarray:
+        # Fast path for control loops: a C-contiguous float64 matrix of the right width goes
+        # straight to C++ (which checks NaN/Inf); everything else gets scikit-learn's checks.
+        if (
+            isinstance(X, np.ndarray)
+            and X.dtype == np.float64
+            and X.ndim == 2
+            and X.shape[1] == self.n_features_in_
+            and X.shape[0] > 0
+            and X.flags.c_contiguous
+        ):
+            return X
+        return np.ascontiguousarray(validate_data(self, X, reset=False, dtype=np.float64))
+
+    def predict(self, X: object, return_std: bool = False, return_cov: bool = False):
+        """Posterior mean at X; with ``return_std`` or ``return_cov`` also the latent std / covariance."""
+        if return_std and return_cov:
+            raise RuntimeError("At most one of return_std or return_cov can be requested.")
+        if "_core" not in self.__dict__:  # check_is_fitted costs microseconds on this hot path
+            check_is_fitted(self, "_core")
+        Xq = self._queries(X)
+        mean, var, cov = self._core.predict(Xq, _EMPTY, return_std, return_cov)
+        if return_std:
+            return mean, np.sqrt(var)
+        if return_cov:
+            return mean, cov
+        return mean
+
+    def posterior(self, X: object) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (M,) and full latent covariance (M, M) at the rows of X."""
+        return self.predict(X, return_cov=True)
+
+    # ---------------------------------------------------------- online update
+    def add(self, x: object, y: object) -> GaussianProcess:
+        """Add one training point in O(N^2) (Cholesky row append); hyperparameters unchanged."""
+        check_is_fitted(self, "_core")
+        self._core.add(as_point(x, self.n_features_in_), _NO_WEIGHT, as_scalar(y))
+        self._after_update()
+        return self
+
+    @property
+    def length_scale_(self) -> np.ndarray:
+        check_is_fitted(self, "_core")
+        return self._core.parts[0].length_scales
+
+    @property
+    def signal_std_(self) -> float:
+        check_is_fitted(self, "_core")
+        return self._core.parts[0].signal_std
