@@ -21,31 +21,37 @@ class CoreBackedGP:
         self.optimizer_result_ = result
         return result
 
-    def _after_update(self) -> None:
-        self.log_marginal_likelihood_value_ = self._core.log_marginal_likelihood()
+    def _check_fitted(self) -> None:
+        # check_is_fitted costs microseconds; online loops call this every step
+        if "_core" not in self.__dict__:
+            check_is_fitted(self, "_core")
+
+    @property
+    def log_marginal_likelihood_value_(self) -> float:
+        """LML (2.6) of the current training data at the current hyperparameters."""
+        self._check_fitted()
+        return self._core.log_marginal_likelihood()
 
     def remove(self, i: int):
         """Remove training point ``i`` (negative counts from the end) in O(N^2)."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         n = self._core.size
         if not -n <= int(i) < n:
             raise IndexError(f"index {i} out of range for {n} training points")
         if n == 1:
             raise ValueError("cannot remove the last training point; fit new data instead")
         self._core.remove(int(i) % n)
-        self._after_update()
         return self
 
     def refactor(self):
         """Recompute the Cholesky factor from scratch (resets any jitter added so far)."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         self._core.refactor()
-        self._after_update()
         return self
 
     def log_marginal_likelihood(self, theta: object | None = None) -> float:
         """LML (2.6) of the training data at the fitted, or the given, core log-parameters."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         if theta is None:
             return self._core.log_marginal_likelihood()
         saved = self._core.log_params()
@@ -57,26 +63,26 @@ class CoreBackedGP:
 
     @property
     def n_train_(self) -> int:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.size
 
     @property
     def X_train_(self) -> np.ndarray:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.X
 
     @property
     def y_train_(self) -> np.ndarray:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.y
 
     @property
     def noise_std_(self) -> float:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.noise_std
 
     @property
     def jitter_(self) -> float:
         """Jitter currently added to the kernel diagonal (0 unless the matrix needed it)."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.jitter

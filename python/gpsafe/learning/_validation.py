@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
 def as_point(x: object, dim: int, name: str = "x") -> np.ndarray:
     """A single finite input of ``dim`` entries, as a float64 vector."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (dim,):  # hot path of online loops
+        if not np.isfinite(x).all():
+            raise ValueError(f"{name} contains NaN or Inf: {x}")
+        return x
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 2 and arr.shape[0] == 1:
         arr = arr[0]
@@ -19,6 +25,11 @@ def as_point(x: object, dim: int, name: str = "x") -> np.ndarray:
 
 def as_scalar(y: object, name: str = "y") -> float:
     """A single finite target value."""
+    if isinstance(y, float | int | np.floating | np.integer) and not isinstance(y, bool):
+        value = float(y)
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value}")
+        return value
     arr = np.asarray(y, dtype=float)
     if arr.size != 1:
         raise ValueError(f"{name} must be a single number, got shape {arr.shape}")

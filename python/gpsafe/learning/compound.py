@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from sklearn.base import BaseEstimator
-from sklearn.utils.validation import check_is_fitted
 
 from gpsafe import _core
 from gpsafe.learning._base import CoreBackedGP
@@ -130,7 +129,6 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
         self.n_features_in_ = d
         if self.optimize if optimize is None else optimize:
             self._optimize(d, settings)
-        self._after_update()
         return self
 
     def _optimize(self, d: int, settings: list[tuple[np.ndarray, float, bool]]) -> None:
@@ -162,10 +160,9 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
     # ---------------------------------------------------------- online update
     def add(self, x: object, u: object, y: object) -> CompoundGP:
         """Add one measurement (x, u, y) in O(N^2)."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         w = np.concatenate([[1.0], as_point(u, self._m(), "u")])
         self._core.add(as_point(x, self.n_features_in_), w, as_scalar(y))
-        self._after_update()
         return self
 
     # -------------------------------------------------------------- posterior
@@ -174,7 +171,7 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
 
         For a batch X (M, n) the results are stacked: (M, m+1) and (M, m+1, m+1).
         """
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         xa = np.asarray(x, dtype=float)
         if xa.ndim == 2 and xa.shape[0] != 1:
             pairs = [self._core.parts_posterior(as_point(row, self.n_features_in_)) for row in xa]
@@ -183,14 +180,14 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
 
     def posterior_parts(self, x: object) -> PartsPosterior:
         """The thesis's per-part form (6.13): the diagonal of the joint posterior at one state."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         mean, cov = self.posterior(as_point(x, self.n_features_in_))
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         return PartsPosterior(float(mean[0]), float(std[0]), mean[1:].copy(), std[1:].copy())
 
     def predict(self, X: object, U: object, return_std: bool = False):
         """Posterior of the residual Δβ(x, u) itself at the rows of (X, U)."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         Xa = np.asarray(X, dtype=float)
         if Xa.ndim != 2:
             raise ValueError(f"X must be 2-D (M, {self.n_features_in_}), got shape {Xa.shape}")

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import validate_data
 
 from gpsafe import _core
 from gpsafe.learning._base import CoreBackedGP
@@ -80,7 +80,6 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         self._core.fit(np.ascontiguousarray(X), _EMPTY, np.ascontiguousarray(y))
         if self.optimize if optimize is None else optimize:
             self._optimize(d, isotropic)
-        self._after_update()
         return self
 
     def _optimize(self, d: int, isotropic: bool) -> None:
@@ -114,8 +113,7 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         """Posterior mean at X; with ``return_std`` or ``return_cov`` also the latent std / covariance."""
         if return_std and return_cov:
             raise RuntimeError("At most one of return_std or return_cov can be requested.")
-        if "_core" not in self.__dict__:  # check_is_fitted costs microseconds on this hot path
-            check_is_fitted(self, "_core")
+        self._check_fitted()
         Xq = self._queries(X)
         mean, var, cov = self._core.predict(Xq, _EMPTY, return_std, return_cov)
         if return_std:
@@ -131,17 +129,16 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
     # ---------------------------------------------------------- online update
     def add(self, x: object, y: object) -> GaussianProcess:
         """Add one training point in O(N^2) (Cholesky row append); hyperparameters unchanged."""
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         self._core.add(as_point(x, self.n_features_in_), _NO_WEIGHT, as_scalar(y))
-        self._after_update()
         return self
 
     @property
     def length_scale_(self) -> np.ndarray:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.parts[0].length_scales
 
     @property
     def signal_std_(self) -> float:
-        check_is_fitted(self, "_core")
+        self._check_fitted()
         return self._core.parts[0].signal_std
