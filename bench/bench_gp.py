@@ -76,50 +76,48 @@ class ScipyGP:
         self.alpha = sla.cho_solve((self.L, True), self.y)
 
 
+def measure(n: int, rng: np.random.Generator, budget: float) -> dict:
+    """Every implementation at one training-set size N."""
+    X = rng.uniform(-3, 3, size=(n + 1, D))
+    y = np.sin(X).sum(axis=1) + SN * rng.normal(size=n + 1)
+    Xn, yn, x_new, y_new = X[:n], y[:n], X[n], y[n]
+    xq = rng.uniform(-3, 3, size=(1, D))
+
+    ours = GaussianProcess(length_scale=ELL, signal_std=SF, noise_std=SN).fit(Xn, yn)
+    kernel = C(SF**2, "fixed") * RBF(ELL, "fixed")
+    skl = GaussianProcessRegressor(kernel, alpha=SN**2, optimizer=None).fit(Xn, yn)
+    ref = ScipyGP(Xn, yn)
+    m0, s0 = ours.predict(xq, return_std=True)
+    m1, s1 = skl.predict(xq, return_std=True)
+    assert abs(m0[0] - m1[0]) < 1e-8 and abs(s0[0] - s1[0]) < 1e-8, "implementations disagree"
+
+    res: dict = {"N": n}
+    res["predict gpsafe"] = timeit(lambda: ours.predict(xq, return_std=True), budget)
+    res["predict sklearn"] = timeit(lambda: skl.predict(xq, return_std=True), budget)
+    res["predict scipy"] = timeit(lambda: ref.predict(xq), budget)
+
+    add_times = []  # each add is undone (untimed) so N stays fixed
+    for _ in range(int(min(2000, max(20, 2e4 / n)))):
+        t0 = time.perf_counter()
+        ours.add(x_new, y_new)
+        add_times.append(time.perf_counter() - t0)
+        ours.remove(-1)
+    res["add gpsafe"] = np.asarray(add_times) * 1e6
+    res["add sklearn (refit)"] = timeit(lambda: skl.fit(X, y), budget, min_runs=3, max_runs=200)
+    res["add scipy (refactor)"] = timeit(lambda: ScipyGP(X, y), budget, min_runs=3, max_runs=200)
+
+    def scipy_append() -> None:
+        g = ScipyGP.__new__(ScipyGP)
+        g.X, g.y, g.L, g.alpha = ref.X, ref.y, ref.L, ref.alpha
+        g.append(x_new, y_new)
+
+    res["add scipy (append)"] = timeit(scipy_append, budget, min_runs=3, max_runs=500)
+    return res
+
+
 def run(sizes: list[int], budget: float) -> list[dict]:
     rng = np.random.default_rng(0)
-    rows = []
-    for n in sizes:
-        X = rng.uniform(-3, 3, size=(n + 1, D))
-        y = np.sin(X).sum(axis=1) + SN * rng.normal(size=n + 1)
-        Xn, yn, x_new, y_new = X[:n], y[:n], X[n], y[n]
-        xq = rng.uniform(-3, 3, size=(1, D))
-
-        ours = GaussianProcess(length_scale=ELL, signal_std=SF, noise_std=SN).fit(Xn, yn)
-        kernel = C(SF**2, "fixed") * RBF(ELL, "fixed")
-        skl = GaussianProcessRegressor(kernel, alpha=SN**2, optimizer=None).fit(Xn, yn)
-        ref = ScipyGP(Xn, yn)
-        m0, s0 = ours.predict(xq, return_std=True)
-        m1, s1 = skl.predict(xq, return_std=True)
-        assert abs(m0[0] - m1[0]) < 1e-8 and abs(s0[0] - s1[0]) < 1e-8, "implementations disagree"
-
-        res = {"N": n}
-        res["predict gpsafe"] = timeit(lambda: ours.predict(xq, return_std=True), budget)
-        res["predict sklearn"] = timeit(lambda: skl.predict(xq, return_std=True), budget)
-        res["predict scipy"] = timeit(lambda: ref.predict(xq), budget)
-
-        def add_remove() -> None:
-            ours.add(x_new, y_new)
-            ours.remove(-1)  # not timed separately below: subtracted via remove-only timing
-
-        add_times = []
-        for _ in range(int(min(2000, max(20, 2e4 / n)))):
-            t0 = time.perf_counter()
-            ours.add(x_new, y_new)
-            add_times.append(time.perf_counter() - t0)
-            ours.remove(-1)
-        res["add gpsafe"] = np.asarray(add_times) * 1e6
-        res["add sklearn (refit)"] = timeit(lambda: skl.fit(X, y), budget, min_runs=3, max_runs=200)
-        res["add scipy (refactor)"] = timeit(lambda: ScipyGP(X, y), budget, min_runs=3, max_runs=200)
-
-        def scipy_append() -> None:
-            g = ScipyGP.__new__(ScipyGP)
-            g.X, g.y, g.L, g.alpha = ref.X, ref.y, ref.L, ref.alpha
-            g.append(x_new, y_new)
-
-        res["add scipy (append)"] = timeit(scipy_append, budget, min_runs=3, max_runs=500)
-        rows.append(res)
-    return rows
+    return [measure(n, rng, budget) for n in sizes]
 
 
 def report(rows: list[dict]) -> bool:

@@ -1,0 +1,34 @@
+"""Barrier and Lyapunov functions derived automatically from a symbolic model.
+
+* :mod:`~gpsafe.barriers.lie` — Lie derivatives and relative-degree detection;
+* :mod:`~gpsafe.barriers.class_k` — class-K forms (thesis forms 1-3, sign-preserving variants);
+* :class:`HOCBF` — levels ``beta_0..beta_{r-1}``, ``a(x)``, ``b(x)``, ``S(h)`` for any ``r >= 1``;
+* :class:`CLF` — ``V``, ``L_f V``, ``L_g V``, ``xi(V)``;
+* :func:`compile_terms` / :func:`compile_true_terms` — everything in one CasADi call.
+"""
+
+from gpsafe.barriers import class_k
+from gpsafe.barriers.class_k import ClassK, as_class_k, custom, linear, quadratic, sqrt
+from gpsafe.barriers.clf import CLF
+from gpsafe.barriers.compile import CompiledTerms, compile_terms, compile_true_terms
+from gpsafe.barriers.hocbf import HOCBF
+from gpsafe.barriers.lie import RelativeDegreeError, lie_derivative, lie_f_chain, relative_degree
+
+__all__ = [
+    "CLF",
+    "HOCBF",
+    "ClassK",
+    "CompiledTerms",
+    "RelativeDegreeError",
+    "as_class_k",
+    "class_k",
+    "compile_terms",
+    "compile_true_terms",
+    "custom",
+    "lie_derivative",
+    "lie_f_chain",
+    "linear",
+    "quadratic",
+    "relative_degree",
+    "sqrt",
+]

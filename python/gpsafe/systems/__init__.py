@@ -1,0 +1,30 @@
+"""Symbolic control-affine models and the thesis plants.
+
+:class:`ControlAffineSystem` holds ``xdot = f(x, p) + g(x, p) u`` on CasADi SX with named
+parameters; :mod:`~gpsafe.systems.plants` builds the nominal and true models of every thesis
+experiment.
+"""
+
+from gpsafe.systems.control_affine import (
+    CodegenResult,
+    ControlAffineSystem,
+    NotControlAffineError,
+    Parameter,
+    ParameterSet,
+)
+from gpsafe.systems.plants import PlantModels, acc_ch4, acc_ch5, acc_ch6, pendulum, robot_ch5, robot_ch6
+
+__all__ = [
+    "CodegenResult",
+    "ControlAffineSystem",
+    "NotControlAffineError",
+    "Parameter",
+    "ParameterSet",
+    "PlantModels",
+    "acc_ch4",
+    "acc_ch5",
+    "acc_ch6",
+    "pendulum",
+    "robot_ch5",
+    "robot_ch6",
+]
