@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(gpsafe LANGUAGES CXX)
+project(gpsafe LANGUAGES C CXX)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -19,10 +19,12 @@ endif()
 find_package(Eigen3 3.3 CONFIG REQUIRED)
 find_package(SUNDIALS CONFIG REQUIRED)
 
-add_library(gpsafe_core STATIC cpp/src/kernels.cpp cpp/src/cholesky.cpp cpp/src/gp.cpp)
+add_library(gpsafe_core STATIC cpp/src/kernels.cpp cpp/src/cholesky.cpp cpp/src/gp.cpp
+                               cpp/src/compiled_function.cpp cpp/src/cvode_plant.cpp)
 target_include_directories(gpsafe_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
-# SUNDIALS is found here for the integrator core (closed-loop issue); linked once it is used.
-target_link_libraries(gpsafe_core PUBLIC Eigen3::Eigen)
+target_link_libraries(gpsafe_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared
+                                         SUNDIALS::sunmatrixdense_shared SUNDIALS::sunlinsoldense_shared
+                                         ${CMAKE_DL_LIBS})
 target_compile_options(gpsafe_core PUBLIC -Wall -Wextra)
 if(GPSAFE_NATIVE_ARCH)
   target_compile_options(gpsafe_core PUBLIC -march=native)
@@ -39,9 +41,12 @@ endif()
 if(GPSAFE_BUILD_TESTS)
   enable_testing()
   find_package(doctest CONFIG REQUIRED)
+  add_library(gpsafe_test_model MODULE cpp/tests/oscillator_model.c)  # a model in CasADi's calling convention
   add_executable(gpsafe_cpp_tests cpp/tests/main.cpp cpp/tests/test_kernels.cpp cpp/tests/test_cholesky.cpp
-                                  cpp/tests/test_gp.cpp)
+                                  cpp/tests/test_gp.cpp cpp/tests/test_cvode_plant.cpp)
   target_link_libraries(gpsafe_cpp_tests PRIVATE gpsafe_core doctest::doctest)
+  target_compile_definitions(gpsafe_cpp_tests PRIVATE GPSAFE_TEST_MODEL="$<TARGET_FILE:gpsafe_test_model>")
+  add_dependencies(gpsafe_cpp_tests gpsafe_test_model)
   include(${doctest_DIR}/doctest.cmake OPTIONAL RESULT_VARIABLE DOCTEST_CMAKE)
   if(DOCTEST_CMAKE)
     doctest_discover_tests(gpsafe_cpp_tests)

@@ -3,10 +3,14 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "gpsafe/compiled_function.hpp"
+#include "gpsafe/cvode_plant.hpp"
 #include "gpsafe/gp.hpp"
 #include "gpsafe/kernels.hpp"
 
 namespace py = pybind11;
+using gpsafe::CompiledFunction;
+using gpsafe::CvodePlant;
 using gpsafe::RowMatrixXd;
 using gpsafe::SEKernel;
 using gpsafe::StructuredGP;
@@ -26,6 +30,25 @@ StructuredGP gp_from_state(const py::tuple& t) {
   StructuredGP gp(t[0].cast<std::vector<SEKernel>>(), t[1].cast<double>(), t[2].cast<bool>(), jp);
   gp.fit(t[4].cast<RowMatrixXd>(), t[5].cast<RowMatrixXd>(), t[6].cast<Eigen::VectorXd>());
   return gp;
+}
+
+// Calls a compiled function on dense numpy inputs; returns dense outputs (column-major order).
+std::vector<Eigen::VectorXd> call_function(const CompiledFunction& f, const std::vector<Eigen::VectorXd>& args) {
+  if (static_cast<int>(args.size()) != f.n_in())
+    throw std::invalid_argument(f.name() + ": expected " + std::to_string(f.n_in()) + " inputs");
+  std::vector<const double*> arg;
+  for (int i = 0; i < f.n_in(); ++i) {
+    if (args[i].size() != f.numel_in(i))
+      throw std::invalid_argument(f.name() + ": input " + std::to_string(i) + " must have " +
+                                  std::to_string(f.numel_in(i)) + " entries");
+    arg.push_back(args[i].data());
+  }
+  std::vector<Eigen::VectorXd> out;
+  std::vector<double*> res;
+  for (int i = 0; i < f.n_out(); ++i) out.emplace_back(f.numel_out(i));
+  for (auto& o : out) res.push_back(o.data());
+  f.call(arg.data(), res.data());
+  return out;
 }
 
 }  // namespace
@@ -105,4 +128,37 @@ PYBIND11_MODULE(_core, m) {
       .def("log_marginal_likelihood", &StructuredGP::log_marginal_likelihood)
       .def("lml_gradient", &StructuredGP::lml_gradient)
       .def(py::pickle(&gp_state, &gp_from_state));
+
+  py::class_<CompiledFunction, std::shared_ptr<CompiledFunction>>(m, "CompiledFunction")
+      .def(py::init<const std::string&, const std::string&>(), py::arg("library"), py::arg("name"))
+      .def_property_readonly("name", &CompiledFunction::name)
+      .def_property_readonly("n_in", &CompiledFunction::n_in)
+      .def_property_readonly("n_out", &CompiledFunction::n_out)
+      .def("numel_in", &CompiledFunction::numel_in)
+      .def("numel_out", &CompiledFunction::numel_out)
+      .def("__call__", &call_function, py::arg("args"));
+
+  py::class_<gpsafe::CvodeOptions>(m, "CvodeOptions")
+      .def(py::init<>())
+      .def_readwrite("rtol", &gpsafe::CvodeOptions::rtol)
+      .def_readwrite("atol", &gpsafe::CvodeOptions::atol)
+      .def_readwrite("max_steps", &gpsafe::CvodeOptions::max_steps)
+      .def_readwrite("max_step", &gpsafe::CvodeOptions::max_step)
+      .def_readwrite("bdf", &gpsafe::CvodeOptions::bdf);
+
+  py::class_<CvodePlant>(m, "CvodePlant")
+      .def(py::init([](std::shared_ptr<CompiledFunction> rhs, std::shared_ptr<CompiledFunction> jac,
+                       const Eigen::VectorXd& params, gpsafe::CvodeOptions options) {
+             return std::make_unique<CvodePlant>(std::move(rhs), std::move(jac), params, options);
+           }),
+           py::arg("rhs"), py::arg("jac_x"), py::arg("params"), py::arg("options") = gpsafe::CvodeOptions{})
+      .def_property_readonly("n_states", &CvodePlant::n_states)
+      .def_property_readonly("n_inputs", &CvodePlant::n_inputs)
+      .def_property_readonly("t", &CvodePlant::t)
+      .def_property_readonly("x", &CvodePlant::x)
+      .def_property_readonly("steps", &CvodePlant::steps)
+      .def_property("params", &CvodePlant::params, &CvodePlant::set_params)
+      .def("reset", &CvodePlant::reset, py::arg("x0"), py::arg("t0") = 0.0)
+      .def("advance", &CvodePlant::advance, py::arg("u"), py::arg("dt"))
+      .def("xdot", &CvodePlant::xdot, py::arg("x"), py::arg("u"));
 }

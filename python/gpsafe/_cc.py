@@ -1,0 +1,58 @@
+"""Compile generated C into a shared library once, cached by content hash.
+
+The native plant (and later the whole-episode core) runs CasADi-generated C without Python
+callbacks; compiling it takes a second, so the library is cached under
+``$GPSAFE_CACHE_DIR`` (default ``~/.cache/gpsafe``) keyed by the source, the compiler and flags.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+
+
+class CompilerNotFoundError(RuntimeError):
+    """No C compiler on PATH (install gcc, e.g. ``apt-get install gcc``, or set ``CC``)."""
+
+
+def cache_dir() -> Path:
+    """Where compiled libraries are kept."""
+    root = os.environ.get("GPSAFE_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "gpsafe")
+    path = Path(root) / "native"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def compiler() -> str:
+    """The C compiler: ``$CC`` or ``cc``; raises CompilerNotFoundError when absent."""
+    cc = os.environ.get("CC", "cc")
+    found = shutil.which(cc)
+    if not found:
+        raise CompilerNotFoundError(
+            f"no C compiler found (looked for {cc!r}); install one (apt-get install gcc) or set CC"
+        )
+    return found
+
+
+def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:
+    """Compile C ``source`` (text) into a cached shared library and return its path."""
+    cc = compiler()
+    key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
+    target = cache_dir() / f"{stem}_{key}.so"
+    if target.exists():
+        return target
+    with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+        src = Path(tmp) / f"{stem}.c"
+        src.write_text(source)
+        out = Path(tmp) / "lib.so"
+        proc = subprocess.run([cc, *flags, "-o", str(out), str(src), "-lm"], capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(f"compiling {stem} failed ({cc}):\n{proc.stderr[-4000:]}")
+        os.replace(out, target)  # atomic: concurrent builders never see a half-written library
+    return target

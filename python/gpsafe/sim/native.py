@@ -1,0 +1,100 @@
+"""The true plant integrated natively: SUNDIALS CVODE in the C++ core on the model's
+CasADi-generated C right-hand side, compiled once (cached by content hash).
+
+No Python callback runs inside the integration. The input is held constant over each
+``advance(u, dt)`` (zero-order hold) and the integrator restarts at each sample instant. The
+defaults (Adams, rtol = atol = 1e-12, Newton iterations with the exact Jacobian) keep every thesis
+plant within 1e-9 (relative to max(1, |x|)) of a DOP853 reference at 1e-13 over 10-20 s of
+random piecewise-constant input, at ~8 internal steps per 10 ms sample; rtol 1e-10 drifted to
+~1e-7. CasADi's own cvodes at its defaults was ~2e-4 off on the ACC over 20 s, so looser
+tolerances are opt-in. Use ``method="bdf"`` for stiff plants.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from gpsafe import _cc, _core
+from gpsafe.systems.control_affine import ControlAffineSystem
+
+_PREFIX = "gpsafe_model"
+
+
+def compile_model(system: ControlAffineSystem) -> Path:
+    """The model's right-hand side and its state Jacobian as a cached shared library."""
+    with tempfile.TemporaryDirectory() as tmp:
+        result = system.codegen(tmp, prefix=_PREFIX, with_header=False, jacobian=True)
+        source = result.c_file.read_text()
+    return _cc.shared_library(source, stem=system.name if system.name.isidentifier() else "model")
+
+
+class NativePlant:
+    """A ``ControlAffineSystem`` as a plant: ``reset(x0)``, ``advance(u, dt) -> x``.
+
+    Parameters
+    ----------
+    system : the model to integrate, usually the *true* model of an experiment.
+    params : overrides of the system's parameter defaults, by name.
+    rtol, atol : CVODE tolerances.
+    method : ``"adams"`` (non-stiff, default) or ``"bdf"`` (stiff); both use Newton iterations
+        with the model's exact state Jacobian.
+    max_steps : internal steps allowed per ``advance``.
+    """
+
+    def __init__(
+        self,
+        system: ControlAffineSystem,
+        params: Mapping[str, float] | None = None,
+        rtol: float = 1e-12,
+        atol: float = 1e-12,
+        method: str = "adams",
+        max_steps: int = 100_000,
+    ) -> None:
+        if method not in ("bdf", "adams"):
+            raise ValueError(f"method must be 'bdf' or 'adams', got {method!r}")
+        self.system = system
+        self.library = compile_model(system)
+        rhs = _core.CompiledFunction(str(self.library), f"{_PREFIX}_rhs")
+        jac = _core.CompiledFunction(str(self.library), f"{_PREFIX}_rhs_jac_x")
+        opt = _core.CvodeOptions()
+        opt.rtol, opt.atol, opt.max_steps, opt.bdf = float(rtol), float(atol), int(max_steps), method == "bdf"
+        self._plant = _core.CvodePlant(rhs, jac, system.params.vector(params), opt)
+        self.n_states, self.n_inputs = system.n, system.m
+        self.state_names = tuple(system.state_names)
+        self.input_names = tuple(system.input_names)
+        self.options = {"rtol": rtol, "atol": atol, "method": method, "max_steps": max_steps}
+
+    @property
+    def t(self) -> float:
+        return self._plant.t
+
+    @property
+    def x(self) -> np.ndarray:
+        return self._plant.x
+
+    @property
+    def params(self) -> dict[str, float]:
+        return dict(zip(self.system.param_names, self._plant.params, strict=True))
+
+    def set_params(self, **values: float) -> None:
+        """Change parameters by name (e.g. a mass) between steps."""
+        self._plant.params = self.system.params.vector({**self.params, **values})
+
+    def reset(self, x0: object, t0: float = 0.0) -> np.ndarray:
+        """Set the state and time; returns the state."""
+        self._plant.reset(np.asarray(x0, dtype=float).reshape(-1), float(t0))
+        return self._plant.x
+
+    def advance(self, u: object, dt: float) -> np.ndarray:
+        """Hold ``u`` over ``[t, t + dt]``; returns ``x(t + dt)``. Raises on NaN/Inf or failure."""
+        return self._plant.advance(np.asarray(u, dtype=float).reshape(-1), float(dt))
+
+    def xdot(self, x: object, u: object) -> np.ndarray:
+        """The compiled right-hand side at (x, u) with the current parameters."""
+        return self._plant.xdot(
+            np.asarray(x, dtype=float).reshape(-1), np.asarray(u, dtype=float).reshape(-1)
+        )
