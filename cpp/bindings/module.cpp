@@ -5,6 +5,7 @@
 
 #include "gpsafe/compiled_function.hpp"
 #include "gpsafe/cvode_plant.hpp"
+#include "gpsafe/episode.hpp"
 #include "gpsafe/gp.hpp"
 #include "gpsafe/kernels.hpp"
 
@@ -161,4 +162,24 @@ PYBIND11_MODULE(_core, m) {
       .def("reset", &CvodePlant::reset, py::arg("x0"), py::arg("t0") = 0.0)
       .def("advance", &CvodePlant::advance, py::arg("u"), py::arg("dt"))
       .def("xdot", &CvodePlant::xdot, py::arg("x"), py::arg("u"));
+
+  py::class_<gpsafe::EpisodeLog>(m, "EpisodeLog")
+      .def_readonly("t", &gpsafe::EpisodeLog::t)
+      .def_readonly("x", &gpsafe::EpisodeLog::x)
+      .def_readonly("x_measured", &gpsafe::EpisodeLog::x_measured)
+      .def_readonly("u_command", &gpsafe::EpisodeLog::u_command)
+      .def_readonly("u_applied", &gpsafe::EpisodeLog::u_applied)
+      .def_readonly("diagnostics", &gpsafe::EpisodeLog::diagnostics)
+      .def_readonly("seconds", &gpsafe::EpisodeLog::seconds);
+
+  m.def(
+      "run_episode",
+      [](CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
+         const std::vector<const StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt, int steps,
+         const RowMatrixXd& noise) {
+        py::gil_scoped_release release;
+        return gpsafe::run_episode(plant, policy, fault, gps, x0, t0, dt, steps, noise);
+      },
+      py::arg("plant"), py::arg("policy"), py::arg("fault"), py::arg("gps"), py::arg("x0"), py::arg("t0"),
+      py::arg("dt"), py::arg("steps"), py::arg("noise"));
 }

@@ -1,0 +1,116 @@
+"""Run a whole closed-loop episode inside the C++ core: no Python per step.
+
+The controller is given as ONE CasADi Function ``policy(x, t, g) -> (u, diagnostics)`` (barrier
+terms, GP-dependent constraint data and the filter, e.g. a ``qpsol`` with the code-generating
+``qrqp`` plugin), where ``g`` stacks, for each GP, the joint posterior of its parts at the measured
+state: mean (P) then covariance (P×P, column-major). The optional fault model is a CasADi Function
+``fault(t, u) -> u_applied``. Both are compiled to C once (cached) and called from C++, with the
+plant integrated by CVODE (``NativePlant``) and the GP posteriors from the C++ GP core.
+
+Measurement noise is drawn in Python (seeded) and handed over, so the native episode and the
+Python loop see the same noise and give the same trajectory. Computation delays are not modelled
+here; use the Python loop for them.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from gpsafe import _cc, _core
+from gpsafe.sim.native import NativePlant
+
+
+@dataclass
+class EpisodeResult:
+    """Arrays of one native episode (steps = number of control periods)."""
+
+    t: np.ndarray  # (steps + 1,)
+    x: np.ndarray  # (steps + 1, n) true state
+    x_measured: np.ndarray  # (steps, n)
+    u_command: np.ndarray  # (steps, m)
+    u_applied: np.ndarray  # (steps, m)
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+    seconds: float = 0.0  # wall time of the C++ loop
+
+
+def compile_function(fn: ca.Function) -> _core.CompiledFunction:
+    """Generate C for ``fn`` (with everything it calls), compile it once and load it."""
+    name = "gpsafe_fn"
+    wrapped = ca.Function(name, fn.mx_in(), fn.call(fn.mx_in()), fn.name_in(), fn.name_out())
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        gen.add(wrapped)
+        gen.generate(tmp + "/")
+        source = open(f"{tmp}/{name}.c").read()
+    return _core.CompiledFunction(str(_cc.shared_library(source, stem=fn.name())), name)
+
+
+def gp_input_size(gps: Sequence[object]) -> int:
+    """Length of the policy's ``g`` input for these GPs."""
+    return sum(gp._core.n_parts + gp._core.n_parts**2 for gp in gps)
+
+
+def gp_input(gps: Sequence[object], x: np.ndarray) -> np.ndarray:
+    """The ``g`` input as the native episode builds it (for Python controllers that must match)."""
+    parts = []
+    for gp in gps:
+        mean, cov = gp._core.parts_posterior(np.ascontiguousarray(x, dtype=float))
+        parts += [mean, cov.reshape(-1, order="F")]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def run_native_episode(
+    plant: NativePlant,
+    policy: ca.Function,
+    t_final: float,
+    dt: float,
+    x0: object,
+    *,
+    fault: ca.Function | None = None,
+    gps: Sequence[object] = (),
+    noise_std: float | Sequence[float] | None = None,
+    seed: int | None = None,
+    diagnostic_names: Sequence[str] | None = None,
+) -> EpisodeResult:
+    """Simulate ``t_final`` seconds at period ``dt`` entirely in C++."""
+    if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
+        raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
+    steps = int(round(t_final / dt))
+    n = plant.n_states
+    noise = np.zeros((0, 0))
+    if noise_std is not None:
+        std = np.broadcast_to(np.asarray(noise_std, dtype=float), (n,))
+        if np.any(std < 0) or not np.all(np.isfinite(std)):
+            raise ValueError(f"noise_std must be finite and >= 0, got {noise_std!r}")
+        noise = np.ascontiguousarray(np.random.default_rng(seed).normal(size=(steps, n)) * std)
+    compiled = compile_function(policy)
+    fault_c = compile_function(fault) if fault is not None else None
+    log = _core.run_episode(
+        plant._plant,
+        compiled,
+        fault_c,
+        [gp._core for gp in gps],
+        np.asarray(x0, dtype=float).reshape(-1),
+        0.0,
+        float(dt),
+        steps,
+        noise,
+    )
+    D = log.diagnostics.shape[1]
+    names = list(diagnostic_names) if diagnostic_names is not None else [f"d{i}" for i in range(D)]
+    if len(names) != D:
+        raise ValueError(f"{len(names)} diagnostic names for {D} diagnostics")
+    return EpisodeResult(
+        t=log.t,
+        x=log.x,
+        x_measured=log.x_measured,
+        u_command=log.u_command,
+        u_applied=log.u_applied,
+        diagnostics={k: log.diagnostics[:, i] for i, k in enumerate(names)},
+        seconds=log.seconds,
+    )

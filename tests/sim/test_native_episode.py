@@ -1,0 +1,107 @@
+"""The C++ episode (compiled policy + GP core + fault + CVODE) equals the Python loop."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gpsafe.barriers import HOCBF, linear
+from gpsafe.learning import CompoundGP
+from gpsafe.sim.episode import gp_input, gp_input_size, run_native_episode
+from gpsafe.sim.native import NativePlant
+from gpsafe.systems import plants
+
+
+def _acc_policy(pm, n_gp: int) -> ca.Function:
+    """GP-corrected HOCBF-QP for the Chapter 6 ACC: min (u - u_ref)^2, a + b u >= 0, box."""
+    nominal = pm.nominal
+    barrier = HOCBF(nominal, pm.safety["distance"], [linear(1.0), linear(2.0)], params=pm.objective_params)
+    p = ca.vertcat(nominal.p, barrier.params.symbols)
+    p_val = np.concatenate([nominal.param_defaults, barrier.params.defaults])
+    terms = ca.Function("terms", [nominal.x, p], [barrier.a, barrier.b, barrier.levels[0]])
+    x, t, g = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", n_gp)
+    a, b, h = terms(x, p_val)
+    if n_gp:  # Δβ_f and Δβ_g means correct the nominal terms
+        a, b = a + g[0], b + g[1]
+    m = nominal.param_defaults[0]
+    u_ref = 0.5 * m * (24.0 - x[0])
+    uu, pp = ca.MX.sym("u"), ca.MX.sym("pp", 3)
+    qp = {"x": uu, "p": pp, "f": (uu - pp[2]) ** 2, "g": pp[0] + pp[1] * uu}
+    solver = ca.qpsol("qp", "qrqp", qp, {"print_iter": False, "print_header": False, "error_on_fail": False})
+    lo, hi = nominal.u_bounds[0]
+    sol = solver(x0=u_ref, lbx=lo, ubx=hi, lbg=0.0, ubg=ca.inf, p=ca.vertcat(a, b, u_ref))
+    return ca.Function(
+        "acc_policy", [x, t, g], [sol["x"], ca.vertcat(h, a + b * sol["x"])], ["x", "t", "g"], ["u", "d"]
+    )
+
+
+def _fault() -> ca.Function:
+    t, u = ca.MX.sym("t"), ca.MX.sym("u")
+    return ca.Function("fault", [t, u], [ca.if_else(t >= 5.0, 0.7 * u + 800 * ca.cos(t), u)])
+
+
+def _python_loop(plant, policy, fault, gps, x0, dt, steps, noise):
+    plant.reset(x0)
+    xs, us = [plant.x.copy()], []
+    for k in range(steps):
+        t = k * dt
+        xm = plant.x + noise[k]
+        u, _ = policy(xm, t, gp_input(gps, xm))
+        ua = float(fault(t, u))
+        plant.advance([ua], dt)
+        xs.append(plant.x.copy())
+        us.append(float(u))
+    return np.array(xs), np.array(us)
+
+
+@pytest.mark.parametrize("with_gp", [False, True])
+def test_native_episode_equals_python_loop(with_gp):
+    pm = plants.acc_ch6()
+    gps = []
+    if with_gp:
+        rng = np.random.default_rng(0)
+        X = rng.uniform([15, 20], [30, 120], size=(30, 2))
+        U = rng.uniform(-3000, 3000, size=(30, 1))
+        y = -0.05 * X[:, 0] + 1e-4 * U[:, 0] + 0.01 * rng.normal(size=30)
+        gps = [CompoundGP(n_inputs=1, f_length_scale=5.0, g_length_scale=5.0, g_signal_std=1e-3).fit(X, U, y)]
+    policy = _acc_policy(pm, gp_input_size(gps))
+    dt, t_final = 0.05, 8.0
+    steps = int(round(t_final / dt))
+    noise = np.random.default_rng(3).normal(size=(steps, 2)) * 0.01
+    native = run_native_episode(
+        NativePlant(pm.true),
+        policy,
+        t_final,
+        dt,
+        pm.x0,
+        fault=_fault(),
+        gps=gps,
+        noise_std=0.01,
+        seed=3,
+        diagnostic_names=["h", "constraint"],
+    )
+    xs, us = _python_loop(NativePlant(pm.true), policy, _fault(), gps, pm.x0, dt, steps, noise)
+    np.testing.assert_allclose(native.x, xs, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(native.u_command[:, 0], us, rtol=1e-9, atol=1e-9)
+    assert native.t[-1] == pytest.approx(t_final)
+    # the fault really acted after 5 s, and the filter really constrained the input somewhere
+    after = native.t[:-1] >= 5.0
+    np.testing.assert_allclose(
+        native.u_applied[after, 0], 0.7 * native.u_command[after, 0] + 800 * np.cos(native.t[:-1][after])
+    )
+    np.testing.assert_array_equal(native.u_applied[~after], native.u_command[~after])
+    assert np.min(native.diagnostics["constraint"]) > -1e-6
+    assert np.ptp(native.u_command) > 100
+
+
+def test_native_episode_reports_a_bad_policy_step():
+    pm = plants.acc_ch6()
+    x, t, g = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", 0)
+    bad = ca.Function("bad", [x, t, g], [ca.if_else(t > 0.32, ca.log(-1.0 - x[0] ** 2), 0.0), t])
+    with pytest.raises(RuntimeError, match="non-finite input at step 7"):
+        run_native_episode(NativePlant(pm.true), bad, 1.0, 0.05, pm.x0)
+    with pytest.raises(ValueError, match="GP input"):
+        run_native_episode(NativePlant(pm.true), _acc_policy(pm, 6), 1.0, 0.05, pm.x0)
+    with pytest.raises(ValueError, match="dt"):
+        run_native_episode(NativePlant(pm.true), bad, 1.0, 0.0, pm.x0)
