@@ -67,7 +67,7 @@ def test_native_episode_equals_python_loop(with_gp):
         gps = [CompoundGP(n_inputs=1, f_length_scale=5.0, g_length_scale=5.0, g_signal_std=1e-3).fit(X, U, y)]
     policy = _acc_policy(pm, gp_input_size(gps))
     dt, t_final = 0.05, 8.0
-    steps = int(round(t_final / dt))
+    steps = round(t_final / dt)
     noise = np.random.default_rng(3).normal(size=(steps, 2)) * 0.01
     native = run_native_episode(
         NativePlant(pm.true),

@@ -80,7 +80,7 @@ def run_native_episode(
     """Simulate ``t_final`` seconds at period ``dt`` entirely in C++."""
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
         raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
-    steps = int(round(t_final / dt))
+    steps = round(t_final / dt)
     n = plant.n_states
     noise = np.zeros((0, 0))
     if noise_std is not None:
