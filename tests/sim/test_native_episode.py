@@ -79,7 +79,7 @@ def test_native_episode_equals_python_loop(with_gp):
         gps=gps,
         noise_std=0.01,
         seed=3,
-        diagnostic_names=["h", "constraint"],
+        diagnostic_names=["beta_0", "constraint"],
     )
     xs, us = _python_loop(NativePlant(pm.true), policy, _fault(), gps, pm.x0, dt, steps, noise)
     np.testing.assert_allclose(native.x, xs, rtol=0, atol=1e-9)
@@ -93,6 +93,10 @@ def test_native_episode_equals_python_loop(with_gp):
     np.testing.assert_array_equal(native.u_applied[~after], native.u_command[~after])
     assert np.min(native.diagnostics["constraint"]) > -1e-6
     assert np.ptp(native.u_command) > 100
+    traj = native.to_trajectory()
+    np.testing.assert_array_equal(traj.x, native.x)
+    assert traj.min_beta()["diag.beta_0"] == pytest.approx(native.diagnostics["beta_0"].min())
+    assert traj.meta["seed"] == 3 and traj.meta["engine"] == "native"
 
 
 def test_native_episode_reports_a_bad_policy_step():

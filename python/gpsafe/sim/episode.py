@@ -23,6 +23,8 @@ import numpy as np
 
 from gpsafe import _cc, _core
 from gpsafe.sim.native import NativePlant
+from gpsafe.sim.simulate import package_versions
+from gpsafe.sim.trajectory import Trajectory
 
 
 @dataclass
@@ -36,6 +38,29 @@ class EpisodeResult:
     u_applied: np.ndarray  # (steps, m)
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
     seconds: float = 0.0  # wall time of the C++ loop
+    state_names: tuple[str, ...] = ()
+    input_names: tuple[str, ...] = ()
+    meta: dict = field(default_factory=dict)
+
+    def to_trajectory(self) -> Trajectory:
+        """The same run as a :class:`Trajectory` (columns as ``simulate`` writes them)."""
+        steps = len(self.t) - 1
+
+        def padded(a: np.ndarray) -> np.ndarray:  # the final row has no input/diagnostics
+            return np.concatenate([a, np.full((1, *a.shape[1:]), np.nan)])
+
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for i, name in enumerate(self.state_names):
+            cols[f"x.{name}"] = self.x[:, i]
+            if self.meta.get("noise_std") is not None:
+                cols[f"y.{name}"] = padded(self.x_measured[:, i])
+        for i, name in enumerate(self.input_names):
+            cols[f"u_cmd.{name}"] = padded(self.u_command[:, i])
+            cols[f"u.{name}"] = padded(self.u_applied[:, i])
+        for key, v in self.diagnostics.items():
+            cols[f"diag.{key}"] = padded(v)
+        assert all(len(c) == steps + 1 for c in cols.values())
+        return Trajectory(cols, {**self.meta, "engine": "native", "wall_time": self.seconds})
 
 
 def compile_function(fn: ca.Function) -> _core.CompiledFunction:
@@ -113,4 +138,18 @@ def run_native_episode(
         u_applied=log.u_applied,
         diagnostics={k: log.diagnostics[:, i] for i, k in enumerate(names)},
         seconds=log.seconds,
+        state_names=plant.state_names,
+        input_names=plant.input_names,
+        meta={
+            "t_final": t_final,
+            "dt": dt,
+            "x0": np.asarray(x0, dtype=float).tolist(),
+            "noise_std": None if noise_std is None else np.asarray(noise_std, dtype=float).tolist(),
+            "seed": seed,
+            "plant": plant.system.name,
+            "integrator": plant.options,
+            "policy": policy.name(),
+            "fault": None if fault is None else fault.name(),
+            "versions": package_versions(),
+        },
     )
