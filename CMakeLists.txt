@@ -36,6 +36,7 @@ if(SKBUILD OR GPSAFE_BUILD_PYTHON)
   pybind11_add_module(_core cpp/bindings/module.cpp)
   target_link_libraries(_core PRIVATE gpsafe_core)
   install(TARGETS _core LIBRARY DESTINATION gpsafe)
+  install(FILES fmus/fmi2_wrapper.c DESTINATION gpsafe/fmu/c)  # FMU export works from an installed wheel
 endif()
 
 if(GPSAFE_BUILD_TESTS)

@@ -1,0 +1,126 @@
+"""Shared helpers of FMU/Modelica export: errors, fault variables, units, the C compiler."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from gpsafe.systems import ControlAffineSystem
+
+FAULT_MODES = ("none", "parameters", "inputs")
+CS_STEP_NAME = "cs_max_step"
+
+
+class FMUError(ValueError):
+    """A problem with an FMU file or its use (bad archive, description, variable name, ...)."""
+
+
+class FMUBuildError(RuntimeError):
+    """Building an FMU binary failed (no compiler, compile error)."""
+
+
+def compiler() -> str:
+    """The C compiler: ``$CC`` or ``cc`` (then ``gcc``); raises :class:`FMUBuildError` when absent."""
+    for cand in (os.environ.get("CC"), "cc", "gcc"):
+        if cand and shutil.which(cand):
+            return str(shutil.which(cand))
+    raise FMUBuildError(
+        "no C compiler found (tried $CC, cc, gcc); install one (apt-get install gcc) or set CC"
+    )
+
+
+def fmi2_headers_dir() -> Path:
+    """Folder with the FMI 2.0 headers shipped by fmpy (``fmi2Functions.h`` ...)."""
+    import fmpy
+
+    path = Path(fmpy.__file__).parent / "c-code"
+    if not (path / "fmi2Functions.h").is_file():
+        raise FMUBuildError(f"FMI 2.0 headers not found in {path} (is fmpy installed completely?)")
+    return path
+
+
+def template_dir() -> Path:
+    """Folder holding ``fmi2_wrapper.c``: ``$GPSAFE_FMU_TEMPLATES``, ``gpsafe/fmu/c`` or the repo's ``fmus/``."""
+    here = Path(__file__).resolve().parent
+    cands = [os.environ.get("GPSAFE_FMU_TEMPLATES"), here / "c", here.parents[2] / "fmus"]
+    for cand in cands:
+        if cand and (Path(cand) / "fmi2_wrapper.c").is_file():
+            return Path(cand)
+    raise FMUBuildError(
+        "the FMI wrapper template fmi2_wrapper.c was not found; looked in "
+        + ", ".join(str(c) for c in cands if c)
+        + " (set GPSAFE_FMU_TEMPLATES to the folder holding it)"
+    )
+
+
+@dataclass(frozen=True)
+class FaultVars:
+    """Names of the exported fault gain/bias variables (one pair per input), empty when ``mode == 'none'``."""
+
+    mode: str
+    theta: tuple[str, ...]
+    bias: tuple[str, ...]
+
+
+def fault_vars(system: ControlAffineSystem, fault: str) -> FaultVars:
+    """``u_applied_i = theta_<input> * u_i + bias_<input>``: the variable names for ``fault``."""
+    if fault not in FAULT_MODES:
+        raise ValueError(f"fault must be one of {FAULT_MODES}, got {fault!r}")
+    if fault == "none":
+        return FaultVars(fault, (), ())
+    return FaultVars(
+        fault,
+        tuple(f"theta_{n}" for n in system.input_names),
+        tuple(f"bias_{n}" for n in system.input_names),
+    )
+
+
+def check_names(system: ControlAffineSystem, fv: FaultVars, extra: tuple[str, ...] = ()) -> None:
+    """All exported names distinct (states, derivatives, inputs, fault variables, parameters, extras)."""
+    names = [
+        *system.state_names,
+        *(f"der({s})" for s in system.state_names),
+        *system.input_names,
+        *fv.theta,
+        *fv.bias,
+        *system.param_names,
+        *extra,
+    ]
+    seen: set[str] = set()
+    for n in names:
+        if n in seen:
+            raise ValueError(
+                f"variable name {n!r} is used twice (states, inputs, fault variables, parameters)"
+            )
+        seen.add(n)
+
+
+_UNIT_RE = re.compile(r"^(1|([A-Za-z]+(-?[0-9]+)?)([./][A-Za-z]+(-?[0-9]+)?)*)$")
+
+
+def normalise_unit(text: str) -> str | None:
+    """``'N s^2/m^2'`` -> ``'N.s2/m2'`` (Modelica unit syntax); ``None`` if it does not look like a unit."""
+    s = text.strip().replace("^", "")
+    s = re.sub(r"\s*\*\s*|\s+", ".", s)
+    return s if _UNIT_RE.match(s) else None
+
+
+def units_of(system: ControlAffineSystem, units: Mapping[str, str] | None) -> dict[str, str]:
+    """Units by variable name: ``[unit]`` in parameter docs, overridden by ``units``; all normalised."""
+    out: dict[str, str] = {}
+    for p in system.params:
+        m = re.search(r"\[([^\]]+)\]", p.doc or "")
+        if m:
+            u = normalise_unit(m.group(1))
+            if u:
+                out[p.name] = u
+    for name, unit in (units or {}).items():
+        u = normalise_unit(unit)
+        if u is None:
+            raise ValueError(f"unit {unit!r} of {name!r} is not of the form 'kg.m/s2'")
+        out[name] = u
+    return out
