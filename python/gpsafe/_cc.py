@@ -30,14 +30,15 @@ def cache_dir() -> Path:
 
 
 def compiler() -> str:
-    """The C compiler: ``$CC`` or ``cc``; raises CompilerNotFoundError when absent."""
-    cc = os.environ.get("CC", "cc")
-    found = shutil.which(cc)
-    if not found:
-        raise CompilerNotFoundError(
-            f"no C compiler found (looked for {cc!r}); install one (apt-get install gcc) or set CC"
-        )
-    return found
+    """The C compiler: ``$CC`` if set, else ``cc`` or ``gcc``; raises CompilerNotFoundError when absent."""
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc"]
+    for cand in candidates:
+        found = shutil.which(cand)
+        if found:
+            return found
+    raise CompilerNotFoundError(
+        f"no C compiler found (looked for {', '.join(candidates)}); install one (apt-get install gcc) or set CC"
+    )
 
 
 def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:

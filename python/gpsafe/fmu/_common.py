@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from gpsafe import _cc
 from gpsafe.systems import ControlAffineSystem
 
 FAULT_MODES = ("none", "parameters", "inputs")
@@ -24,13 +24,11 @@ class FMUBuildError(RuntimeError):
 
 
 def compiler() -> str:
-    """The C compiler: ``$CC`` or ``cc`` (then ``gcc``); raises :class:`FMUBuildError` when absent."""
-    for cand in (os.environ.get("CC"), "cc", "gcc"):
-        if cand and shutil.which(cand):
-            return str(shutil.which(cand))
-    raise FMUBuildError(
-        "no C compiler found (tried $CC, cc, gcc); install one (apt-get install gcc) or set CC"
-    )
+    """The C compiler (see :func:`gpsafe._cc.compiler`); raises :class:`FMUBuildError` when absent."""
+    try:
+        return _cc.compiler()
+    except _cc.CompilerNotFoundError as exc:
+        raise FMUBuildError(str(exc)) from exc
 
 
 def fmi2_headers_dir() -> Path:
