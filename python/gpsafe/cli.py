@@ -33,8 +33,8 @@ def plant_model(name: str, which: str = "true") -> tuple[Any, Any, dict[str, str
         import difflib
 
         close = difflib.get_close_matches(name, list(PLANTS), n=3)
-        raise SystemExit(f"unknown plant {name!r}; known: {', '.join(PLANTS)}" + (f" (did you mean {close[0]}?)"
-                         if close else ""))  # fmt: skip
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        raise SystemExit(f"unknown plant {name!r}; known: {', '.join(PLANTS)}{hint}")
     factory, units = PLANTS[name]
     pm = getattr(systems, factory)()
     system = pm.true if which == "true" else pm.nominal
@@ -94,8 +94,37 @@ def add_export_modelica(sub: Any) -> None:
     p.set_defaults(func=_export_modelica)
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from gpsafe.experiments import RunConfig, reproduce
+
+    config = RunConfig(
+        outdir=args.out,
+        quick=not args.full,
+        plant=args.plant,
+        seeds=args.seeds,
+        progress=not args.no_progress,
+    )
+    path, results = reproduce(args.chapters, config)
+    held = sum(c.holds is True for r in results for c in r.claims)
+    total = sum(len(r.claims) for r in results)
+    print(f"{path}  ({held}/{total} claims hold; run id {config.run_id})")
+    return 0
+
+
+def add_reproduce(sub: Any) -> None:
+    """``gpsafe reproduce [ch4 ch6 ...] [--out DIR] [--full] [--plant fmu|native] [--seeds N]``."""
+    p = sub.add_parser("reproduce", help="run the thesis experiments and write figures and report.md")
+    p.add_argument("chapters", nargs="*", help="chapters to run (default: every available one)")
+    p.add_argument("--out", default="out/reproduce", help="output folder (default: out/reproduce)")
+    p.add_argument("--full", action="store_true", help="full-length runs (default: quick mode, minutes)")
+    p.add_argument("--plant", choices=("fmu", "native"), default="fmu", help="true plant as FMU or CVODE")
+    p.add_argument("--seeds", type=int, default=0, help="repeat each experiment over N seeds")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_reproduce)
+
+
 #: subcommand registrars, in help order
-COMMANDS: list[Callable[[Any], None]] = [add_export_fmu, add_export_modelica]
+COMMANDS: list[Callable[[Any], None]] = [add_export_fmu, add_export_modelica, add_reproduce]
 
 
 def build_parser() -> argparse.ArgumentParser:
