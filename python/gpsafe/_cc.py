@@ -12,9 +12,22 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
-DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+import casadi as ca
+
+# Hidden visibility + -Bsymbolic: every library resolves CasADi's (identically named) helper
+# functions to its own copy; without them two generated libraries loaded in one process can call
+# each other's code. CASADI_SYMBOL_EXPORT keeps the entry points visible.
+DEFAULT_FLAGS = (
+    "-O2",
+    "-fPIC",
+    "-shared",
+    "-fvisibility=hidden",
+    "-DGCC_HASCLASSVISIBILITY",
+    "-Wl,-Bsymbolic",
+)
 
 
 class CompilerNotFoundError(RuntimeError):
@@ -42,12 +55,16 @@ def compiler() -> str:
 
 
 def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:
-    """Compile C ``source`` (text) into a cached shared library and return its path."""
+    """Compile C ``source`` (text) into a cached shared library and return its path.
+
+    The source is kept next to the library (same name, ``.c``) so it can be inspected or linked.
+    """
     cc = compiler()
     key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
     target = cache_dir() / f"{stem}_{key}.so"
     if target.exists():
         return target
+    target.with_suffix(".c").write_text(source)
     with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
         src = Path(tmp) / f"{stem}.c"
         src.write_text(source)
@@ -57,3 +74,14 @@ def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DE
             raise RuntimeError(f"compiling {stem} failed ({cc}):\n{proc.stderr[-4000:]}")
         os.replace(out, target)  # atomic: concurrent builders never see a half-written library
     return target
+
+
+def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
+    """Generate C for CasADi ``functions`` (one file, with everything they call) and compile it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("gen.c", {"with_header": False})
+        for fn in functions:
+            gen.add(fn)
+        gen.generate(tmp + os.sep)
+        source = (Path(tmp) / "gen.c").read_text()
+    return shared_library(source, stem=stem)

@@ -14,7 +14,6 @@ here; use the Python loop for them.
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -67,12 +66,7 @@ def compile_function(fn: ca.Function) -> _core.CompiledFunction:
     """Generate C for ``fn`` (with everything it calls), compile it once and load it."""
     name = "gpsafe_fn"
     wrapped = ca.Function(name, fn.mx_in(), fn.call(fn.mx_in()), fn.name_in(), fn.name_out())
-    with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        gen.add(wrapped)
-        gen.generate(tmp + "/")
-        source = open(f"{tmp}/{name}.c").read()
-    return _core.CompiledFunction(str(_cc.shared_library(source, stem=fn.name())), name)
+    return _core.CompiledFunction(str(_cc.casadi_library([wrapped], stem=fn.name())), name)
 
 
 def gp_input_size(gps: Sequence[object]) -> int:
