@@ -24,6 +24,7 @@ add_library(gpsafe_core STATIC cpp/src/kernels.cpp cpp/src/cholesky.cpp cpp/src/
 target_include_directories(gpsafe_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(gpsafe_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared
                                          SUNDIALS::sunmatrixdense_shared SUNDIALS::sunlinsoldense_shared
+                                         SUNDIALS::sunnonlinsolfixedpoint_shared
                                          ${CMAKE_DL_LIBS})
 target_compile_options(gpsafe_core PUBLIC -Wall -Wextra)
 if(GPSAFE_NATIVE_ARCH)

@@ -5,6 +5,7 @@
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_dense.h>
 #include <sunmatrix/sunmatrix_dense.h>
+#include <sunnonlinsol/sunnonlinsol_fixedpoint.h>
 
 #include <cmath>
 #include <cstdlib>
@@ -44,6 +45,7 @@ struct CvodePlant::Impl {
   ~Impl() {
     if (mem) CVodeFree(&mem);
     if (LS) SUNLinSolFree(LS);
+    if (NLS) SUNNonlinSolFree(NLS);
     if (A) SUNMatDestroy(A);
     if (y) N_VDestroy(y);
     if (ctx) SUNContext_Free(&ctx);
@@ -107,10 +109,15 @@ CvodePlant::CvodePlant(std::shared_ptr<const CompiledFunction> rhs, std::shared_
   check(CVodeSStolerances(s.mem, opt_.rtol, opt_.atol), "CVodeSStolerances");
   check(CVodeSetMaxNumSteps(s.mem, opt_.max_steps), "CVodeSetMaxNumSteps");
   if (opt_.max_step > 0) check(CVodeSetMaxStep(s.mem, opt_.max_step), "CVodeSetMaxStep");
-  s.A = require_ptr(SUNDenseMatrix(n_, n_, s.ctx), "dense matrix");
-  s.LS = require_ptr(SUNLinSol_Dense(s.y, s.A, s.ctx), "dense linear solver");
-  check(CVodeSetLinearSolver(s.mem, s.LS, s.A), "CVodeSetLinearSolver");
-  if (jac_) check(CVodeSetJacFn(s.mem, jac_callback), "CVodeSetJacFn");
+  if (opt_.bdf) {  // stiff: Newton iterations with a dense LU of the exact (or DQ) Jacobian
+    s.A = require_ptr(SUNDenseMatrix(n_, n_, s.ctx), "dense matrix");
+    s.LS = require_ptr(SUNLinSol_Dense(s.y, s.A, s.ctx), "dense linear solver");
+    check(CVodeSetLinearSolver(s.mem, s.LS, s.A), "CVodeSetLinearSolver");
+    if (jac_) check(CVodeSetJacFn(s.mem, jac_callback), "CVodeSetJacFn");
+  } else {  // non-stiff Adams: fixed-point iterations, no Jacobian or linear algebra per step
+    s.NLS = require_ptr(SUNNonlinSol_FixedPoint(s.y, 0, s.ctx), "fixed-point solver");
+    check(CVodeSetNonlinearSolver(s.mem, s.NLS), "CVodeSetNonlinearSolver");
+  }
 }
 
 CvodePlant::~CvodePlant() = default;

@@ -16,7 +16,7 @@ struct CvodeOptions {
   double atol = 1e-12;
   long max_steps = 100000;  // per advance()
   double max_step = 0.0;    // 0: no limit
-  bool bdf = false;         // false: Adams (non-stiff); true: BDF (stiff). Newton iterations either way
+  bool bdf = false;         // false: Adams + fixed-point (non-stiff); true: BDF + Newton, dense LU (stiff)
 };
 
 class CvodePlant {

@@ -3,7 +3,7 @@ CasADi-generated C right-hand side, compiled once (cached by content hash).
 
 No Python callback runs inside the integration. The input is held constant over each
 ``advance(u, dt)`` (zero-order hold) and the integrator restarts at each sample instant. The
-defaults (Adams, rtol = atol = 1e-12, Newton iterations with the exact Jacobian) keep every thesis
+defaults (Adams with fixed-point iterations, rtol = atol = 1e-12) keep every thesis
 plant within 1e-9 (relative to max(1, |x|)) of a DOP853 reference at 1e-13 over 10-20 s of
 random piecewise-constant input, at ~8 internal steps per 10 ms sample; rtol 1e-10 drifted to
 ~1e-7. CasADi's own cvodes at its defaults was ~2e-4 off on the ACC over 20 s, so looser
@@ -40,8 +40,8 @@ class NativePlant:
     system : the model to integrate, usually the *true* model of an experiment.
     params : overrides of the system's parameter defaults, by name.
     rtol, atol : CVODE tolerances.
-    method : ``"adams"`` (non-stiff, default) or ``"bdf"`` (stiff); both use Newton iterations
-        with the model's exact state Jacobian.
+    method : ``"adams"`` (non-stiff, default; fixed-point iterations, no linear algebra) or
+        ``"bdf"`` (stiff; Newton iterations with the model's exact state Jacobian).
     max_steps : internal steps allowed per ``advance``.
     """
 
