@@ -15,6 +15,7 @@ from gpsafe.control.filter import (
     Slack,
     Tolerances,
 )
+from gpsafe.control.registry import MethodInfo, available, make, register
 
 __all__ = [
     "INFEASIBLE_FALLBACK",
@@ -26,9 +27,13 @@ __all__ = [
     "ConeDiagnostics",
     "FilterResult",
     "LinearConstraint",
+    "MethodInfo",
     "ProblemData",
     "SafetyFilter",
     "Slack",
     "Tolerances",
+    "available",
     "cone_diagnostics",
+    "make",
+    "register",
 ]

@@ -1,0 +1,26 @@
+"""Pieces every chapter's experiments share: the true plant (bundled FMU or native CVODE)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from gpsafe.experiments.report import RunConfig
+from gpsafe.systems import ControlAffineSystem
+
+
+def true_plant(system: ControlAffineSystem, config: RunConfig, units: dict[str, str] | None = None) -> Any:
+    """The true plant as a ``Plant``: by default the model exported as an FMI 2.0 FMU (under
+    ``config.outdir / "fmus"``) and driven through fmpy in Model Exchange; with
+    ``config.plant == "native"`` the CVODE ``NativePlant``. Both come from the same symbolic model.
+    """
+    if config.plant == "native":
+        from gpsafe.sim.native import NativePlant
+
+        return NativePlant(system)
+    from gpsafe.fmu import FMUPlant, export_fmu
+
+    path = Path(config.outdir) / "fmus" / f"{system.name}.fmu"
+    if not path.exists():
+        export_fmu(system, path, units=units)
+    return FMUPlant(path, inputs=list(system.input_names), states=list(system.state_names), mode="ME")
