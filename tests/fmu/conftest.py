@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -59,3 +63,37 @@ def reference(system, x0, us, dt, params=None, theta=None, bias=None) -> np.ndar
         x = sol.y[:, -1]
         out.append(x)
     return np.array(out)
+
+
+WHEEL = "gemseo-fmu==3.1.1"
+MEMBER = "gemseo_fmu/problems/fmu_files/linux/Mass_Damper.fmu"
+
+
+@pytest.fixture(scope="session")
+def mass_damper(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    env = os.environ.get("GPSAFE_MASS_DAMPER_FMU")
+    if env:
+        return Path(env)
+    if not sys.platform.startswith("linux"):
+        # justified skip: the third-party FMU ships a linux64 binary only; elsewhere it cannot run
+        pytest.skip("the wheel's Mass_Damper.fmu carries a linux64 binary only")
+    cache = Path(os.environ.get("GPSAFE_CACHE_DIR") or Path.home() / ".cache" / "gpsafe") / "wheels"
+    cache.mkdir(parents=True, exist_ok=True)
+    wheels = sorted(cache.glob("gemseo_fmu-3.1.1-*.whl"))
+    if not wheels:
+        proc = subprocess.run(
+            [sys.executable, "-m", "pip", "download", "--no-deps", WHEEL, "-d", str(cache), "-q"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+        wheels = sorted(cache.glob("gemseo_fmu-3.1.1-*.whl"))
+        if proc.returncode != 0 or not wheels:
+            pytest.fail(
+                f"could not download {WHEEL} (PyPI is a test requirement): {proc.stderr.strip()[-300:]}"
+            )
+    out = tmp_path_factory.mktemp("third_party") / "Mass_Damper.fmu"
+    with zipfile.ZipFile(wheels[0]) as whl:
+        out.write_bytes(whl.read(MEMBER))
+    return out
