@@ -1,0 +1,708 @@
+"""Chapter 6 reproduction: Figures 6.2–6.5 and claims R6.1–R6.4 (SPEC.md).
+
+Pipeline per plant (ACC (6.32), robot (6.34)):
+
+1. **Data** — the nominal HOCBF filter runs on the *true* plant (no fault) until a barrier level
+   turns negative (or the horizon ends); the measurements (6.11) are taken at the interval
+   midpoints with noise variance 0.25 (``ResidualTarget``/``residuals_from_trajectory``), saved with
+   the run (``ch6/data/<plant>.npz``).
+2. **GPs** with the SPEC hyperparameters: the compound GP (EGPBarrier), one SE GP on ``x``
+   (GP-SK), the affine-dot-product GP (GP-ADP(L/H)).
+3. **Runs** of every method on the true plant (bundled FMU by default, ``config.plant="native"``
+   for CVODE): Fig. 6.2 ACC, Fig. 6.3 ACC with ``Δu_F = 800 cos t`` from 5 s, Fig. 6.4 robot, Fig.
+   6.5 robot with ``(0.2 cos t, 0.2 sin t)`` from 1 s.  Each trajectory is saved with the run id.
+4. **Claims** computed from the metrics of those runs (:func:`run_metrics`), never stored.
+
+With ``config.seeds = N`` the whole pipeline is repeated N times with fresh data noise, a jittered
+initial state and a jittered fault onset, and each method's empirical violation rate is returned.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpsafe.barriers import HOCBF
+from gpsafe.control import make
+from gpsafe.control.chapter6 import CLFReference, Goal, linear_feedback
+from gpsafe.experiments.common import true_plant
+from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat
+from gpsafe.faults import ActuatorFault
+from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
+from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
+from gpsafe.sim import Trajectory, safety_monitors, simulate
+from gpsafe.systems import PlantModels, acc_ch6, robot_ch6
+
+TITLE = "Compound-kernel GP HOCBF (EGPBarrier) and fault-tolerant EGPBarrier (Figures 6.2–6.5)"
+
+#: class-K gains of α_1, α_2 (linear) — not printed in the thesis; identical for every method
+ALPHA_GAINS = (1.0, 1.0)
+#: CLF rate ξ(V) = k V of the ACC reference (not printed)
+CLF_RATE = 1.0
+NOISE_STD = 0.5  # variance 0.25 (6.32)
+
+LABELS = {
+    "ch6-nominal": "Nominal",
+    "egpbarrier": "EGPBarrier",
+    "egpbarrier-joint": "EGPBarrier (joint)",
+    "ch6-robust": "Robust",
+    "gp-sk": "GP-SK",
+    "gp-adp-l": "GP-ADP(L)",
+    "gp-adp-h": "GP-ADP(H)",
+    "ft-egpbarrier": "FT-EGPBarrier",
+    "ft-egpbarrier-joint": "FT-EGPBarrier (joint)",
+    "ch6-ft-robust": "FT-Robust",
+}
+ALL_METHODS = ["ch6-nominal", "egpbarrier", "egpbarrier-joint", "ch6-robust", "gp-sk", "gp-adp-l", "gp-adp-h"]
+FT_METHODS = ["ch6-nominal", "ft-egpbarrier", "ft-egpbarrier-joint", "ch6-ft-robust"]
+
+
+@dataclass
+class PlantSetup:
+    """Everything the thesis fixes (or we chose) for one plant."""
+
+    key: str
+    models: PlantModels
+    t_final: float
+    compound: dict[str, Any]
+    psi_f: float
+    psi_g: float
+    sk: dict[str, Any]
+    psi_sk: float
+    adp: dict[str, Any]
+    psi_l: float
+    psi_h: float
+    intervals: dict[str, tuple[float, float]]
+    fault_onset: float
+    fault_bias: Callable[[float], Any]
+    du_max: float
+    reference: Callable[[], Any]
+    goal: Goal | None = None
+    x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    target_tol: float = 0.1
+
+    @property
+    def h(self) -> Any:
+        return next(iter(self.models.safety.values()))
+
+
+def acc_setup() -> PlantSetup:
+    """ACC (6.32)/(6.33) with the thesis's GP, Robust, GP-SK and GP-ADP settings."""
+    pm = acc_ch6()
+    P = pm.nominal.params.as_dict()
+
+    def drag(t: float, x: np.ndarray) -> np.ndarray:
+        v = float(x[0])
+        return np.array([P["f0"] + P["f1"] * v + P["f2"] * v * v])
+
+    def reference() -> CLFReference:
+        # cost ‖(u − F_r)/m‖² + δ² (the H = diag(2/m², 2), F = [−2F_r/m², 0] of Chapter 4)
+        return CLFReference(
+            pm.nominal, pm.clf["speed"], CLF_RATE, P["m"] ** 2, drag, params=pm.objective_params
+        )
+
+    return PlantSetup(
+        key="acc",
+        models=pm,
+        t_final=30.0,
+        compound=dict(
+            n_inputs=1, f_length_scale=1.0, f_signal_std=1.0, g_length_scale=0.08, g_signal_std=1e-3
+        ),
+        psi_f=1.5,
+        psi_g=0.1,
+        sk=dict(length_scale=1.0, signal_std=1.0),
+        psi_sk=1.5,
+        adp=dict(n_inputs=1, length_scale=0.1, signal_std=1e-3),
+        psi_l=0.1,
+        psi_h=0.6,
+        # mass in [1650, 2250] kg, drag uncertainty in [0, (2, 6, 18)]: one-sided (known signs)
+        intervals={"dm": (0.0, 600.0), "df0": (0.0, 2.0), "df1": (0.0, 6.0), "df2": (0.0, 18.0)},
+        fault_onset=5.0,
+        fault_bias=lambda t: 800.0 * np.cos(t),
+        du_max=800.0,
+        reference=reference,
+        x0_jitter=np.array([0.5, 2.0]),
+    )
+
+
+def robot_setup() -> PlantSetup:
+    """Mobile robot (6.34)/(6.35) with the thesis's settings; hybrid law within 0.2 m of the target."""
+    pm = robot_ch6()
+    K = 20.0 * np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    return PlantSetup(
+        key="robot",
+        models=pm,
+        t_final=20.0,
+        compound=dict(n_inputs=2, f_length_scale=1.5, f_signal_std=0.5, g_length_scale=0.7, g_signal_std=1.3),
+        psi_f=1.9,
+        psi_g=0.85,
+        sk=dict(length_scale=1.5, signal_std=0.5),
+        psi_sk=1.9,
+        adp=dict(n_inputs=2, length_scale=0.7, signal_std=1.3),
+        psi_l=0.85,
+        psi_h=1.7,
+        # Δx3 ∈ [0, 1.1], Δx4 ∈ [0, 18], Δm_i ∈ [0, Δm̄_i]: one-sided (a symmetric ±18 is infeasible at x0)
+        intervals={"dx3": (0.0, 1.1), "dx4": (0.0, 18.0), "dm1": (0.0, 2.5), "dm2": (0.0, 2.3)},
+        fault_onset=1.0,
+        fault_bias=lambda t: np.array([0.2 * np.cos(t), 0.2 * np.sin(t)]),
+        du_max=0.2,
+        reference=lambda: linear_feedback(K),
+        goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
+        x0_jitter=np.array([0.1, 0.1, 0.0, 0.0]),
+    )
+
+
+# ------------------------------------------------------------------------------------ pieces
+@dataclass
+class Settings:
+    """Mode-dependent settings (quick vs full), recorded in ``choices``."""
+
+    dt: float
+    max_points: int
+    methods: list[str]
+    ft_methods: list[str]
+
+
+def settings(config: RunConfig) -> Settings:
+    if config.quick:
+        return Settings(0.02, 300, list(ALL_METHODS), list(FT_METHODS))
+    return Settings(0.01, 1500, list(ALL_METHODS), list(FT_METHODS))
+
+
+def _barrier(setup: PlantSetup) -> HOCBF:
+    pm = setup.models
+    return HOCBF(pm.nominal, setup.h, ALPHA_GAINS, params=pm.objective_params, name="safe")
+
+
+def _common(setup: PlantSetup) -> dict[str, Any]:
+    return dict(
+        alphas=ALPHA_GAINS,
+        params=setup.models.objective_params,
+        reference=setup.reference(),
+        goal=setup.goal,
+    )
+
+
+def collect_data(
+    setup: PlantSetup,
+    plant: Any,
+    st: Settings,
+    seed: int,
+    x0: np.ndarray,
+    run_id: str,
+    path: Path | None,
+) -> tuple[ResidualDataset, Trajectory]:
+    """Nominal filter on the true plant until a level turns negative; measurements (6.11)."""
+    pm = setup.models
+    ctrl = make("ch6-nominal", pm.nominal, setup.h, **_common(setup))
+    traj = simulate(
+        plant,
+        ctrl,
+        setup.t_final,
+        st.dt,
+        x0=x0,
+        monitors=safety_monitors(pm),
+        progress=False,
+        config={"run_id": run_id, "scenario": f"{setup.key}-data", "method": "ch6-nominal"},
+    )
+    ds = residuals_from_trajectory(
+        traj, ResidualTarget(_barrier(setup)), NOISE_STD, seed, stop_at_violation=True
+    )
+    if len(ds) > st.max_points:  # uniform thinning over the collected interval
+        keep = np.unique(np.linspace(0, len(ds) - 1, st.max_points).round().astype(int))
+        ds = ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
+    ds.meta.update(run_id=run_id, plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
+    if path is not None:
+        ds.save(path)
+    return ds, traj
+
+
+def fit_gps(setup: PlantSetup, ds: ResidualDataset) -> dict[str, Any]:
+    """The three GPs with the SPEC hyperparameters (no optimisation)."""
+    return {
+        "compound": CompoundGP(**setup.compound, noise_std=NOISE_STD).fit(ds.X, ds.U, ds.y),
+        "sk": GaussianProcess(**setup.sk, noise_std=NOISE_STD).fit(ds.X, ds.y),
+        "adp": AffineDotProductGP(**setup.adp, noise_std=NOISE_STD).fit(ds.X, ds.U, ds.y),
+    }
+
+
+def build(method: str, setup: PlantSetup, gps: dict[str, Any], fault_time: float | None) -> Any:
+    """One controller by registry name with this plant's settings."""
+    pm = setup.models
+    kw = _common(setup)
+    ft = dict(du_max=setup.du_max, fault_time=fault_time)
+    egp = dict(gp=gps.get("compound"), psi_f=setup.psi_f, psi_g=setup.psi_g)
+    extra: dict[str, dict[str, Any]] = {
+        "ch6-nominal": {},
+        "egpbarrier": egp,
+        "egpbarrier-joint": egp,
+        "ft-egpbarrier": {**egp, **ft},
+        "ft-egpbarrier-joint": {**egp, **ft},
+        "gp-sk": dict(gp=gps.get("sk"), psi=setup.psi_sk),
+        "gp-adp-l": dict(gp=gps.get("adp"), psi=setup.psi_l),
+        "gp-adp-h": dict(gp=gps.get("adp"), psi=setup.psi_h),
+        "ch6-robust": dict(true_system=pm.true, intervals=setup.intervals),
+        "ch6-ft-robust": dict(true_system=pm.true, intervals=setup.intervals, **ft),
+    }
+    return make(method, pm.nominal, setup.h, **kw, **extra[method])
+
+
+def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
+    """The numbers behind the claims, from one trajectory (also used by the tests on reloaded files)."""
+    t = traj.t
+    b0 = traj["diag.beta_0"]
+    b1 = traj["diag.beta_1"]
+    hcol = traj.group("true")[0]
+    h = traj[hcol]
+    feas = traj["diag.feasible"]
+    min_beta = float(np.nanmin(np.minimum(b0, b1)))
+    out = {
+        "min_beta0": float(np.nanmin(b0)),
+        "min_beta1": float(np.nanmin(b1)),
+        "min_beta": min_beta,
+        "min_h_true": float(np.nanmin(h)),
+        "violation_time": traj.violation(hcol).first_time,
+        "beta_violation_time": float(t[np.argmax(np.nan_to_num(np.minimum(b0, b1), nan=1.0) < 0)])
+        if min_beta < 0
+        else math.nan,
+        "infeasible_steps": float(np.sum(feas == 0.0)),
+        "infeasible_before_2s": float(np.sum((feas == 0.0) & (t < 2.0))),
+        "hybrid_steps": float(np.sum(traj["diag.status"] == 4.0)),
+        "mean_margin": traj.mean_margin(hcol),
+        "input_deviation": traj.input_deviation(),
+    }
+    if setup_key == "acc":
+        out["mean_speed"] = float(np.trapezoid(traj["x.v"], t) / (t[-1] - t[0]))
+        out["final_gap"] = float(traj["x.z"][-1])
+    else:
+        pos = np.column_stack([traj["x.x1"], traj["x.x2"]])
+        dist = np.linalg.norm(pos, axis=1)
+        out["final_distance"] = float(dist[-1])
+        out["time_to_target"] = traj.time_to_target([0.0, 0.0], 0.1, states=["x1", "x2"], stay=True)
+        speed = float(np.hypot(traj["x.x3"][-1], traj["x.x4"][-1]))
+        out["final_speed"] = speed
+        out["stalled"] = float(dist[-1] > 0.1 and speed < 0.05)
+    return out
+
+
+@dataclass
+class ScenarioRun:
+    scenario: str
+    figure: str
+    setup: PlantSetup
+    trajectories: dict[str, Trajectory]
+    paths: dict[str, Path]
+    metrics: dict[str, dict[str, float]]
+
+
+def run_scenario(
+    scenario: str,
+    figure: str,
+    setup: PlantSetup,
+    methods: list[str],
+    gps: dict[str, Any],
+    plant: Any,
+    st: Settings,
+    config: RunConfig,
+    x0: np.ndarray,
+    fault_onset: float | None,
+    outdir: Path | None,
+    extra_meta: dict[str, Any] | None = None,
+) -> ScenarioRun:
+    """Every method of one scenario on the true plant; trajectories saved with the run id."""
+    faults = None
+    if fault_onset is not None:
+        faults = ActuatorFault(fault_onset, bias=setup.fault_bias, name=f"bias@{fault_onset:g}")
+    trajs, paths, mets = {}, {}, {}
+    for method in methods:
+        ctrl = build(method, setup, gps, fault_onset)
+        path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
+        traj = simulate(
+            plant,
+            ctrl,
+            setup.t_final,
+            st.dt,
+            x0=x0,
+            faults=faults,
+            monitors=safety_monitors(setup.models),
+            progress=False,
+            path=path,
+            config={
+                "run_id": config.run_id,
+                "scenario": scenario,
+                "method": method,
+                "alpha_gains": list(ALPHA_GAINS),
+                **(extra_meta or {}),
+            },
+        )
+        trajs[method] = traj
+        mets[method] = run_metrics(traj, setup.key)
+        if path is not None:
+            paths[method] = path
+    return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
+
+
+# ------------------------------------------------------------------------------------ claims
+def _safe(m: dict[str, float]) -> bool:
+    return m["min_beta"] >= 0.0 and m["min_h_true"] >= 0.0
+
+
+def _reached(m: dict[str, float]) -> bool:
+    return math.isfinite(m["time_to_target"])
+
+
+def _pick(mets: dict[str, dict[str, float]], keys: list[str], methods: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for meth in methods:
+        if meth in mets:
+            for k in keys:
+                out[f"{LABELS[meth]}: {k}"] = mets[meth][k]
+    return out
+
+
+def claim_r61(run: ScenarioRun, egp: str = "egpbarrier", cid: str = "R6.1") -> Claim:
+    M = run.metrics
+    safe_expected = [egp, "ch6-robust", "gp-sk"]
+    viol_expected = ["ch6-nominal", "gp-adp-l", "gp-adp-h"]
+    present = [m for m in safe_expected + viol_expected if m in M]
+    ok_safe = all(_safe(M[m]) for m in safe_expected if m in M)
+    ok_viol = all(not _safe(M[m]) for m in viol_expected if m in M)
+    safe_others = [m for m in ("ch6-robust", "gp-sk") if m in M and _safe(M[m])]
+    least = all(M[egp]["mean_margin"] < M[o]["mean_margin"] for o in safe_others)
+    holds = bool(ok_safe and ok_viol and least)
+    why = []
+    if not ok_safe:
+        why.append("unsafe: " + ", ".join(LABELS[m] for m in safe_expected if m in M and not _safe(M[m])))
+    if not ok_viol:
+        why.append("stayed safe: " + ", ".join(LABELS[m] for m in viol_expected if m in M and _safe(M[m])))
+    if not least:
+        why.append(f"{LABELS[egp]} is not the least conservative (mean margin)")
+    return Claim(
+        cid,
+        "6.2",
+        "ACC: EGPBarrier, Robust, GP-SK safe; Nominal, GP-ADP(L/H) violate; EGPBarrier least conservative"
+        + (" [joint bound]" if egp.endswith("joint") else ""),
+        _pick(
+            M,
+            ["min_beta", "min_h_true", "mean_margin", "input_deviation", "mean_speed", "infeasible_steps"],
+            present,
+        ),
+        holds,
+        "; ".join(why) or "reproduced",
+    )
+
+
+def claim_r62(run: ScenarioRun, egp: str = "ft-egpbarrier", cid: str = "R6.2") -> Claim:
+    M = run.metrics
+    ok = _safe(M[egp]) and _safe(M["ch6-ft-robust"]) and not _safe(M["ch6-nominal"])
+    why = []
+    for m in (egp, "ch6-ft-robust"):
+        if not _safe(M[m]):
+            why.append(f"{LABELS[m]} unsafe")
+    if _safe(M["ch6-nominal"]):
+        why.append("Nominal stayed safe")
+    less = M[egp]["mean_margin"] < M["ch6-ft-robust"]["mean_margin"]
+    return Claim(
+        cid,
+        "6.3",
+        "ACC with bias 800 cos t: FT-EGPBarrier and (FT-)Robust safe, Nominal not"
+        + (" [joint bound]" if egp.endswith("joint") else ""),
+        {
+            **_pick(
+                M,
+                ["min_beta", "min_h_true", "mean_margin", "input_deviation", "infeasible_steps"],
+                [egp, "ch6-ft-robust", "ch6-nominal"],
+            ),
+            f"{LABELS[egp]} less conservative than FT-Robust": less,
+        },
+        bool(ok),
+        "; ".join(why) or "reproduced",
+    )
+
+
+def claim_r63(run: ScenarioRun, egp: str = "egpbarrier", cid: str = "R6.3") -> Claim:
+    M = run.metrics
+    why = []
+    hit = [m for m in ("ch6-nominal", "gp-sk", "gp-adp-l") if m in M]
+    ok_hit = all(M[m]["min_h_true"] < 0 for m in hit)
+    if not ok_hit:
+        why.append("did not hit: " + ", ".join(LABELS[m] for m in hit if M[m]["min_h_true"] >= 0))
+    ok_h = True
+    if "gp-adp-h" in M:
+        mh = M["gp-adp-h"]
+        ok_h = mh["min_h_true"] >= 0 and not _reached(mh)
+        if not ok_h:
+            why.append("GP-ADP(H) " + ("hit the obstacle" if mh["min_h_true"] < 0 else "reached the target"))
+    ok_egp = _safe(M[egp]) and _reached(M[egp])
+    if not ok_egp:
+        why.append(f"{LABELS[egp]} " + ("unsafe" if not _safe(M[egp]) else "did not reach the target"))
+        if M[egp]["stalled"]:
+            why.append(f"{LABELS[egp]} stalled at {M[egp]['final_distance']:.3g} m from the target")
+    adp = [m for m in ("gp-adp-l", "gp-adp-h") if m in M]
+    ok_inf = all(M[m]["infeasible_before_2s"] > 0 for m in adp) and M[egp]["infeasible_steps"] == 0
+    if not ok_inf:
+        why.append("infeasibility pattern differs (GP-ADP infeasible before 2 s, EGPBarrier never)")
+    present = [m for m in ALL_METHODS if m in M and (not m.startswith("egpbarrier") or m == egp)]
+    return Claim(
+        cid,
+        "6.4",
+        "robot: Nominal, GP-SK, GP-ADP(L) hit the obstacle; GP-ADP(H) avoids but misses the target; "
+        "EGPBarrier reaches it; GP-ADP infeasible before 2 s"
+        + (" [joint bound]" if egp.endswith("joint") else ""),
+        _pick(
+            M,
+            [
+                "min_h_true",
+                "min_beta1",
+                "time_to_target",
+                "final_distance",
+                "stalled",
+                "infeasible_before_2s",
+                "infeasible_steps",
+                "mean_margin",
+            ],
+            present,
+        ),
+        bool(ok_hit and ok_h and ok_egp and ok_inf),
+        "; ".join(why) or "reproduced",
+    )
+
+
+def claim_r64(run: ScenarioRun, egp: str = "ft-egpbarrier", cid: str = "R6.4") -> Claim:
+    M = run.metrics
+    why = []
+    ok = True
+    for m in (egp, "ch6-ft-robust"):
+        good = _safe(M[m]) and _reached(M[m])
+        ok &= good
+        if not good:
+            why.append(
+                f"{LABELS[m]} "
+                + (
+                    "unsafe"
+                    if not _safe(M[m])
+                    else ("stalled" if M[m]["stalled"] else "did not reach the target")
+                )
+            )
+    if M["ch6-nominal"]["min_h_true"] >= 0:
+        ok = False
+        why.append("Nominal did not collide")
+    return Claim(
+        cid,
+        "6.5",
+        "robot with bias: FT-EGPBarrier and (FT-)Robust safe and reach the target; Nominal collides"
+        + (" [joint bound]" if egp.endswith("joint") else ""),
+        _pick(
+            M,
+            [
+                "min_h_true",
+                "min_beta",
+                "time_to_target",
+                "final_distance",
+                "stalled",
+                "infeasible_steps",
+                "mean_margin",
+            ],
+            [egp, "ch6-ft-robust", "ch6-nominal"],
+        ),
+        bool(ok),
+        "; ".join(why) or "reproduced",
+    )
+
+
+# ------------------------------------------------------------------------------------ figures
+def figure(run: ScenarioRun, path: Path) -> Path:
+    """Panels like the thesis figure: (a) states / path, (b) β_0, (c) β_1, (d) feasibility (6.21)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
+
+    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots(2, 2)
+    fig.suptitle(f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction")
+    for i, (method, tr) in enumerate(run.trajectories.items()):
+        lab, col = LABELS[method], f"C{i}"
+        if run.setup.key == "acc":
+            ax[0, 0].plot(tr.t, tr["x.v"], label=lab, color=col)
+        else:
+            ax[0, 0].plot(tr["x.x1"], tr["x.x2"], label=lab, color=col)
+        ax[0, 1].plot(tr.t, tr["diag.beta_0"], label=lab, color=col)
+        ax[1, 0].plot(tr.t, tr["diag.beta_1"], label=lab, color=col)
+        if "diag.lemma642" in tr:
+            ax[1, 1].plot(tr.t, tr["diag.lemma642"], label=lab, color=col)
+        bad = tr["diag.feasible"] == 0.0
+        if bad.any():
+            ax[1, 1].plot(tr.t[bad], np.zeros(bad.sum()), "x", color=col, label=f"{lab} infeasible")
+    if run.setup.key == "acc":
+        ax[0, 0].set(xlabel="t [s]", ylabel="v [m/s]", title="(a) speed")
+    else:
+        ax[0, 0].add_patch(Circle((-1.0, 1.0), 1.0, color="grey", alpha=0.4))
+        ax[0, 0].plot([0.0], [0.0], "k*", ms=12)
+        ax[0, 0].set(xlabel="x1", ylabel="x2", title="(a) position", aspect="equal")
+    ax[0, 1].set(xlabel="t [s]", ylabel="β0", title="(b) β0 = h")
+    ax[1, 0].set(xlabel="t [s]", ylabel="β1", title="(c) β1")
+    ax[1, 1].set(
+        xlabel="t [s]", ylabel="1 − b K̂⁻¹ bᵀ/ψ²", title="(d) Lemma 6.4.2 value (≤ 0: condition), infeasible ×"
+    )
+    ax[1, 1].set_yscale("symlog")
+    for a in (ax[0, 1], ax[1, 0], ax[1, 1]):
+        a.axhline(0.0, color="k", lw=0.8)
+    ax[0, 1].set_yscale("symlog")
+    ax[1, 0].set_yscale("symlog")
+    ax[0, 0].legend(fontsize=7)
+    ax[1, 1].legend(fontsize=6)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+# ------------------------------------------------------------------------------------ run
+def _choices(st: Settings, config: RunConfig) -> list[str]:
+    mode = "quick" if config.quick else "full"
+    return [
+        f"mode {mode}: control period dt = {st.dt} s (data sampled at the same dt), at most {st.max_points} "
+        "training points (uniform thinning of the collected interval); thesis horizons (ACC 30 s, robot 20 s) "
+        "and every method in both modes",
+        f"class-K functions α1(s) = {ALPHA_GAINS[0]} s, α2(s) = {ALPHA_GAINS[1]} s (linear; not printed) for "
+        "every method and both plants",
+        f"ACC reference: CLF-QP min ‖(u − F_r(v))/m‖² + δ² s.t. L_fV + L_gV u + {CLF_RATE}·V ≤ δ (nominal model, "
+        "V = (v − 24)², rate not printed), the same for every method; the thesis's GP-CLF is replaced by this "
+        "nominal CLF (it shapes performance only); with one input the two-stage CLF → barrier design equals "
+        "the joint program",
+        "robot reference u_ref = −K x with K = 20·[[1,0,1,0],[0,1,0,1]]; hybrid law u = sat(−K x) inside "
+        "‖(x1, x2)‖ ≤ 0.2 m for every robot method",
+        "u_ref logged for ∫‖u − u_ref‖ is the reference projected on the input box",
+        "data: nominal filter on the true plant (no fault) until β0 or β1 < 0 (or the horizon), measurements "
+        "(6.11) at the interval midpoints (α_r cancels), noise variance 0.25; GP input is the full state x",
+        "GP hyperparameters as printed, not optimised; GP-SK and GP-ADP use the same data as EGPBarrier",
+        "joint bound: ψ ‖Σ^{1/2}[1; u]‖ with ψ = max(ψ_f, ψ_g) = ψ_f; thesis bound ψ_f σ_f + ψ_g ‖diag(σ_g) u‖ "
+        "(cone units: σ_g are standard deviations)",
+        "FT terms: c(x) = ‖b‖Δu + ‖|μ_g| + ψ̂_g σ_g‖Δu (|μ_g|: a true bound), ψ̂_g = ψ_g (thesis bound) or ψ "
+        "(joint), Δu_F^max = 800 (ACC) / 0.2 (robot), switched on at the fault onset (detection = onset)",
+        "Robust / FT-Robust: one row per vertex of the one-sided box mass ∈ [1650, 2250] kg, Δf ∈ [0, (2, 6, 18)] "
+        "(ACC); Δx3 ∈ [0, 1.1], Δx4 ∈ [0, 18], Δm_i ∈ [0, (2.5, 2.3)] (robot) — a symmetric Δx4 ∈ ±18 is "
+        "infeasible at x0; exact worst case since β̂_2 is monotone in each parameter",
+        "Fig. 6.3/6.5 compare Nominal, FT-EGPBarrier (both bounds) and FT-Robust (the thesis's text names "
+        "FT-Robust; the SPEC claims say Robust)",
+        "'safe' = min β0, β1 ≥ 0 on the logged levels and true h ≥ 0; 'conservative' = mean true h (time "
+        "average), also ∫‖u − u_ref‖, mean speed (ACC), time to ‖(x1,x2)‖ ≤ 0.1 m for good (robot); a stall "
+        "= final distance > 0.1 m with speed < 0.05 m/s",
+        "infeasible step = the verified solver found the program infeasible (status relaxed: least-violation "
+        "input applied); Lemmas 6.4.2/6.4.3 and Theorem 6.4.1 are logged next to it as diagnostics only",
+        "CARLA is not involved in Chapter 6; plants are (6.32), (6.34) with the obstacle typo corrected",
+        "seeds: data noise seed, x0 jitter U(±0.5 m/s, ±2 m) (ACC) / U(±0.1 m) on the position (robot), fault "
+        "onset jitter U(±0.5 s) (ACC) / U(±0.2 s) (robot); a violation = true h < 0 at some step; the thesis "
+        "tunes ψ by hand, so no nominal 1 − ρ exists (reported as —)",
+    ]
+
+
+def _pipeline(
+    setup: PlantSetup,
+    st: Settings,
+    config: RunConfig,
+    plant: Any,
+    seed: int,
+    x0: np.ndarray,
+    onset: float,
+    outdir: Path | None,
+    figures: tuple[str, str],
+) -> tuple[ScenarioRun, ScenarioRun, ResidualDataset]:
+    data_path = None if outdir is None else outdir.parent / "data" / f"{setup.key}.npz"
+    ds, _ = collect_data(setup, plant, st, seed, x0, config.run_id, data_path)
+    gps = fit_gps(setup, ds)
+    meta = {"seed": seed, "n_train": len(ds), "data_t_end": ds.meta.get("t_end")}
+    clean = run_scenario(
+        setup.key, figures[0], setup, st.methods, gps, plant, st, config, x0, None, outdir, meta
+    )
+    fault = run_scenario(
+        f"{setup.key}-fault",
+        figures[1],
+        setup,
+        st.ft_methods,
+        gps,
+        plant,
+        st,
+        config,
+        x0,
+        onset,
+        outdir,
+        meta,
+    )
+    return clean, fault, ds
+
+
+def run(config: RunConfig) -> ChapterResult:
+    """Run the Chapter 6 experiments (see module doc) and return the claims, figures and files."""
+    st = settings(config)
+    out = Path(config.outdir) / "ch6"
+    traj_dir = out / "trajectories"
+    t0 = time.perf_counter()
+    setups = [acc_setup(), robot_setup()]
+    result = ChapterResult("ch6", TITLE, [], choices=_choices(st, config))
+    runs: dict[str, ScenarioRun] = {}
+    datasets: dict[str, ResidualDataset] = {}
+    for setup, figs in zip(setups, [("6.2", "6.3"), ("6.4", "6.5")], strict=True):
+        plant = true_plant(setup.models.true, config)
+        clean, fault, ds = _pipeline(
+            setup, st, config, plant, 0, setup.models.x0.copy(), setup.fault_onset, traj_dir, figs
+        )
+        runs[clean.scenario], runs[fault.scenario] = clean, fault
+        datasets[setup.key] = ds
+        if config.progress:
+            print(f"[ch6] {setup.key}: {len(ds)} data points, {time.perf_counter() - t0:.0f} s")
+    result.claims = [
+        claim_r61(runs["acc"]),
+        claim_r61(runs["acc"], "egpbarrier-joint", "R6.1j"),
+        claim_r62(runs["acc-fault"]),
+        claim_r62(runs["acc-fault"], "ft-egpbarrier-joint", "R6.2j"),
+        claim_r63(runs["robot"]),
+        claim_r63(runs["robot"], "egpbarrier-joint", "R6.3j"),
+        claim_r64(runs["robot-fault"]),
+        claim_r64(runs["robot-fault"], "ft-egpbarrier-joint", "R6.4j"),
+    ]
+    for key, ds in datasets.items():
+        result.choices.append(
+            f"{key} data: {len(ds)} points, collection ended at t = {ds.meta.get('t_end'):.3g} s "
+            f"({'a level turned negative' if ds.meta.get('stopped_at_violation') else 'horizon reached, no level negative'})"
+        )
+    names = {
+        "acc": "fig6_2_acc",
+        "acc-fault": "fig6_3_acc_fault",
+        "robot": "fig6_4_robot",
+        "robot-fault": "fig6_5_robot_fault",
+    }
+    for key, r in runs.items():
+        result.figures.append(figure(r, out / f"{names[key]}.png"))
+        for method, p in r.paths.items():
+            result.trajectories[f"{key}/{method}"] = p
+    if config.seeds > 0:
+        result.seed_stats = seed_study(config, st, setups)
+    if config.progress:
+        print(f"[ch6] done in {time.perf_counter() - t0:.0f} s")
+    return result
+
+
+def seed_study(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> list[SeedStat]:
+    """Repeat the pipeline over ``config.seeds`` seeds; count true-h violations per method."""
+    counts: dict[tuple[str, str], list[int]] = {}
+    jit_onset = {"acc": 0.5, "robot": 0.2}
+    for setup in setups:
+        plant = true_plant(setup.models.true, config)
+        for s in range(1, config.seeds + 1):
+            rng = np.random.default_rng([s, 6])
+            x0 = setup.models.x0 + rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+            onset = setup.fault_onset + rng.uniform(-1, 1) * jit_onset[setup.key]
+            clean, fault, _ = _pipeline(setup, st, config, plant, 1000 + s, x0, onset, None, ("", ""))
+            for r in (clean, fault):
+                for method, m in r.metrics.items():
+                    c = counts.setdefault((r.scenario, method), [0, 0])
+                    c[0] += 1
+                    c[1] += int(m["min_h_true"] < 0)
+    return [SeedStat(LABELS[m], sc, n, v, None) for (sc, m), (n, v) in counts.items()]

@@ -1,0 +1,243 @@
+"""Chapter 6 controllers on small cases: registry, thesis behaviour, FT switching, SOCP/QP agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gpsafe.control import available, forms, make
+from gpsafe.control.chapter6 import EGPBarrier, Goal, Nominal
+from gpsafe.control.filter import LinearConstraint, SafetyFilter
+from gpsafe.experiments import RunConfig, ch6
+from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
+from gpsafe.sim import safety_monitors, simulate
+from gpsafe.sim.native import NativePlant
+
+CH6_NAMES = {
+    "ch6-nominal",
+    "egpbarrier",
+    "egpbarrier-socp",
+    "egpbarrier-joint",
+    "ft-egpbarrier",
+    "ft-egpbarrier-socp",
+    "ft-egpbarrier-joint",
+    "gp-sk",
+    "gp-adp-l",
+    "gp-adp-h",
+    "ch6-robust",
+    "ch6-ft-robust",
+}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    """Robot setup, data from the nominal filter on the true plant, and the three GPs (quick settings)."""
+    setup = ch6.robot_setup()
+    st = ch6.settings(RunConfig(outdir="unused", quick=True))
+    plant = NativePlant(setup.models.true)
+    ds, data_traj = ch6.collect_data(setup, plant, st, 0, setup.models.x0, "test", None)
+    return setup, st, plant, ch6.fit_gps(setup, ds), data_traj
+
+
+def _kwargs(name, setup, gps, fault_time=None):
+    pm = setup.models
+    kw = {"params": pm.objective_params, "reference": setup.reference()}
+    if name.startswith(("egp", "ft-egp")):
+        kw.update(gp=gps["compound"], psi_f=setup.psi_f, psi_g=setup.psi_g)
+    elif name == "gp-sk":
+        kw.update(gp=gps["sk"])
+    elif name.startswith("gp-adp"):
+        kw.update(gp=gps["adp"])
+    elif "robust" in name:
+        kw.update(true_system=pm.true, intervals=setup.intervals)
+    if name.startswith("ft-") or name == "ch6-ft-robust":
+        kw.update(du_max=setup.du_max, fault_time=fault_time)
+    return kw
+
+
+def test_registry_builds_every_ch6_name(robot):
+    setup, _, _, gps, _ = robot
+    ch6_names = {n for n, info in available().items() if info.chapter == "ch6"}
+    assert ch6_names == CH6_NAMES
+    lb, ub = setup.models.nominal.u_bounds.T
+    for name in sorted(ch6_names):
+        ctrl = make(name, setup.models.nominal, setup.h, **_kwargs(name, setup, gps))
+        ctrl.reset()
+        out = ctrl.step(0.0, setup.models.x0)
+        assert out.u.shape == (2,) and np.all(out.u >= lb - 1e-12) and np.all(out.u <= ub + 1e-12), name
+        assert out.diagnostics["feasible"] == 1.0, name
+        assert {"beta_0", "beta_1", "u_ref", "status"} <= set(out.diagnostics), name
+
+
+def test_nominal_filter_hits_the_obstacle_on_the_true_robot(robot):
+    """Fig. 6.4: the nominal HOCBF collides on the true robot (larger gain and drift)."""
+    _setup, _st, _plant, _gps, data_traj = robot
+    # the collection run is exactly the nominal filter on the true plant from x0
+    assert data_traj["true.obstacle"].min() < 0.0
+    assert np.nanmin(data_traj["diag.beta_1"]) < 0.0
+
+
+def test_egpbarrier_keeps_every_level_nonnegative_on_the_robot(robot):
+    setup, st, plant, gps, _ = robot
+    for name in ("egpbarrier", "egpbarrier-joint"):
+        ctrl = ch6.build(name, setup, gps, None)
+        tr = simulate(plant, ctrl, 14.0, st.dt, x0=setup.models.x0, monitors=safety_monitors(setup.models))
+        assert np.nanmin(tr["diag.beta_0"]) >= 0.0, name
+        assert np.nanmin(tr["diag.beta_1"]) >= 0.0, name
+        assert tr["true.obstacle"].min() >= 0.0, name
+        assert np.hypot(tr["x.x1"][-1], tr["x.x2"][-1]) < 0.1, name  # reached the target
+        assert {"diag.thm641", "diag.lemma642", "diag.lemma643_zeta", "diag.feasible"} <= set(tr.names)
+
+
+def test_ft_terms_are_exactly_zero_before_the_fault(robot):
+    setup, _, _, gps, _ = robot
+    pm = setup.models
+    x = np.array([-2.0, 2.2, 0.3, -0.4])
+    for bound in ("thesis", "joint"):
+        base = ch6.build("egpbarrier" if bound == "thesis" else "egpbarrier-joint", setup, gps, None)
+        ft = ch6.build("ft-egpbarrier" if bound == "thesis" else "ft-egpbarrier-joint", setup, gps, 1.0)
+        d_base, d_before = base.step(0.5, x).diagnostics, ft.step(0.5, x).diagnostics
+        assert d_before["c_x"] == 0.0 and d_before["ft_active"] == 0.0
+        for key in ("egp.a", "egp.b", "egp.M", "egp.c"):
+            np.testing.assert_array_equal(ft.filter.view(key), base.filter.view(key))
+        d_after = ft.step(1.5, x).diagnostics
+        b = np.array(ft.terms["safe.b"])
+        expect = forms.fault_margin(b, d_after["mu_g"], d_after["sigma_g"], ft.psi_g_hat, setup.du_max)
+        assert d_after["c_x"] == pytest.approx(expect, rel=1e-12) and expect > 0
+        assert ft.filter.view("egp.a")[0] == pytest.approx(
+            base.filter.view("egp.a")[0] - expect, rel=1e-9, abs=1e-9
+        )
+        np.testing.assert_allclose(d_base["mu_g"], d_after["mu_g"])
+    rob = make("ch6-robust", pm.nominal, setup.h, **_kwargs("ch6-robust", setup, gps))
+    ftr = make("ch6-ft-robust", pm.nominal, setup.h, **_kwargs("ch6-ft-robust", setup, gps, fault_time=1.0))
+    rob.step(0.5, x)
+    ftr.step(0.5, x)
+    np.testing.assert_array_equal(rob.filter.p, ftr.filter.p)
+    ftr.step(1.5, x)
+    assert ftr.filter.view("vertex0.a")[0] < rob.filter.view("vertex0.a")[0]
+
+
+def test_fault_margin_form_option_changes_c_with_negative_mu_g(robot):
+    setup, _, _, gps, _ = robot
+    x = np.array([-2.0, 2.2, 0.3, -0.4])
+    kw = dict(gp=gps["compound"], psi_f=setup.psi_f, psi_g=setup.psi_g, du_max=1.0, fault_time=0.0)
+    c = {}
+    for form in ("bound", "thesis"):
+        ctrl = make(
+            "ft-egpbarrier",
+            setup.models.nominal,
+            setup.h,
+            params=setup.models.objective_params,
+            fault_form=form,
+            **kw,
+        )
+        c[form] = ctrl.step(0.0, x).diagnostics
+    mu = c["bound"]["mu_g"]
+    assert (mu < 0).any()  # this state makes the |μ_g| correction matter
+    assert c["bound"]["c_x"] > c["thesis"]["c_x"]
+
+
+def test_socp_and_qp_agree_when_the_cone_term_vanishes():
+    """EGPBarrier with ψ = 0 and a GP that learned y ≡ 0 (μ = 0) is the nominal HOCBF-QP."""
+    setup = ch6.robot_setup()
+    pm = setup.models
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-3, 3, (40, 4))
+    U = rng.uniform(-4, 4, (40, 2))
+    gp = CompoundGP(**setup.compound, noise_std=0.5).fit(X, U, np.zeros(40))
+    ref = setup.reference()
+    nominal = Nominal(pm.nominal, setup.h, params=pm.objective_params, reference=ref)
+    socps = [
+        EGPBarrier(
+            pm.nominal, setup.h, params=pm.objective_params, reference=ref, gp=gp, psi_f=0.0, psi_g=0.0
+        ),
+        EGPBarrier(
+            pm.nominal, setup.h, params=pm.objective_params, reference=ref, gp=gp, bound="joint", psi=0.0
+        ),
+    ]
+    active = 0
+    for x in np.column_stack(
+        [rng.uniform(-3.5, 1, 60), rng.uniform(-1, 3.5, 60), rng.uniform(-2, 2, (60, 2))]
+    ):
+        qp = nominal.step(0.0, x)
+        if qp.diagnostics["feasible"] != 1.0:
+            continue
+        active += abs(qp.diagnostics["margin"]) < 1e-9
+        for s in socps:
+            out = s.step(0.0, x)
+            assert out.diagnostics["feasible"] == 1.0
+            np.testing.assert_allclose(out.u, qp.u, atol=1e-6)
+    assert active >= 5  # the comparison covers states where the barrier binds
+
+
+def test_gp_sk_row_matches_a_hand_built_qp(robot):
+    setup, _, _, gps, _ = robot
+    ctrl = ch6.build("gp-sk", setup, gps, None)
+    x = np.array([-2.4, 2.4, 0.6, -0.6])
+    out = ctrl.step(0.0, x)
+    a, b = float(ctrl.terms["safe.a"]), np.array(ctrl.terms["safe.b"])
+    mean, std = gps["sk"].predict(x[None], return_std=True)
+    filt = SafetyFilter(2, [LinearConstraint("r")], (-4.5, 4.5))
+    forms.set_row(filt, "r", forms.hocbf_row(a, b, mean[0], std[0], setup.psi_sk))
+    filt["u_ref"] = np.clip(setup.reference()(0.0, x), -1e3, 1e3)
+    np.testing.assert_allclose(out.u, filt.solve().u, atol=1e-6)
+
+
+def test_robust_rows_bound_the_true_constraint(robot):
+    """Each vertex row is ≤ the true constraint at any parameter inside the box; the min is attained."""
+    setup, _, _, gps, _ = robot
+    pm = setup.models
+    rob = make("ch6-robust", pm.nominal, setup.h, **_kwargs("ch6-robust", setup, gps))
+    rng = np.random.default_rng(7)
+    TT = rob.true_terms
+    for _ in range(20):
+        x = np.concatenate([rng.uniform(-3, 1, 2), rng.uniform(-2, 2, 2)])
+        u = rng.uniform(-4.5, 4.5, 2)
+        rob.step(0.0, x)
+        rows = [
+            rob.filter.view(f"vertex{i}.a")[0] + rob.filter.view(f"vertex{i}.b") @ (u / rob.scale)
+            for i in range(len(rob.vertices))
+        ]
+        theta = {k: rng.uniform(lo, hi) for k, (lo, hi) in setup.intervals.items()}
+        ev = TT.evaluate(x, {**dict(zip(TT.param_names, TT.z[TT.n_x :], strict=True)), **theta})
+        true_val = float(ev["safe.a_true"] + ev["safe.b_true"].reshape(-1) @ u)
+        assert min(rows) <= true_val + 1e-9
+
+
+def test_hybrid_law_inside_the_goal_region(robot):
+    setup, _, _, gps, _ = robot
+    ctrl = ch6.build("egpbarrier", setup, gps, None)
+    x = np.array([0.05, -0.05, 0.1, 0.0])
+    out = ctrl.step(0.0, x)
+    assert out.diagnostics["status"] == 4.0 and out.diagnostics["fallback"] == 3.0
+    np.testing.assert_allclose(out.u, np.clip(-setup.goal.K @ x, -4.5, 4.5))
+
+
+def test_bad_inputs_fail_clearly(robot):
+    setup, _, _, gps, _ = robot
+    pm = setup.models
+    with pytest.raises(TypeError, match="fitted GP"):
+        make("egpbarrier", pm.nominal, setup.h)
+    with pytest.raises(ValueError, match="not fitted"):
+        make("egpbarrier", pm.nominal, setup.h, gp=CompoundGP(2))
+    with pytest.raises(ValueError, match="bound"):
+        make("egpbarrier", pm.nominal, setup.h, gp=gps["compound"], bound="tight")
+    with pytest.raises(ValueError, match="inputs"):
+        X = np.zeros((3, 4))
+        make("egpbarrier", pm.nominal, setup.h, gp=CompoundGP(1).fit(X, np.ones((3, 1)), np.zeros(3)))
+    with pytest.raises(ValueError, match="intervals"):
+        make("ch6-robust", pm.nominal, setup.h, true_system=pm.true)
+    with pytest.raises(ValueError, match="unknown uncertain"):
+        make(
+            "ch6-robust",
+            pm.nominal,
+            setup.h,
+            params=pm.objective_params,
+            true_system=pm.true,
+            intervals={"zz": (0.0, 1.0)},
+        )
+    with pytest.raises(ValueError, match="du_max"):
+        make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=-1.0)
+    with pytest.raises(ValueError, match="radius"):
+        Goal([0.0, 0.0], 0.0, np.eye(2, 4))
+    assert isinstance(gps["sk"], GaussianProcess) and isinstance(gps["adp"], AffineDotProductGP)
