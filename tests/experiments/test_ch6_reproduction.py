@@ -96,7 +96,7 @@ def test_datasets_figures_and_report(quick_run):
     assert all(p.stat().st_size > 10_000 for p in res.figures)
     assert any("α1(s)" in c for c in res.choices)
     text = write_report([res], config, {"gpsafe": "test"}).read_text()
-    assert config.run_id in text and "| R6.3 | 6.4 |" in text
+    assert config.run_id in text and "| [R6.3](#r63) | 6.4 |" in text and "### R6.3" in text
 
 
 def test_fmu_smoke_matches_native(tmp_path):

@@ -38,7 +38,8 @@ def test_report_lists_every_claim_with_its_numbers(tmp_path):
     path = write_report([res], config, {"gpsafe": "0"})
     text = path.read_text()
     assert config.run_id in text
-    assert "| R9.1 | 9.1 | method A is safe | min beta0 = 0.25; violation s = 0 | **holds** |" in text
+    assert "| [R9.1](#r91) | 9.1 | method A is safe | **holds** |" in text
+    assert "### R9.1" in text and "| min beta0 | 0.25 |" in text and "| violation s | 0 |" in text
     assert "**does not hold** — B stayed safe" in text
     assert "leader speed 13.89 m/s" in text
     lo, hi = clopper_pearson(1, 4)

@@ -136,14 +136,20 @@ def write_report(results: Sequence[ChapterResult], config: RunConfig, versions: 
         "",
         "## Claims",
         "",
-        "| id | figure | claim | measured | verdict |",
-        "|---|---|---|---|---|",
+        "| id | figure | claim | verdict |",
+        "|---|---|---|---|",
     ]
     for res in results:
         for c in res.claims:
-            measured = "; ".join(f"{k} = {_fmt(v)}" for k, v in c.measured.items())
             verdict = _verdict(c.holds) + (f" — {c.comment}" if c.comment else "")
-            lines.append(f"| {c.id} | {c.figure} | {c.claim} | {measured} | {verdict} |")
+            lines.append(
+                f"| [{c.id}](#{c.id.lower().replace('.', '')}) | {c.figure} | {c.claim} | {verdict} |"
+            )
+    lines += ["", "## Measured numbers behind each verdict"]
+    for res in results:
+        for c in res.claims:
+            lines += ["", f"### {c.id}", "", "| quantity | value |", "|---|---|"]
+            lines += [f"| {k} | {_fmt(v)} |" for k, v in c.measured.items()]
     for res in results:
         lines += ["", f"## {res.chapter}: {res.title}", ""]
         if res.choices:
