@@ -110,3 +110,16 @@ def test_fmu_smoke_matches_native(tmp_path):
         ctrl = ch6.build("ch6-nominal", setup, {}, None)
         trajs.append(simulate(plant, ctrl, 2.0, st.dt, x0=setup.models.x0))
     np.testing.assert_allclose(trajs[0].x, trajs[1].x, rtol=1e-5, atol=1e-6)
+
+
+def test_seed_study_counts_violations_per_method(tmp_path):
+    """--seeds N: each method's runs and true-h violations per scenario, with Clopper–Pearson bounds."""
+    config = RunConfig(outdir=tmp_path, quick=True, plant="native", seeds=1, progress=False)
+    stats = ch6.seed_study(config, ch6.settings(config), [ch6.robot_setup()])
+    by_key = {(s.scenario, s.method): s for s in stats}
+    assert {sc for sc, _ in by_key} == {"robot", "robot-fault"}
+    assert all(s.runs == 1 and s.violations in (0, 1) for s in stats)
+    assert by_key[("robot", "Nominal")].violations == 1  # the nominal filter hits the obstacle
+    assert by_key[("robot", "EGPBarrier")].violations == 0
+    lo, hi = by_key[("robot", "Nominal")].interval
+    assert 0 < lo < 1 and hi == 1.0
