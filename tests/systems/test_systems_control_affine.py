@@ -1,6 +1,5 @@
 """ControlAffineSystem: construction, validation, tracing, from_dynamics, codegen."""
 
-import shutil
 import subprocess
 
 import casadi as ca
@@ -155,7 +154,6 @@ def test_uncertainty_is_difference_in_nominal_symbols():
         nom.uncertainty(bad)
 
 
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler")
 def test_codegen_c_compiles_and_matches(tmp_path):
     s = _pendulum_like()
     res = s.codegen(tmp_path, prefix="pend")

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -166,7 +167,7 @@ class CLFReference:
         return self.filter.solve().u * self.scale
 
 
-class Chapter6Controller:
+class Chapter6Controller(ABC):
     """Reference law + one HOCBF safety program + hybrid law near the goal (see module doc).
 
     Subclasses define :meth:`_blocks` (the filter's constraints) and :meth:`_write` (the per-step
@@ -226,11 +227,13 @@ class Chapter6Controller:
         self.last: FilterResult | None = None
 
     # -- hooks ----------------------------------------------------------------------------------
+    @abstractmethod
     def _blocks(self) -> list[LinearConstraint | ConeConstraint]:
-        raise NotImplementedError
+        """The filter's constraint blocks (built once)."""
 
+    @abstractmethod
     def _write(self, t: float, x: np.ndarray, a: float, b: np.ndarray) -> dict[str, float]:
-        raise NotImplementedError
+        """Write this step's constraint data into the filter; return diagnostics."""
 
     def fault_active(self, t: float) -> bool:
         """Whether the FT terms are on at ``t`` (never when ``du_max = 0``)."""
