@@ -91,3 +91,8 @@ def test_bad_blocks():
         SafetyFilter(1, [LinearConstraint("r", slack="d")], (-1, 1), compile=False)
     with pytest.raises(ValueError, match="positive integer"):
         SafetyFilter(0, [LinearConstraint("r")], (-1, 1), compile=False)
+
+
+def test_filter_name_must_be_an_identifier():
+    with pytest.raises(ValueError, match="identifier"):
+        SafetyFilter(1, [LinearConstraint("cbf")], (-1.0, 1.0), name="ch6-nominal")

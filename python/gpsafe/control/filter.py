@@ -257,6 +257,8 @@ class SafetyFilter:
     ) -> None:
         if not isinstance(n_u, (int, np.integer)) or n_u < 1:
             raise ValueError(f"n_u must be a positive integer, got {n_u!r}")
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ValueError(f"filter name must be an identifier (it names generated C), got {name!r}")
         if cost not in ("tracking", "quadratic"):
             raise ValueError(f"cost must be 'tracking' or 'quadratic', got {cost!r}")
         if solver not in SOLVERS:
