@@ -184,3 +184,14 @@ def test_online_and_prediction_input_checks():
     single = GaussianProcess().fit(X[:1], y[:1])
     with pytest.raises(ValueError, match="last"):
         single.remove(0)
+
+
+def test_single_query_fast_path_equals_batch_prediction():
+    X, y = _data(80, 3)
+    gp = GaussianProcess(length_scale=[0.7, 1.1, 1.9]).fit(X, y)
+    Xq = _data(5, 3, seed=2)[0]
+    m, s = gp.predict(Xq, return_std=True)
+    for i in range(5):
+        mi, si = gp.predict(Xq[i : i + 1], return_std=True)
+        assert mi.shape == si.shape == (1,)
+        assert abs(mi[0] - m[i]) < 1e-12 and abs(si[0] - s[i]) < 1e-12

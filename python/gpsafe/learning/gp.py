@@ -10,6 +10,7 @@ O(N^2) when a point is added or removed, so a controller can learn online.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -115,6 +116,9 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
             raise RuntimeError("At most one of return_std or return_cov can be requested.")
         self._check_fitted()
         Xq = self._queries(X)
+        if return_std and Xq.shape[0] == 1:  # one query (a control step): scalar fast path
+            m, v = self._core.predict_one(Xq[0], _NO_WEIGHT)
+            return np.array([m]), np.array([math.sqrt(v)])
         mean, var, cov = self._core.predict(Xq, _EMPTY, return_std, return_cov)
         if return_std:
             return mean, np.sqrt(var)
