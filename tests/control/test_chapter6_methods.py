@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from gpsafe.control import available, forms, make
-from gpsafe.control.chapter6 import EGPBarrier, Goal, Nominal
-from gpsafe.control.filter import LinearConstraint, SafetyFilter
+from gpsafe.control.chapter6 import CLFReference, EGPBarrier, Goal, Nominal
+from gpsafe.control.filter import LinearConstraint, SafetyFilter, Slack
 from gpsafe.experiments import RunConfig, ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant
+from gpsafe.sim.protocols import ControlOutput
 
 CH6_NAMES = {
     "ch6-nominal",
@@ -241,3 +242,120 @@ def test_bad_inputs_fail_clearly(robot):
     with pytest.raises(ValueError, match="radius"):
         Goal([0.0, 0.0], 0.0, np.eye(2, 4))
     assert isinstance(gps["sk"], GaussianProcess) and isinstance(gps["adp"], AffineDotProductGP)
+
+
+# ------------------------------------------------------------------------------- ACC GP-CLF reference
+@pytest.fixture(scope="module")
+def acc():
+    """ACC setup (GP-CLF reference), the collection run, both datasets and the GPs (quick settings)."""
+    setup = ch6.acc_setup()
+    st = ch6.settings(RunConfig(outdir="unused", quick=True))
+    plant = NativePlant(setup.models.true)
+    ds, data_traj = ch6.collect_data(setup, plant, st, 0, setup.models.x0, "test", None)
+    clf_ds = ch6.collect_clf_data(setup, data_traj, ds, st, 0)
+    return setup, st, plant, ds, clf_ds, ch6.fit_gps(setup, ds, clf_ds)
+
+
+class _ReferenceOnly:
+    """The reference law applied directly (no barrier): isolates the speed objective."""
+
+    def __init__(self, reference):
+        self.reference = reference
+
+    def reset(self):
+        pass
+
+    def step(self, t, x):
+        return ControlOutput(np.asarray(self.reference(t, x), dtype=float).reshape(-1), {})
+
+
+def test_clf_data_come_from_the_same_collection_samples(acc):
+    _, _, _, ds, clf_ds, gps = acc
+    np.testing.assert_array_equal(clf_ds.X, ds.X)
+    np.testing.assert_array_equal(clf_ds.U, ds.U)
+    assert clf_ds.meta["target"] == "clf" and clf_ds.meta["noise_variance"] == pytest.approx(0.25)
+    assert not np.allclose(clf_ds.y, ds.y)
+    assert isinstance(gps["clf"], CompoundGP) and gps["clf"] is not gps["compound"]
+
+
+def test_gp_clf_reference_brings_the_true_car_closer_to_v_d(acc):
+    """The learned ΔV (extra drag, heavier car) raises the speed the reference alone reaches."""
+    setup, st, plant, _, _, gps = acc
+    v_d = 24.0
+    speeds = {}
+    for kind, ref in (("nominal", setup.reference()), ("gp", setup.reference(gps))):
+        assert (ref.gp is None) == (kind == "nominal")
+        tr = simulate(plant, _ReferenceOnly(ref), 15.0, st.dt, x0=setup.models.x0, progress=False)
+        late = tr.t >= 5.0  # settled, still inside the region the collection run covered
+        speeds[kind] = float(np.mean(tr["x.v"][late]))
+    assert speeds["nominal"] < speeds["gp"] < v_d
+    assert v_d - speeds["gp"] < v_d - speeds["nominal"] - 0.5
+
+
+def test_gp_clf_rows_match_a_hand_built_program(acc):
+    """GP-CLF: L_fV + L_gV u + μ_f + μ_g u + ψ_f σ_f + ψ_g |σ_g u| + ξ(V) ≤ δ (two rows, shared δ)."""
+    setup, _, _, _, _, gps = acc
+    pm = setup.models
+    ref = setup.reference(gps)
+    m = pm.nominal.params.as_dict()["m"]
+    for x in (np.array([20.0, 100.0]), np.array([18.5, 60.0]), np.array([16.2, 15.0])):
+        u = ref(0.0, x)
+        T = ref._terms
+        LfV, LgV, xi = float(T["clf.LfV"]), float(np.ravel(T["clf.LgV"])[0]), float(T["clf.xi"])
+        p = gps["clf"].posterior_parts(x)
+        assert (p.mean_f, p.std_f) == pytest.approx(ref.last_posterior[:2])
+        s = ref.scale
+        filt = SafetyFilter(
+            1,
+            [LinearConstraint("p", slack="d"), LinearConstraint("n", slack="d")],
+            (-0.4 * m * 9.81 / s, 0.4 * m * 9.81 / s),
+            slacks=[Slack("d", m**2 / s**2)],
+        )
+        a = -(LfV + p.mean_f + setup.psi_f * p.std_f + xi)
+        for name, sign in (("p", 1.0), ("n", -1.0)):
+            forms.set_row(
+                filt, name, (a, -np.array([LgV + p.mean_g[0] + sign * setup.psi_g * p.std_g[0]]) * s)
+            )
+        v = x[0]
+        P = pm.nominal.params.as_dict()
+        filt["u_ref"] = np.array([P["f0"] + P["f1"] * v + P["f2"] * v * v]) / s
+        np.testing.assert_allclose(u, filt.solve().u * s, rtol=1e-6, atol=1e-3)
+
+
+def test_gp_clf_with_a_zero_gp_and_no_margin_is_the_nominal_clf(acc):
+    setup, _, _, ds, _, _ = acc
+    pm = setup.models
+    gp0 = CompoundGP(**setup.compound, noise_std=0.5).fit(ds.X, ds.U, np.zeros(len(ds)))
+    nominal = setup.reference()
+    P = pm.nominal.params.as_dict()
+    zero = CLFReference(
+        pm.nominal,
+        pm.clf["speed"],
+        ch6.CLF_RATE,
+        P["m"] ** 2,
+        nominal.u_nominal,
+        params=pm.objective_params,
+        gp=gp0,
+        psi_f=0.0,
+        psi_g=0.0,
+    )
+    for x in (np.array([20.0, 100.0]), np.array([17.0, 40.0]), np.array([25.0, 80.0])):
+        np.testing.assert_allclose(zero(0.0, x), nominal(0.0, x), rtol=1e-8, atol=1e-6)
+
+
+def test_every_acc_method_uses_the_one_gp_clf_reference(acc):
+    setup, _, _, _, _, gps = acc
+    for method in ch6.ALL_METHODS + ch6.FT_METHODS:
+        ctrl = ch6.build(method, setup, gps, 5.0)
+        assert isinstance(ctrl.reference, CLFReference) and ctrl.reference.gp is gps["clf"], method
+    nominal_setup = ch6.acc_setup("nominal")
+    assert nominal_setup.reference_mode == "nominal"
+    assert ch6.build("egpbarrier", nominal_setup, gps, None).reference.gp is None
+    with pytest.raises(ValueError, match="reference must be"):
+        ch6.acc_setup("clf")
+    no_clf = {k: v for k, v in gps.items() if k != "clf"}
+    with pytest.raises(ValueError, match="gps\\['clf'\\]"):
+        ch6.build("ch6-nominal", setup, no_clf, None)
+    with pytest.raises(ValueError, match="one input"):
+        robot = ch6.robot_setup().models
+        CLFReference(robot.nominal, robot.nominal.x[0] ** 2, gp=gps["clf"])

@@ -91,6 +91,13 @@ def test_datasets_figures_and_report(quick_run):
         ds = ResidualDataset.load(config.outdir / "ch6" / "data" / f"{key}.npz")
         assert ds.meta["run_id"] == config.run_id and ds.meta["noise_variance"] == pytest.approx(0.25)
         assert 10 <= len(ds) <= 300
+    # the GP-CLF reference learned ΔV from the same samples as the ACC barrier data
+    acc = ResidualDataset.load(config.outdir / "ch6" / "data" / "acc.npz")
+    acc_clf = ResidualDataset.load(config.outdir / "ch6" / "data" / "acc_clf.npz")
+    assert acc_clf.meta["run_id"] == config.run_id and acc_clf.meta["target"] == "clf"
+    np.testing.assert_array_equal(acc_clf.X, acc.X)
+    np.testing.assert_array_equal(acc_clf.U, acc.U)
+    assert any(c.startswith("ACC reference: the thesis's GP-CLF") for c in res.choices)
     names = {p.name for p in res.figures}
     assert names == {"fig6_2_acc.png", "fig6_3_acc_fault.png", "fig6_4_robot.png", "fig6_5_robot_fault.png"}
     assert all(p.stat().st_size > 10_000 for p in res.figures)

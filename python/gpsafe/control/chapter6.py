@@ -119,7 +119,12 @@ class Goal:
 
 class CLFReference:
     """CLF-QP reference (the ACC's ``v → v_d`` objective): ``min ‖u − u_nom(x)‖² + w δ²`` s.t.
-    ``L_f V + L_g V u + ξ(V) ≤ δ`` inside the box (nominal model).
+    ``L_f V + L_g V u + ξ(V) ≤ δ`` inside the box (nominal model); with ``gp=`` the GP-CLF of
+    Chapter 6 (the compound GP (6.13) of the CLF residual ``ΔV = ΔV_f + ΔV_g u``, per-part bound):
+    ``L_f V + L_g V u + μ_f + μ_g u + ψ_f σ_f + ψ_g |σ_g u| + ξ(V) ≤ δ``.
+
+    With one input ``ψ_g |σ_g u| ≤ s`` is the pair of rows ``± ψ_g σ_g u ≤ s`` sharing the slack
+    ``δ`` (exactly the cone); the GP form is implemented for ``m = 1`` only.
 
     For one input this two-stage design gives exactly the joint CLF-HOCBF program of (6.3) with the
     CLF row: after minimising out ``δ`` the cost is convex in the scalar ``u`` and the barrier and the
@@ -134,34 +139,63 @@ class CLFReference:
         weight: float = 1.0,
         u_nominal: Reference | None = None,
         params: Any = None,
+        *,
+        gp: Any = None,
+        psi_f: float = 1.5,
+        psi_g: float = 0.1,
     ) -> None:
         if not (math.isfinite(weight) and weight > 0):
             raise ValueError(f"weight must be positive and finite, got {weight!r}")
+        for key, val in (("psi_f", psi_f), ("psi_g", psi_g)):
+            if not (math.isfinite(val) and val >= 0):
+                raise ValueError(f"{key} must be finite and >= 0, got {val!r}")
+        if gp is not None:
+            _check_gp(gp, "posterior_parts")
+            if system.m != 1 or gp.n_inputs != 1:
+                raise ValueError("the GP-CLF reference is implemented for one input (m = 1)")
+        self.gp = gp
+        self.psi_f, self.psi_g = float(psi_f), float(psi_g)
         self.clf = CLF(system, V, rate, params=params, name="clf")
         self._terms = compile_terms(system, [], self.clf, name="clf_terms")
         bounds = np.asarray(system.u_bounds, dtype=float)
         self.scale = float(np.abs(bounds).max())
         self.m = system.m
         self.u_nominal = u_nominal
+        self._rows = ["clf"] if gp is None else ["clf_plus", "clf_minus"]
         self.filter = SafetyFilter(
             self.m,
-            [LinearConstraint("clf", slack="delta")],
+            [LinearConstraint(r, slack="delta") for r in self._rows],
             (bounds[:, 0] / self.scale, bounds[:, 1] / self.scale),
             slacks=[Slack("delta", weight / self.scale**2)],
-            name="clf_reference",
+            name="clf_reference" if gp is None else "gp_clf_reference",
         )
-        self._a = self.filter.view("clf.a")
-        self._b = self.filter.view("clf.b")
+        self._a = [self.filter.view(f"{r}.a") for r in self._rows]
+        self._b = [self.filter.view(f"{r}.b") for r in self._rows]
         self._uref = self.filter.view("u_ref")
         self.last_V = math.nan
+        self.last_posterior: tuple[float, float, float, float] | None = None
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         self._terms(x)
         T = self._terms
         self.last_V = float(T["clf.V"])
-        row = forms.clf_row(float(T["clf.LfV"]), T["clf.LgV"], float(T["clf.xi"]))
-        self._a[0] = row[0]
-        self._b[...] = row[1] * self.scale
+        LfV, LgV, xi = (
+            float(T["clf.LfV"]),
+            np.array(T["clf.LgV"], dtype=float).reshape(-1),
+            float(T["clf.xi"]),
+        )
+        if self.gp is None:
+            a, b = forms.clf_row(LfV, LgV, xi)
+            self._a[0][0] = a
+            self._b[0][...] = b * self.scale
+        else:
+            p = self.gp.posterior_parts(np.asarray(x, dtype=float).reshape(-1))
+            self.last_posterior = (p.mean_f, p.std_f, float(p.mean_g[0]), float(p.std_g[0]))
+            a, b = forms.clf_row(LfV, LgV + p.mean_g, xi, p.mean_f, p.std_f, self.psi_f)
+            spread = self.psi_g * p.std_g
+            for k, sign in enumerate((1.0, -1.0)):
+                self._a[k][0] = a
+                self._b[k][...] = (b - sign * spread) * self.scale
         u_nom = np.zeros(self.m) if self.u_nominal is None else np.asarray(self.u_nominal(t, x), float)
         self._uref[...] = u_nom.reshape(-1) / self.scale
         return self.filter.solve().u * self.scale

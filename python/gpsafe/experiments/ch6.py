@@ -5,9 +5,12 @@ Pipeline per plant (ACC (6.32), robot (6.34)):
 1. **Data** — the nominal HOCBF filter runs on the *true* plant (no fault) until a barrier level
    turns negative (or the horizon ends); the measurements (6.11) are taken at the interval
    midpoints with noise variance 0.25 (``ResidualTarget``/``residuals_from_trajectory``), saved with
-   the run (``ch6/data/<plant>.npz``).
+   the run (``ch6/data/<plant>.npz``); for the ACC also the CLF residual ``ΔV`` on the same samples
+   (``ch6/data/acc_clf.npz``, :func:`collect_clf_data`).
 2. **GPs** with the SPEC hyperparameters: the compound GP (EGPBarrier), one SE GP on ``x``
-   (GP-SK), the affine-dot-product GP (GP-ADP(L/H)).
+   (GP-SK), the affine-dot-product GP (GP-ADP(L/H)) and, for the ACC, the compound GP of ``ΔV``
+   behind the GP-CLF reference (6.32) that every ACC method uses (``acc_reference="nominal"``: the
+   nominal CLF instead).
 3. **Runs** of every method on the true plant (bundled FMU by default, ``config.plant="native"``
    for CVODE): Fig. 6.2 ACC, Fig. 6.3 ACC with ``Δu_F = 800 cos t`` from 5 s, Fig. 6.4 robot, Fig.
    6.5 robot with ``(0.2 cos t, 0.2 sin t)`` from 1 s.  Each trajectory is saved with the run id.
@@ -28,14 +31,19 @@ from typing import Any
 
 import numpy as np
 
-from gpsafe.barriers import HOCBF
+from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import make
 from gpsafe.control.chapter6 import CLFReference, Goal, linear_feedback
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
-from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
+from gpsafe.learning.datasets import (
+    ResidualDataset,
+    ResidualTarget,
+    measure_residuals,
+    residuals_from_trajectory,
+)
 from gpsafe.sim import Trajectory, safety_monitors, simulate
 from gpsafe.systems import PlantModels, acc_ch6, robot_ch6
 
@@ -46,6 +54,10 @@ ALPHA_GAINS = (1.0, 1.0)
 #: CLF rate ξ(V) = k V of the ACC reference (not printed)
 CLF_RATE = 1.0
 NOISE_STD = 0.5  # variance 0.25 (6.32)
+#: ACC reference: "gp" = the thesis's GP-CLF (6.13) learned from the collection data, "nominal" = the
+#: CLF-QP of the nominal model (the collection run always uses the nominal one: no GP exists yet)
+ACC_REFERENCE = "gp"
+REFERENCES = ("gp", "nominal")
 
 LABELS = {
     "ch6-nominal": "Nominal",
@@ -82,8 +94,10 @@ class PlantSetup:
     fault_onset: float
     fault_bias: Callable[[float], Any]
     du_max: float
-    reference: Callable[[], Any]
+    reference: Callable[..., Any]
     goal: Goal | None = None
+    clf: Any = None
+    reference_mode: str = "nominal"
     x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_tol: float = 0.1
 
@@ -92,19 +106,38 @@ class PlantSetup:
         return next(iter(self.models.safety.values()))
 
 
-def acc_setup() -> PlantSetup:
-    """ACC (6.32)/(6.33) with the thesis's GP, Robust, GP-SK and GP-ADP settings."""
+def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
+    """ACC (6.32)/(6.33) with the thesis's GP, Robust, GP-SK and GP-ADP settings.
+
+    ``reference="gp"``: every method's reference is the GP-CLF (``setup.reference(gps)`` with the
+    fitted ``gps["clf"]``); ``"nominal"``: the CLF-QP of the nominal model.  ``setup.reference()``
+    without GPs is always the nominal CLF (used by the data collection run).
+    """
+    if reference not in REFERENCES:
+        raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
     pm = acc_ch6()
     P = pm.nominal.params.as_dict()
+    psi_f, psi_g = 1.5, 0.1
 
     def drag(t: float, x: np.ndarray) -> np.ndarray:
         v = float(x[0])
         return np.array([P["f0"] + P["f1"] * v + P["f2"] * v * v])
 
-    def reference() -> CLFReference:
+    def make_reference(gps: dict[str, Any] | None = None) -> CLFReference:
         # cost ‖(u − F_r)/m‖² + δ² (the H = diag(2/m², 2), F = [−2F_r/m², 0] of Chapter 4)
+        gp = (gps or {}).get("clf") if reference == "gp" else None
+        if reference == "gp" and gps and gp is None:
+            raise ValueError("reference='gp' needs the fitted CLF residual GP gps['clf'] (fit_gps)")
         return CLFReference(
-            pm.nominal, pm.clf["speed"], CLF_RATE, P["m"] ** 2, drag, params=pm.objective_params
+            pm.nominal,
+            pm.clf["speed"],
+            CLF_RATE,
+            P["m"] ** 2,
+            drag,
+            params=pm.objective_params,
+            gp=gp,
+            psi_f=psi_f,
+            psi_g=psi_g,
         )
 
     return PlantSetup(
@@ -114,8 +147,8 @@ def acc_setup() -> PlantSetup:
         compound=dict(
             n_inputs=1, f_length_scale=1.0, f_signal_std=1.0, g_length_scale=0.08, g_signal_std=1e-3
         ),
-        psi_f=1.5,
-        psi_g=0.1,
+        psi_f=psi_f,
+        psi_g=psi_g,
         sk=dict(length_scale=1.0, signal_std=1.0),
         psi_sk=1.5,
         adp=dict(n_inputs=1, length_scale=0.1, signal_std=1e-3),
@@ -126,8 +159,10 @@ def acc_setup() -> PlantSetup:
         fault_onset=5.0,
         fault_bias=lambda t: 800.0 * np.cos(t),
         du_max=800.0,
-        reference=reference,
+        reference=make_reference,
         x0_jitter=np.array([0.5, 2.0]),
+        clf=pm.clf["speed"],
+        reference_mode=reference,
     )
 
 
@@ -152,7 +187,7 @@ def robot_setup() -> PlantSetup:
         fault_onset=1.0,
         fault_bias=lambda t: np.array([0.2 * np.cos(t), 0.2 * np.sin(t)]),
         du_max=0.2,
-        reference=lambda: linear_feedback(K),
+        reference=lambda gps=None: linear_feedback(K),
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
         x0_jitter=np.array([0.1, 0.1, 0.0, 0.0]),
     )
@@ -180,13 +215,25 @@ def _barrier(setup: PlantSetup) -> HOCBF:
     return HOCBF(pm.nominal, setup.h, ALPHA_GAINS, params=pm.objective_params, name="safe")
 
 
-def _common(setup: PlantSetup) -> dict[str, Any]:
+def _clf(setup: PlantSetup) -> CLF:
+    pm = setup.models
+    return CLF(pm.nominal, setup.clf, CLF_RATE, params=pm.objective_params, name="clf")
+
+
+def _common(setup: PlantSetup, gps: dict[str, Any] | None = None) -> dict[str, Any]:
     return dict(
         alphas=ALPHA_GAINS,
         params=setup.models.objective_params,
-        reference=setup.reference(),
+        reference=setup.reference(gps),
         goal=setup.goal,
     )
+
+
+def _thin(ds: ResidualDataset, max_points: int) -> ResidualDataset:
+    if len(ds) <= max_points:
+        return ds
+    keep = np.unique(np.linspace(0, len(ds) - 1, max_points).round().astype(int))
+    return ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
 
 
 def collect_data(
@@ -214,28 +261,60 @@ def collect_data(
     ds = residuals_from_trajectory(
         traj, ResidualTarget(_barrier(setup)), NOISE_STD, seed, stop_at_violation=True
     )
-    if len(ds) > st.max_points:  # uniform thinning over the collected interval
-        keep = np.unique(np.linspace(0, len(ds) - 1, st.max_points).round().astype(int))
-        ds = ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
+    ds = _thin(ds, st.max_points)  # uniform thinning over the collected interval
     ds.meta.update(run_id=run_id, plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
     if path is not None:
         ds.save(path)
     return ds, traj
 
 
-def fit_gps(setup: PlantSetup, ds: ResidualDataset) -> dict[str, Any]:
-    """The three GPs with the SPEC hyperparameters (no optimisation)."""
-    return {
+def collect_clf_data(
+    setup: PlantSetup,
+    traj: Trajectory,
+    ds: ResidualDataset,
+    st: Settings,
+    seed: int,
+    path: Path | None = None,
+) -> ResidualDataset:
+    """CLF residual measurements ``ΔV`` on the SAME collection run and interval as the barrier data
+    ``ds`` (same samples, same thinning; independent noise of variance 0.25)."""
+    n = int(ds.meta["n_samples"])  # intervals before thinning
+    rng = np.random.default_rng([seed, 1])
+    cds = measure_residuals(
+        traj.x[: n + 1],
+        traj.u[:n],
+        np.diff(traj.t[: n + 1]),
+        ResidualTarget(_clf(setup)),
+        NOISE_STD,
+        rng,
+        meta={"t_end": float(traj.t[n])},
+    )
+    cds = _thin(cds, st.max_points)
+    cds.meta.update(
+        run_id=ds.meta.get("run_id"), plant=setup.key, seed=seed, noise_variance=NOISE_STD**2, target="clf"
+    )
+    if path is not None:
+        cds.save(path)
+    return cds
+
+
+def fit_gps(setup: PlantSetup, ds: ResidualDataset, clf_ds: ResidualDataset | None = None) -> dict[str, Any]:
+    """The three GPs with the SPEC hyperparameters (no optimisation); with ``clf_ds`` also the
+    compound GP of the CLF residual (same hyperparameters as the barrier's compound GP, (6.13))."""
+    gps = {
         "compound": CompoundGP(**setup.compound, noise_std=NOISE_STD).fit(ds.X, ds.U, ds.y),
         "sk": GaussianProcess(**setup.sk, noise_std=NOISE_STD).fit(ds.X, ds.y),
         "adp": AffineDotProductGP(**setup.adp, noise_std=NOISE_STD).fit(ds.X, ds.U, ds.y),
     }
+    if clf_ds is not None:
+        gps["clf"] = CompoundGP(**setup.compound, noise_std=NOISE_STD).fit(clf_ds.X, clf_ds.U, clf_ds.y)
+    return gps
 
 
 def build(method: str, setup: PlantSetup, gps: dict[str, Any], fault_time: float | None) -> Any:
     """One controller by registry name with this plant's settings."""
     pm = setup.models
-    kw = _common(setup)
+    kw = _common(setup, gps)
     ft = dict(du_max=setup.du_max, fault_time=fault_time)
     egp = dict(gp=gps.get("compound"), psi_f=setup.psi_f, psi_g=setup.psi_g)
     extra: dict[str, dict[str, Any]] = {
@@ -564,7 +643,29 @@ def figure(run: ScenarioRun, path: Path) -> Path:
 
 
 # ------------------------------------------------------------------------------------ run
-def _choices(st: Settings, config: RunConfig) -> list[str]:
+def _acc_reference_choice(mode: str) -> str:
+    common = (
+        f"min ‖(u − F_r(v))/m‖² + δ² s.t. L_fV + L_gV u{{gp}} + {CLF_RATE}·V ≤ δ, V = (v − 24)² (rate not "
+        "printed), the same reference for every ACC method in the clean and the fault scenario; with one "
+        "input the two-stage CLF → barrier design equals the joint program"
+    )
+    if mode == "gp":
+        return (
+            "ACC reference: the thesis's GP-CLF (6.32), "
+            + common.format(gp=" + μ_f + μ_g u + ψ_f σ_f + ψ_g |σ_g u|")
+            + (
+                "; ΔV = ΔV_f + ΔV_g u learned by a compound GP (6.13) with the ACC hyperparameters (l_f = 1, "
+                "σ_f = 1, l_g = 0.08, σ_g = 1e−3, noise variance 0.25, ψ_f = 1.5, ψ_g = 0.1) from the SAME "
+                "collection run and interval as the barrier data (independent noise); the collection run "
+                "itself uses the nominal CLF (no GP exists yet); option reference='nominal'"
+            )
+        )
+    return "ACC reference: nominal CLF-QP (option reference='nominal'; the thesis uses a GP-CLF), " + (
+        common.format(gp="")
+    )
+
+
+def _choices(st: Settings, config: RunConfig, acc_reference: str = ACC_REFERENCE) -> list[str]:
     mode = "quick" if config.quick else "full"
     return [
         f"mode {mode}: control period dt = {st.dt} s (data sampled at the same dt), at most {st.max_points} "
@@ -572,10 +673,7 @@ def _choices(st: Settings, config: RunConfig) -> list[str]:
         "and every method in both modes",
         f"class-K functions α1(s) = {ALPHA_GAINS[0]} s, α2(s) = {ALPHA_GAINS[1]} s (linear; not printed) for "
         "every method and both plants",
-        f"ACC reference: CLF-QP min ‖(u − F_r(v))/m‖² + δ² s.t. L_fV + L_gV u + {CLF_RATE}·V ≤ δ (nominal model, "
-        "V = (v − 24)², rate not printed), the same for every method; the thesis's GP-CLF is replaced by this "
-        "nominal CLF (it shapes performance only); with one input the two-stage CLF → barrier design equals "
-        "the joint program",
+        _acc_reference_choice(acc_reference),
         "robot reference u_ref = −K x with K = 20·[[1,0,1,0],[0,1,0,1]]; hybrid law u = sat(−K x) inside "
         "‖(x1, x2)‖ ≤ 0.2 m for every robot method",
         "u_ref logged for ∫‖u − u_ref‖ is the reference projected on the input box",
@@ -615,8 +713,12 @@ def _pipeline(
     figures: tuple[str, str],
 ) -> tuple[ScenarioRun, ScenarioRun, ResidualDataset]:
     data_path = None if outdir is None else outdir.parent / "data" / f"{setup.key}.npz"
-    ds, _ = collect_data(setup, plant, st, seed, x0, config.run_id, data_path)
-    gps = fit_gps(setup, ds)
+    ds, data_traj = collect_data(setup, plant, st, seed, x0, config.run_id, data_path)
+    clf_ds = None
+    if setup.clf is not None and setup.reference_mode == "gp":
+        clf_path = None if outdir is None else outdir.parent / "data" / f"{setup.key}_clf.npz"
+        clf_ds = collect_clf_data(setup, data_traj, ds, st, seed, clf_path)
+    gps = fit_gps(setup, ds, clf_ds)
     meta = {"seed": seed, "n_train": len(ds), "data_t_end": ds.meta.get("t_end")}
     clean = run_scenario(
         setup.key, figures[0], setup, st.methods, gps, plant, st, config, x0, None, outdir, meta
@@ -638,14 +740,16 @@ def _pipeline(
     return clean, fault, ds
 
 
-def run(config: RunConfig) -> ChapterResult:
-    """Run the Chapter 6 experiments (see module doc) and return the claims, figures and files."""
+def run(config: RunConfig, acc_reference: str = ACC_REFERENCE) -> ChapterResult:
+    """Run the Chapter 6 experiments (see module doc) and return the claims, figures and files.
+
+    ``acc_reference``: ``"gp"`` (the thesis's GP-CLF, default) or ``"nominal"`` (nominal CLF-QP)."""
     st = settings(config)
     out = Path(config.outdir) / "ch6"
     traj_dir = out / "trajectories"
     t0 = time.perf_counter()
-    setups = [acc_setup(), robot_setup()]
-    result = ChapterResult("ch6", TITLE, [], choices=_choices(st, config))
+    setups = [acc_setup(acc_reference), robot_setup()]
+    result = ChapterResult("ch6", TITLE, [], choices=_choices(st, config, acc_reference))
     runs: dict[str, ScenarioRun] = {}
     datasets: dict[str, ResidualDataset] = {}
     for setup, figs in zip(setups, [("6.2", "6.3"), ("6.4", "6.5")], strict=True):
