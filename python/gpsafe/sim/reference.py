@@ -48,7 +48,7 @@ class ScipyPlant:
         self.input_names = tuple(system.input_names)
         self.u_bounds = np.asarray(system.u_bounds, dtype=float)
         self.rtol, self.atol, self.method = float(rtol), float(atol), method
-        self.p = system._pvec(params)
+        self.p = system.param_vector(params)
         self._xbuf = np.zeros(self.n_states)
         self._ubuf = np.zeros(self.n_inputs)
         self._out = np.zeros(self.n_states)

@@ -489,7 +489,9 @@ class ControlAffineSystem:
             self._fns[which] = fn
         return self._fns[which]
 
-    def _pvec(self, params: Mapping[str, float] | np.ndarray | None) -> np.ndarray:
+    def param_vector(self, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
+        """Parameter values in :attr:`param_names` order: defaults overridden by name, or a full
+        vector (checked for size and finiteness)."""
         if params is None or isinstance(params, Mapping):
             return self.params.vector(params)
         vec = np.asarray(params, dtype=float).reshape(-1)
@@ -510,13 +512,13 @@ class ControlAffineSystem:
         uv = np.asarray(u, dtype=float).reshape(-1)
         if uv.size != self.m:
             raise ValueError(f"input must have {self.m} entries, got {uv.size}")
-        return np.asarray(self.function("rhs")(self._xvec(x), uv, self._pvec(params))).reshape(-1)
+        return np.asarray(self.function("rhs")(self._xvec(x), uv, self.param_vector(params))).reshape(-1)
 
     def f_value(self, x: Any, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
-        return np.asarray(self.function("f")(self._xvec(x), self._pvec(params))).reshape(-1)
+        return np.asarray(self.function("f")(self._xvec(x), self.param_vector(params))).reshape(-1)
 
     def g_value(self, x: Any, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
-        return np.asarray(self.function("g")(self._xvec(x), self._pvec(params))).reshape(self.n, self.m)
+        return np.asarray(self.function("g")(self._xvec(x), self.param_vector(params))).reshape(self.n, self.m)
 
     # -- nominal vs true ------------------------------------------------------------------------
     def aligned(self, other: ControlAffineSystem) -> tuple[ca.SX, ca.SX, ParameterSet]:
