@@ -42,6 +42,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF, compile_terms, compile_true_terms
@@ -88,6 +89,8 @@ def linear_feedback(K: Any, x_desired: Any = None) -> Reference:
         raise ValueError(f"x_desired needs {Km.shape[1]} entries, got {xd.size}")
 
     def reference(t: float, x: np.ndarray) -> np.ndarray:
+        if isinstance(x, (ca.SX, ca.MX)):  # symbolic (episode policies)
+            return -ca.mtimes(ca.DM(Km), x - ca.DM(xd))
         return -Km @ (np.asarray(x, dtype=float) - xd)
 
     reference.__name__ = "linear_feedback"
@@ -398,6 +401,21 @@ class EGPBarrier(Chapter6Controller):
 
     def _blocks(self) -> list[LinearConstraint | ConeConstraint]:
         return [ConeConstraint("egp", rows=self.m if self.bound == "thesis" else self.m + 1)]
+
+    def episode_policy(self, reference: Any = None, name: str | None = None) -> Any:
+        """This controller as ONE CasADi policy ``(x, t, g) -> (u, diagnostics)`` for
+        :func:`gpsafe.sim.episode.run_native_episode` (``gps=[self.gp]``); see
+        :func:`gpsafe.control.episode_policy.egp_episode_policy`."""
+        from gpsafe.control.episode_policy import egp_episode_policy
+
+        return egp_episode_policy(self, reference=reference, name=name)
+
+    @property
+    def episode_diagnostic_names(self) -> tuple[str, ...]:
+        """Names of the diagnostics of :meth:`episode_policy`, in order."""
+        from gpsafe.control.episode_policy import diagnostic_names
+
+        return diagnostic_names(self)
 
     def _write(self, t: float, x: np.ndarray, a: float, b: np.ndarray) -> dict[str, float]:
         ft = self.fault_active(t)

@@ -650,6 +650,8 @@ class SafetyFilter:
         fp = self._solver_fn(self._nlp_p, backend, "main")
         fr = self._solver_fn(self._nlp_r, backend, "relaxed")
         pre = self._pre_fn
+        if backend == self.solver:
+            self._graph = (fp, fr, pre)  # not compiled: embeddable in other CasADi graphs
         if compile and backend != "ipopt":
             try:
                 (fp, fr, pre), self.source = compile_functions([fp, fr, pre], tag=f"gpsafe_{self.name}")
@@ -665,6 +667,105 @@ class SafetyFilter:
             _Program(fp, self.p, self.n_w, self._n_marg, 3, backend),
             _Program(fr, self.p, self.n_w + n_s, self._n_marg, 3, backend),
         )
+
+    # ------------------------------------------------------------------ in a CasADi graph
+    def pack_symbolic(self, values: Mapping[str, Any] | None = None, **kw: Any) -> ca.MX:
+        """The packed parameter vector as a CasADi expression from named blocks (the inverse of
+        :meth:`view`): entries not given keep their current numeric value from :attr:`p`.
+
+        Values may be CasADi SX/MX/DM or numbers; a scalar broadcasts over a block, vectors may be
+        rows or columns, matrices must have the block's shape (stored row-major, as in :attr:`p`)."""
+        vals = {**(values or {}), **kw}
+        unknown = [k for k in vals if k not in self._layout.fields]
+        if unknown:
+            raise KeyError(f"unknown parameter(s) {unknown}; known: {self.param_names}")
+        parts = []
+        for key, (_, shape, _) in self._layout.fields.items():
+            n = int(np.prod(shape)) if shape else 1
+            if key not in vals:
+                parts.append(ca.DM(self.view(key).reshape(-1)))
+                continue
+            v = vals[key]
+            if not isinstance(v, (ca.SX, ca.MX, ca.DM)):
+                v = ca.DM(np.asarray(v, dtype=float))
+            v = ca.MX(v) if isinstance(v, ca.DM) else v
+            if v.numel() == 1 and n > 1:
+                v = ca.repmat(v, n, 1)
+            elif len(shape) == 2 and v.shape != shape:
+                raise ValueError(f"parameter {key!r} needs shape {shape}, got {v.shape}")
+            elif v.numel() != n or (len(shape) < 2 and min(v.shape) > 1):
+                raise ValueError(f"parameter {key!r} needs {n} values (shape {shape}), got shape {v.shape}")
+            parts.append(ca.vec(v.T) if len(shape) == 2 else ca.vec(v))
+        return ca.vertcat(*[ca.MX(q) if isinstance(q, ca.DM) else q for q in parts])
+
+    def symbolic(self, p: Any, *, backup: Any = None) -> dict[str, ca.MX]:
+        """The program of :meth:`solve` as CasADi MX expressions of a packed parameter vector ``p``
+        (e.g. from :meth:`pack_symbolic`), for code generation inside a larger Function.
+
+        The same compiled-backend graph :meth:`solve` calls: primary solve with its in-graph
+        verification, then — only when that does not verify (a ``Function.conditional``, so it
+        costs nothing otherwise) — the least-violation relaxation and the same decisions as the
+        recovery chain, *without* the Ipopt retry (not code-generatable).  Returns ``u`` (on the
+        box), ``slack``, ``margins`` (at ``u``), ``status`` (codes: 0 optimal, 1 relaxed, 2
+        infeasible-fallback, 3 solver-error) and ``check`` ``[violation, kkt]`` of the deciding
+        program.  ``backup`` is the backup input as an expression (needed when the filter has a
+        backup law; else 0 projected on the box, as :meth:`solve`).  Invalid parameters (NaN/Inf,
+        ``lb > ub``), which :meth:`solve` rejects, give NaN ``u`` and ``status``."""
+        if self.solver == "ipopt":
+            raise ValueError("symbolic() needs a code-generatable backend (solver='qrqp')")
+        if backup is None and self.backup is not None:
+            raise ValueError("this filter has a backup law: pass its input as backup=<expression>")
+        fp, fr, pre = self._graph
+        m, nw = self.n_u, self.n_w
+        n_con = len(self.rows) + len(self.cones)
+        ftol, ktol = self._ftol, self._ktol
+        P = ca.MX.sym("p", self._layout.size)
+        B = ca.MX.sym("backup", m)
+        lb, ub = self._layout.sx(P, "lb"), self._layout.sx(P, "ub")
+        # fallback input and its margins (solver-error / infeasible-fallback)
+        ub_ = ca.fmin(ca.fmax(B, lb), ub)
+        wb = ca.vertcat(ub_, ca.DM.zeros(self.n_slack))
+        mb = self._margins_fn(wb, P)
+
+        def verified(chk: ca.MX) -> ca.MX:  # NaN compares false: never verified
+            return ca.logic_and(chk[0] <= ftol, chk[1] <= ktol)
+
+        out_names = ["w", "margins", "status", "check"]
+        wm, mm, cm = fp(P)
+        Wm, Mm, Cm = (ca.MX.sym(k, e.numel()) for k, e in (("wm", wm), ("mm", mm), ("cm", cm)))
+        keep = ca.Function("keep", [P, B, Wm, Mm, Cm], [Wm, Mm, ca.MX(0.0), Cm[:2]])
+        wr, mr, cr = fr(P)
+        wr = wr[:nw]
+        ok_r = verified(cr)
+        zero_viol = ca.mmin(ca.vertcat(mr[:n_con], 0.0)) >= -ftol
+        infeasible_code = 1.0 if self.fallback == "relax" else 2.0
+        use_relaxed = ca.logic_or(zero_viol, self.fallback == "relax")
+        status = ca.if_else(ok_r, ca.if_else(zero_viol, 0.0, infeasible_code), 3.0)
+        take_r = ca.logic_and(ok_r, use_relaxed)
+        w_rec = ca.if_else(take_r, wr, wb)
+        m_rec = ca.if_else(take_r, mr, mb)
+        c_rec = ca.if_else(ok_r, cr[:2], Cm[:2])
+        recover = ca.Function("recover", [P, B, Wm, Mm, Cm], [w_rec, m_rec, status, c_rec])
+        switch = ca.Function.conditional(f"{self.name}_chain", [recover], keep)
+        res = switch(ca.if_else(verified(cm), 1, 0), P, B, wm, mm, cm)
+        pv = pre(P)
+        bad = ca.logic_or(pv[0] != 0, pv[1] < 0)
+        nan = ca.DM(math.nan)
+        w_out = ca.if_else(bad, nan * ca.DM.ones(nw), res[0])
+        st_out = ca.if_else(bad, nan, res[2])
+        fn = ca.Function(
+            f"{self.name}_symbolic", [P, B], [w_out, res[1], st_out, res[3]], ["p", "backup"], out_names
+        )
+        bk = ca.DM.zeros(m) if backup is None else backup
+        w, margins, st, chk = fn(p, bk)
+        return {
+            "u": w[:m],
+            "slack": w[m:nw],
+            "w": w,
+            "margins": margins,
+            "status": st,
+            "check": chk,
+        }
 
     # ------------------------------------------------------------------ solve
     def solve(self, values: Mapping[str, Any] | None = None, *, state: Any = None) -> FilterResult:

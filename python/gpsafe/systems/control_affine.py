@@ -518,7 +518,9 @@ class ControlAffineSystem:
         return np.asarray(self.function("f")(self._xvec(x), self.param_vector(params))).reshape(-1)
 
     def g_value(self, x: Any, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
-        return np.asarray(self.function("g")(self._xvec(x), self.param_vector(params))).reshape(self.n, self.m)
+        return np.asarray(self.function("g")(self._xvec(x), self.param_vector(params))).reshape(
+            self.n, self.m
+        )
 
     # -- nominal vs true ------------------------------------------------------------------------
     def aligned(self, other: ControlAffineSystem) -> tuple[ca.SX, ca.SX, ParameterSet]:
