@@ -439,7 +439,6 @@ class SafetyFilter:
             gscale = ca.mmax((ca.fabs(H) @ bm + ca.fabs(F))[:m])
         gscale = ca.fmax(gscale, 1e-12)
         g_s, g_e, rowscale, norms = [], [], [], []
-        cone_scale: list[ca.SX] = []  # solver-side scaling of each cone to unit gradient norm
         for r in self.rows:
             a, b = L.sx(p, f"{r.name}.a"), L.sx(p, f"{r.name}.b")
             expr = a + ca.dot(b, u)
@@ -461,7 +460,6 @@ class SafetyFilter:
             g_e.append(a + ca.dot(b, u) - ca.norm_2(z))
             rowscale.append(ca.fabs(a) + ca.dot(ca.fabs(b), ca.fabs(u)) + ca.norm_2(z) + _TINY)
             norms.append(ca.fmax(ca.norm_2(b) + ca.norm_fro(M), 1e-12))
-            cone_scale.append(1 / norms[-1])
         n_con = len(g_e)
         box_margins = ca.vertcat(u - lb, ub - u)
         self._margins_fn = ca.Function("margins", [w, p], [ca.vertcat(*g_e, box_margins)])
@@ -474,10 +472,6 @@ class SafetyFilter:
             rowscale += [bsc, bsc]
         g_s = ca.vertcat(*g_s)
         g_e = ca.vertcat(*g_e)
-        # The solver sees every cone divided by ‖b‖ + ‖M‖_F (rows and the box unscaled); its
-        # multipliers are unscaled before the verification, which uses the unscaled program.
-        n_rows = len(self.rows)
-        gsc = [ca.SX(1.0)] * n_rows + cone_scale + [ca.SX(1.0)] * (2 * m)
         self._sx = {"p": p, "w": w, "f": f, "g": g_s}
         inf = ca.inf
         lbw = -inf * ca.DM.ones(self.n_w)
@@ -490,7 +484,6 @@ class SafetyFilter:
             "w0": ca.vertcat(u0, ca.DM.zeros(nd)),
             "lbw": lbw,
             "ubw": ubw,
-            "gscale": ca.vertcat(*gsc) if gsc else ca.SX(0, 1),
             "kkt": self._kkt(
                 w, p, f, g_s, g_e, ca.vertcat(*rowscale) if rowscale else ca.SX(0, 1), kinds, lb, ub
             ),
@@ -526,7 +519,6 @@ class SafetyFilter:
             "w0": ca.vertcat(u0, ca.DM.zeros(nd), ca.DM.zeros(nh)),
             "lbw": ca.vertcat(lbw, ca.DM.zeros(nh)),
             "ubw": ca.vertcat(ubw, inf * ca.DM.ones(nh)),
-            "gscale": ca.DM.ones(gr.numel()),
             "kkt": self._kkt(
                 wr,
                 p,
@@ -592,8 +584,7 @@ class SafetyFilter:
 
     def _solver_fn(self, nlp: dict[str, Any], backend: str, label: str) -> ca.Function:
         p = self._sx["p"]
-        gscale = nlp["gscale"] if backend != "ipopt" else ca.DM.ones(nlp["g"].numel())
-        prob = {"x": nlp["w"], "p": p, "f": nlp["f"], "g": nlp["g"] * gscale}
+        prob = {"x": nlp["w"], "p": p, "f": nlp["f"], "g": nlp["g"]}
         if backend == "qrqp":
             qp_opts: dict[str, Any] = {
                 "print_iter": False,
@@ -633,8 +624,8 @@ class SafetyFilter:
         else:
             S = ca.qpsol(f"{label}_{backend}", backend, prob, qp_opts)
         P = ca.MX.sym("p", p.numel())
-        aux = ca.Function("aux", [p], [nlp["w0"], nlp["lbw"], nlp["ubw"], gscale])
-        w0, lbw, ubw, gs = aux(P)
+        aux = ca.Function("aux", [p], [nlp["w0"], nlp["lbw"], nlp["ubw"]])
+        w0, lbw, ubw = aux(P)
         sol = S(x0=w0, p=P, lbx=lbw, ubx=ubw, lbg=0, ubg=ca.inf)
         x = sol["x"]
         m = self.n_u
@@ -646,7 +637,7 @@ class SafetyFilter:
             parts.append(ca.fmax(x[self.n_w :], 0))
         wc = ca.vertcat(*parts)
         margins = self._margins_fn(wc[: self.n_w], P)
-        chk = nlp["kkt"](wc, P, sol["lam_g"] * gs, sol["lam_x"])  # multipliers of the unscaled program
+        chk = nlp["kkt"](wc, P, sol["lam_g"], sol["lam_x"])
         if x.numel() > self.n_w:
             chk = ca.vertcat(chk, ca.mmax(wc[self.n_w :]))
         else:
