@@ -29,7 +29,9 @@ __all__ = [
     "Parameter",
     "ParameterSet",
     "as_sx",
+    "check_finite_expression",
     "check_symbols",
+    "nonfinite_constants",
 ]
 
 
@@ -219,6 +221,42 @@ def check_symbols(
         raise ValueError(f"{what} depends on undeclared symbol(s) {stray}; declare them as parameters")
 
 
+def nonfinite_constants(expr: ca.SX) -> list[float]:
+    """The NaN/Inf numeric constants stored in the SX graph of ``expr`` (empty if there are none)."""
+    if expr.nnz() == 0:
+        return []
+    fn = ca.Function("consts", ca.symvar(expr), [expr])
+    bad = []
+    for k in range(fn.n_instructions()):
+        if fn.instruction_id(k) == ca.OP_CONST:
+            c = fn.instruction_constant(k)
+            if not math.isfinite(c):
+                bad.append(c)
+    return bad
+
+
+def check_finite_expression(expr: ca.SX, what: str, params: ParameterSet | None = None) -> None:
+    """Raise ``ValueError`` if ``expr`` holds a NaN/Inf constant, or becomes one once the parameters
+    are replaced by their defaults (``1/m`` with ``m = 0``, ``log(p)`` with ``p < 0``).
+
+    CasADi folds operations on constants, so substituting the defaults turns every parameter-only
+    subexpression into a number; a non-finite number there would make the model NaN/Inf at every
+    state.  State-dependent singularities (``1/x`` at ``x = 0``) are not reported.
+    """
+    bad = nonfinite_constants(expr)
+    if bad:
+        raise ValueError(f"{what} contains the non-finite constant(s) {sorted(set(map(str, bad)))}")
+    if params is not None and len(params):
+        sub = ca.substitute(expr, params.symbols, ca.SX(ca.DM(params.defaults)))
+        bad = nonfinite_constants(sub)
+        if bad:
+            raise ValueError(
+                f"{what} is not finite at the parameter values {params.as_dict()} (a parameter-only "
+                f"subexpression evaluates to {sorted(set(map(str, bad)))}, e.g. a division by a zero "
+                "parameter)"
+            )
+
+
 @dataclass(frozen=True)
 class CodegenResult:
     """Files written by :meth:`ControlAffineSystem.codegen` and the C function names inside."""
@@ -295,11 +333,13 @@ class ControlAffineSystem:
             check_symbols(expr, [x, p], what, forbidden={"input u": u})
         if _symbol_ids(p) & _symbol_ids(x, u):
             raise ValueError("a parameter symbol is also a state or input symbol")
+        for expr, what in ((f, "f"), (g, "g")):
+            check_finite_expression(expr, f"model {name!r}: {what}", self.params)
         self.f = f
         self.g = g
         self.state_names = self._names(state_names, n, "x", "state_names")
         self.input_names = self._names(input_names, m, "u", "input_names")
-        self.u_bounds = self._box(u_bounds, m, "u_bounds")
+        self.u_bounds = self._box(u_bounds, m, "u_bounds", strict=True)
         self.x_region = None if x_region is None else self._box(x_region, n, "x_region")
         self._fns: dict[str, ca.Function] = {}
 
@@ -316,16 +356,34 @@ class ControlAffineSystem:
         return names
 
     @staticmethod
-    def _box(bounds: Any, k: int, what: str) -> np.ndarray:
-        """Return a (k, 2) array [lower, upper]; accepts (lo, hi) scalars/vectors or a (k, 2) array."""
+    def _box(bounds: Any, k: int, what: str, strict: bool = False) -> np.ndarray:
+        """Return a (k, 2) array [lower, upper]; accepts (lo, hi) scalars/vectors or a (k, 2) array.
+
+        ``strict``: every interval must have positive width (an input box ``lo == hi`` leaves the
+        controller nothing to choose)."""
         if bounds is None:
             return np.tile([-np.inf, np.inf], (k, 1))
-        arr = np.asarray(bounds, dtype=float)
+        try:
+            arr = np.asarray(bounds, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"{what} must be (lower, upper) numbers or a ({k}, 2) array, got {bounds!r}"
+            ) from exc
+        if arr.ndim == 0:
+            raise ValueError(
+                f"{what} must be a (lower, upper) pair or a ({k}, 2) array, got the scalar {bounds!r}; "
+                f"for a symmetric box write (-b, b)"
+            )
         if arr.shape == (k, 2) and not (k == 2 and isinstance(bounds, tuple)):
             box = arr.copy()
-        elif len(bounds) == 2:
-            lo = np.broadcast_to(np.asarray(bounds[0], dtype=float), (k,))
-            hi = np.broadcast_to(np.asarray(bounds[1], dtype=float), (k,))
+        elif len(arr) == 2:
+            try:
+                lo = np.broadcast_to(np.asarray(bounds[0], dtype=float), (k,))
+                hi = np.broadcast_to(np.asarray(bounds[1], dtype=float), (k,))
+            except ValueError as exc:
+                raise ValueError(
+                    f"{what}: lower and upper must be scalars or have {k} entries, got {bounds!r}"
+                ) from exc
             box = np.column_stack([lo, hi])
         else:
             raise ValueError(f"{what} must be (lower, upper) or a ({k}, 2) array, got shape {arr.shape}")
@@ -333,6 +391,8 @@ class ControlAffineSystem:
             raise ValueError(f"{what} contains NaN")
         if (box[:, 0] > box[:, 1]).any():
             raise ValueError(f"{what}: lower bound above upper bound: {box.tolist()}")
+        if strict and (box[:, 0] >= box[:, 1]).any():
+            raise ValueError(f"{what}: an interval has zero width (lower == upper): {box.tolist()}")
         return box
 
     # -- alternative constructors ---------------------------------------------------------------
@@ -351,8 +411,13 @@ class ControlAffineSystem:
         ``p`` is a mapping from parameter name to its SX symbol; the functions must use operations
         CasADi understands (arithmetic, ``casadi.sin`` ...).  ``params`` maps names to defaults.
         """
-        if not (isinstance(n, int) and n > 0 and isinstance(m, int) and m > 0):
+
+        def _count(v: Any) -> bool:
+            return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v > 0
+
+        if not (_count(n) and _count(m)):
             raise ValueError(f"n and m must be positive integers, got n={n!r}, m={m!r}")
+        n, m = int(n), int(m)
         pset = params if isinstance(params, ParameterSet) else ParameterSet()
         if not isinstance(params, ParameterSet):
             for k, v in (params or {}).items():
@@ -377,10 +442,13 @@ class ControlAffineSystem:
     ) -> ControlAffineSystem:
         """Split ``xdot = F(x, u)`` into ``f = F(x, 0)`` and ``g = dF/du``.
 
-        Control-affinity means ``dF/du`` does not depend on ``u``.  The test is structural first
-        (``casadi.depends_on``); if the Jacobian structurally depends on ``u`` it is evaluated at
-        ``samples`` random ``(x, u)`` pairs and compared with its value at ``u = 0`` (relative
-        tolerance ``tol``), so expressions that merely *look* non-affine are accepted.  Otherwise
+        Control-affinity means ``dF/du`` does not depend on ``u``.  The test is symbolic first
+        (``casadi.depends_on`` on the Jacobian, then on its ``casadi.simplify``-ed form); if the
+        Jacobian still depends on ``u`` it is evaluated at ``samples`` random ``(x, u)`` pairs and
+        compared with its value at ``u = 0`` (relative tolerance ``tol``), so expressions that merely
+        *look* non-affine are accepted.  The states are drawn from ``x_region`` (when given in
+        ``kwargs``, else ``[-1, 1]^n``) and the inputs from the finite ``u_bounds`` (else
+        ``[-10, 10]^m``), i.e. where the model is meant to be used.  Otherwise
         :class:`NotControlAffineError` names the offending entries.
         """
         F = as_sx(F, "F(x, u)")
@@ -393,18 +461,23 @@ class ControlAffineSystem:
         check_symbols(F, [x, u, pset.symbols], "F(x, u)")
         J = ca.jacobian(F, u)
         zero_u = ca.SX.zeros(u.shape)
-        if ca.depends_on(J, u):
+        if ca.depends_on(J, u) and ca.depends_on(ca.simplify(J), u):
+            m = u.numel()
+            xbox = cls._box(kwargs.get("x_region"), n, "x_region")
+            xbox = np.where(np.isfinite(xbox), xbox, np.tile([-1.0, 1.0], (n, 1)))
+            ubox = cls._box(kwargs.get("u_bounds"), m, "u_bounds")
+            ubox = np.where(np.isfinite(ubox), ubox, np.tile([-10.0, 10.0], (m, 1)))
             p = pset.symbols
             jf = ca.Function("J", [x, u, p], [ca.densify(J)])
             rng = np.random.default_rng(seed)
             pv = pset.defaults
             bad: set[tuple[int, int]] = set()
             for _ in range(samples):
-                xs = rng.uniform(-1.0, 1.0, n)
-                us = rng.uniform(-1.0, 1.0, u.numel()) * 10.0
+                xs = rng.uniform(xbox[:, 0], xbox[:, 1])
+                us = rng.uniform(ubox[:, 0], ubox[:, 1])
                 j1 = np.asarray(jf(xs, us, pv))
-                j0 = np.asarray(jf(xs, np.zeros(u.numel()), pv))
-                diff = np.abs(j1 - j0) > tol * (1.0 + np.abs(j0))
+                j0 = np.asarray(jf(xs, np.zeros(m), pv))
+                diff = (np.abs(j1 - j0) > tol * (1.0 + np.abs(j0))) | (np.isfinite(j1) != np.isfinite(j0))
                 bad.update(zip(*np.nonzero(diff), strict=True))
             if bad:
                 entries = ", ".join(f"dF{i + 1}/du{j + 1}" for i, j in sorted(bad))
