@@ -72,8 +72,8 @@ def test_relative_degree_override(robot):
     obs = robot.safety["obstacle"]
     with pytest.raises(RelativeDegreeError, match="identically zero"):
         HOCBF(robot.nominal, obs, 1.0, relative_degree=1, params=robot.objective_params)
-    with pytest.warns(UserWarning, match="lower level"):
-        x = robot.nominal.x
+    x = robot.nominal.x
+    with pytest.raises(RelativeDegreeError, match="contradicts the detected relative degree 1"):
         HOCBF(robot.nominal, x[0] + 0.01 * x[2], 1.0, relative_degree=2)
     with pytest.raises(ValueError, match="positive integer"):
         HOCBF(robot.nominal, obs, 1.0, relative_degree=0, params=robot.objective_params)

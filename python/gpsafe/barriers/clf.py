@@ -13,7 +13,12 @@ import casadi as ca
 
 from gpsafe.barriers.class_k import ClassK, as_class_k
 from gpsafe.barriers.lie import lie_derivative, scalar_function
-from gpsafe.systems.control_affine import ControlAffineSystem, ParameterSet, check_symbols
+from gpsafe.systems.control_affine import (
+    ControlAffineSystem,
+    ParameterSet,
+    check_finite_expression,
+    check_symbols,
+)
 
 __all__ = ["CLF"]
 
@@ -43,6 +48,9 @@ class CLF:
         self.LgV: ca.SX = ca.densify(lie_derivative(self.V, system.x, system.g))
         self.xi_V: ca.SX = ca.SX(self.xi(self.V))
         check_symbols(self.xi_V, [system.x, system.p, self.params.symbols], f"xi of CLF {name!r}")
+        pset = system.params.merged(self.params)
+        for expr, what in ((self.V, "V"), (self.LfV, "L_f V"), (self.LgV, "L_g V"), (self.xi_V, "xi(V)")):
+            check_finite_expression(expr, f"CLF {name!r}: {what}", pset)
 
     def terms(self) -> dict[str, ca.SX]:
         """``V``, ``LfV``, ``LgV`` (1 x m), ``xi`` = ``xi(V)``."""

@@ -34,7 +34,12 @@ import casadi as ca
 from gpsafe.barriers.class_k import ClassK, as_class_k
 from gpsafe.barriers.lie import lie_derivative, lie_f_chain, scalar_function
 from gpsafe.barriers.lie import relative_degree as detect_relative_degree
-from gpsafe.systems.control_affine import ControlAffineSystem, ParameterSet, check_symbols
+from gpsafe.systems.control_affine import (
+    ControlAffineSystem,
+    ParameterSet,
+    check_finite_expression,
+    check_symbols,
+)
 
 __all__ = ["HOCBF"]
 
@@ -126,6 +131,9 @@ class HOCBF:
         allowed = [x, sysm.p, self.params.symbols]
         for expr in (self.a, self.b):
             check_symbols(expr, allowed, f"barrier {self.name!r} (a class-K gain uses an undeclared symbol?)")
+        pset = sysm.params.merged(self.params)
+        for expr, what in ((self.h, "h"), (self.a, "a"), (self.b, "b")):
+            check_finite_expression(expr, f"barrier {self.name!r}: {what}", pset)
 
     # -- terms ----------------------------------------------------------------------------------
     @property

@@ -24,14 +24,13 @@ error, but the constraint loses the input there.  If no ``k < max_order`` (defau
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
-from gpsafe.systems.control_affine import ParameterSet, as_sx, check_symbols
+from gpsafe.systems.control_affine import ParameterSet, as_sx, check_finite_expression, check_symbols
 
 if TYPE_CHECKING:
     from gpsafe.systems.control_affine import ControlAffineSystem
@@ -64,6 +63,7 @@ def scalar_function(
     if h.numel() != 1:
         raise ValueError(f"{what} must be scalar, got shape {h.shape}")
     check_symbols(h, [system.x, system.p, *extra], what, forbidden={"input u": system.u})
+    check_finite_expression(h, what)
     return ca.densify(h)
 
 
@@ -147,10 +147,10 @@ def relative_degree(
     """Relative degree of ``h`` for ``system`` (see the module docstring for the test).
 
     ``extra_params`` declares symbols of ``h`` that are not system parameters (e.g. an obstacle
-    centre); their defaults are used in the numeric stage.  ``override`` forces ``r``: it is
-    accepted if ``L_g L_f^{r-1} h`` is not structurally zero; a ``UserWarning`` is issued if a
-    lower-order ``L_g L_f^k h`` is numerically nonzero (the input would then appear in a level and
-    the HOCBF terms drop it).
+    centre); their defaults are used in the numeric stage.  ``override`` declares ``r`` and is
+    checked, not trusted: :class:`RelativeDegreeError` if ``r > n``, if ``L_g L_f^{r-1} h`` is zero
+    (structurally or at every sample), or if a lower-order ``L_g L_f^k h`` is nonzero (the input
+    would appear in a level and the HOCBF terms would silently drop it).
     """
     extra = extra_params if extra_params is not None else ParameterSet()
     h = scalar_function(system, h, extra=[extra.symbols])
@@ -182,27 +182,37 @@ def _detect(
         return expr if subst is None else ca.substitute(expr, subst[0], subst[1])
 
     if override is not None:
-        if not isinstance(override, (int, np.integer)) or override < 1:
+        if isinstance(override, bool) or not isinstance(override, (int, np.integer)) or override < 1:
             raise ValueError(f"relative degree override must be a positive integer, got {override!r}")
-        chain = lie_f_chain(system, h, int(override) - 1)
+        r = int(override)
+        if r > system.n:
+            raise RelativeDegreeError(
+                f"relative degree override r={r} exceeds the state dimension n={system.n} "
+                "(a relative degree is at most n)"
+            )
+        chain = lie_f_chain(system, h, r - 1)
         top = lie_derivative(chain[-1], system.x, system.g)
         if _structurally_zero(top):
+            where = "identically zero"
+        elif _numerically_zero(system, _c(chain[-1]), _c(top), xs, pv, rtol, atol)[0]:
+            where = "zero at every sampled state"
+        else:
+            where = ""
+        if where:
             raise RelativeDegreeError(
-                f"relative degree override r={override}: L_g L_f^{override - 1} h is identically zero"
+                f"relative degree override r={r}: L_g L_f^{r - 1} h is {where}, so the input does not "
+                "reach that level (the relative degree is higher, or pick another `region`)"
             )
-        for k in range(int(override) - 1):
+        for k in range(r - 1):
             ck = lie_derivative(chain[k], system.x, system.g)
             if not _structurally_zero(ck):
                 zero, _ = _numerically_zero(system, _c(chain[k]), _c(ck), xs, pv, rtol, atol)
                 if not zero:
-                    warnings.warn(
-                        f"relative degree override r={override}, but L_g L_f^{k} h is nonzero: the input "
-                        "appears in a lower level and will be ignored there",
-                        UserWarning,
-                        stacklevel=3,
+                    raise RelativeDegreeError(
+                        f"relative degree override r={r} contradicts the detected relative degree "
+                        f"{k + 1}: L_g L_f^{k} h is nonzero, so the input already appears in level {k}"
                     )
-                    break
-        return int(override)
+        return r
 
     lfk = h
     worst = 0.0
