@@ -15,6 +15,7 @@ The gain is not restricted to the thesis's ``(0, 1]`` (a stuck-at-zero ``θ = 0`
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +25,16 @@ import numpy as np
 from gpsafe.faults._timefn import TimeFunction, as_time_function
 
 __all__ = ["ActuatorFault", "FaultModel", "as_fault_model"]
+
+
+def _finite_time(value: Any, what: str) -> float:
+    """``value`` as a finite float (numpy scalars accepted); NaN/inf/bool/non-numbers refused."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+    return v
 
 
 @dataclass(frozen=True)
@@ -55,10 +66,13 @@ class ActuatorFault:
     name: str = ""
 
     def __post_init__(self) -> None:
-        if not isinstance(self.onset, (int, float)) or not math.isfinite(self.onset):
-            raise ValueError(f"fault onset must be a finite number, got {self.onset!r}")
-        if self.end is not None and (not math.isfinite(self.end) or self.end <= self.onset):
-            raise ValueError(f"fault end must be finite and after the onset {self.onset}, got {self.end!r}")
+        onset = _finite_time(self.onset, "fault onset")
+        object.__setattr__(self, "onset", onset)
+        if self.end is not None:
+            end = _finite_time(self.end, "fault end")
+            if end <= onset:
+                raise ValueError(f"fault end must be after the onset {onset:g}, got {self.end!r}")
+            object.__setattr__(self, "end", end)
 
 
 @dataclass

@@ -41,7 +41,10 @@ class ComputationDelay:
         if policy not in _POLICIES:
             raise ValueError(f"delay policy must be one of {_POLICIES}, got {policy!r}")
         if not callable(alpha):
-            a = float(alpha)
+            try:
+                a = math.nan if isinstance(alpha, bool) else float(alpha)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"delay alpha must be a number or a callable, got {alpha!r}") from exc
             if not math.isfinite(a) or a < 0:
                 raise ValueError(f"delay alpha must be finite and >= 0, got {alpha!r}")
         self.alpha = alpha

@@ -7,7 +7,12 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["MeasurementNoise"]
+__all__ = ["MAX_NOISE_STD", "MeasurementNoise"]
+
+#: Largest accepted standard deviation (and |mean|, and sqrt of a covariance eigenvalue). Larger
+#: noise swamps any physical state, and squares and products of measured states (barriers, CLFs,
+#: GP kernels) would overflow float64; such a value is a units or typing mistake, so it is refused.
+MAX_NOISE_STD = 1e100
 
 
 class MeasurementNoise:
@@ -33,15 +38,27 @@ class MeasurementNoise:
         self.covariance = None if covariance is None else np.atleast_2d(np.asarray(covariance, dtype=float))
         self.mean = np.atleast_1d(np.asarray(mean, dtype=float))
         self.seed = seed
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0
+        ):
+            raise ValueError(f"noise seed must be a non-negative integer or None, got {seed!r}")
         if self.std is not None and (not np.isfinite(self.std).all() or (self.std < 0).any()):
             raise ValueError(f"noise std must be finite and >= 0, got {self.std}")
+        if self.std is not None and (self.std > MAX_NOISE_STD).any():
+            raise ValueError(f"noise std {self.std} is absurd (above {MAX_NOISE_STD:g}); check the units")
         if not np.isfinite(self.mean).all():
             raise ValueError(f"noise mean must be finite, got {self.mean}")
+        if (np.abs(self.mean) > MAX_NOISE_STD).any():
+            raise ValueError(f"noise mean {self.mean} is absurd (above {MAX_NOISE_STD:g} in size)")
         self._chol: np.ndarray | None = None
         if self.covariance is not None:
             c = self.covariance
             if c.ndim != 2 or c.shape[0] != c.shape[1] or not np.isfinite(c).all() or not np.allclose(c, c.T):
                 raise ValueError("noise covariance must be a finite symmetric square matrix")
+            if np.abs(c).max(initial=0.0) > MAX_NOISE_STD**2:
+                raise ValueError(
+                    f"noise covariance entries above {MAX_NOISE_STD**2:g} are absurd; check the units"
+                )
             w, v = np.linalg.eigh(c)
             if w.min() < -1e-12 * max(1.0, abs(w).max()):
                 raise ValueError(f"noise covariance is not positive semidefinite (eigenvalue {w.min():g})")
