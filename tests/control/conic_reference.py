@@ -1,0 +1,671 @@
+"""Independent, scale-aware, high-accuracy reference for the filter programs (tests and benchmarks).
+
+The program is :class:`gpsafe.control.ProblemData`: ``min ½wᵀHw + Fᵀw`` over ``w = [u; δ]`` s.t.
+rows ``a + A w ≥ 0``, cones ``‖M w + c‖ ≤ a + bᵀw`` and the box on ``u`` (slacks free).  Nothing of
+gpsafe's solvers or references is used: Clarabel solves the program after *scaling* (inputs by
+``U``, every constraint by its own scale ``σ``, pinned inputs eliminated), then the answer is
+*polished* by Newton's method on the KKT system of the identified active set, with residuals in
+extended precision (``numpy.longdouble``) and mixed-precision refinement of the steps; an active cone
+at its apex (``Mu + c = 0``) is polished as the linear equations ``a + bᵀu = 0``, ``Mu + c = 0``.
+
+The scale-relative measure (the project's definition, implemented here independently):
+
+* ``U_i = max(|lb_i|, |ub_i|)`` (1 if both are 0);
+* hard row ``σ = |a| + Σ|b_i|U_i``; row with slack ``σ = |a| + Σ|b_i|U_i + |δ|``;
+* cone ``σ = |a| + Σ|b_i|U_i + Σ‖M[:, i]‖U_i + ‖c‖``; box side ``σ = U_i``;
+* relative margin = margin/σ (0 when σ = 0); relative violation = ``max(0, −min relative margin)``;
+* relative feasibility margin ``t* = max_{u ∈ box} min_k margin_k(u)/σ_k`` over hard rows and cones.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+
+from gpsafe.control import ProblemData
+
+__all__ = [
+    "Reference",
+    "ReferenceFailure",
+    "conic_reference",
+    "constraint_scales",
+    "feasibility_margin",
+    "input_scale",
+    "objective",
+    "objective_gap",
+    "relative_margins",
+    "relative_violation",
+]
+
+LD = np.longdouble
+_ACTIVE_TOL = 1e-7  # normalized margin below which a constraint is a candidate for the active set
+_PRIMAL_TOL = 1e-12  # polished point: normalized margins ≥ −_PRIMAL_TOL
+_DUAL_TOL = 1e-9  # polished multipliers ≥ −_DUAL_TOL·(1 + max|λ|)
+_STAT_TOL = 1e-10  # polished stationarity, relative to the cost's gradient scale
+
+
+class ReferenceFailure(RuntimeError):
+    """The reference could not produce a verified answer (never a silent unverified number)."""
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Reference answer.  ``status`` is ``"optimal"`` or ``"infeasible"`` (``t* < 0`` beyond
+    rounding); ``w``/``u``/``slack`` are ``None`` when infeasible.  ``polished``: the KKT polish
+    verified (else the scaled Clarabel answer, accurate to ~1e-8 relative).  ``violation`` is the
+    relative violation of ``w`` and ``t_star`` the relative feasibility margin."""
+
+    status: str
+    w: np.ndarray | None
+    u: np.ndarray | None
+    slack: np.ndarray | None
+    objective: float
+    violation: float
+    t_star: float
+    polished: bool
+    active: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------- measure
+def input_scale(P: ProblemData) -> np.ndarray:
+    """``U_i = max(|lb_i|, |ub_i|)`` (1 when both are 0)."""
+    m = P.n_u
+    U = np.maximum(np.abs(P.lbw[:m]), np.abs(P.ubw[:m]))
+    return np.where(U > 0, U, 1.0)
+
+
+def _soft(P: ProblemData) -> np.ndarray:
+    """Which rows carry a slack (any non-zero coefficient on a slack column)."""
+    return np.abs(P.A[:, P.n_u :]).sum(axis=1) > 0 if P.A.size else np.zeros(len(P.a), bool)
+
+
+def constraint_scales(P: ProblemData, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``σ`` of every row and every cone (rows with slack include ``|δ|`` at ``w``)."""
+    m, U = P.n_u, input_scale(P)
+    srow = np.abs(P.a) + np.abs(P.A[:, :m]) @ U if len(P.a) else np.zeros(0)
+    if w is not None and len(P.a):
+        srow = srow + np.abs(P.A[:, m:]) @ np.abs(w[m:])
+    scone = np.array(
+        [
+            abs(a) + np.abs(b[:m]) @ U + np.linalg.norm(M[:, :m], axis=0) @ U + np.linalg.norm(c)
+            for M, c, a, b in P.cones
+        ]
+    )
+    return srow, scone
+
+
+def _ratio(margin: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(margin, dtype=float)
+    nz = sigma > 0
+    out[nz] = margin[nz] / sigma[nz]
+    return out
+
+
+def relative_margins(P: ProblemData, w: np.ndarray) -> np.ndarray:
+    """Relative margins at ``w``: rows, cones, ``u − lb``, ``ub − u`` (each over its own ``σ``)."""
+    w = np.asarray(w, float)
+    m, U = P.n_u, input_scale(P)
+    srow, scone = constraint_scales(P, w)
+    rows = P.a + P.A @ w if len(P.a) else np.zeros(0)
+    cones = np.array([a + b @ w - np.linalg.norm(M @ w + c) for M, c, a, b in P.cones])
+    u = w[:m]
+    return np.concatenate(
+        [_ratio(rows, srow), _ratio(cones, scone), (u - P.lbw[:m]) / U, (P.ubw[:m] - u) / U]
+    )
+
+
+def relative_violation(P: ProblemData, w: np.ndarray) -> float:
+    """``max(0, −min relative margin)`` at ``w`` (NaN in ``w`` is an error, not a number)."""
+    w = np.asarray(w, float)
+    if not np.isfinite(w).all():
+        raise ValueError(f"non-finite point {w}")
+    return float(max(0.0, -relative_margins(P, w).min(initial=0.0)))
+
+
+def objective(P: ProblemData, w: np.ndarray) -> float:
+    """``½wᵀHw + Fᵀw``."""
+    w = np.asarray(w, float)
+    return float(0.5 * w @ P.H @ w + P.F @ w)
+
+
+def _slack_scale(P: ProblemData) -> np.ndarray:
+    """A scale for each slack: the smaller of the largest row scale (without δ) of the rows it
+    relaxes and the size that balances its cost curvature with the inputs'
+    (``D² H_δδ = mean_i H_ii U_i²``).  Both bound a typical optimal ``|δ|``; the smaller keeps every
+    scaled coefficient ≤ 1 (any positive scaling is valid for the interior-point solve)."""
+    m, ns = P.n_u, P.H.shape[0] - P.n_u
+    U = input_scale(P)
+    srow, _ = constraint_scales(P)
+    hd = np.abs(np.diag(P.H))
+    ref = float(np.mean(hd[:m] * U**2)) if m else 1.0
+    S = np.ones(ns)
+    for j in range(ns):
+        cands = []
+        uses = np.abs(P.A[:, m + j]) > 0 if len(P.a) else np.zeros(0, bool)
+        if uses.any() and srow[uses].max() > 0:
+            cands.append(float(srow[uses].max()))
+        if hd[m + j] > 0 and ref > 0:
+            cands.append(math.sqrt(ref / hd[m + j]))
+        if cands:
+            S[j] = min(cands)
+    return S
+
+
+def objective_gap(P: ProblemData, w: np.ndarray, w_star: np.ndarray) -> float:
+    """``(f(w) − f(w*))`` relative to the offset-invariant cost scale at the reference
+    ``½ D|H|D + |∇f(w*)|·D`` (``D``: input scale ``U``, slack scale)."""
+    D = np.concatenate([input_scale(P), _slack_scale(P)])
+    g = P.H @ w_star + P.F
+    scale = 0.5 * D @ np.abs(P.H) @ D + np.abs(g) @ D
+    d = np.asarray(w, float) - w_star
+    gap = g @ d + 0.5 * d @ P.H @ d  # exact for a quadratic; no cancellation of large f values
+    return float(gap / scale) if scale > 0 else float(gap)
+
+
+# ---------------------------------------------------------------------------------- scaled model
+@dataclass
+class _Scaled:
+    """The program in scaled variables ``x`` (free inputs over ``U``, slacks over their scale):
+    ``min ½xᵀPx + qᵀx`` s.t. ``C x + d ≥ 0`` (rows over σ, then box sides) and cones
+    ``‖Mk x + ck‖ ≤ ak + bkᵀx`` (over σ)."""
+
+    P: np.ndarray
+    q: np.ndarray
+    C: np.ndarray
+    d: np.ndarray
+    lin_names: list[str]
+    cones: list[tuple[np.ndarray, np.ndarray, float, np.ndarray]]
+    D: np.ndarray
+    free: np.ndarray
+    w_fixed: np.ndarray
+    cost_scale: float
+
+    def w_of(self, x: np.ndarray) -> np.ndarray:
+        w = self.w_fixed.copy()
+        w[self.free] = self.D * x
+        return w
+
+
+def _scaled(P: ProblemData, with_rows: bool = True, hard_only: bool = False) -> _Scaled:
+    m, nw = P.n_u, P.H.shape[0]
+    U = input_scale(P)
+    pinned = np.zeros(nw, bool)
+    pinned[:m] = P.lbw[:m] == P.ubw[:m]
+    free = ~pinned
+    w_fixed = np.zeros(nw)
+    w_fixed[:m][pinned[:m]] = P.lbw[:m][pinned[:m]]
+    D = np.concatenate([U, _slack_scale(P)])[free]
+    Hf = P.H[np.ix_(free, free)] * np.outer(D, D)
+    qf = (P.F + P.H @ w_fixed)[free] * D
+    cost_scale = max(float(np.abs(Hf).max(initial=0.0)), float(np.abs(qf).max(initial=0.0)), 1e-300)
+    srow, scone = constraint_scales(P)
+    srow = np.where(srow > 0, srow, 1.0)
+    scone = np.where(scone > 0, scone, 1.0)
+    C, d, names = [], [], []
+    soft = _soft(P)
+    if with_rows:
+        for i in range(len(P.a)):
+            if hard_only and soft[i]:
+                continue
+            C.append(P.A[i, free] * D / srow[i])
+            d.append((P.a[i] + P.A[i] @ w_fixed) / srow[i])
+            names.append(f"row{i}")
+    nf = int(free.sum())
+    fidx = np.flatnonzero(free)
+    for j in range(nf):
+        i = fidx[j]
+        if i >= m:
+            continue
+        e = np.zeros(nf)
+        e[j] = 1.0
+        C.append(e)
+        d.append(-P.lbw[i] / U[i])
+        names.append(f"lb{i}")
+        C.append(-e)
+        d.append(P.ubw[i] / U[i])
+        names.append(f"ub{i}")
+    cones = []
+    for k, (M, c, a, b) in enumerate(P.cones):
+        s = scone[k]
+        cones.append(
+            (M[:, free] * D / s, (M @ w_fixed + c) / s, float((a + b @ w_fixed) / s), b[free] * D / s)
+        )
+    return _Scaled(
+        Hf / cost_scale,
+        qf / cost_scale,
+        np.array(C).reshape(len(C), nf),
+        np.array(d, float),
+        names,
+        cones,
+        D,
+        free,
+        w_fixed,
+        cost_scale,
+    )
+
+
+def _settings(max_iter: int = 400) -> clarabel.DefaultSettings:
+    s = clarabel.DefaultSettings()
+    s.verbose = False
+    s.max_iter = max_iter
+    s.tol_gap_abs = 1e-12
+    s.tol_gap_rel = 1e-12
+    s.tol_feas = 1e-12
+    s.tol_infeas_abs = 1e-12
+    s.tol_infeas_rel = 1e-12
+    s.tol_ktratio = 1e-9
+    return s
+
+
+_SETTINGS = _settings()
+
+
+def _csc(M: np.ndarray) -> sp.csc_matrix:
+    """Dense to CSC without scipy's generic (slow) conversion path."""
+    rows, cols = np.nonzero(M.T)  # column-major order: (column, row) pairs
+    indptr = np.zeros(M.shape[1] + 1, dtype=np.int64)
+    np.add.at(indptr, rows + 1, 1)
+    out = sp.csc_matrix(M.shape)
+    out.data, out.indices, out.indptr = (
+        M.T[rows, cols].astype(float),
+        cols.astype(np.int64),
+        np.cumsum(indptr),
+    )
+    return out
+
+
+def _clarabel(
+    Pm: np.ndarray, q: np.ndarray, C: np.ndarray, d: np.ndarray, cones: list, extra: list | None = None
+):
+    """Clarabel on ``min ½xᵀPx + qᵀx`` s.t. ``Cx + d ≥ 0``, cones; ``extra`` = [(A, b, cone)]."""
+    n = q.size
+    A_blocks, b_blocks, K = [], [], []
+    if C.shape[0]:
+        A_blocks.append(-C)
+        b_blocks.append(d)
+        K.append(clarabel.NonnegativeConeT(C.shape[0]))
+    for Mk, ck, ak, bk in cones:
+        A_blocks.append(-np.vstack([bk[None], Mk]))
+        b_blocks.append(np.concatenate([[ak], ck]))
+        K.append(clarabel.SecondOrderConeT(Mk.shape[0] + 1))
+    for A, b, cone in extra or []:
+        A_blocks.append(A)
+        b_blocks.append(b)
+        K.append(cone)
+    A = np.vstack(A_blocks) if A_blocks else np.zeros((0, n))
+    b = np.concatenate(b_blocks) if b_blocks else np.zeros(0)
+    solver = clarabel.DefaultSolver(_csc(np.triu(Pm)), q, _csc(A), b, K, _SETTINGS)
+    return solver.solve()
+
+
+# --------------------------------------------------------------------------------- feasibility
+def feasibility_margin(P: ProblemData) -> float:
+    """``t* = max_{u ∈ box} min_k margin_k(u)/σ_k`` over hard rows and cones (``+inf`` if none;
+    a constraint with ``σ = 0`` has relative margin 0).  Solved as a small SOCP by Clarabel."""
+    srow, scone = constraint_scales(P)
+    soft = _soft(P)
+    hard_sigma = np.concatenate([srow[~soft], scone])
+    if hard_sigma.size == 0:
+        return math.inf
+    cap = 0.0 if (hard_sigma == 0).any() else math.inf
+    S = _scaled(P, hard_only=True)
+    # only the inputs matter: slacks appear in soft rows only (dropped) — remove their columns
+    m_free = int(S.free[: P.n_u].sum())
+    rows = [i for i, nm in enumerate(S.lin_names) if nm.startswith("row")]
+    box = [i for i, nm in enumerate(S.lin_names) if not nm.startswith("row")]
+    if m_free == 0:
+        w = S.w_fixed
+        t = float(
+            np.min(
+                np.concatenate(
+                    [
+                        _ratio((P.a + P.A @ w)[~soft], srow[~soft]),
+                        _ratio(
+                            np.array([a + b @ w - np.linalg.norm(M @ w + c) for M, c, a, b in P.cones]), scone
+                        ),
+                    ]
+                )
+            )
+        )
+        return min(t, cap)
+    n = m_free + 1  # [x; t]
+    Cr = S.C[rows][:, :m_free]
+    Cb = S.C[box][:, :m_free]
+    C = np.vstack(
+        [
+            np.hstack([Cr, -np.ones((len(rows), 1))]),
+            np.hstack([Cb, np.zeros((len(box), 1))]),
+            np.concatenate([np.zeros(m_free), [-1.0]])[None],  # t ≤ 2 keeps the program bounded
+        ]
+    )
+    d = np.concatenate([S.d[rows], S.d[box], [2.0]])
+    cones = [
+        (
+            np.hstack([Mk[:, :m_free], np.zeros((Mk.shape[0], 1))]),
+            ck,
+            ak,
+            np.concatenate([bk[:m_free], [-1.0]]),
+        )
+        for Mk, ck, ak, bk in S.cones
+    ]
+    q = np.zeros(n)
+    q[-1] = -1.0
+    sol = _clarabel(np.zeros((n, n)), q, C, d, cones)
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise ReferenceFailure(f"t* program: Clarabel status {sol.status}")
+    x = np.array(sol.x)
+    # evaluate the exact min relative margin at Clarabel's point (a lower bound on t*, tight ~1e-10)
+    w = S.w_of(np.concatenate([x[:m_free], np.zeros(int(S.free.sum()) - m_free)]))
+    rel = relative_margins(P, w)
+    nrow = len(P.a)
+    hard = np.concatenate([rel[:nrow][~soft], rel[nrow : nrow + len(P.cones)]])
+    return min(float(hard.min()), cap)
+
+
+# --------------------------------------------------------------------------------------- polish
+def _cone_eval(cone, x):
+    """Value ``t − ‖z‖``, gradient and Hessian of a smooth (non-apex) cone, in long double."""
+    Mk, ck, ak, bk = cone
+    xl = x.astype(LD)
+    z = Mk.astype(LD) @ xl + ck.astype(LD)
+    nz = np.sqrt(z @ z)
+    t = LD(ak) + bk.astype(LD) @ xl
+    Mz = Mk.astype(LD).T @ z
+    grad = bk.astype(LD) - Mz / nz
+    hess = -(Mk.astype(LD).T @ Mk.astype(LD) / nz - np.outer(Mz, Mz) / nz**3)
+    return t - nz, grad, hess
+
+
+def _kkt_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``K s = rhs`` after Ruiz equilibration (symmetric scaling of rows and columns):
+    LU when regular, least squares when rank-deficient (redundant apex equations)."""
+    d = np.ones(K.shape[0])
+    Ks = K.copy()
+    for _ in range(8):
+        nrm = np.sqrt(np.abs(Ks).max(axis=1))
+        nrm = np.where(nrm > 0, nrm, 1.0)
+        Ks = Ks / nrm[:, None] / nrm[None, :]
+        d = d / nrm
+    r = d * rhs
+    try:
+        with np.errstate(all="raise"):
+            y = np.linalg.solve(Ks, r)
+        if np.isfinite(y).all() and np.abs(Ks @ y - r).max(initial=0.0) <= 1e-8 * (1 + np.abs(r).max()):
+            return d * y
+    except (np.linalg.LinAlgError, FloatingPointError):
+        pass
+    return d * np.linalg.lstsq(Ks, r, rcond=1e-13)[0]
+
+
+def _polish(S: _Scaled, x0: np.ndarray, lin: tuple[int, ...], smooth: tuple[int, ...], apex: tuple[int, ...]):
+    """Newton on the KKT equations of the active set; returns ``(x, λ, μ, ν, residual)`` or None.
+
+    Unknowns ``x``, ``λ`` (active linear), ``μ`` (active smooth cones), ``ν = (ν_t, ν_z)`` per apex
+    cone.  Residuals are formed in long double; steps solve the float64 KKT matrix by least squares
+    (apex blocks may be redundant: consistent but rank-deficient)."""
+    n = x0.size
+    x = x0.astype(LD)
+    Pl, ql = S.P.astype(LD), S.q.astype(LD)
+    Cl, dl = S.C.astype(LD), S.d.astype(LD)
+    n_apex = [S.cones[k][0].shape[0] + 1 for k in apex]
+    nl, ns, na = len(lin), len(smooth), sum(n_apex)
+    mult = np.zeros(nl + ns + na, dtype=LD)
+    best = None
+    for _ in range(40):
+        G_rows, g_vals, hsum = [], [], np.zeros((n, n), dtype=LD)
+        for i in lin:
+            G_rows.append(Cl[i])
+            g_vals.append(Cl[i] @ x + dl[i])
+        for j, k in enumerate(smooth):
+            g, gr, he = _cone_eval(S.cones[k], x)
+            if not np.isfinite(float(g)):
+                return None
+            G_rows.append(gr)
+            g_vals.append(g)
+            hsum += mult[nl + j] * he
+        for k in apex:
+            Mk, ck, ak, bk = (np.asarray(v, dtype=LD) for v in S.cones[k])
+            G_rows.append(bk)
+            g_vals.append(ak + bk @ x)
+            for r in range(Mk.shape[0]):
+                G_rows.append(Mk[r])
+                g_vals.append(Mk[r] @ x + ck[r])
+        G = np.array(G_rows, dtype=LD).reshape(len(G_rows), n)
+        r1 = Pl @ x + ql - G.T @ mult
+        r2 = np.array(g_vals, dtype=LD)
+        res = np.concatenate([r1, r2])
+        rnorm = float(np.abs(res).max(initial=0.0))
+        if not math.isfinite(rnorm):
+            return None
+        if best is None or rnorm < best[-1]:
+            best = (x.copy(), mult.copy(), rnorm)
+        if rnorm < 1e-17:
+            break
+        nm = G.shape[0]
+        K = np.block(
+            [
+                [np.asarray(Pl - hsum, float), -np.asarray(G.T, float)],
+                [np.asarray(G, float), np.zeros((nm, nm))],
+            ]
+        )
+        rhs = -np.asarray(res, float)
+        step = _kkt_solve(K, rhs)
+        # one mixed-precision refinement of the step
+        corr = np.asarray(np.asarray(rhs, LD) - K.astype(LD) @ step.astype(LD), float)
+        step = step + _kkt_solve(K, corr)
+        x = x + step[:n].astype(LD)
+        mult = mult + step[n:].astype(LD)
+    x, mult, rnorm = best
+    lam, mu, nu = mult[:nl], mult[nl : nl + ns], mult[nl + ns :]
+    return (
+        np.asarray(x, float),
+        np.asarray(lam, float),
+        np.asarray(mu, float),
+        np.asarray(nu, float),
+        n_apex,
+        rnorm,
+    )
+
+
+def _scaled_margins(S: _Scaled, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lin = S.C @ x + S.d
+    cone = np.array([ak + bk @ x - np.linalg.norm(Mk @ x + ck) for Mk, ck, ak, bk in S.cones])
+    return lin, cone
+
+
+def _verify(S: _Scaled, out) -> bool:
+    x, lam, mu, nu, n_apex, _ = out
+    lin, cone = _scaled_margins(S, x)
+    if (lin < -_PRIMAL_TOL).any() or (cone < -_PRIMAL_TOL).any():
+        return False
+    mscale = 1.0 + float(np.abs(np.concatenate([lam, mu, nu])).max(initial=0.0))
+    if (lam < -_DUAL_TOL * mscale).any() or (mu < -_DUAL_TOL * mscale).any():
+        return False
+    off = 0
+    for k in n_apex:
+        v = nu[off : off + k]
+        off += k
+        if v[0] < np.linalg.norm(v[1:]) - _DUAL_TOL * mscale:
+            return False
+    return True
+
+
+def _stationarity(S: _Scaled, x, lin, smooth, apex, lam, mu, nu) -> float:
+    """Largest stationarity residual, each component relative to the sizes of its own terms
+    (one global scale would hide a component whose terms are all small); ``|x_j|`` counts as at
+    least 1, the natural size of a scaled variable."""
+    g = S.P @ x + S.q
+    terms = [S.P * np.maximum(np.abs(x), 1.0)[None, :], S.q[:, None]]  # x is O(1) when scaled
+    r = g.copy()
+    if lin:
+        Gl = S.C[list(lin)]
+        r -= Gl.T @ lam
+        terms.append((Gl * lam[:, None]).T)
+    for j, k in enumerate(smooth):
+        gr = np.asarray(_cone_eval(S.cones[k], x)[1], float)
+        r -= mu[j] * gr
+        terms.append((mu[j] * gr)[:, None])
+    off = 0
+    for k in apex:
+        Mk, _, _, bk = S.cones[k]
+        v = nu[off : off + Mk.shape[0] + 1]
+        off += Mk.shape[0] + 1
+        r -= bk * v[0] + Mk.T @ v[1:]
+        terms.append((bk * v[0])[:, None])
+        terms.append((Mk * v[1:, None]).T)
+    scale = sum(np.abs(t).sum(axis=1) for t in terms)
+    scale = np.where(scale > 0, scale, 1e-300)
+    return float(np.max(np.abs(r) / scale, initial=0.0))
+
+
+def _candidates(S: _Scaled, x: np.ndarray, z: np.ndarray, s: np.ndarray):
+    """Active-set guesses from Clarabel's primal/dual pair, most likely first."""
+    nlin = S.C.shape[0]
+    lin_m, cone_m = _scaled_margins(S, x)
+    z_lin, s_lin = z[:nlin], s[:nlin]
+    first_lin = tuple(i for i in range(nlin) if z_lin[i] > s_lin[i] and lin_m[i] < _ACTIVE_TOL)
+    maybe_lin = [i for i in range(nlin) if lin_m[i] < 1e-5 and i not in first_lin]
+    first_smooth, first_apex, maybe_cone = [], [], []
+    off = nlin
+    for k, (Mk, ck, _ak, _bk) in enumerate(S.cones):
+        n = Mk.shape[0] + 1
+        zk, sk = z[off : off + n], s[off : off + n]
+        off += n
+        dual_in = zk[0] - np.linalg.norm(zk[1:])
+        prim_in = sk[0] - np.linalg.norm(sk[1:])
+        znorm = np.linalg.norm(Mk @ x + ck)
+        if cone_m[k] < _ACTIVE_TOL and zk[0] > prim_in:
+            if dual_in > sk[0] + np.linalg.norm(sk[1:]) or znorm < _ACTIVE_TOL:
+                first_apex.append(k)
+            else:
+                first_smooth.append(k)
+        elif cone_m[k] < 1e-5:
+            maybe_cone.append(k)
+    yield first_lin, tuple(first_smooth), tuple(first_apex)
+    # nearby alternatives: toggle doubtful linear constraints, switch cones between smooth/apex/off
+    cone_ids = sorted(set(first_smooth) | set(first_apex) | set(maybe_cone))
+    lin_pool = sorted(set(first_lin) | set(maybe_lin))
+    if len(lin_pool) > 8:
+        lin_pool = sorted(lin_pool, key=lambda i: lin_m[i])[:8]
+    for r in range(len(lin_pool) + 1):
+        for L in itertools.combinations(lin_pool, r):
+            for states in itertools.product((0, 1, 2), repeat=len(cone_ids)):
+                sm = tuple(k for k, st in zip(cone_ids, states, strict=True) if st == 1)
+                ap = tuple(k for k, st in zip(cone_ids, states, strict=True) if st == 2)
+                yield L, sm, ap
+
+
+def _neighbours(S: _Scaled, cand, out) -> list[tuple]:
+    """Active-set moves from a polished but rejected point (a primal-dual active-set step): add
+    the most violated constraint, drop the most negative multiplier, switch a cone between its
+    smooth boundary and its apex."""
+    lin, smooth, apex = cand
+    moves = []
+    if out is None:
+        return moves
+    x, lam, mu, nu, n_apex, _ = out
+    lin_m, cone_m = _scaled_margins(S, x)
+    viol_lin = [i for i in np.argsort(lin_m) if lin_m[i] < -_PRIMAL_TOL and i not in lin]
+    viol_cone = [k for k in np.argsort(cone_m) if cone_m[k] < -_PRIMAL_TOL and k not in smooth + apex]
+    worst_l = lin_m[viol_lin[0]] if viol_lin else 0.0
+    worst_c = cone_m[viol_cone[0]] if viol_cone else 0.0
+    if viol_cone and worst_c <= worst_l:
+        k = int(viol_cone[0])
+        moves += [(lin, tuple(sorted((*smooth, k))), apex), (lin, smooth, tuple(sorted((*apex, k))))]
+    if viol_lin:
+        moves.append((tuple(sorted((*lin, int(viol_lin[0])))), smooth, apex))
+    if viol_cone and worst_c > worst_l:
+        k = int(viol_cone[0])
+        moves += [(lin, tuple(sorted((*smooth, k))), apex), (lin, smooth, tuple(sorted((*apex, k))))]
+    mults = [(v, "l", j) for j, v in enumerate(lam)] + [(v, "s", j) for j, v in enumerate(mu)]
+    off = 0
+    for j, k in enumerate(n_apex):
+        v = nu[off : off + k]
+        off += k
+        mults.append((v[0] - np.linalg.norm(v[1:]), "a", j))
+    neg = sorted(t for t in mults if t[0] < 0)
+    for _, kind, j in neg[:2]:
+        if kind == "l":
+            moves.append((lin[:j] + lin[j + 1 :], smooth, apex))
+        elif kind == "s":
+            moves.append((lin, smooth[:j] + smooth[j + 1 :], apex))
+        else:
+            moves.append((lin, tuple(sorted((*smooth, apex[j]))), apex[:j] + apex[j + 1 :]))
+            moves.append((lin, smooth, apex[:j] + apex[j + 1 :]))
+    for j, k in enumerate(smooth):
+        Mk, ck, _, _ = S.cones[k]
+        if np.linalg.norm(Mk @ x + ck) < 1e-6:
+            moves.append((lin, smooth[:j] + smooth[j + 1 :], tuple(sorted((*apex, k)))))
+    return moves
+
+
+def conic_reference(P: ProblemData) -> Reference:
+    """Scaled Clarabel + KKT polish; see the module docstring.  Raises :class:`ReferenceFailure`
+    if neither the polish nor Clarabel give a verified answer.
+
+    The active set is guessed from Clarabel's primal-dual pair, then corrected by primal-dual
+    active-set moves from each rejected polish, then (rarely) by enumeration near the guess."""
+    t_star = feasibility_margin(P)
+    if t_star < -1e-9:
+        return Reference("infeasible", None, None, None, math.nan, math.nan, t_star, True)
+    S = _scaled(P)
+    n = S.q.size
+    if n == 0:
+        w = S.w_of(np.zeros(0))
+        return Reference(
+            "optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), relative_violation(P, w), t_star, True
+        )
+    sol = _clarabel(S.P, S.q, S.C, S.d, S.cones)
+    status = str(sol.status)
+    if status not in ("Solved", "AlmostSolved", "MaxIterations", "InsufficientProgress"):
+        raise ReferenceFailure(f"Clarabel status {status} with t* = {t_star:.3e}")
+    x0, z, s = np.array(sol.x), np.array(sol.z), np.array(sol.s)
+    f0 = 0.5 * x0 @ S.P @ x0 + S.q @ x0
+    enum = _candidates(S, x0, z, s)
+    stack = [next(enum)]
+    seen: set = set()
+    while len(seen) < 400:
+        if stack:
+            cand = stack.pop()
+        else:
+            cand = next(enum, None)
+            if cand is None:
+                break
+        if cand in seen:
+            continue
+        seen.add(cand)
+        lin, smooth, apex = cand
+        out = _polish(S, x0, lin, smooth, apex)
+        if out is not None and _verify(S, out):
+            x, lam, mu, nu, _, _ = out
+            if _stationarity(S, x, lin, smooth, apex, lam, mu, nu) <= _STAT_TOL:
+                w = S.w_of(x)
+                names = (
+                    tuple(S.lin_names[i] for i in lin)
+                    + tuple(f"cone{k}" for k in smooth)
+                    + tuple(f"apex{k}" for k in apex)
+                )
+                return Reference(
+                    "optimal",
+                    w,
+                    w[: P.n_u],
+                    w[P.n_u :],
+                    objective(P, w),
+                    relative_violation(P, w),
+                    t_star,
+                    True,
+                    names,
+                )
+        if len(seen) < 60:
+            stack.extend(reversed([c for c in _neighbours(S, cand, out) if c not in seen]))
+    # no polished KKT point: Clarabel's answer if it is feasible to its own accuracy
+    w = S.w_of(x0)
+    viol = relative_violation(P, w)
+    if status in ("Solved", "AlmostSolved") and viol <= 1e-8 and math.isfinite(f0):
+        return Reference("optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), viol, t_star, False)
+    raise ReferenceFailure(f"no verified answer (Clarabel {status}, violation {viol:.2e}, t* {t_star:.2e})")
