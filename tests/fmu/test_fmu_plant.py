@@ -108,10 +108,10 @@ def test_fmu_missing_binary(exported, tmp_path):
 def test_fmu_wrong_fmi_version(exported, tmp_path):
     bad = _rewrite(
         exported("pendulum"),
-        tmp_path / "v3.fmu",
-        edit=lambda d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="3.0"'),
+        tmp_path / "v1.fmu",
+        edit=lambda d: d.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"'),
     )
-    with pytest.raises(FMUError, match=r"unsupported FMI version '3.0'"):
+    with pytest.raises(FMUError, match=r"unsupported FMI version '1.0'.*needs 2.0 or 3.0"):
         FMUPlant(bad, inputs=["torque"], states=["angle", "rate"])
 
 

@@ -1,98 +1,74 @@
-"""FMUPlant: an FMI 2.0 FMU (Model Exchange or Co-Simulation) behind the ``Plant`` protocol, loaded safely.
+"""FMUPlant: an FMI 2.0 or 3.0 FMU (Model Exchange or Co-Simulation) behind the ``Plant`` protocol.
 
 Loading checks, in this order, before any native code is touched: every archive member is a plain
 relative path (no absolute path, drive letter, ``..`` component, backslash escape or symlink: zip slip);
-``modelDescription.xml`` exists and is well-formed XML; ``fmiVersion`` is ``"2.0"``; fmpy's schema
-validation passes; the requested interface (ME/CS) is present; a binary for this platform is in the
-archive or the sources to build it are.  Extraction writes only below the extraction folder (each target
-is resolved and checked again).  Every failure raises :class:`~gpsafe.fmu.FMUError` naming the file or
-variable; unknown variable names list the close matches.
+the archive has at most ``max_members`` members and unpacks to at most ``max_unpacked_bytes``
+(decompression bombs); ``modelDescription.xml`` exists and is well-formed XML; ``fmiVersion`` is 2.0 or
+3.0; fmpy's schema validation passes; the requested interface (ME/CS) is present and its
+``modelIdentifier`` is a plain C identifier; a binary for this platform is in the archive or the sources
+to build it are (every ``SourceFiles`` entry confined to ``sources/``).  Extraction writes only below the
+extraction folder.  Before ``dlopen`` the binary is validated (:mod:`gpsafe.fmu._elf`: ELF header, every
+segment/section inside the file, every FMI function fmpy binds exported).  Every failure raises
+:class:`~gpsafe.fmu.FMUError` naming the FMU, and the temporary folder is removed.
 
-Model Exchange is integrated by ``scipy.integrate.solve_ivp`` (default ``DOP853``, ``rtol = 1e-10``,
-``atol = 1e-12``) with the inputs held constant over each ``advance`` (zero-order hold), time events
-and state events (event indicators, located by ``solve_ivp``'s root finding) handled by FMI event
-iteration.  Co-Simulation calls ``fmi2DoStep(t, dt)`` once per ``advance``.
+Model Exchange is integrated here with a ``scipy.integrate`` solver (default ``DOP853``, ``rtol = 1e-10``,
+``atol = 1e-12``) stepped one accepted step at a time, with the inputs held over each ``advance``
+(zero-order hold).  After each step the event indicators are checked; a sign change (``z > 0`` vs
+``z <= 0``, as FMI defines it) is located by bisection on the step's dense output and the FMU is set to
+the first point *past* the crossing (as CVODE does), so the FMU sees the crossing.  State, time
+(``nextEventTime``) and step events (``completedIntegratorStep``) and a change of a discrete input enter
+Event Mode and iterate ``newDiscreteStates``/``updateDiscreteStates`` until no update is needed.  Every
+loop is bounded.  Co-Simulation calls ``doStep(t, dt)`` once per ``advance``.  Communication points are
+``t0 + k dt`` (no drift from accumulating ``t + dt``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import math
 import os
-import re
 import shutil
-import stat
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
-import zipfile
-from collections.abc import Mapping, Sequence
-from pathlib import Path, PurePosixPath
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gpsafe.fmu._archive import (
+    MAX_MEMBERS,
+    MAX_UNPACKED_BYTES,
+    check_identifier,
+    check_limits,
+    check_member,
+    confined_source,
+    open_zip,
+    safe_extract,
+)
 from gpsafe.fmu._common import FMUBuildError, FMUError, compiler, fmi2_headers_dir
+from gpsafe.fmu._elf import check_shared_library
+from gpsafe.fmu._instance import Instance, required_symbols
 
 __all__ = ["FMUPlant", "safe_extract"]
 
-_DRIVE = re.compile(r"^[A-Za-z]:")
+_REAL = ("Real", "Float64")
+_MAX_EVENT_ITERATIONS = 1000
 
 
-def _check_member(fmu: str, name: str, info: zipfile.ZipInfo) -> None:
-    where = f"{fmu}: refusing archive member {name!r}"
-    if not name or "\0" in name:
-        raise FMUError(f"{where}: empty name or NUL byte")
-    if name.startswith(("/", "\\")) or _DRIVE.match(name):
-        raise FMUError(f"{where}: absolute path (zip slip)")
-    parts = re.split(r"[\\/]+", name)
-    if ".." in parts:
-        raise FMUError(f"{where}: '..' path component (zip slip)")
-    if stat.S_ISLNK(info.external_attr >> 16):
-        raise FMUError(f"{where}: symbolic link")
-
-
-def _open_zip(path: Path) -> zipfile.ZipFile:
-    if not path.is_file():
-        raise FMUError(f"FMU file not found: {path}")
-    try:
-        return zipfile.ZipFile(path)
-    except zipfile.BadZipFile as exc:
-        raise FMUError(f"{path} is not an FMU (not a zip archive): {exc}") from exc
-
-
-def safe_extract(path: str | os.PathLike[str], target: str | os.PathLike[str]) -> Path:
-    """Extract the FMU ``path`` into ``target`` after the zip-slip checks; returns ``target``."""
-    fmu = Path(path)
-    root = Path(target).resolve()
-    with _open_zip(fmu) as zf:
-        infos = zf.infolist()
-        for info in infos:
-            _check_member(str(fmu), info.orig_filename, info)
-        root.mkdir(parents=True, exist_ok=True)
-        for info in infos:
-            dest = (root / PurePosixPath(info.filename)).resolve()
-            if dest != root and root not in dest.parents:
-                raise FMUError(f"{fmu}: archive member {info.filename!r} would be written outside {root}")
-            if info.is_dir():
-                dest.mkdir(parents=True, exist_ok=True)
-                continue
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            with zf.open(info) as src, open(dest, "wb") as out:
-                shutil.copyfileobj(src, out)
-    return root
-
-
-def _inspect(fmu: Path, mode: str) -> tuple[Any, str, bool]:
-    """Check the archive and the description; returns (model description, binary member, binary present)."""
+def _inspect(fmu: Path, mode: str, max_bytes: int, max_members: int) -> tuple[Any, str, str, str, bool]:
+    """Check archive and description; returns (description, FMI major version, identifier, binary, present)."""
     import fmpy
     from fmpy import read_model_description
 
-    with _open_zip(fmu) as zf:
-        names = set()
-        for info in zf.infolist():
-            _check_member(str(fmu), info.orig_filename, info)
-            names.add(info.filename)
+    with open_zip(fmu) as zf:
+        infos = zf.infolist()
+        for info in infos:
+            check_member(str(fmu), info.orig_filename, info)
+        check_limits(str(fmu), infos, max_bytes, max_members)
+        names = {info.filename for info in infos}
         if "modelDescription.xml" not in names:
             raise FMUError(f"{fmu}: modelDescription.xml is missing")
         raw = zf.read("modelDescription.xml")
@@ -102,10 +78,14 @@ def _inspect(fmu: Path, mode: str) -> tuple[Any, str, bool]:
         raise FMUError(f"{fmu}: corrupt modelDescription.xml ({exc})") from exc
     if root.tag != "fmiModelDescription":
         raise FMUError(f"{fmu}: modelDescription.xml has root <{root.tag}>, expected <fmiModelDescription>")
-    version = root.get("fmiVersion")
-    if version != "2.0":
+    version = root.get("fmiVersion") or ""
+    if version == "2.0":
+        major = "2"
+    elif version.startswith("3."):
+        major = "3"
+    else:
         raise FMUError(
-            f"{fmu}: unsupported FMI version {version!r} in modelDescription.xml (FMUPlant needs 2.0)"
+            f"{fmu}: unsupported FMI version {version!r} in modelDescription.xml (FMUPlant needs 2.0 or 3.0)"
         )
     try:
         md = read_model_description(str(fmu), validate=True)
@@ -120,12 +100,12 @@ def _inspect(fmu: Path, mode: str) -> tuple[Any, str, bool]:
             f"{fmu}: the FMU has no {'Model Exchange' if mode == 'ME' else 'Co-Simulation'} interface "
             f"(it provides {have or 'none'})"
         )
-    member = f"binaries/{fmpy.platform}/{iface.modelIdentifier}{fmpy.sharedLibraryExtension}"
+    ident = check_identifier(str(fmu), iface.modelIdentifier)
+    plat = fmpy.platform if major == "2" else fmpy.platform_tuple
+    member = f"binaries/{plat}/{ident}{fmpy.sharedLibraryExtension}"
     present = member in names
     if not present:
-        has_sources = bool(_source_files(md, iface.modelIdentifier)) and any(
-            n.startswith("sources/") for n in names
-        )
+        has_sources = bool(_source_files(md, ident)) and any(n.startswith("sources/") for n in names)
         if not has_sources:
             plats = sorted(
                 {n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2}
@@ -134,7 +114,7 @@ def _inspect(fmu: Path, mode: str) -> tuple[Any, str, bool]:
                 f"{fmu}: no binary for this platform ({member} is missing; binaries for {plats or 'no platform'}) "
                 "and no sources to build it"
             )
-    return md, member, present
+    return md, major, ident, member, present
 
 
 def _source_files(md: Any, identifier: str) -> list[str]:
@@ -145,20 +125,20 @@ def _source_files(md: Any, identifier: str) -> list[str]:
     return []
 
 
-def _build(unzip: Path, md: Any, mode: str, member: str) -> None:
-    """Compile ``sources/`` into the missing platform binary (our own layout or the listed SourceFiles)."""
+def _build(fmu: Path, unzip: Path, md: Any, identifier: str, member: str) -> None:
+    """Compile ``sources/`` into the missing platform binary (our own layout or the listed SourceFiles).
+
+    Every source is confined to ``sources/`` and the output path is built from the checked identifier,
+    so nothing outside the extraction folder is compiled, written or later loaded.
+    """
     from gpsafe.fmu.export import build_binary
 
     src = unzip / "sources"
     out = unzip / member
-    if (src / "gpsafe_model.h").is_file():
+    if (src / "gpsafe_model.h").is_file() and not (src / "gpsafe_model.h").is_symlink():
         build_binary(src, out)
         return
-    iface = md.modelExchange if mode == "ME" else md.coSimulation
-    files = [str(src / f) for f in _source_files(md, iface.modelIdentifier)]
-    for f in files:
-        if not Path(f).is_file():
-            raise FMUError(f"cannot build the FMU: source file {f} listed in modelDescription.xml is missing")
+    files = [str(confined_source(str(fmu), src, f)) for f in _source_files(md, identifier)]
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = [
         compiler(),
@@ -172,20 +152,38 @@ def _build(unzip: Path, md: Any, mode: str, member: str) -> None:
         str(out),
         "-lm",
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=src)
     if proc.returncode != 0:
-        raise FMUBuildError(f"building the FMU from its sources failed:\n{proc.stderr[-4000:]}")
+        raise FMUBuildError(f"{fmu}: building the FMU from its sources failed:\n{proc.stderr[-4000:]}")
+
+
+def _solver_class(name: str) -> type:
+    import scipy.integrate as si
+
+    cls = getattr(si, name, None) if isinstance(name, str) else None
+    if not (isinstance(cls, type) and issubclass(cls, si.OdeSolver)) or cls is si.OdeSolver:
+        raise ValueError(
+            f"solver must name a scipy.integrate OdeSolver (RK45, DOP853, Radau, BDF, ...), got {name!r}"
+        )
+    return cls
+
+
+def _positive(name: str, value: float) -> float:
+    v = float(value)
+    if not (v > 0 and math.isfinite(v)):
+        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    return v
 
 
 class FMUPlant:
-    """An FMI 2.0 FMU as a plant: ``reset(x0, t0)`` and ``advance(u, dt)`` (zero-order hold of ``u``).
+    """An FMI 2.0/3.0 FMU as a plant: ``reset(x0, t0)`` and ``advance(u, dt)`` (zero-order hold of ``u``).
 
     Parameters
     ----------
     path:
         The ``.fmu`` file.
     inputs:
-        Names of the FMU inputs that receive ``u`` (in order).
+        Names of the FMU inputs that receive ``u`` (in order; Real/Float64, continuous or discrete).
     states:
         Names of the variables that form the plant state ``x``: ``reset(x0)`` sets them (ME: continuous
         states, set after initialisation; CS: variables with ``initial="exact"``/``"approx"``, set before).
@@ -195,11 +193,15 @@ class FMUPlant:
     parameters:
         Start values (by name) set before every initialisation: parameters, or any variable with a start.
     mode:
-        ``"ME"`` (integrated here with ``solve_ivp``) or ``"CS"`` (the FMU's own ``fmi2DoStep``).
+        ``"ME"`` (integrated here) or ``"CS"`` (the FMU's own ``doStep``).
     solver, rtol, atol:
-        ``solve_ivp`` settings for ME (defaults ``DOP853``, ``1e-10``, ``1e-12``).
+        ``scipy.integrate`` solver class name and tolerances for ME (defaults ``DOP853``, ``1e-10``, ``1e-12``).
     extract_dir:
         Where to unpack; default a fresh temporary folder removed by :meth:`close`.
+    max_unpacked_bytes, max_members:
+        Limits on the archive (decompression bombs): total uncompressed size and number of members.
+    max_events, max_steps:
+        Limits per ``advance`` (ME): number of events, number of solver steps.
     """
 
     def __init__(
@@ -217,19 +219,30 @@ class FMUPlant:
         extract_dir: str | os.PathLike[str] | None = None,
         instance_name: str = "gpsafe",
         logging_on: bool = False,
+        max_unpacked_bytes: int = MAX_UNPACKED_BYTES,
+        max_members: int = MAX_MEMBERS,
+        max_events: int = 10_000,
+        max_steps: int = 1_000_000,
     ) -> None:
+        self._inst: Instance | None = None
+        self._dir: Path | None = None
+        self._own_dir = extract_dir is None
         if mode not in ("ME", "CS"):
             raise ValueError(f"mode must be 'ME' or 'CS', got {mode!r}")
         if (states is None) == (outputs is None):
             raise ValueError("give exactly one of states=[...] or outputs=[...]")
         self.path = Path(path)
         self.mode = mode
-        self.solver, self.rtol, self.atol = solver, float(rtol), float(atol)
-        self._fmu: Any = None
-        self._own_dir = extract_dir is None
-        self._dir: Path | None = None
-        md, member, present = _inspect(self.path, mode)
+        self._solver_cls = _solver_class(solver)
+        self.solver = solver
+        self.rtol, self.atol = _positive("rtol", rtol), _positive("atol", atol)
+        self.max_events, self.max_steps = (
+            int(_positive("max_events", max_events)),
+            int(_positive("max_steps", max_steps)),
+        )
+        md, version, ident, member, present = _inspect(self.path, mode, max_unpacked_bytes, max_members)
         self.model_description = md
+        self.fmi_version = version
         self._vars = {v.name: v for v in md.modelVariables}
         self._in = [self._var(n, "input", {"input"}) for n in inputs]
         observed = list(states if states is not None else outputs)  # type: ignore[arg-type]
@@ -237,9 +250,10 @@ class FMUPlant:
             raise ValueError("the plant needs at least one state/output variable")
         self._obs = [self._var(n, "state" if states is not None else "output") for n in observed]
         for v in self._in + self._obs:
-            if v.type != "Real":
+            if v.type not in _REAL or getattr(v, "dimensions", None):
                 raise FMUError(
-                    f"{self.path}: variable {v.name!r} is of type {v.type}; inputs and states must be Real"
+                    f"{self.path}: variable {v.name!r} is of type {v.type}"
+                    f"{' (array)' if getattr(v, 'dimensions', None) else ''}; inputs and states must be scalar Real/Float64"
                 )
         self._params = dict(parameters or {})
         for name, value in self._params.items():
@@ -248,7 +262,7 @@ class FMUPlant:
                 raise FMUError(
                     f"{self.path}: variable {name!r} (causality={v.causality}) cannot be set as a parameter"
                 )
-            if v.type in ("Real", "Integer") and not math.isfinite(float(value)):
+            if v.type != "String" and not math.isfinite(float(value)):
                 raise ValueError(f"parameter {name!r} must be finite, got {value}")
         self._settable = all(v.initial in ("exact", "approx") or v.causality == "input" for v in self._obs)
         self._state_index: list[int] | None = None
@@ -271,18 +285,23 @@ class FMUPlant:
         self.input_names = tuple(inputs)
         self.n_states = len(self._obs)
         self.n_inputs = len(self._in)
+        self._disc = np.array([v.variability == "discrete" for v in self._in], dtype=bool)
         self._dir = Path(tempfile.mkdtemp(prefix="gpsafe_fmu_")) if extract_dir is None else Path(extract_dir)
         try:
-            safe_extract(self.path, self._dir)
+            safe_extract(self.path, self._dir, max_unpacked_bytes=max_unpacked_bytes, max_members=max_members)
             if not present:
-                _build(self._dir, md, mode, member)
-            self._instantiate(instance_name, logging_on)
+                _build(self.path, self._dir, md, ident, member)
+            binary = self._dir / member
+            check_shared_library(binary, required_symbols(version, mode), f"{self.path}: binary {member}")
+            self._instantiate(version, ident, instance_name, logging_on)
         except BaseException:
             self.close()
             raise
         self.t = 0.0
         self.x = np.full(self.n_states, np.nan)
         self._initialized = False
+        self._clock = (0.0, math.nan, 0)  # (t0 of the run of equal steps, its dt, steps taken)
+        self._u_disc: np.ndarray | None = None
 
     # -- variables --------------------------------------------------------------------------------
     def _var(self, name: str, role: str, causalities: set[str] | None = None) -> Any:
@@ -298,47 +317,67 @@ class FMUPlant:
         return v
 
     def _set(self, v: Any, value: Any) -> None:
-        if v.type == "Real":
-            self._fmu.setReal([v.valueReference], [float(value)])
-        elif v.type in ("Integer", "Enumeration"):
-            self._fmu.setInteger([v.valueReference], [int(value)])
-        elif v.type == "Boolean":
-            self._fmu.setBoolean([v.valueReference], [bool(value)])
-        else:
+        if not self._fmi_inst.set_value(v.type, v.valueReference, value):
             raise FMUError(f"{self.path}: cannot set variable {v.name!r} of type {v.type}")
 
-    # -- lifecycle ---------------------------------------------------------------------------------
-    def _instantiate(self, instance_name: str, logging_on: bool) -> None:
-        from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2Real
+    @property
+    def _fmi_inst(self) -> Instance:
+        if self._inst is None:
+            raise FMUError(f"{self.path}: the plant is closed")
+        return self._inst
 
+    @contextlib.contextmanager
+    def _calls(self, doing: str, t: float | None = None) -> Iterator[None]:
+        """Turn fmpy's ``FMICallException`` into :class:`FMUError` naming the FMU, the call, time and status."""
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            yield
+        except FMICallException as exc:
+            labels = ("ok", "warning", "discard", "error", "fatal", "pending")
+            label = labels[exc.status] if 0 <= exc.status < len(labels) else "illegal"
+            at = "" if t is None else f" at t = {t!r}"
+            log = self._inst.log_tail() if self._inst is not None else ""
+            raise FMUError(
+                f"{self.path}: {exc.function} returned status {exc.status} ({label}) while {doing}{at}{log}"
+            ) from exc
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def _instantiate(self, version: str, ident: str, instance_name: str, logging_on: bool) -> None:
         md = self.model_description
-        iface = md.modelExchange if self.mode == "ME" else md.coSimulation
-        cls = FMU2Model if self.mode == "ME" else FMU2Slave
-        self._fmu = cls(
-            guid=md.guid,
-            unzipDirectory=str(self._dir),
-            modelIdentifier=iface.modelIdentifier,
-            instanceName=instance_name,
+        fn = f"fmi{version}Instantiate" + (
+            "" if version == "2" else ("ModelExchange" if self.mode == "ME" else "CoSimulation")
         )
-        self._fmu.instantiate(loggingOn=logging_on)
+        inst: Instance | None = None
+        try:
+            inst = Instance(version, self.mode, md, self._dir, ident, instance_name, logging_on)  # type: ignore[arg-type]
+        except FMUError:
+            raise
+        except Exception as exc:
+            # fmpy: "Failed to load shared library" (dlopen), "Failed to instantiate" (NULL instance)
+            token = "instantiationToken" if version == "3" else "GUID"
+            raise FMUError(
+                f"{self.path}: loading or {fn} failed: {exc} (does the binary match the description's "
+                f"{token} {md.guid!r}?)"
+            ) from exc
+        self._inst = inst
         self._nx = md.numberOfContinuousStates
         self._nz = md.numberOfEventIndicators
-        self._xbuf = (fmi2Real * max(self._nx, 1))()
-        self._dxbuf = (fmi2Real * max(self._nx, 1))()
-        self._zbuf = (fmi2Real * max(self._nz, 1))()
+        self._xbuf = (inst.real_array * max(self._nx, 1))()
+        self._dxbuf = (inst.real_array * max(self._nx, 1))()
+        self._zbuf = (inst.real_array * max(self._nz, 1))()
         self._in_vr = [v.valueReference for v in self._in]
         self._obs_vr = [v.valueReference for v in self._obs]
 
     def close(self) -> None:
         """Terminate and free the FMU instance; remove the extraction folder if it was ours."""
-        if self._fmu is not None:
-            try:
+        if self._inst is not None:
+            inst, self._inst = self._inst, None
+            with contextlib.suppress(Exception):
                 if getattr(self, "_initialized", False):
-                    self._fmu.terminate()
-                self._fmu.freeInstance()
-            except Exception:
-                pass
-            self._fmu = None
+                    inst.terminate()
+            with contextlib.suppress(Exception):
+                inst.free()
         if self._own_dir and self._dir is not None and self._dir.exists():
             shutil.rmtree(self._dir, ignore_errors=True)
         self._dir = None
@@ -350,28 +389,33 @@ class FMUPlant:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:
-            pass
 
     # -- Plant protocol ----------------------------------------------------------------------------
     def _read(self) -> np.ndarray:
-        return np.asarray(self._fmu.getReal(self._obs_vr), dtype=float)
+        x = np.asarray(self._fmi_inst.get_real(self._obs_vr), dtype=float)
+        if not np.isfinite(x).all():
+            raise FMUError(
+                f"{self.path}: the FMU returned non-finite values {x} for {self.state_names} at t = {self.t!r}"
+            )
+        return x
 
     def _cont_states(self) -> np.ndarray:
-        self._fmu.getContinuousStates(self._xbuf, self._nx)
+        self._fmi_inst.get_states(self._xbuf, self._nx)
         return np.array(self._xbuf[: self._nx], dtype=float)
 
     def _set_cont_states(self, x: np.ndarray) -> None:
         self._xbuf[: self._nx] = [float(v) for v in x]
-        self._fmu.setContinuousStates(self._xbuf, self._nx)
+        self._fmi_inst.set_states(self._xbuf, self._nx)
 
     def reset(self, x0: Sequence[float] | np.ndarray | None = None, t0: float = 0.0) -> np.ndarray:
         """(Re)initialise at time ``t0`` with the parameters and ``x0`` (``None``: the FMU's start values)."""
-        if self._fmu is None:
-            raise FMUError(f"{self.path}: the plant is closed")
+        inst = self._fmi_inst
         xv = None
+        t0 = float(t0)
+        if not math.isfinite(t0):
+            raise ValueError(f"t0 must be finite, got {t0}")
         if x0 is not None:
             xv = np.asarray(x0, dtype=float).reshape(-1)
             if xv.size != self.n_states or not np.isfinite(xv).all():
@@ -380,39 +424,68 @@ class FMUPlant:
                 raise FMUError(
                     f"{self.path}: x0 given but the outputs {self.state_names} have no settable start"
                 )
-        if self._initialized:
-            self._fmu.reset()
-            self._initialized = False
-        fmu = self._fmu
-        for name, value in self._params.items():
-            self._set(self._vars[name], value)
-        if xv is not None and self._settable:
-            fmu.setReal(self._obs_vr, [float(v) for v in xv])
-        fmu.setupExperiment(startTime=float(t0))
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        self._initialized = True
-        self.t = float(t0)
-        if self.mode == "ME":
-            self._next_time_event = self._event_iteration()
-            fmu.enterContinuousTimeMode()
-            if xv is not None and self._state_index is not None:
-                x = self._cont_states()
-                x[self._state_index] = xv
-                fmu.setTime(self.t)
-                self._set_cont_states(x)
-        self.x = self._read()
+        with self._calls("initialising", t0):
+            if self._initialized:
+                inst.reset()
+                self._initialized = False
+            for name, value in self._params.items():
+                self._set(self._vars[name], value)
+            if xv is not None and self._settable:
+                inst.set_real(self._obs_vr, [float(v) for v in xv])
+            inst.initialize(t0)
+            inst.exit_initialization()
+            self._initialized = True
+            self.t = t0
+            self._clock = (t0, math.nan, 0)
+            self._u_disc = None
+            if self.mode == "ME":
+                self._next_time_event = self._event_iteration()
+                inst.enter_continuous_time_mode()
+                if xv is not None and self._state_index is not None:
+                    x = self._cont_states()
+                    x[self._state_index] = xv
+                    inst.set_time(self.t)
+                    self._set_cont_states(x)
+            self.x = self._read()
         return self.x.copy()
 
     def _event_iteration(self) -> float:
         """FMI event iteration (in Event Mode); returns the next time event (``inf`` if none)."""
-        for _ in range(1000):
-            need, terminate, _nom, _val, defined, t_next = self._fmu.newDiscreteStates()
+        for _ in range(_MAX_EVENT_ITERATIONS):
+            need, terminate, defined, t_next = self._fmi_inst.update_discrete_states()
             if terminate:
-                raise FMUError(f"{self.path}: the FMU requested termination at t = {self.t}")
+                raise FMUError(
+                    f"{self.path}: the FMU requested termination (terminateSimulation) at t = {self.t!r}"
+                )
             if not need:
-                return float(t_next) if defined else math.inf
-        raise FMUError(f"{self.path}: event iteration did not converge at t = {self.t}")
+                if defined and not math.isfinite(t_next):
+                    raise FMUError(
+                        f"{self.path}: the FMU gave a non-finite next event time {t_next} at t = {self.t!r}"
+                    )
+                return t_next if defined else math.inf
+        raise FMUError(
+            f"{self.path}: event iteration did not converge at t = {self.t!r} "
+            f"({_MAX_EVENT_ITERATIONS} newDiscreteStates calls still needing an update)"
+        )
+
+    def _handle_event(self, t: float, before: Callable[[], None] | None = None) -> None:
+        """Event Mode at ``t``: ``before()`` (e.g. set discrete inputs), iterate, back to continuous time."""
+        inst = self._fmi_inst
+        self.t = t
+        inst.enter_event_mode()
+        if before is not None:
+            before()
+        self._next_time_event = self._event_iteration()
+        inst.enter_continuous_time_mode()
+
+    def _next_point(self, dt: float) -> float:
+        """The next communication point ``t0 + k dt`` of the current run of equal steps."""
+        t0, dt0, k = self._clock
+        if dt != dt0:
+            t0, k = self.t, 0
+        k += 1
+        self._clock = (t0, dt, k)
+        return t0 + k * dt
 
     def advance(self, u: Sequence[float] | np.ndarray, dt: float) -> np.ndarray:
         """Hold ``u`` over ``[t, t + dt]`` and return ``x(t + dt)``."""
@@ -424,74 +497,134 @@ class FMUPlant:
         dt = float(dt)
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"dt must be positive, got {dt}")
-        self._fmu.setReal(self._in_vr, [float(v) for v in uv])
-        if self.mode == "CS":
-            self._fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=dt)
-            self.t += dt
-        else:
-            self._integrate(self.t + dt)
+        inst = self._fmi_inst
+        t_end = self._next_point(dt)
+        if not t_end > self.t:
+            raise ValueError(f"dt = {dt} is too small to advance t = {self.t!r}")
+        try:
+            if self.mode == "CS":
+                with self._calls("setting the inputs", self.t):
+                    inst.set_real(self._in_vr, [float(v) for v in uv])
+                with self._calls(f"doStep(t, {t_end - self.t!r})", self.t):
+                    if inst.do_step(self.t, t_end - self.t):
+                        raise FMUError(
+                            f"{self.path}: the FMU requested termination in doStep at t = {self.t!r}"
+                        )
+            else:
+                self._set_inputs_me(uv)
+                with self._calls("integrating", self.t):
+                    self._integrate(t_end)
+        except BaseException:
+            self._clock = (self.t, math.nan, 0)  # the next advance restarts the step count from here
+            raise
+        self.t = t_end
         self.x = self._read()
         return self.x.copy()
 
-    def _integrate(self, t_end: float) -> None:
-        from scipy.integrate import solve_ivp
+    def _set_inputs_me(self, uv: np.ndarray) -> None:
+        """Continuous inputs in Continuous-Time Mode; changed discrete inputs in Event Mode at ``t``."""
+        inst = self._fmi_inst
+        cont = ~self._disc
+        with self._calls("setting the continuous inputs", self.t):
+            if cont.any():
+                inst.set_real([vr for vr, c in zip(self._in_vr, cont, strict=True) if c], [float(v) for v in uv[cont]])
+        if self._disc.any():
+            ud = uv[self._disc]
+            if self._u_disc is None or not np.array_equal(ud, self._u_disc):
+                vrs = [vr for vr, d in zip(self._in_vr, self._disc, strict=True) if d]
+                with self._calls("setting the discrete inputs in Event Mode", self.t):
+                    inst.set_time(self.t)
+                    self._handle_event(self.t, lambda: inst.set_real(vrs, [float(v) for v in ud]))
+                self._u_disc = ud.copy()
 
-        fmu, nx = self._fmu, self._nx
+    def _indicators(self, t: float, x: np.ndarray) -> np.ndarray:
+        inst = self._fmi_inst
+        inst.set_time(t)
+        if self._nx:
+            self._set_cont_states(x)
+        if not self._nz:
+            return np.zeros(0)
+        inst.get_indicators(self._zbuf, self._nz)
+        return np.array(self._zbuf[: self._nz], dtype=float)
+
+    def _integrate(self, t_end: float) -> None:
+        """Integrate from ``self.t`` to ``t_end`` through every event (see the module docstring)."""
+        inst, nx = self._fmi_inst, self._nx
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            fmu.setTime(t)
+            inst.set_time(t)
             self._set_cont_states(x)
-            fmu.getDerivatives(self._dxbuf, nx)
+            inst.get_derivatives(self._dxbuf, nx)
             return np.array(self._dxbuf[:nx])
 
-        def indicator(i: int) -> Any:
-            def z(t: float, x: np.ndarray) -> float:
-                fmu.setTime(t)
-                self._set_cont_states(x)
-                fmu.getEventIndicators(self._zbuf, self._nz)
-                return float(self._zbuf[i])
-
-            z.terminal = True  # type: ignore[attr-defined]
-            return z
-
-        events = [indicator(i) for i in range(self._nz)] or None
         t = self.t
-        for _ in range(10000):
-            if t >= t_end:
-                break
+        events = steps = 0
+        while t < t_end:
             t_stop = min(t_end, self._next_time_event)
-            event = False
-            if nx > 0:
-                sol = solve_ivp(
-                    rhs,
-                    (t, t_stop),
-                    self._cont_states(),
-                    method=self.solver,
-                    rtol=self.rtol,
-                    atol=self.atol,
-                    events=events,
-                )
-                if sol.status < 0:
-                    raise FMUError(f"{self.path}: ME integration failed at t = {t}: {sol.message}")
-                x_new, t_new = sol.y[:, -1], float(sol.t[-1])
-                event = sol.status == 1
+            x = self._cont_states()
+            above = self._indicators(t, x) > 0
+            kind = ""
+            if nx > 0 and t_stop > t:
+                solver = self._solver_cls(rhs, t, x, t_stop, rtol=self.rtol, atol=self.atol)
+                while solver.status == "running":
+                    steps += 1
+                    if steps > self.max_steps:
+                        raise FMUError(
+                            f"{self.path}: more than {self.max_steps} solver steps between {self.t!r} and {t_end!r}"
+                        )
+                    message = solver.step()
+                    if solver.status == "failed":
+                        raise FMUError(f"{self.path}: ME integration failed at t = {solver.t!r}: {message}")
+                    t1, x1 = float(solver.t), np.array(solver.y)
+                    if not np.isfinite(x1).all():
+                        raise FMUError(f"{self.path}: the states became non-finite at t = {t1!r}: {x1}")
+                    if self._nz and ((self._indicators(t1, x1) > 0) != above).any():
+                        t1, x1 = self._locate(solver.dense_output(), float(solver.t_old), t1, above)
+                        self._indicators(t1, x1)  # leaves the FMU at the post-crossing point
+                        kind = "state"
+                    elif not self._nz:
+                        inst.set_time(t1)
+                        self._set_cont_states(x1)
+                    t = t1
+                    step_event, terminate = inst.completed_integrator_step()
+                    if terminate:
+                        raise FMUError(f"{self.path}: the FMU requested termination at t = {t!r}")
+                    if step_event and not kind:
+                        kind = "step"
+                    if kind:
+                        break
             else:
-                x_new, t_new = np.zeros(0), t_stop
-            fmu.setTime(t_new)
-            if nx > 0:
-                self._set_cont_states(x_new)
-            step_event, terminate = fmu.completedIntegratorStep()
-            if terminate:
-                raise FMUError(f"{self.path}: the FMU requested termination at t = {t_new}")
-            t = t_new
-            if event or step_event or t >= self._next_time_event:
-                fmu.enterEventMode()
-                self.t = t
-                self._next_time_event = self._event_iteration()
-                fmu.enterContinuousTimeMode()
-        else:
-            raise FMUError(f"{self.path}: too many events between {self.t} and {t_end}")
+                t = t_stop
+                inst.set_time(t)
+                _step_event, terminate = inst.completed_integrator_step()
+                if terminate:
+                    raise FMUError(f"{self.path}: the FMU requested termination at t = {t!r}")
+            if t >= self._next_time_event:
+                kind = kind or "time"
+            if kind:
+                events += 1
+                if events > self.max_events:
+                    raise FMUError(
+                        f"{self.path}: more than {self.max_events} events between t = {self.t!r} and {t_end!r} "
+                        f"(last: {kind} event at t = {t!r}; chattering or Zeno behaviour?)"
+                    )
+                self._handle_event(t)
         self.t = t_end
+
+    def _locate(
+        self, dense: Callable[[float], np.ndarray], lo: float, hi: float, above: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """Bisect ``[lo, hi]`` (no crossing at ``lo``, one at ``hi``) down to adjacent floats; return the
+        first point past the crossing and the state there."""
+        for _ in range(2000):
+            mid = 0.5 * (lo + hi)
+            if not lo < mid < hi:
+                break
+            if ((self._indicators(mid, dense(mid)) > 0) != above).any():
+                hi = mid
+            else:
+                lo = mid
+        return hi, np.asarray(dense(hi), dtype=float)
 
     def __repr__(self) -> str:
         return (
