@@ -316,3 +316,102 @@ def test_objects_that_are_not_plants_or_controllers():
         simulate(object(), CBFIntegrator(), 1.0, 0.1)
     with pytest.raises(TypeError, match="reset"):
         simulate(ScipyPlant(_integrator()), object(), 1.0, 0.1, x0=[0.0])
+
+
+def test_absurd_horizons_are_refused_before_anything_is_allocated():
+    plant = ScipyPlant(_integrator())
+    with pytest.raises(ValueError, match="exceeds MAX_STEPS"):
+        simulate(plant, CBFIntegrator(), 1e14, 0.1, x0=[0.0])
+    with pytest.raises(ValueError, match="exceeds MAX_STEPS"):
+        simulate(plant, CBFIntegrator(), 1.0, 1e-300, x0=[0.0])
+    # a step below the resolution of the clock: t0 + dt == t0 for every row
+    with pytest.raises(ValueError, match="floating-point resolution"):
+        simulate(plant, CBFIntegrator(), 1e10 + 1e-4, 1e-7, x0=[0.0], t0=1e10)
+
+
+class Counts(CBFIntegrator):
+    calls = 0
+
+    def step(self, t, x):
+        Counts.calls += 1
+        return super().step(t, x)
+
+
+@pytest.mark.parametrize(
+    ("name", "error", "message"),
+    [
+        ("a_file/traj.npz", OSError, "cannot write the trajectory file"),
+        ("adir.npz", IsADirectoryError, "is a directory"),
+        ("traj.txt", ValueError, "unknown trajectory format"),
+    ],
+)
+def test_unwritable_path_fails_before_the_run(tmp_path, name, error, message):
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "adir.npz").mkdir()
+    Counts.calls = 0
+    with pytest.raises(error, match=message):
+        simulate(ScipyPlant(_integrator()), Counts(), 1.0, 0.1, x0=[0.0], path=tmp_path / name)
+    assert Counts.calls == 0  # refused before the controller ran once
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file", "adir.npz"]  # no probe left behind
+
+
+def _interrupt_wrapped_by_c_extension():
+    """What Ctrl-C inside a CasADi call looks like: a SystemError whose cause is the interrupt."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as ki:
+        raise SystemError(
+            "<built-in function _function_buffer_eval> returned a result with an exception set"
+        ) from ki
+
+
+class InterruptedAt(CBFIntegrator):
+    def __init__(self, t_stop, wrapped):
+        super().__init__()
+        self.t_stop, self.wrapped = t_stop, wrapped
+
+    def step(self, t, x):
+        if t > self.t_stop:
+            if self.wrapped:
+                _interrupt_wrapped_by_c_extension()
+            raise KeyboardInterrupt
+        return super().step(t, x)
+
+
+@pytest.mark.parametrize("wrapped", [True, False])
+def test_ctrl_c_is_an_interrupt_not_a_controller_error(tmp_path, wrapped):
+    final = tmp_path / "run.npz"
+    with pytest.raises(KeyboardInterrupt) as info:
+        simulate(ScipyPlant(_integrator()), InterruptedAt(0.25, wrapped), 1.0, 0.1, x0=[0.0], path=final)
+    assert not isinstance(info.value, SimulationError)
+    assert not final.exists()  # no truncated run under the final name
+    kept = tmp_path / "run.interrupted.npz"
+    assert info.value.partial_path == kept
+    assert any(str(kept) in note for note in getattr(info.value, "__notes__", [str(kept)]))
+    part = Trajectory.load(kept)
+    assert part.meta["status"] == "interrupted" and len(part) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.interrupted.npz"]
+
+
+def test_ctrl_c_in_the_plant_or_the_learner_is_an_interrupt_too():
+    class StopPlant(NaNPlant):
+        def advance(self, u, dt):
+            _interrupt_wrapped_by_c_extension()
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(StopPlant(), Returns(np.array([0.0])), 1.0, 0.1, x0=[0.0])
+
+    class StopLearner:
+        def observe(self, *args):
+            raise RuntimeError("casadi wrapped it") from KeyboardInterrupt()
+
+    with pytest.raises(KeyboardInterrupt):
+        simulate(ScipyPlant(_integrator()), CBFIntegrator(), 1.0, 0.1, x0=[0.0], learner=StopLearner())
+
+    # an ordinary error with an unrelated cause is still a SimulationError
+    class Fails:
+        def observe(self, *args):
+            raise RuntimeError("bad") from ValueError("cause")
+
+    with pytest.raises(SimulationError, match=r"learner\.observe raised"):
+        simulate(ScipyPlant(_integrator()), CBFIntegrator(), 1.0, 0.1, x0=[0.0], learner=Fails())

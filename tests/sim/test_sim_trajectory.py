@@ -147,3 +147,102 @@ def test_bad_files(tmp_path):
 def test_from_rows_fills_missing_with_nan():
     tr = Trajectory.from_rows([{"t": 0.0, "diag.a": 1.0}, {"t": 1.0, "diag.b": 2.0}])
     assert np.isnan(tr["diag.a"][1]) and np.isnan(tr["diag.b"][0])
+
+
+def _rewrite_npz(src, dst, **changes):
+    """A well-formed zip whose entries are those of ``src`` with some replaced (a silent edit)."""
+    with np.load(src, allow_pickle=False) as z:
+        entries = {k: z[k] for k in z.files}
+    entries.update(changes)
+    np.savez_compressed(dst, **entries)
+
+
+def test_checksum_detects_edited_npz_data_and_metadata(tmp_path):
+    path = _hand().save(tmp_path / "run.npz")
+    with np.load(path) as z:
+        data, meta = z["data"].copy(), str(z["meta"])
+    data[2, 1] += 1e-12  # one value changed in its last digits
+    _rewrite_npz(path, tmp_path / "data.npz", data=data)
+    with pytest.raises(ValueError, match=r"data\.npz: checksum mismatch"):
+        Trajectory.load(tmp_path / "data.npz")
+    _rewrite_npz(path, tmp_path / "meta.npz", meta=np.array(meta.replace("hand-made", "hand-mode")))
+    with pytest.raises(ValueError, match=r"meta\.npz: checksum mismatch"):
+        Trajectory.load(tmp_path / "meta.npz")
+    with np.load(path) as z:
+        cols = z["columns"].copy()
+    cols[[1, 2]] = cols[[2, 1]]  # two columns swapped
+    _rewrite_npz(path, tmp_path / "cols.npz", columns=cols)
+    with pytest.raises(ValueError, match=r"cols\.npz: checksum mismatch"):
+        Trajectory.load(tmp_path / "cols.npz")
+    with np.load(path) as z:
+        entries = {k: z[k] for k in z.files if k != "sha256"}
+    np.savez_compressed(tmp_path / "nosum.npz", **entries)
+    with pytest.raises(ValueError, match=r"nosum\.npz: the checksum is missing"):
+        Trajectory.load(tmp_path / "nosum.npz")
+
+
+def test_checksum_detects_edited_csv(tmp_path):
+    path = _hand().save(tmp_path / "run.csv")
+    lines = path.read_text().splitlines()
+    assert lines[2].startswith("# sha256 ")
+    row = lines[5].split(",")
+    row[1] = repr(float(row[1]) + 0.5)
+    edited = tmp_path / "edited.csv"
+    edited.write_text("\n".join([*lines[:5], ",".join(row), *lines[6:]]) + "\n")
+    with pytest.raises(ValueError, match=r"edited\.csv: checksum mismatch"):
+        Trajectory.load(edited)
+
+
+@pytest.mark.parametrize("cut", [0.3, 0.7, 0.95])
+def test_truncated_npz_names_the_file(tmp_path, cut):
+    raw = _hand().save(tmp_path / "run.npz").read_bytes()
+    (tmp_path / "short.npz").write_bytes(raw[: int(len(raw) * cut)])
+    with pytest.raises(ValueError, match=r"short\.npz"):
+        Trajectory.load(tmp_path / "short.npz")
+
+
+def test_flipped_bytes_in_any_member_name_the_file(tmp_path):
+    import zipfile
+
+    path = _hand().save(tmp_path / "run.npz")
+    raw = path.read_bytes()
+    with zipfile.ZipFile(path) as zf:
+        members = [(i.filename, i.header_offset, i.compress_size) for i in zf.infolist()]
+    for name, offset, size in members:  # one byte in the middle of each member's compressed data
+        flipped = bytearray(raw)
+        flipped[offset + 30 + len(name) + size // 2] ^= 0xFF
+        bad = tmp_path / f"flip_{name}.npz"
+        bad.write_bytes(bytes(flipped))
+        with pytest.raises(ValueError, match=rf"flip_{name}\.npz"):
+            Trajectory.load(bad)
+
+
+def test_every_load_error_names_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"missing\.npz"):
+        Trajectory.load(tmp_path / "missing.npz")
+    (tmp_path / "x.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=r"x\.csv: not a gpsafe trajectory"):
+        Trajectory.load(tmp_path / "x.csv")
+    np.savez(tmp_path / "y.npz", a=np.zeros(2))
+    with pytest.raises(ValueError, match=r"y\.npz: not a gpsafe trajectory"):
+        Trajectory.load(tmp_path / "y.npz")
+    (tmp_path / "z.npz").write_text("plain text")
+    with pytest.raises(ValueError, match=r"z\.npz: cannot read"):
+        Trajectory.load(tmp_path / "z.npz")
+    path = _hand().save(tmp_path / "ok.csv")
+    lines = path.read_text().splitlines()
+    (tmp_path / "short.csv").write_text("\n".join(lines[:-1])[:-3] + "\n")  # last row cut mid-number
+    with pytest.raises(ValueError, match=r"short\.csv"):
+        Trajectory.load(tmp_path / "short.csv")
+    with pytest.raises(ValueError, match=r"ok\.json"):
+        Trajectory.load(tmp_path / "ok.json")
+
+
+def test_interrupted_save_leaves_nothing_under_the_final_name(tmp_path, monkeypatch):
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(KeyboardInterrupt):
+        _hand().save(tmp_path / "run.npz")
+    assert list(tmp_path.iterdir()) == []

@@ -36,11 +36,41 @@ from gpsafe.faults.actuator import ActuatorFault, FaultModel, as_fault_model
 from gpsafe.faults.delay import ComputationDelay
 from gpsafe.faults.noise import MeasurementNoise
 from gpsafe.sim.protocols import ControlOutput, SimulationError
-from gpsafe.sim.trajectory import Trajectory, to_jsonable
+from gpsafe.sim.trajectory import Trajectory, check_writable, to_jsonable
 
-__all__ = ["package_versions", "run_many", "safety_monitors", "simulate"]
+__all__ = ["MAX_STEPS", "interrupted_path", "package_versions", "run_many", "safety_monitors", "simulate"]
 
 AUTO_PROGRESS_STEPS = 10_000  # progress=None shows a bar from this many steps on
+#: Largest number of control intervals of one run: the log is preallocated (a few numbers per state,
+#: input and diagnostic per row), so a horizon beyond this is a units mistake or needs run splitting.
+MAX_STEPS = 10_000_000
+
+
+def interrupted_path(path: str | Path) -> Path:
+    """Where :func:`simulate` keeps the rows of an interrupted run (Ctrl-C): ``<stem>.interrupted<suffix>``
+    next to ``path``, never ``path`` itself (a file under the final name is always a finished run
+    or a failure record with ``meta['status']``)."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.interrupted{path.suffix}")
+
+
+def _interrupt_in(exc: BaseException) -> KeyboardInterrupt | None:
+    """The ``KeyboardInterrupt`` behind ``exc``, if any: Ctrl-C inside a C extension can surface as
+    ``SystemError: <built-in function ...> returned a result with an exception set`` (or another
+    wrapper) whose cause/context is the interrupt; it must stop the run, not read as a failure."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
+def _raise_if_interrupt(exc: BaseException) -> None:
+    if _interrupt_in(exc) is not None:
+        raise KeyboardInterrupt(f"interrupted ({type(exc).__name__}: {exc})") from exc
 
 
 def package_versions() -> dict[str, str]:
@@ -252,7 +282,11 @@ def simulate(
     progress:
         Show a progress bar (tqdm if installed); ``None`` means from 10 000 steps on.
     path:
-        Save the trajectory there (``.csv`` or ``.npz``) when the run ends, also if it fails.
+        Save the trajectory there (``.csv`` or ``.npz``) when the run ends, also if it fails (with
+        ``meta['status']``). Checked for writability before the run starts. If the run is
+        interrupted (Ctrl-C) the rows so far go to :func:`interrupted_path` instead, never under
+        ``path``, and the ``KeyboardInterrupt`` propagates (it is never reported as a controller,
+        plant or learner error, even when it surfaces as a ``SystemError`` from a C extension).
     config:
         Extra settings to store in ``meta['config']['user']`` (experiment parameters ...).
     """
@@ -283,10 +317,23 @@ def simulate(
         raise ValueError(f"initial state must be {n} finite numbers, got {x}")
     if t_final <= start:
         raise ValueError(f"t_final ({t_final!r}) must be after the start time ({start!r})")
-    steps = max(1, math.ceil((t_final - start) / dt - 1e-9))
+    ratio = (t_final - start) / dt
+    if not ratio <= MAX_STEPS:
+        raise ValueError(
+            f"(t_final - t0) / dt = {ratio:.3g} control intervals exceeds MAX_STEPS = {MAX_STEPS:,}; "
+            "use a larger dt or split the run"
+        )
+    steps = max(1, math.ceil(ratio - 1e-9))
     times = start + dt * np.arange(steps + 1)
     times[-1] = float(t_final)
+    if not (np.diff(times) > 0).all():
+        raise ValueError(
+            f"dt = {dt!r} is below the floating-point resolution of the times near t = {start:g}: "
+            "the control instants would not increase"
+        )
     eps = 1e-9 * dt
+    if path is not None:
+        path = check_writable(path)  # fail now, not after the whole run
 
     fault_model = as_fault_model(faults, m, plant.input_names)
     if isinstance(delay, (int, float)) and not isinstance(delay, bool):
@@ -362,6 +409,7 @@ def simulate(
             except SimulationError:
                 raise
             except Exception as exc:
+                _raise_if_interrupt(exc)
                 raise SimulationError(f"monitor {name!r} failed at t = {tk:g}: {exc}", tk) from exc
             log.put_vector_group(log.monitors, name, k, val, "monitor", tk)
 
@@ -370,6 +418,7 @@ def simulate(
         try:
             out = controller.step(tk, yk.copy())
         except Exception as exc:
+            _raise_if_interrupt(exc)
             raise SimulationError(
                 f"controller.step raised at t = {tk:g}: {type(exc).__name__}: {exc}", tk
             ) from exc
@@ -456,6 +505,7 @@ def simulate(
                 try:
                     x_new = plant.advance(u_app, e - s)
                 except Exception as exc:
+                    _raise_if_interrupt(exc)
                     raise SimulationError(
                         f"plant.advance failed on [{s:g}, {e:g}]: {type(exc).__name__}: {exc}", s
                     ) from exc
@@ -474,6 +524,7 @@ def simulate(
                 try:
                     learner.observe(a, y.copy(), u_sum / (b - a), y_next.copy(), b - a)
                 except Exception as exc:
+                    _raise_if_interrupt(exc)
                     raise SimulationError(
                         f"learner.observe raised at t = {a:g}: {type(exc).__name__}: {exc}", a
                     ) from exc
@@ -484,15 +535,22 @@ def simulate(
         log.filled = steps + 1
         bar.update(steps % 64)
     except BaseException as exc:
-        status = f"failed: {type(exc).__name__}: {exc}"
+        interrupted = not isinstance(exc, Exception)  # Ctrl-C, SystemExit: the run was stopped
+        status = "interrupted" if interrupted else f"failed: {type(exc).__name__}: {exc}"
         meta["status"] = status
         meta["wall_time"] = time.perf_counter() - wall0
         rows = log.filled
         partial = Trajectory(log.columns(rows), meta) if rows >= 1 else None
+        kept = None
         if path is not None and partial is not None:
-            partial.save(path)
+            kept = partial.save(interrupted_path(path) if interrupted else path)
         if isinstance(exc, SimulationError):
             exc.trajectory = partial
+        if interrupted:
+            exc.trajectory = partial  # type: ignore[attr-defined]
+            exc.partial_path = kept  # type: ignore[attr-defined]
+            if kept is not None and hasattr(exc, "add_note"):
+                exc.add_note(f"simulate: the {rows} rows recorded before the interrupt are in {kept}")
         raise
     finally:
         bar.close()

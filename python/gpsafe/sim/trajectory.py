@@ -24,6 +24,7 @@ computed after the end). ``meta`` holds the run's configuration and package vers
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -35,10 +36,57 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Trajectory", "Violation", "to_jsonable"]
+__all__ = ["Trajectory", "TrajectoryFileError", "Violation", "check_writable", "to_jsonable"]
 
 _FORMAT = "gpsafe-trajectory"
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2  # 2: a sha256 checksum of columns, data and metadata (version 1 files had none)
+_SUFFIXES = ("csv", "npz")
+
+
+class TrajectoryFileError(ValueError):
+    """A trajectory file cannot be read: missing pieces, corrupted data or a checksum mismatch."""
+
+
+def _checksum(names: Sequence[str], data: np.ndarray, meta_json: str) -> str:
+    """sha256 of the column names, the data (float64 little-endian, NaNs made canonical, so a CSV
+    round trip through ``%.17g`` gives the same digest) and the metadata JSON text."""
+    h = hashlib.sha256()
+    h.update(f"{_FORMAT} {_FORMAT_VERSION}\n".encode())
+    h.update(json.dumps(list(names)).encode())
+    arr = np.ascontiguousarray(data, dtype="<f8")
+    arr = np.where(np.isnan(arr), np.nan, arr).astype("<f8")
+    h.update(f"\n{arr.shape}\n".encode())
+    h.update(arr.tobytes())
+    h.update(meta_json.encode())
+    return h.hexdigest()
+
+
+def _trajectory_format(path: Path, fmt: str | None = None) -> str:
+    fmt = (fmt or path.suffix.lstrip(".")).lower()
+    if fmt not in _SUFFIXES:
+        raise ValueError(f"unknown trajectory format {fmt!r} for {path}: use .csv or .npz")
+    return fmt
+
+
+def check_writable(path: str | Path, fmt: str | None = None) -> Path:
+    """Fail now, with a clear ``OSError``/``ValueError``, if :meth:`Trajectory.save` could not write
+    ``path`` (unknown suffix, a directory in the way, no permission): a run should not be lost at
+    its end because its file cannot be written. Creates the parent folder; leaves no file behind."""
+    path = Path(path)
+    _trajectory_format(path, fmt)
+    if path.is_dir():
+        raise IsADirectoryError(f"cannot save a trajectory to {path}: it is a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.with_name(path.name + ".part")
+        with open(probe, "wb"):
+            pass
+        probe.unlink()
+    except OSError as exc:
+        raise OSError(f"cannot write the trajectory file {path}: {exc.strerror or exc}") from exc
+    return path
+
+
 _BAD_NAME = re.compile(r"[,\n\r\"]")
 
 
@@ -323,61 +371,68 @@ class Trajectory:
 
     # -- persistence ----------------------------------------------------------------------------
     def save(self, path: str | Path, fmt: str | None = None) -> Path:
-        """Write as CSV (``.csv``) or NPZ (``.npz``; or ``fmt``), metadata included. Returns the path."""
+        """Write as CSV (``.csv``) or NPZ (``.npz``; or ``fmt``), metadata and a sha256 checksum
+        included. The file is written to ``<path>.part`` and renamed, so an interrupted save never
+        leaves a truncated file under the final name. Returns the path."""
         path = Path(path)
-        fmt = (fmt or path.suffix.lstrip(".")).lower()
+        fmt = _trajectory_format(path, fmt)
         meta = json.dumps(to_jsonable(self.meta), sort_keys=True)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".part")
         names = self.names
         data = np.column_stack([self.columns[c] for c in names])
-        if fmt == "npz":
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(
-                    fh,
-                    format=np.array(f"{_FORMAT} {_FORMAT_VERSION}"),
-                    columns=np.array(names),
-                    data=data,
-                    meta=np.array(meta),
-                )
-        elif fmt == "csv":
-            buf = io.StringIO()
-            buf.write(f"# {_FORMAT} {_FORMAT_VERSION}\n# meta {meta}\n")
-            csv.writer(buf, lineterminator="\n").writerow(names)
-            np.savetxt(buf, data, delimiter=",", fmt="%.17g")
-            tmp.write_text(buf.getvalue())
-        else:
-            raise ValueError(f"unknown trajectory format {fmt!r}: use .csv or .npz")
-        tmp.replace(path)  # never leave a half-written file under the final name
+        digest = _checksum(names, data, meta)
+        try:
+            if fmt == "npz":
+                with open(tmp, "wb") as fh:
+                    np.savez_compressed(
+                        fh,
+                        format=np.array(f"{_FORMAT} {_FORMAT_VERSION}"),
+                        columns=np.array(names),
+                        data=data,
+                        meta=np.array(meta),
+                        sha256=np.array(digest),
+                    )
+            else:
+                buf = io.StringIO()
+                buf.write(f"# {_FORMAT} {_FORMAT_VERSION}\n# meta {meta}\n# sha256 {digest}\n")
+                csv.writer(buf, lineterminator="\n").writerow(names)
+                np.savetxt(buf, data, delimiter=",", fmt="%.17g")
+                tmp.write_text(buf.getvalue())
+            tmp.replace(path)  # never leave a half-written file under the final name
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         return path
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
-        """Read a file written by :meth:`save` (format from the suffix)."""
+        """Read a file written by :meth:`save` (format from the suffix) and verify its checksum.
+
+        Every problem with the file's content raises :class:`TrajectoryFileError` naming the file
+        (a missing file raises ``FileNotFoundError``). Format-1 files (no checksum) are still read.
+        """
         path = Path(path)
-        fmt = path.suffix.lstrip(".").lower()
-        if fmt == "npz":
-            with np.load(path, allow_pickle=False) as z:
-                if "format" not in z or not str(z["format"]).startswith(_FORMAT):
-                    raise ValueError(f"{path} is not a gpsafe trajectory")
-                names = [str(c) for c in z["columns"]]
-                data = np.asarray(z["data"], dtype=float).reshape(-1, len(names))
-                meta = json.loads(str(z["meta"]))
-        elif fmt == "csv":
-            with open(path) as fh:
-                head = fh.readline()
-                if not head.startswith(f"# {_FORMAT}"):
-                    raise ValueError(f"{path} is not a gpsafe trajectory (first line {head.strip()!r})")
-                meta_line = fh.readline()
-                if not meta_line.startswith("# meta "):
-                    raise ValueError(f"{path}: missing metadata line")
-                meta = json.loads(meta_line[len("# meta ") :])
-                names = next(csv.reader([fh.readline()]))
-                data = np.loadtxt(fh, delimiter=",", ndmin=2)
-            data = data.reshape(-1, len(names))
-        else:
-            raise ValueError(f"unknown trajectory format {fmt!r}: use .csv or .npz")
-        return cls({c: data[:, i] for i, c in enumerate(names)}, meta)
+        fmt = _trajectory_format(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no trajectory file {path}")
+        try:
+            names, data, meta_json, version, digest = (_read_npz if fmt == "npz" else _read_csv)(path)
+            if version >= 2:
+                if digest is None:
+                    raise TrajectoryFileError("the checksum is missing")
+                if _checksum(names, data, meta_json) != digest:
+                    raise TrajectoryFileError("checksum mismatch: the file is corrupted or was edited")
+            meta = json.loads(meta_json)
+            if not isinstance(meta, dict):
+                raise TrajectoryFileError("the metadata is not a JSON object")
+            return cls({c: data[:, i] for i, c in enumerate(names)}, meta)
+        except TrajectoryFileError as exc:
+            raise TrajectoryFileError(f"{path}: {exc}") from exc
+        except Exception as exc:  # zipfile, zlib, numpy, json, csv: whatever broke, name the file
+            raise TrajectoryFileError(
+                f"{path}: cannot read the trajectory: {type(exc).__name__}: {exc}"
+            ) from exc
 
     @classmethod
     def from_rows(
@@ -392,6 +447,57 @@ class Trajectory:
 
     def __repr__(self) -> str:
         return f"Trajectory({len(self)} rows, t = [{self.t[0]:g}, {self.t[-1]:g}], columns={self.names})"
+
+
+def _version(tag: str) -> int:
+    parts = tag.split()
+    if len(parts) != 2 or parts[0] != _FORMAT or not parts[1].isdigit():
+        raise TrajectoryFileError(f"not a gpsafe trajectory (format tag {tag[:80]!r})")
+    version = int(parts[1])
+    if version > _FORMAT_VERSION:
+        raise TrajectoryFileError(f"format version {version} is newer than this gpsafe ({_FORMAT_VERSION})")
+    return version
+
+
+def _read_npz(path: Path) -> tuple[list[str], np.ndarray, str, int, str | None]:
+    with np.load(path, allow_pickle=False) as z:
+        if "format" not in z:
+            raise TrajectoryFileError("not a gpsafe trajectory (no format entry)")
+        version = _version(str(z["format"]))
+        for key in ("columns", "data", "meta"):
+            if key not in z:
+                raise TrajectoryFileError(f"the {key!r} entry is missing")
+        names = [str(c) for c in z["columns"]]
+        data = np.asarray(z["data"], dtype=float)
+        meta_json = str(z["meta"])
+        digest = str(z["sha256"]) if "sha256" in z else None
+    if data.ndim != 2 or data.shape[1] != len(names):
+        raise TrajectoryFileError(f"data has shape {data.shape}, expected (rows, {len(names)})")
+    return names, data, meta_json, version, digest
+
+
+def _read_csv(path: Path) -> tuple[list[str], np.ndarray, str, int, str | None]:
+    with open(path, encoding="utf-8") as fh:
+        head = fh.readline()
+        if not head.startswith("# "):
+            raise TrajectoryFileError(f"not a gpsafe trajectory (first line {head.strip()[:80]!r})")
+        version = _version(head[2:].strip())
+        meta_line = fh.readline()
+        if not meta_line.startswith("# meta "):
+            raise TrajectoryFileError("missing metadata line")
+        meta_json = meta_line[len("# meta ") :].rstrip("\n")
+        digest = None
+        line = fh.readline()
+        if line.startswith("# sha256 "):
+            digest = line[len("# sha256 ") :].strip()
+            line = fh.readline()
+        names = next(csv.reader([line]))
+        data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    if data.size == 0:
+        data = data.reshape(0, len(names))
+    if data.ndim != 2 or data.shape[1] != len(names):
+        raise TrajectoryFileError(f"data has shape {data.shape}, expected (rows, {len(names)})")
+    return names, data, meta_json, version, digest
 
 
 def _forward_fill(a: np.ndarray) -> np.ndarray:
