@@ -12,6 +12,8 @@
  *   next NF = 0|2NU    fault gains theta (default 1) then biases (default 0), inputs or tunable parameters
  *   next NP            model parameters (tunable)
  *   last               cs_max_step: largest RK4 sub-step of fmi2DoStep (fixed parameter, Co-Simulation only)
+ * Every block is addressed by its own bounds (VR_TH, VR_B, VR_P): with NF = 0 the fault blocks are empty and
+ * the parameters start where they would have started, so no range may be derived from NU alone.
  *
  * Co-Simulation integrates with the classical fixed-step Runge-Kutta method (RK4): a communication step of
  * length H is split into N = ceil(H / cs_max_step) equal sub-steps with the input held constant (zero-order
@@ -33,9 +35,14 @@
 #define VR_DX (NX)
 #define VR_U (2 * NX)
 #define VR_F (2 * NX + NU)
+#define VR_TH VR_F           /* gains theta: [VR_TH, VR_B), empty when NF == 0 */
+#define VR_B (VR_F + NF / 2) /* biases: [VR_B, VR_P), empty when NF == 0 */
 #define VR_P (2 * NX + NU + NF)
 #define VR_H (2 * NX + NU + NF + NP)
 #define NVR (VR_H + 1)
+#if NF != 0 && NF != 2 * NU
+#error "GPS_NF must be 0 or 2 * GPS_NU (one gain and one bias per input)"
+#endif
 
 typedef int (*casadi_fn)(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 typedef int (*casadi_work_fn)(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
@@ -144,7 +151,7 @@ static void applied_input(Model* m) {
   int i;
   for (i = 0; i < NU; ++i) {
 #if NF > 0
-    m->u_eff[i] = m->r[VR_F + i] * m->r[VR_U + i] + m->r[VR_F + NU + i];
+    m->u_eff[i] = m->r[VR_TH + i] * m->r[VR_U + i] + m->r[VR_B + i];
 #else
     m->u_eff[i] = m->r[VR_U + i];
 #endif
@@ -168,7 +175,7 @@ static void reset_values(Model* m) {
   for (i = 0; i < NX; ++i) m->r[VR_X + i] = GPS_X_START[i];
   for (i = 0; i < NX; ++i) m->r[VR_DX + i] = 0.0;
   for (i = 0; i < NU; ++i) m->r[VR_U + i] = 0.0;
-  for (i = 0; i < NF; ++i) m->r[VR_F + i] = i < NU ? 1.0 : 0.0;
+  for (i = 0; i < NF; ++i) m->r[VR_F + i] = VR_F + i < VR_B ? 1.0 : 0.0;
   for (i = 0; i < NP; ++i) m->r[VR_P + i] = GPS_P_START[i];
   m->r[VR_H] = GPS_CS_MAX_STEP;
   m->t = 0.0;
@@ -450,15 +457,15 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     } else if (v >= VR_U && v < VR_F) {
       k = (int)(v - VR_U);
 #if NF > 0
-      du[k] += m->r[VR_F + k] * dvKnown[i];
+      du[k] += m->r[VR_TH + k] * dvKnown[i];
 #else
       du[k] += dvKnown[i];
 #endif
-    } else if (v >= VR_F && v < VR_F + NU) { /* gain theta_k: d u_applied = u_k dtheta */
-      k = (int)(v - VR_F);
+    } else if (v >= VR_TH && v < VR_B) { /* gain theta_k: d u_applied = u_k dtheta */
+      k = (int)(v - VR_TH);
       du[k] += m->r[VR_U + k] * dvKnown[i];
-    } else if (v >= VR_F + NU && v < VR_P) { /* bias */
-      du[v - VR_F - NU] += dvKnown[i];
+    } else if (v >= VR_B && v < VR_P) { /* bias */
+      du[v - VR_B] += dvKnown[i];
     } else if (v >= VR_P && v < VR_H) {
       dp[v - VR_P] += dvKnown[i];
     } else if (v == VR_H) {

@@ -1,12 +1,12 @@
 """Exported FMUs of every bundled plant: validator-clean, ME/CS match a tight scipy reference,
-directional derivatives equal CasADi's Jacobian, parameters and faults are live, sources rebuild."""
+parameters and faults are live, sources rebuild (directional derivatives and ModelStructure:
+test_fmu_export_derivatives.py)."""
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 import zipfile
 
-import casadi as ca
 import numpy as np
 import pytest
 from conftest import PLANT_NAMES, input_sequence, reference
@@ -164,59 +164,6 @@ def _instantiated(path, tmp_path):
     )
     fmu.instantiate()
     return md, fmu
-
-
-@pytest.mark.parametrize("name", ["acc_ch6", "robot_ch6", "pendulum"])
-def test_fmu_directional_derivatives_equal_casadi_jacobian(exported, name, tmp_path):
-    system, x0, _ = plant_model(name)
-    path = exported(name, fault="inputs")
-    md, fmu = _instantiated(path, tmp_path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    fmu.enterContinuousTimeMode()
-    rng = np.random.default_rng(7)
-    x = x0 + rng.normal(size=system.n)
-    u = input_sequence(system, 1, seed=8)[0]
-    th, b = rng.uniform(0.5, 1.0, system.m), rng.normal(size=system.m)
-    from fmpy.fmi2 import fmi2Real
-
-    buf = (fmi2Real * system.n)(*x)
-    fmu.setContinuousStates(buf, system.n)
-    fmu.setReal([vr[n] for n in system.input_names], list(u))
-    fmu.setReal([vr[f"theta_{n}"] for n in system.input_names], list(th))
-    fmu.setReal([vr[f"bias_{n}"] for n in system.input_names], list(b))
-    th_s, b_s = ca.SX.sym("th", system.m), ca.SX.sym("b", system.m)
-    rhs = system.rhs(th_s * system.u + b_s)
-    known = ca.vertcat(system.x, system.u, th_s, b_s)
-    jac = ca.Function("j", [system.x, system.u, th_s, b_s, system.p], [ca.jacobian(rhs, known)])
-    J = np.asarray(jac(x, u, th, b, system.param_defaults))
-    unknown = [vr[f"der({s})"] for s in system.state_names]
-    known_vr = [vr[s] for s in system.state_names] + [vr[n] for n in system.input_names]
-    known_vr += [vr[f"theta_{n}"] for n in system.input_names] + [vr[f"bias_{n}"] for n in system.input_names]
-    for k, kv in enumerate(known_vr):
-        col = fmu.getDirectionalDerivative(unknown, [kv], [1.0])
-        np.testing.assert_allclose(col, J[:, k], rtol=1e-12, atol=1e-12)
-    # an arbitrary seed over all knowns at once, and the state outputs (identity)
-    seed = rng.normal(size=len(known_vr))
-    np.testing.assert_allclose(
-        fmu.getDirectionalDerivative(unknown, known_vr, list(seed)), J @ seed, rtol=1e-10
-    )
-    np.testing.assert_allclose(
-        fmu.getDirectionalDerivative([vr[system.state_names[0]]], known_vr, list(seed)), [seed[0]]
-    )
-    # parameters (knowns of the initial unknowns) against the CasADi parameter Jacobian
-    if len(system.params):
-        jp = ca.Function("jp", [system.x, system.u, system.p], [ca.jacobian(system.rhs(), system.p)])
-        Jp = np.asarray(jp(x, th * u + b, system.param_defaults))
-        pv = [vr[p] for p in system.param_names]
-        for k, kv in enumerate(pv):
-            np.testing.assert_allclose(
-                fmu.getDirectionalDerivative(unknown, [kv], [1.0]), Jp[:, k], rtol=1e-10, atol=1e-14
-            )
-    fmu.terminate()
-    fmu.freeInstance()
 
 
 def test_fmu_rejects_illegal_calls(exported, tmp_path):

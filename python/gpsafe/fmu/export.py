@@ -255,8 +255,8 @@ def _model_description(
     i_b, i_p = i_th + len(fv.theta), 2 * n + m + nf
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
-    for i in range(n):  # the outputs are the states themselves (as in the Modelica Reference FMUs)
-        ET.SubElement(outs, "Unknown", {"index": str(i + 1), "dependencies": ""})
+    for i in range(n):  # the outputs are the states themselves: output i depends on state i only
+        ET.SubElement(outs, "Unknown", {"index": str(i + 1), "dependencies": str(i + 1)})
     ders = ET.SubElement(ms, "Derivatives")
     init = ET.SubElement(ms, "InitialUnknowns")
     for i in range(n):
