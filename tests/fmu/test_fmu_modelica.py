@@ -2,17 +2,25 @@
 
 The independent check is pymoca (a Modelica parser/flattener with a CasADi backend, test-only
 dependency): the exported ``.mo`` is parsed, flattened and translated by pymoca, and its equations are
-evaluated at random points against the CasADi right-hand side.  pymoca 0.12 calls ``MX.__div__``, which
-casadi >= 3.7 no longer defines; the test adds that alias (a shim for pymoca, not for our output).
+evaluated at random points against the CasADi right-hand side.  Shims for pymoca 0.12 (not for our
+output): it calls ``MX.__div__``, which casadi >= 3.7 no longer defines (alias added); it has no
+``noEvent`` and no ``rem`` (added with their Modelica meaning: the value of the argument, and
+``x - div(x, y) * y`` = C ``fmod``); it names the CasADi Function of a function nested in the model
+``Model.f``, which CasADi refuses (the dot is replaced).  That the model has no events is checked on
+pymoca's parse tree: every relation, ``if`` and event-capable function sits inside ``noEvent``.
 """
 
 from __future__ import annotations
 
+import math
 import re
 
 import casadi as ca
 import numpy as np
+import pymoca.ast as pymoca_ast
 import pymoca.backends.casadi.api as pymoca_api  # independent Modelica parser (test dependency)
+import pymoca.backends.casadi.generator as pymoca_generator
+import pymoca.parser as pymoca_parser
 import pytest
 from conftest import PLANT_NAMES
 
@@ -22,6 +30,55 @@ from gpsafe.systems import ControlAffineSystem
 
 if not hasattr(ca.MX, "__div__"):
     ca.MX.__div__ = ca.MX.__truediv__
+if not hasattr(ca.MX, "noEvent"):
+    ca.MX.noEvent = lambda self: self
+if not hasattr(ca.MX, "rem"):
+    ca.MX.rem = ca.MX.fmod
+
+
+class _CasadiForPymoca:
+    """casadi as pymoca's generator sees it, except that Function names may contain dots."""
+
+    def __getattr__(self, name):
+        return getattr(ca, name)
+
+    @staticmethod
+    def Function(name, *args):
+        return ca.Function(name.replace(".", "_"), *args)
+
+
+pymoca_generator.ca = _CasadiForPymoca()
+
+_RELATIONS = {"<", "<=", ">", ">=", "==", "<>"}
+_EVENT_FUNCTIONS = {"min", "max", "abs", "sign", "floor", "ceil", "rem", "mod", "div", "integer"}
+
+
+def _events_outside_noevent(text):
+    """Relations, ``if`` expressions and event-capable calls of the parsed ``text`` not under ``noEvent``."""
+    found, seen = [], set()
+
+    def walk(node, inside):
+        if isinstance(node, list | dict):
+            for item in node.values() if isinstance(node, dict) else node:
+                walk(item, inside)
+            return
+        if not isinstance(node, pymoca_ast.Node) or id(node) in seen:  # back references: parent, ...
+            return
+        seen.add(id(node))
+        if isinstance(node, pymoca_ast.Expression):
+            op = node.operator.name if isinstance(node.operator, pymoca_ast.ComponentRef) else node.operator
+            if op == "noEvent":
+                inside = True
+            elif not inside and (op in _RELATIONS or op in _EVENT_FUNCTIONS):
+                found.append(op)
+        elif isinstance(node, pymoca_ast.IfExpression) and not inside:
+            found.append("if")
+        for key, value in vars(node).items():
+            if key != "parent":
+                walk(value, inside)
+
+    walk(pymoca_parser.parse(text), False)
+    return found
 
 
 def _transfer(path, name):
@@ -61,6 +118,7 @@ def test_fmu_modelica_is_the_casadi_model(tmp_path, name, fault):
     for s, v in zip(system.state_names, x0, strict=True):
         assert re.search(rf"output Real {s}\(start = {re.escape(repr(float(v)))}, fixed = true", text)
 
+    assert _events_outside_noevent(text) == []
     model = _transfer(path, system.name)
     assert [s.symbol.name() for s in model.states] == list(system.state_names)
     assert [float(s.start) for s in model.states] == list(x0)
@@ -98,7 +156,8 @@ def test_fmu_modelica_is_the_casadi_model(tmp_path, name, fault):
 
 
 def test_fmu_modelica_printer_operators(tmp_path):
-    """Unary minus, powers, abs/sign, min/max, division chains, negative constants."""
+    """Unary minus, powers, abs/sign, min/max, division chains, negative constants, relations, if, floor,
+    ceil, fmod, erf: the values of CasADi, and no event anywhere (all under noEvent)."""
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
     a = ca.SX.sym("a")
@@ -110,13 +169,20 @@ def test_fmu_modelica_printer_operators(tmp_path):
         + ca.sqrt(x[1] ** 2 + 1) ** a
         - ca.cos(x[0]) ** -2
         + ca.tanh(x[1])
-        + ca.log(a + x[0] ** 2),
+        + ca.log(a + x[0] ** 2)
+        + ca.if_else(x[0] < x[1], x[0] * a, -x[1])
+        + (x[0] >= 0.3) * a
+        + ca.logic_and(x[0] > -1, ca.logic_not(x[1] == 0.25))
+        + ca.floor(2 * x[0]) * ca.ceil(x[1])
+        + ca.fmod(3 * x[0], 0.7)
+        + ca.erf(a * x[0] - x[1]),
     )
-    g = ca.vertcat(1.0 - x[0] * -2, ca.sin(x[1]))
+    g = ca.vertcat(1.0 - x[0] * -2, ca.sin(x[1]) + ca.erf(x[1]))
     system = ControlAffineSystem(x, u, f, g, [(a, 1.7)], name="ops")
     path = export_modelica(system, tmp_path / "ops.mo")
     text = path.read_text()
     assert " * -" not in text and "^ -" not in text and "- -" not in text and "+ -" not in text
+    assert _events_outside_noevent(text) == []
     model = _transfer(path, "ops")
     fn = _pymoca_rhs(model)
     rng = np.random.default_rng(1)
@@ -129,12 +195,39 @@ def test_fmu_modelica_printer_operators(tmp_path):
 def test_fmu_modelica_printer_names_and_errors():
     x = ca.SX.sym("x")
     names = {x.element_hash(): "'end'"}
-    assert modelica_expression(ca.if_else(x < 1, x, 0), names).startswith("(if ")
+    assert modelica_expression(ca.if_else(x < 1, x, 0), names).startswith("noEvent(if ")
+    assert modelica_expression(ca.fmax(x, 2), names) == "noEvent(max('end', 2.0))"
     assert modelica_expression(-x, names) == "(-'end')"
     assert modelica_expression(ca.SX(-0.5) * x, names) == "(-0.5) * 'end'"
     with pytest.raises(ValueError, match="no Modelica name"):
         modelica_expression(x + ca.SX.sym("y"), names)
     with pytest.raises(ValueError, match="OP_ERF"):
-        modelica_expression(ca.erf(x), names)
+        modelica_expression(ca.erf(x), names)  # needs the helper function: only with used=
+    used = set()
+    assert modelica_expression(ca.erf(x), names, used) == "gpsafe_erf('end')" and used == {"gpsafe_erf"}
     with pytest.raises(ValueError, match="non-finite"):
         modelica_expression(x + np.inf, names)
+
+
+def test_fmu_modelica_erf_matches_math_erf(tmp_path):
+    """The exported erf function, run through pymoca, against math.erf over its whole range."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    system = ControlAffineSystem(x, u, ca.erf(x), ca.SX(1.0), name="erf_probe")
+    path = export_modelica(system, tmp_path / "erf_probe.mo")
+    assert _events_outside_noevent(path.read_text()) == []
+    fn = _pymoca_rhs(_transfer(path, "erf_probe"))
+    grid = np.concatenate(
+        [np.linspace(-7, 7, 1401), np.logspace(-300, 0, 61), [2.5, -2.5, np.nextafter(2.5, 0), 30.0, 1e150]]
+    )
+    for v in grid:
+        got = float(fn(v, 0.0, ca.DM.zeros(0, 1)))
+        assert abs(got - math.erf(v)) <= 2e-15 * abs(math.erf(v)) + 1e-300, (v, got, math.erf(v))
+    assert float(fn(0.0, 0.0, ca.DM.zeros(0, 1))) == 0.0
+
+
+def test_fmu_modelica_refuses_what_it_cannot_print(tmp_path):
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    system = ControlAffineSystem(x, u, ca.erfinv(x / 2), ca.SX(1.0), name="bad")
+    with pytest.raises(ValueError, match=r"der\(x1\).*OP_ERFINV"):
+        export_modelica(system, tmp_path / "bad.mo")
+    assert not (tmp_path / "bad.mo").exists()

@@ -4,6 +4,11 @@
 syntax: unary minus only in parentheses (``a * (-b)``), ``^`` on primaries only, ``fabs`` -> ``abs``,
 ``fmod`` -> ``rem`` (both truncate), comparisons as ``if ... then 1.0 else 0.0`` in real context.
 The tree shape is kept (no re-association), so the printed model rounds like the CasADi one.
+
+CasADi has no events, so neither may the Modelica model: every ``if`` expression and every function
+that a Modelica tool may turn into a state event (relations, ``min``/``max``, ``abs``/``sign``,
+``floor``/``ceil``/``rem``) is printed inside ``noEvent(...)``.  ``erf`` (no Modelica built-in) is
+printed as a call of :data:`ERF_FUNCTION`, a function the exported model carries (:func:`erf_function`).
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import math
 import os
 import re
 from collections.abc import Mapping, Sequence
+from fractions import Fraction
 from pathlib import Path
 
 import casadi as ca
@@ -20,7 +26,7 @@ import numpy as np
 from gpsafe.fmu._common import check_names, fault_vars, units_of
 from gpsafe.systems import ControlAffineSystem
 
-__all__ = ["export_modelica", "modelica_expression", "modelica_identifier"]
+__all__ = ["ERF_FUNCTION", "erf_function", "export_modelica", "modelica_expression", "modelica_identifier"]
 
 _MODELICA_KEYWORDS = frozenset(
     "algorithm and annotation block break class connect connector constant constrainedby der discrete each "
@@ -32,6 +38,16 @@ _MODELICA_KEYWORDS = frozenset(
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 ATOM, POW, MUL, ADD = 4, 3, 2, 1
+
+#: the Modelica function that computes ``erf`` (defined inside every exported model that uses it)
+ERF_FUNCTION = "gpsafe_erf"
+_ERF_SPLIT = 2.5  # |x| below: power series; above: continued fraction of erfc
+_ERF_SERIES_TERMS = 40  # enough for 2 ulp at |x| = 2.5 (30 give 6e-13)
+_ERF_CF_TERMS = 40  # enough for 1 ulp at |x| = 2.5 (25 give 2e-16)
+# functions a Modelica tool may turn into events: printed as noEvent(f(...)) (abs/sign for old tools)
+_EVENT_FUNCS = frozenset(
+    {ca.OP_FABS, ca.OP_SIGN, ca.OP_FLOOR, ca.OP_CEIL, ca.OP_FMIN, ca.OP_FMAX, ca.OP_FMOD}
+)
 
 _FUNCS: dict[int, str] = {
     ca.OP_SQRT: "sqrt",
@@ -79,8 +95,50 @@ def _number(v: float) -> tuple[str, int]:
     return (f"(-{text})", ATOM) if v < 0 or (v == 0 and math.copysign(1.0, v) < 0) else (text, ATOM)
 
 
-def modelica_expression(expr: ca.SX, names: Mapping[int, str]) -> str:
-    """Print the scalar SX ``expr``; ``names`` maps ``element_hash()`` of each symbol to its Modelica name."""
+def erf_function(indent: str = "  ") -> str:
+    """Modelica text of the function :data:`ERF_FUNCTION` (``erf``, relative error below 1e-15).
+
+    ``|x| < 2.5``: ``erf(x) = 2/sqrt(pi) exp(-x^2) sum_n 2^n x^(2n+1) / (2n+1)!!`` (positive terms, no
+    cancellation, Horner in ``x^2``); above: ``1 - erfc(|x|)`` with the continued fraction
+    ``erfc(a) = exp(-a^2)/sqrt(pi) / (a + (1/2)/(a + 1/(a + (3/2)/(a + ...))))``, both with a fixed number
+    of terms (no loop) and the branch under ``noEvent``.
+    """
+    coeffs, den = [], Fraction(1)
+    for n in range(_ERF_SERIES_TERMS + 1):
+        den *= 2 * n + 1 if n else 1
+        coeffs.append(float(Fraction(2**n) / den))
+    series = repr(coeffs[-1])
+    for c in reversed(coeffs[:-1]):
+        series = f"{c!r} + z * ({series})"
+    frac = "a"
+    for k in range(_ERF_CF_TERMS, 0, -1):
+        frac = f"a + {k / 2!r} / ({frac})"
+    two_sqrt_pi = repr(2.0 / math.sqrt(math.pi))
+    inv_sqrt_pi = repr(1.0 / math.sqrt(math.pi))
+    lines = [
+        f'function {ERF_FUNCTION} "error function erf(x) (series below |x| = {_ERF_SPLIT!r}, continued '
+        'fraction of erfc above; relative error < 1e-15)"',
+        "  input Real x;",
+        "  output Real y;",
+        "protected",
+        "  Real a;",
+        "  Real z;",
+        "algorithm",
+        "  a := noEvent(abs(x));",
+        "  z := x * x;",
+        f"  y := noEvent(if a < {_ERF_SPLIT!r} then {two_sqrt_pi} * exp(-z) * x * ({series}) "
+        f"else sign(x) * (1.0 - {inv_sqrt_pi} * exp(-z) / ({frac})));",
+        f"end {ERF_FUNCTION};",
+    ]
+    return "\n".join(indent + line for line in lines)
+
+
+def modelica_expression(expr: ca.SX, names: Mapping[int, str], used: set[str] | None = None) -> str:
+    """Print the scalar SX ``expr``; ``names`` maps ``element_hash()`` of each symbol to its Modelica name.
+
+    The names of helper functions the text calls (:data:`ERF_FUNCTION`) are added to ``used``; without
+    ``used`` an expression that needs one is refused.
+    """
     if not isinstance(expr, ca.SX) or not expr.is_scalar():
         raise TypeError("modelica_expression expects a scalar casadi.SX")
     memo: dict[int, tuple[str, int]] = {}
@@ -99,6 +157,9 @@ def modelica_expression(expr: ca.SX, names: Mapping[int, str]) -> str:
             word = "and" if op == ca.OP_AND else "or"
             return f"({boolean(e.dep(0))}) {word} ({boolean(e.dep(1))})"
         return f"abs({real(e)[0]}) > 0.0"
+
+    def cond(e: ca.SX, then: str, otherwise: str) -> tuple[str, int]:
+        return f"noEvent(if {boolean(e)} then {then} else {otherwise})", ATOM
 
     def real(e: ca.SX) -> tuple[str, int]:
         key = e.element_hash()
@@ -128,10 +189,18 @@ def modelica_expression(expr: ca.SX, names: Mapping[int, str]) -> str:
             return f"2.0 * {par(e.dep(0), POW)}", MUL
         if op == ca.OP_INV:
             return f"1.0 / {par(e.dep(0), POW)}", MUL
-        if op in _FUNCS:
-            return f"{_FUNCS[op]}({real(e.dep(0))[0]})", ATOM
-        if op in _FUNCS2:
-            return f"{_FUNCS2[op]}({real(e.dep(0))[0]}, {real(e.dep(1))[0]})", ATOM
+        if op in _FUNCS or op in _FUNCS2:
+            args = ", ".join(real(e.dep(i))[0] for i in range(e.n_dep()))
+            call = f"{_FUNCS.get(op) or _FUNCS2[op]}({args})"
+            return (f"noEvent({call})" if op in _EVENT_FUNCS else call), ATOM
+        if op == ca.OP_ERF:
+            if used is None:
+                raise ValueError(
+                    f"OP_ERF: erf has no Modelica built-in; pass used=set() and define {ERF_FUNCTION} "
+                    "(erf_function()) in the model, as export_modelica does"
+                )
+            used.add(ERF_FUNCTION)
+            return f"{ERF_FUNCTION}({real(e.dep(0))[0]})", ATOM
         if op == ca.OP_HYPOT:
             return f"sqrt({par(e.dep(0), ATOM)} ^ 2 + {par(e.dep(1), ATOM)} ^ 2)", ATOM
         if op == ca.OP_LOG1P:
@@ -148,9 +217,9 @@ def modelica_expression(expr: ca.SX, names: Mapping[int, str]) -> str:
             a = par(e.dep(0), MUL)
             return f"(0.5 * log((1.0 + {a}) / (1.0 - {a})))", ATOM
         if op == ca.OP_IF_ELSE_ZERO:
-            return f"(if {boolean(e.dep(0))} then {real(e.dep(1))[0]} else 0.0)", ATOM
+            return cond(e.dep(0), real(e.dep(1))[0], "0.0")
         if op in _RELATIONS or op in (ca.OP_NOT, ca.OP_AND, ca.OP_OR):
-            return f"(if {boolean(e)} then 1.0 else 0.0)", ATOM
+            return cond(e, "1.0", "0.0")
         opname = next((n for n in dir(ca) if n.startswith("OP_") and getattr(ca, n) == op), str(op))
         raise ValueError(f"the CasADi operation {opname} has no Modelica translation")
 
@@ -224,9 +293,22 @@ def export_modelica(
     def unit(n: str) -> list[tuple[str, str]]:
         return [("unit", _string(unit_map[n]))] if n in unit_map else []
 
+    used: set[str] = set()
+    equations = []
+    for i, s in enumerate(system.state_names):
+        try:
+            equations.append(f"  der({ids[s]}) = {modelica_expression(rhs[i], names, used)};")
+        except ValueError as exc:
+            raise ValueError(f"cannot export {system.name!r} to Modelica: der({s}): {exc}") from exc
+    clash = used & (set(ids.values()) | {name})
+    if clash:
+        raise ValueError(f"the name(s) {sorted(clash)} are needed for the model's helper functions")
+
     lines: list[str] = []
     desc = description if description is not None else f"gpsafe control-affine model {system.name}"
     lines.append(f"model {name} {_string(desc)}")
+    if ERF_FUNCTION in used:
+        lines.append(erf_function())
     for prm in system.params:
         lines.append(
             f"  parameter Real {ids[prm.name]}{_modifiers(unit(prm.name))} = {_num(prm.default)}"
@@ -253,8 +335,7 @@ def export_modelica(
         mods = [("start", _num(x0v[i])), ("fixed", "true"), *unit(s)]
         lines.append(f"  output Real {ids[s]}{_modifiers(mods)} {_string(f'state {i + 1}')};")
     lines.append("equation")
-    for i, s in enumerate(system.state_names):
-        lines.append(f"  der({ids[s]}) = {modelica_expression(rhs[i], names)};")
+    lines += equations
     lines.append(f"end {name};")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
