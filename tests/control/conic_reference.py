@@ -32,6 +32,7 @@ from gpsafe.control import ProblemData
 __all__ = [
     "Reference",
     "ReferenceFailure",
+    "cone_sup",
     "conic_reference",
     "constraint_scales",
     "feasibility_margin",
@@ -367,6 +368,34 @@ def feasibility_margin(P: ProblemData) -> float:
     return min(float(hard.min()), cap)
 
 
+def cone_sup(
+    b: np.ndarray, M: np.ndarray, c: np.ndarray, lb: np.ndarray, ub: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """``max_{lb ≤ u ≤ ub} bᵀu − ‖M u + c‖`` and a maximiser (Clarabel, inputs scaled by ``U``);
+    used to place a cone a chosen distance from feasibility."""
+    m = b.size
+    U = np.maximum(np.abs(lb), np.abs(ub))
+    U = np.where(U > 0, U, 1.0)
+    s = max(float(np.abs(b * U).sum() + np.abs(M * U).sum() + np.abs(c).sum()), 1e-300)
+    C = np.vstack([np.eye(m), -np.eye(m)])
+    d = np.concatenate([-lb / U, ub / U])
+    # epigraph: max bᵀu − τ  s.t. ‖Mu + c‖ ≤ τ  (variables [x; τ])
+    n = m + 1
+    Cx = np.hstack([C, np.zeros((2 * m, 1))])
+    cone = (
+        np.hstack([M * U / s, np.zeros((M.shape[0], 1))]),
+        c / s,
+        0.0,
+        np.concatenate([np.zeros(m), [1.0]]),
+    )
+    q = np.concatenate([-(b * U) / s, [1.0]])
+    sol = _clarabel(np.zeros((n, n)), q, Cx, d, [cone])
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise ReferenceFailure(f"cone_sup: Clarabel status {sol.status}")
+    u = np.clip(np.array(sol.x)[:m] * U, lb, ub)
+    return float(b @ u - np.linalg.norm(M @ u + c)), u
+
+
 # --------------------------------------------------------------------------------------- polish
 def _cone_eval(cone, x):
     """Value ``t − ‖z‖``, gradient and Hessian of a smooth (non-apex) cone, in long double."""
@@ -402,74 +431,98 @@ def _kkt_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return d * np.linalg.lstsq(Ks, r, rcond=1e-13)[0]
 
 
-def _polish(S: _Scaled, x0: np.ndarray, lin: tuple[int, ...], smooth: tuple[int, ...], apex: tuple[int, ...]):
-    """Newton on the KKT equations of the active set; returns ``(x, λ, μ, ν, residual)`` or None.
+def _prior(S: _Scaled, z: np.ndarray, lin, smooth, apex) -> np.ndarray:
+    """Clarabel's duals in the polish's multiplier order (``λ``; ``μ = z_t``; apex ``ν = z``)."""
+    nlin = S.C.shape[0]
+    offs = np.cumsum([nlin] + [c[0].shape[0] + 1 for c in S.cones])
+    out = [z[i] for i in lin] + [z[offs[k]] for k in smooth]
+    for k in apex:
+        out.extend(z[offs[k] : offs[k] + S.cones[k][0].shape[0] + 1])
+    return np.array(out, float)
+
+
+def _kkt_residual(S: _Scaled, x, mult, lin, smooth, apex):
+    """KKT residual (stationarity; active constraints) in long double, Jacobian rows ``G`` and
+    the multiplier-weighted cone Hessian; None when a smooth cone is evaluated at its apex."""
+    n = x.size
+    nl = len(lin)
+    G_rows, g_vals, hsum = [], [], np.zeros((n, n), dtype=LD)
+    for i in lin:
+        G_rows.append(S.C[i].astype(LD))
+        g_vals.append(S.C[i].astype(LD) @ x + LD(S.d[i]))
+    for j, k in enumerate(smooth):
+        with np.errstate(all="ignore"):
+            g, gr, he = _cone_eval(S.cones[k], x)
+        if not (np.isfinite(float(g)) and np.isfinite(np.asarray(he, float)).all()):
+            return None
+        G_rows.append(gr)
+        g_vals.append(g)
+        hsum += mult[nl + j] * he
+    for k in apex:
+        Mk, ck, ak, bk = (np.asarray(v, dtype=LD) for v in S.cones[k])
+        G_rows.append(bk)
+        g_vals.append(ak + bk @ x)
+        for r in range(Mk.shape[0]):
+            G_rows.append(Mk[r])
+            g_vals.append(Mk[r] @ x + ck[r])
+    G = np.array(G_rows, dtype=LD).reshape(len(G_rows), n)
+    r1 = S.P.astype(LD) @ x + S.q.astype(LD) - G.T @ mult
+    res = np.concatenate([r1, np.array(g_vals, dtype=LD)])
+    return res, G, hsum
+
+
+def _polish(S: _Scaled, x0: np.ndarray, lin, smooth, apex, prior: np.ndarray):
+    """Damped Newton on the KKT equations of the active set, from Clarabel's primal-dual point;
+    returns ``(x, λ, μ, ν, apex block sizes, residual)`` or None.
 
     Unknowns ``x``, ``λ`` (active linear), ``μ`` (active smooth cones), ``ν = (ν_t, ν_z)`` per apex
-    cone.  Residuals are formed in long double; steps solve the float64 KKT matrix by least squares
-    (apex blocks may be redundant: consistent but rank-deficient)."""
+    cone.  Residuals are formed in long double; steps solve the equilibrated float64 KKT matrix
+    with one mixed-precision refinement (least squares when apex blocks make it rank-deficient).
+    With an apex the multipliers are not unique: the ones nearest to Clarabel's are returned."""
     n = x0.size
-    x = x0.astype(LD)
-    Pl, ql = S.P.astype(LD), S.q.astype(LD)
-    Cl, dl = S.C.astype(LD), S.d.astype(LD)
     n_apex = [S.cones[k][0].shape[0] + 1 for k in apex]
-    nl, ns, na = len(lin), len(smooth), sum(n_apex)
-    mult = np.zeros(nl + ns + na, dtype=LD)
-    best = None
+    nl, ns = len(lin), len(smooth)
+    x = x0.astype(LD)
+    mult = prior.astype(LD)
+    cur = _kkt_residual(S, x, mult, lin, smooth, apex)
+    if cur is None:
+        return None
     for _ in range(40):
-        G_rows, g_vals, hsum = [], [], np.zeros((n, n), dtype=LD)
-        for i in lin:
-            G_rows.append(Cl[i])
-            g_vals.append(Cl[i] @ x + dl[i])
-        for j, k in enumerate(smooth):
-            g, gr, he = _cone_eval(S.cones[k], x)
-            if not np.isfinite(float(g)):
-                return None
-            G_rows.append(gr)
-            g_vals.append(g)
-            hsum += mult[nl + j] * he
-        for k in apex:
-            Mk, ck, ak, bk = (np.asarray(v, dtype=LD) for v in S.cones[k])
-            G_rows.append(bk)
-            g_vals.append(ak + bk @ x)
-            for r in range(Mk.shape[0]):
-                G_rows.append(Mk[r])
-                g_vals.append(Mk[r] @ x + ck[r])
-        G = np.array(G_rows, dtype=LD).reshape(len(G_rows), n)
-        r1 = Pl @ x + ql - G.T @ mult
-        r2 = np.array(g_vals, dtype=LD)
-        res = np.concatenate([r1, r2])
+        res, G, hsum = cur
         rnorm = float(np.abs(res).max(initial=0.0))
         if not math.isfinite(rnorm):
             return None
-        if best is None or rnorm < best[-1]:
-            best = (x.copy(), mult.copy(), rnorm)
-        if rnorm < 1e-17:
+        if rnorm < 1e-18:
             break
         nm = G.shape[0]
         K = np.block(
             [
-                [np.asarray(Pl - hsum, float), -np.asarray(G.T, float)],
+                [np.asarray(S.P.astype(LD) - hsum, float), -np.asarray(G.T, float)],
                 [np.asarray(G, float), np.zeros((nm, nm))],
             ]
         )
         rhs = -np.asarray(res, float)
         step = _kkt_solve(K, rhs)
-        # one mixed-precision refinement of the step
         corr = np.asarray(np.asarray(rhs, LD) - K.astype(LD) @ step.astype(LD), float)
-        step = step + _kkt_solve(K, corr)
-        x = x + step[:n].astype(LD)
-        mult = mult + step[n:].astype(LD)
-    x, mult, rnorm = best
-    lam, mu, nu = mult[:nl], mult[nl : nl + ns], mult[nl + ns :]
-    return (
-        np.asarray(x, float),
-        np.asarray(lam, float),
-        np.asarray(mu, float),
-        np.asarray(nu, float),
-        n_apex,
-        rnorm,
-    )
+        step = (step + _kkt_solve(K, corr)).astype(LD)
+        alpha = LD(1.0)
+        for _ in range(30):  # backtracking on the residual's max-norm
+            xt, mt = x + alpha * step[:n], mult + alpha * step[n:]
+            new = _kkt_residual(S, xt, mt, lin, smooth, apex)
+            if new is not None and float(np.abs(new[0]).max(initial=0.0)) < rnorm:
+                break
+            alpha /= 2
+        else:
+            break
+        x, mult, cur = xt, mt, new
+    res, G, _ = cur
+    rnorm = float(np.abs(res).max(initial=0.0))
+    if apex:  # nearest multipliers to Clarabel's that satisfy stationarity exactly
+        J = np.asarray(G.T, float)
+        g = np.asarray(S.P.astype(LD) @ x + S.q.astype(LD), float)
+        mult = prior + np.linalg.lstsq(J, g - J @ prior, rcond=None)[0]
+    mult = np.asarray(mult, float)
+    return (np.asarray(x, float), mult[:nl], mult[nl : nl + ns], mult[nl + ns :], n_apex, rnorm)
 
 
 def _scaled_margins(S: _Scaled, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -560,14 +613,14 @@ def _candidates(S: _Scaled, x: np.ndarray, z: np.ndarray, s: np.ndarray):
                 yield L, sm, ap
 
 
-def _neighbours(S: _Scaled, cand, out) -> list[tuple]:
+def _neighbours(S: _Scaled, cand, out, x0: np.ndarray) -> list[tuple]:
     """Active-set moves from a polished but rejected point (a primal-dual active-set step): add
     the most violated constraint, drop the most negative multiplier, switch a cone between its
     smooth boundary and its apex."""
     lin, smooth, apex = cand
     moves = []
-    if out is None:
-        return moves
+    if out is None:  # no polish at all (a smooth cone evaluated at its apex): try the apex
+        return [(lin, smooth[:j] + smooth[j + 1 :], tuple(sorted((*apex, k)))) for j, k in enumerate(smooth)]
     x, lam, mu, nu, n_apex, _ = out
     lin_m, cone_m = _scaled_margins(S, x)
     viol_lin = [i for i in np.argsort(lin_m) if lin_m[i] < -_PRIMAL_TOL and i not in lin]
@@ -599,7 +652,7 @@ def _neighbours(S: _Scaled, cand, out) -> list[tuple]:
             moves.append((lin, smooth, apex[:j] + apex[j + 1 :]))
     for j, k in enumerate(smooth):
         Mk, ck, _, _ = S.cones[k]
-        if np.linalg.norm(Mk @ x + ck) < 1e-6:
+        if min(np.linalg.norm(Mk @ x + ck), np.linalg.norm(Mk @ x0 + ck)) < 1e-5:
             moves.append((lin, smooth[:j] + smooth[j + 1 :], tuple(sorted((*apex, k)))))
     return moves
 
@@ -640,7 +693,7 @@ def conic_reference(P: ProblemData) -> Reference:
             continue
         seen.add(cand)
         lin, smooth, apex = cand
-        out = _polish(S, x0, lin, smooth, apex)
+        out = _polish(S, x0, lin, smooth, apex, _prior(S, z, lin, smooth, apex))
         if out is not None and _verify(S, out):
             x, lam, mu, nu, _, _ = out
             if _stationarity(S, x, lin, smooth, apex, lam, mu, nu) <= _STAT_TOL:
@@ -662,7 +715,7 @@ def conic_reference(P: ProblemData) -> Reference:
                     names,
                 )
         if len(seen) < 60:
-            stack.extend(reversed([c for c in _neighbours(S, cand, out) if c not in seen]))
+            stack.extend(reversed([c for c in _neighbours(S, cand, out, x0) if c not in seen]))
     # no polished KKT point: Clarabel's answer if it is feasible to its own accuracy
     w = S.w_of(x0)
     viol = relative_violation(P, w)
