@@ -1,8 +1,12 @@
 """Accuracy: 256 random QPs for each m = 1, 2, 3 and 256 random SOCPs against exact references.
 
-QP reference: active-set enumeration.  SOCP reference: SLSQP polished on the KKT system and verified.
-Every instance is feasible by construction; the test demands status optimal, max |u − u*| ≤ 1e−6,
-no instance that is optimal and wrong, and no box violation at all.  The mix of inactive, row-active
+Reference (QPs and SOCPs): the independent scale-aware conic reference (:mod:`conic_reference`:
+Clarabel on the program scaled per constraint, polished on the KKT system).  The former QP reference
+(active-set enumeration with tolerances in one absolute scale) accepted rows violated by a large
+fraction of their own scale when their coefficients were small (issue 10).  Every instance is
+feasible by construction; the test demands status optimal, max |u − u*| ≤ 1e−6, a scale-relative
+violation ≤ 1e−6 in every optimal answer, no instance that is optimal and wrong, and no box
+violation at all.  The mix of inactive, row-active
 and box-active solutions is counted so that the test cannot pass on trivial instances.
 """
 
@@ -10,12 +14,13 @@ from functools import cache
 
 import numpy as np
 import pytest
+from conic_reference import conic_reference, relative_violation
 
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter, Slack
-from gpsafe.control.reference import qp_reference, socp_reference
 
 N = 256
 U_TOL = 1e-6
+VIOL_TOL = 1e-6  # scale-relative (each row/cone over its own scale σ)
 
 
 @cache
@@ -159,16 +164,19 @@ def _run(kind: str, m: int, solver: str, n: int):
     for i in range(n):
         if kind == "qp":
             f = qp_instance(rng, m, qp_filters(m, solver))
-            ref = qp_reference(f.problem())
         else:
             f = socp_instance(rng, m, socp_filter(m, solver))
-            ref = socp_reference(f.problem(), w0=np.clip(f["u_ref"], f["lb"], f["ub"]))
+        P = f.problem()
+        r = conic_reference(P)
+        assert r.status == "optimal", f"instance {i} is feasible by construction, reference says {r.status}"
+        ref = r.w
         res = f.solve()
         err = float(np.abs(res.u - ref[:m]).max())
         box_violations += int((res.u < f["lb"]).any() or (res.u > f["ub"]).any())
         if res.status == "optimal":
             worst = max(worst, err)
-            wrong_optimal += int(err > U_TOL)
+            viol = relative_violation(P, np.concatenate([res.u, res.slack]))
+            wrong_optimal += int(err > U_TOL or viol > VIOL_TOL)
         else:
             not_optimal.append((i, res.status))
         _classify(f, ref, counts)
