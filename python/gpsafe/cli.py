@@ -139,11 +139,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: exit code after Ctrl-C (128 + SIGINT), as a shell reports it
+EXIT_INTERRUPTED = 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gpsafe`` script; returns the exit code."""
+    """Entry point of the ``gpsafe`` script; returns the exit code (130 after Ctrl-C)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
+    except KeyboardInterrupt as exc:
+        summary = exc.summary() if callable(getattr(exc, "summary", None)) else "interrupted"
+        print(f"gpsafe {args.command}: {summary}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except (ValueError, RuntimeError, OSError) as exc:
         print(f"gpsafe {args.command}: error: {exc}", file=sys.stderr)
         return 1

@@ -35,7 +35,7 @@ from gpsafe.control.chapter4 import (
     gp_hocbf_ref38,
 )
 from gpsafe.experiments.common import true_plant
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat
+from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
 from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
@@ -209,7 +209,7 @@ def _plot_states(trajs: dict[str, Trajectory], models: PlantModels, title: str, 
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)
     return path
 
@@ -236,7 +236,7 @@ def _plot_comparison(groups: dict[str, dict[str, Trajectory]], title: str, path:
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
     plt.close(fig)
     return path
 
@@ -318,8 +318,8 @@ def _experiment(
             "gp_V": _hyper(gp_V),
         }
         if save:
-            ds_h.save(runner.outdir / "data" / f"{form}_delta_h_r.npz")
-            ds_V.save(runner.outdir / "data" / f"{form}_delta_V.npz")
+            atomic_write(runner.outdir / "data" / f"{form}_delta_h_r.npz", ds_h.save)
+            atomic_write(runner.outdir / "data" / f"{form}_delta_V.npz", ds_V.save)
     common = {"xi": s.xi, "psi": s.psi}
     for form in FORMS:
         gp_h, gp_V = gps[form]

@@ -35,7 +35,7 @@ from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import make
 from gpsafe.control.chapter6 import CLFReference, Goal, linear_feedback
 from gpsafe.experiments.common import true_plant
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat
+from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.learning.datasets import (
@@ -264,7 +264,7 @@ def collect_data(
     ds = _thin(ds, st.max_points)  # uniform thinning over the collected interval
     ds.meta.update(run_id=run_id, plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
     if path is not None:
-        ds.save(path)
+        atomic_write(path, ds.save)
     return ds, traj
 
 
@@ -294,7 +294,7 @@ def collect_clf_data(
         run_id=ds.meta.get("run_id"), plant=setup.key, seed=seed, noise_variance=NOISE_STD**2, target="clf"
     )
     if path is not None:
-        cds.save(path)
+        atomic_write(path, cds.save)
     return cds
 
 
@@ -638,7 +638,7 @@ def figure(run: ScenarioRun, path: Path) -> Path:
     ax[0, 0].legend(fontsize=7)
     ax[1, 1].legend(fontsize=6)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
     return path
 
 

@@ -13,12 +13,29 @@ import json
 import math
 import subprocess
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from scipy.stats import beta as _beta
+
+
+def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
+    """Call ``write(tmp)`` on ``<stem>.part<suffix>`` next to ``path`` and rename it to ``path``: an
+    interrupted write (Ctrl-C) never leaves a truncated file under the final name, and the partial
+    file is removed. The temporary name keeps the suffix, so writers that infer the format from it
+    (``savefig``, ``numpy.savez``) still work."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.part{path.suffix}")
+    try:
+        write(tmp)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
 
 
 @dataclass
@@ -118,14 +135,34 @@ def _verdict(h: bool | None) -> str:
     return {True: "**holds**", False: "**does not hold**", None: "undecided"}[h]
 
 
-def write_report(results: Sequence[ChapterResult], config: RunConfig, versions: Mapping[str, str]) -> Path:
-    """Write ``report.md`` (and ``report.json``) into ``config.outdir``."""
+def write_report(
+    results: Sequence[ChapterResult],
+    config: RunConfig,
+    versions: Mapping[str, str],
+    interrupted: str | None = None,
+) -> Path:
+    """Write ``report.md`` (and ``report.json``) into ``config.outdir``.
+
+    ``interrupted`` (a description of where the run was stopped) writes ``report.interrupted.md``
+    / ``.json`` instead, for the chapters that finished, so a complete report of an earlier run is
+    never replaced by a partial one."""
     out = config.outdir
     out.mkdir(parents=True, exist_ok=True)
     when = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stem = "report" if interrupted is None else "report.interrupted"
+    banner = (
+        []
+        if interrupted is None
+        else [
+            f"**Interrupted** {interrupted}. Only the chapters below finished; this is not a "
+            "complete reproduction.",
+            "",
+        ]
+    )
     lines = [
-        "# gpsafe reproduction report",
+        "# gpsafe reproduction report" + ("" if interrupted is None else " (interrupted)"),
         "",
+        *banner,
         f"run id `{config.run_id}` · {when} · commit `{_git_commit()}` · mode "
         f"{'quick' if config.quick else 'full'} · plant {config.plant}"
         + (f" · {config.seeds} seeds" if config.seeds else ""),
@@ -171,10 +208,10 @@ def write_report(results: Sequence[ChapterResult], config: RunConfig, versions: 
                     f"[{lo:.3g}, {hi:.3g}] | {nom} |"
                 )
             lines.append("")
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
+    path = atomic_write(out / f"{stem}.md", lambda p: p.write_text("\n".join(lines) + "\n"))
     payload = {
         "run_id": config.run_id,
+        "status": "complete" if interrupted is None else f"interrupted {interrupted}",
         "config": {**asdict(config), "outdir": str(config.outdir)},
         "versions": dict(versions),
         "chapters": [
@@ -187,5 +224,6 @@ def write_report(results: Sequence[ChapterResult], config: RunConfig, versions: 
             for r in results
         ],
     }
-    (out / "report.json").write_text(json.dumps(payload, indent=2, default=str))
+    text = json.dumps(payload, indent=2, default=str)
+    atomic_write(out / f"{stem}.json", lambda p: p.write_text(text))
     return path

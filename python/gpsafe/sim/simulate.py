@@ -38,7 +38,15 @@ from gpsafe.faults.noise import MeasurementNoise
 from gpsafe.sim.protocols import ControlOutput, SimulationError
 from gpsafe.sim.trajectory import Trajectory, check_writable, to_jsonable
 
-__all__ = ["MAX_STEPS", "interrupted_path", "package_versions", "run_many", "safety_monitors", "simulate"]
+__all__ = [
+    "MAX_STEPS",
+    "interrupt_cause",
+    "interrupted_path",
+    "package_versions",
+    "run_many",
+    "safety_monitors",
+    "simulate",
+]
 
 AUTO_PROGRESS_STEPS = 10_000  # progress=None shows a bar from this many steps on
 #: Largest number of control intervals of one run: the log is preallocated (a few numbers per state,
@@ -54,7 +62,7 @@ def interrupted_path(path: str | Path) -> Path:
     return path.with_name(f"{path.stem}.interrupted{path.suffix}")
 
 
-def _interrupt_in(exc: BaseException) -> KeyboardInterrupt | None:
+def interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
     """The ``KeyboardInterrupt`` behind ``exc``, if any: Ctrl-C inside a C extension can surface as
     ``SystemError: <built-in function ...> returned a result with an exception set`` (or another
     wrapper) whose cause/context is the interrupt; it must stop the run, not read as a failure."""
@@ -69,7 +77,7 @@ def _interrupt_in(exc: BaseException) -> KeyboardInterrupt | None:
 
 
 def _raise_if_interrupt(exc: BaseException) -> None:
-    if _interrupt_in(exc) is not None:
+    if interrupt_cause(exc) is not None:
         raise KeyboardInterrupt(f"interrupted ({type(exc).__name__}: {exc})") from exc
 
 
