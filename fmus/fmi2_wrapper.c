@@ -89,15 +89,37 @@ typedef struct {
 
 /* ---- logging -------------------------------------------------------------------------------------------- */
 
+/* Format the message here and hand the logger a plain string (every '%' doubled, since the FMI message is a
+ * printf format): no variadic arguments, so a logger that does not format (a ctypes callback without fmpy's
+ * proxy) still receives the text. */
+static void vlog_to(const fmi2CallbackFunctions* cb, fmi2String name, fmi2Status status, const char* category,
+                    const char* fmt, va_list ap) {
+  char buf[512], esc[2 * sizeof buf];
+  size_t i, k = 0;
+  vsnprintf(buf, sizeof buf, fmt, ap);
+  for (i = 0; buf[i] && k + 2 < sizeof esc; ++i) {
+    if (buf[i] == '%') esc[k++] = '%';
+    esc[k++] = buf[i];
+  }
+  esc[k] = '\0';
+  cb->logger(cb->componentEnvironment, name, status, category, esc);
+}
+
+static void log_to(const fmi2CallbackFunctions* cb, fmi2String name, const char* fmt, ...) {
+  va_list ap;
+  if (!cb || !cb->logger) return;
+  va_start(ap, fmt);
+  vlog_to(cb, name ? name : "?", fmi2Error, "logStatusError", fmt, ap);
+  va_end(ap);
+}
+
 static void log_msg(Model* m, fmi2Status status, int category, const char* fmt, ...) {
-  char buf[512];
   va_list ap;
   if (!m || !m->cb.logger || !m->log_enabled[category]) return;
   if (category == LOG_ALL && !m->logging_on) return;
   va_start(ap, fmt);
-  vsnprintf(buf, sizeof buf, fmt, ap);
+  vlog_to(&m->cb, m->name, status, LOG_NAMES[category], fmt, ap);
   va_end(ap);
-  m->cb.logger(m->cb.componentEnvironment, m->name, status, LOG_NAMES[category], "%s", buf);
 }
 
 #define FAIL(m, ...)                                 \
@@ -222,28 +244,20 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
   (void)fmuResourceLocation;
   (void)visible;
   if (!functions || !functions->allocateMemory || !functions->freeMemory) {
-    if (functions && functions->logger)
-      functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
-                        "fmi2Instantiate: allocateMemory and freeMemory callbacks are required");
+    log_to(functions, instanceName, "fmi2Instantiate: allocateMemory and freeMemory callbacks are required");
     return NULL;
   }
   if (!instanceName || !instanceName[0]) {
-    if (functions->logger)
-      functions->logger(functions->componentEnvironment, "?", fmi2Error, "logStatusError",
-                        "fmi2Instantiate: missing instance name");
+    log_to(functions, "?", "fmi2Instantiate: missing instance name");
     return NULL;
   }
   if (!fmuGUID || strcmp(fmuGUID, GPS_GUID) != 0) {
-    if (functions->logger)
-      functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
-                        "fmi2Instantiate: GUID '%s' does not match the FMU's GUID '%s'", fmuGUID ? fmuGUID : "(null)",
-                        GPS_GUID);
+    log_to(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match the FMU's GUID '%s'",
+           fmuGUID ? fmuGUID : "(null)", GPS_GUID);
     return NULL;
   }
   if (fmuType != fmi2ModelExchange && fmuType != fmi2CoSimulation) {
-    if (functions->logger)
-      functions->logger(functions->componentEnvironment, instanceName, fmi2Error, "logStatusError",
-                        "fmi2Instantiate: unknown fmuType %d", (int)fmuType);
+    log_to(functions, instanceName, "fmi2Instantiate: unknown fmuType %d", (int)fmuType);
     return NULL;
   }
   m = (Model*)functions->allocateMemory(1, sizeof(Model));
@@ -315,7 +329,8 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
-  if (!(m->r[VR_H] > 0.0) || !isfinite(m->r[VR_H])) FAIL(m, "cs_max_step must be positive, got %g", m->r[VR_H]);
+  if (!(m->r[VR_H] >= GPS_CS_MIN_STEP) || !isfinite(m->r[VR_H]))
+    FAIL(m, "cs_max_step must be at least %g, got %g", GPS_CS_MIN_STEP, m->r[VR_H]);
   if (update_derivatives(m)) FAIL(m, "fmi2ExitInitializationMode: the right-hand side is not finite at start");
   m->state = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP;
   return fmi2OK;
@@ -378,6 +393,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     }
     if (!ok) FAIL(m, "fmi2SetReal: value reference %u cannot be set in the current state", (unsigned)v);
     if (!isfinite(value[i])) FAIL(m, "fmi2SetReal: value for reference %u is not finite", (unsigned)v);
+    if (v == VR_H && !(value[i] >= GPS_CS_MIN_STEP))
+      FAIL(m, "fmi2SetReal: cs_max_step must be at least %g (min), got %g", GPS_CS_MIN_STEP, value[i]);
     m->r[v] = value[i];
   }
   m->dirty = 1;
@@ -630,7 +647,7 @@ static int stage(Model* m, const double* x0, const double* kin, double a, double
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
   Model* m = (Model*)c;
-  double x0[NX], k1[NX], k2[NX], k3[NX], k4[NX], h, t0;
+  double x0[NX], k1[NX], k2[NX], k3[NX], k4[NX], h, t0, ratio;
   long n, s;
   int i;
   (void)noSetFMUStatePriorToCurrentPoint;
@@ -640,7 +657,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
   if (fabs(currentCommunicationPoint - m->t) > 1e-9 * (1.0 + fabs(m->t)))
     FAIL(m, "fmi2DoStep: currentCommunicationPoint %.17g differs from the FMU time %.17g", currentCommunicationPoint,
          m->t);
-  n = (long)ceil(communicationStepSize / m->r[VR_H] - 1e-12);
+  ratio = communicationStepSize / m->r[VR_H];
+  if (!(ratio <= GPS_MAX_SUBSTEPS)) /* also refuses NaN; keeps the conversion to long defined */
+    FAIL(m, "fmi2DoStep: a step of %g needs more than %g RK4 sub-steps of cs_max_step = %g", communicationStepSize,
+         GPS_MAX_SUBSTEPS, m->r[VR_H]);
+  n = (long)ceil(ratio - 1e-12);
   if (n < 1) n = 1;
   h = communicationStepSize / (double)n;
   t0 = currentCommunicationPoint;

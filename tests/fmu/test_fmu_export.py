@@ -4,18 +4,27 @@ test_fmu_export_derivatives.py)."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
 import numpy as np
 import pytest
 from conftest import PLANT_NAMES, input_sequence, reference
-from fmpy import read_model_description
-from fmpy.fmi2 import FMU2Model
+from fmpy import calloc, free, read_model_description
+from fmpy.fmi2 import (
+    FMU2Model,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 from fmpy.validation import validate_fmu
 
 from gpsafe.cli import plant_model
 from gpsafe.fmu import FMUPlant, export_fmu, safe_extract
+from gpsafe.fmu.export import CS_MIN_STEP
 
 DT, STEPS = 0.05, 20
 
@@ -153,41 +162,54 @@ def test_fmu_fault_gain_and_bias(exported, fault):
     np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-10)
 
 
-def _instantiated(path, tmp_path):
+def own_callbacks(messages: list[str]) -> fmi2CallbackFunctions:
+    """FMI 2.0 callbacks with a plain ctypes logger that appends to ``messages``.
+
+    Not fmpy's default callbacks: their logger goes through fmpy's native proxy, which keeps ONE
+    process-wide Python logger, left dangling once any other fmpy user that installed its own logger
+    is freed (then the next message crashes the process).  Without the proxy the message is not
+    formatted by the importer, so this also checks that the wrapper logs plain, %-escaped text.
+    """
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    return cb
+
+
+def _instantiated(path, tmp_path, guid=None, messages=None):
     md = read_model_description(str(path))
     safe_extract(path, tmp_path)
     fmu = FMU2Model(
-        guid=md.guid,
+        guid=guid or md.guid,
         unzipDirectory=str(tmp_path),
         modelIdentifier=md.modelExchange.modelIdentifier,
         instanceName="t",
     )
-    fmu.instantiate()
+    fmu.instantiate(callbacks=own_callbacks([] if messages is None else messages))
     return md, fmu
 
 
 def test_fmu_rejects_illegal_calls(exported, tmp_path):
     from fmpy.fmi1 import FMICallException
 
-    md, fmu = _instantiated(exported("acc_ch6"), tmp_path)
+    log: list[str] = []
+    md, fmu = _instantiated(exported("acc_ch6"), tmp_path, messages=log)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     with pytest.raises(FMICallException):
         fmu.setReal([vr["der(v)"]], [1.0])  # calculated variable
+    assert log[-1] == f"fmi2SetReal: value reference {vr['der(v)']} cannot be set in the current state"
     fmu.reset()
     with pytest.raises(FMICallException):
         fmu.getReal([10_000])  # unknown value reference
+    assert log[-1] == "fmi2GetReal: unknown value reference 10000"
     fmu.reset()
     with pytest.raises(FMICallException):
         fmu.getFMUstate()  # canGetAndSetFMUstate="false"
     fmu.freeInstance()
-    wrong = FMU2Model(
-        guid="{00000000-0000-0000-0000-000000000000}",
-        unzipDirectory=str(tmp_path),
-        modelIdentifier=md.modelExchange.modelIdentifier,
-        instanceName="t",
-    )
     with pytest.raises(Exception, match="instantiate"):
-        wrong.instantiate()
+        _instantiated(exported("acc_ch6"), tmp_path, guid="{0%s}", messages=log)
+    assert log[-1] == f"fmi2Instantiate: GUID '{{0%%s}}' does not match the FMU's GUID '{md.guid}'"
 
 
 def test_fmu_rebuilds_from_sources(exported, tmp_path):
@@ -208,18 +230,116 @@ def test_fmu_rebuilds_from_sources(exported, tmp_path):
     np.testing.assert_array_equal(results[0], results[1])
 
 
-def test_fmu_export_is_deterministic_and_checks_arguments(tmp_path):
+def test_fmu_export_is_deterministic_and_accepts_numpy_arguments(tmp_path):
     system, x0, units = plant_model("pendulum")
     a = export_fmu(system, tmp_path / "a.fmu", x0=x0, units=units)
-    b = export_fmu(system, tmp_path / "b.fmu", x0=x0, units=units)
+    b = export_fmu(system, tmp_path / "b.fmu", x0=list(x0), units=units, cs_max_step=np.float64(1e-3))
     guid = [ET.fromstring(zipfile.ZipFile(p).read("modelDescription.xml")).get("guid") for p in (a, b)]
     assert guid[0] == guid[1]
-    with pytest.raises(ValueError, match="x0"):
-        export_fmu(system, tmp_path / "c.fmu", x0=[1.0])
-    with pytest.raises(ValueError, match="fault"):
-        export_fmu(system, tmp_path / "c.fmu", fault="maybe")
-    with pytest.raises(ValueError, match="unknown variable"):
-        export_fmu(system, tmp_path / "c.fmu", units={"nope": "m"})
-    with pytest.raises(ValueError, match="cs_max_step"):
-        export_fmu(system, tmp_path / "c.fmu", cs_max_step=0.0)
-    assert not (tmp_path / "c.fmu").exists()
+
+
+BAD_ARGUMENTS = [
+    ({"cs_max_step": 1e-300}, ValueError, "cs_max_step must be at least 1e-08"),
+    ({"cs_max_step": 1e-9}, ValueError, "cs_max_step must be at least"),
+    ({"cs_max_step": 0.0}, ValueError, "cs_max_step must be at least"),
+    ({"cs_max_step": -1e-3}, ValueError, "cs_max_step must be at least"),
+    ({"cs_max_step": float("nan")}, ValueError, "cs_max_step must be finite"),
+    ({"cs_max_step": float("inf")}, ValueError, "cs_max_step must be finite"),
+    ({"cs_max_step": "1e-3"}, TypeError, "cs_max_step must be a real number"),
+    ({"cs_max_step": True}, TypeError, "cs_max_step must be a real number"),
+    ({"cs_max_step": None}, TypeError, "cs_max_step must be a real number"),
+    ({"x0": [1.0]}, ValueError, "x0 must be 2 finite"),
+    ({"x0": [np.nan, 0.0]}, ValueError, "x0 must be 2 finite"),
+    ({"x0": [0.0, np.inf]}, ValueError, "x0 must be 2 finite"),
+    ({"x0": "00"}, TypeError, "x0 must be 2 real numbers"),
+    ({"x0": ["1", "2"]}, TypeError, "x0 must be 2 real numbers"),
+    ({"x0": [True, False]}, TypeError, "x0 must be 2 real numbers"),
+    ({"x0": [1 + 2j, 0.0]}, TypeError, "x0 must be 2 real numbers"),
+    ({"fault": "maybe"}, ValueError, "fault must be one of"),
+    ({"fault": None}, TypeError, "fault must be a str"),
+    ({"units": {"nope": "m"}}, ValueError, "unknown variable"),
+    ({"units": {"angle": 3}}, TypeError, "units must map str to str"),
+    ({"units": ["angle"]}, TypeError, "units must be a mapping"),
+    ({"units": {"angle": "not a unit!"}}, ValueError, "unit"),
+    ({"model_identifier": "../evil"}, ValueError, "model_identifier"),
+    ({"model_identifier": "int"}, ValueError, "model_identifier"),
+    ({"model_identifier": "p\u00e9ndulum"}, ValueError, "model_identifier"),
+    ({"model_identifier": ""}, ValueError, "model_identifier"),
+    ({"model_identifier": 5}, ValueError, "model_identifier"),
+    ({"description": 5}, TypeError, "description must be a str"),
+    ({"description": "a\x00b"}, ValueError, "XML cannot carry"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "error", "match"), BAD_ARGUMENTS)
+def test_fmu_export_refuses_bad_arguments(tmp_path, kwargs, error, match):
+    """Every nonsensical argument is refused before anything is built or written."""
+    system, _, _ = plant_model("pendulum")
+    with pytest.raises(error, match=match):
+        export_fmu(system, tmp_path / "c.fmu", **kwargs)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_fmu_export_refuses_bad_paths(tmp_path):
+    system, _, _ = plant_model("pendulum")
+    with pytest.raises(ValueError, match="is a directory"):
+        export_fmu(system, tmp_path)
+    with pytest.raises(TypeError, match="path must be"):
+        export_fmu(system, 5)
+    with pytest.raises(TypeError, match="ControlAffineSystem"):
+        export_fmu("pendulum", tmp_path / "c.fmu")
+    assert list(tmp_path.iterdir()) == []
+
+
+_CS_STEP_SCRIPT = """
+import sys, time
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+from gpsafe.fmu import safe_extract
+
+path, folder = sys.argv[1], sys.argv[2]
+md = read_model_description(path)
+safe_extract(path, folder)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="t")
+fmu.instantiate()
+for bad in (1e-300, 0.0, -1.0):
+    try:
+        fmu.setReal([vr["cs_max_step"]], [bad])
+        print("accepted", bad)
+    except FMICallException:
+        print("refused", bad)
+    fmu.reset()
+fmu.setReal([vr["cs_max_step"]], [float(md.modelVariables[vr["cs_max_step"]].min)])
+fmu.setupExperiment(startTime=0.0)
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+t = time.perf_counter()
+try:
+    fmu.doStep(0.0, 1e3)  # 1e11 sub-steps of the smallest cs_max_step
+    print("stepped")
+except FMICallException:
+    print("refused step", time.perf_counter() - t)
+"""
+
+
+def test_fmu_cs_step_limits_hold_at_run_time(exported, tmp_path):
+    """cs_max_step below its min is refused by fmi2SetReal; a step needing more than MAX_SUBSTEPS
+    sub-steps is refused at once (it ran for hours before). In a child process: the failure is a hang."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _CS_STEP_SCRIPT, str(exported("pendulum")), str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = [line for line in proc.stdout.splitlines() if not line.startswith("[")]  # fmpy logs "[ERROR] ..."
+    assert "needs more than 1e+09 RK4 sub-steps" in proc.stdout, proc.stdout
+    assert lines[:3] == ["refused 1e-300", "refused 0.0", "refused -1.0"], proc.stdout
+    assert lines[3].startswith("refused step") and float(lines[3].split()[-1]) < 1.0, proc.stdout
+    md = read_model_description(str(exported("pendulum")))
+    h = next(v for v in md.modelVariables if v.name == "cs_max_step")
+    assert float(h.min) == CS_MIN_STEP

@@ -231,3 +231,28 @@ def test_fmu_modelica_refuses_what_it_cannot_print(tmp_path):
     with pytest.raises(ValueError, match=r"der\(x1\).*OP_ERFINV"):
         export_modelica(system, tmp_path / "bad.mo")
     assert not (tmp_path / "bad.mo").exists()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"x0": [1.0]}, ValueError, "x0 must be 2 finite"),
+        ({"x0": [np.nan, 0.0]}, ValueError, "x0 must be 2 finite"),
+        ({"x0": ["1", "2"]}, TypeError, "x0 must be 2 real numbers"),
+        ({"fault": None}, TypeError, "fault must be a str"),
+        ({"fault": "maybe"}, ValueError, "fault must be one of"),
+        ({"units": {"angle": 3}}, TypeError, "units must map str to str"),
+        ({"model_name": ""}, ValueError, "model_name"),
+        ({"model_name": "end"}, ValueError, "model_name"),
+        ({"model_name": 3}, ValueError, "model_name"),
+        ({"description": b"bytes"}, TypeError, "description must be a str"),
+        ({"description": "a\x07b"}, ValueError, "cannot carry"),
+    ],
+)
+def test_fmu_modelica_refuses_bad_arguments(tmp_path, kwargs, error, match):
+    system, _, _ = plant_model("pendulum")
+    with pytest.raises(error, match=match):
+        export_modelica(system, tmp_path / "p.mo", **kwargs)
+    with pytest.raises(ValueError, match="is a directory"):
+        export_modelica(system, tmp_path)
+    assert list(tmp_path.iterdir()) == []

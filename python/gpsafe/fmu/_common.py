@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import numbers
 import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from gpsafe import _cc
 from gpsafe.systems import ControlAffineSystem
@@ -109,6 +113,11 @@ def normalise_unit(text: str) -> str | None:
 
 def units_of(system: ControlAffineSystem, units: Mapping[str, str] | None) -> dict[str, str]:
     """Units by variable name: ``[unit]`` in parameter docs, overridden by ``units``; all normalised."""
+    if units is not None and not isinstance(units, Mapping):
+        raise TypeError(f"units must be a mapping of variable name to unit, got {type(units).__name__}")
+    for name, unit in (units or {}).items():
+        if not isinstance(name, str) or not isinstance(unit, str):
+            raise TypeError(f"units must map str to str, got {name!r}: {unit!r}")
     out: dict[str, str] = {}
     for p in system.params:
         m = re.search(r"\[([^\]]+)\]", p.doc or "")
@@ -122,3 +131,42 @@ def units_of(system: ControlAffineSystem, units: Mapping[str, str] | None) -> di
             raise ValueError(f"unit {unit!r} of {name!r} is not of the form 'kg.m/s2'")
         out[name] = u
     return out
+
+
+# characters XML 1.0 cannot carry (C0 controls except tab/newline/return, surrogates, U+FFFE/U+FFFF)
+_NOT_XML = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\ud800-\udfff\ufffe\uffff]")
+
+
+def check_text(value: Any, what: str) -> str:
+    """``value`` as a string an FMU description or a Modelica string can carry; else a clear error."""
+    if not isinstance(value, str):
+        raise TypeError(f"{what} must be a str, got {type(value).__name__}")
+    bad = _NOT_XML.search(value)
+    if bad:
+        raise ValueError(f"{what} contains {bad.group()!r} (at {bad.start()}), which XML cannot carry")
+    return value
+
+
+def check_x0(system: ControlAffineSystem, x0: Any) -> np.ndarray:
+    """The initial state: ``n`` finite real numbers (zeros when ``None``); bools, strings refused."""
+    if x0 is None:
+        return np.zeros(system.n)
+    if isinstance(x0, str | bytes):
+        raise TypeError(f"x0 must be {system.n} real numbers, got the string {x0!r}")
+    arr = np.asarray(x0)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"x0 must be {system.n} real numbers, got {arr.dtype} values {x0!r}")
+    arr = arr.astype(float).reshape(-1)
+    if arr.size != system.n or not np.isfinite(arr).all():
+        raise ValueError(f"x0 must be {system.n} finite numbers, got {arr}")
+    return arr
+
+
+def check_real(value: Any, what: str) -> float:
+    """``value`` as a finite float (numpy numbers accepted; bool, str and non-finite refused)."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{what} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{what} must be finite, got {v}")
+    return v

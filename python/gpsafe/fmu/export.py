@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -26,6 +27,9 @@ from gpsafe.fmu._common import (
     CS_STEP_NAME,
     FMUBuildError,
     check_names,
+    check_real,
+    check_text,
+    check_x0,
     compiler,
     fault_vars,
     fmi2_headers_dir,
@@ -34,12 +38,24 @@ from gpsafe.fmu._common import (
 )
 from gpsafe.systems import ControlAffineSystem
 
-__all__ = ["build_binary", "export_fmu"]
+__all__ = ["CS_MIN_STEP", "DEFAULT_STOP_TIME", "MAX_SUBSTEPS", "build_binary", "export_fmu"]
 
 _PREFIX = "model"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 SOURCE_FILES = ("fmi2_wrapper.c", f"{_PREFIX}.c", f"{_PREFIX}_jac_p.c")
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-fvisibility=hidden", "-DCASADI_SYMBOL_EXPORT=")
+#: the model's time scale: the length of the FMU's default experiment [s]
+DEFAULT_STOP_TIME = 10.0
+#: most RK4 sub-steps one fmi2DoStep may take (more is refused by the FMU with an error, not run)
+MAX_SUBSTEPS = 1e9
+#: smallest cs_max_step: the default experiment in at most MAX_SUBSTEPS sub-steps
+CS_MIN_STEP = DEFAULT_STOP_TIME / MAX_SUBSTEPS
+_C_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline int "
+    "long register restrict return short signed sizeof static struct switch typedef union unsigned void "
+    "volatile while _Bool _Complex _Imaginary".split()
+)
 
 
 def _fmt(v: float) -> str:
@@ -82,6 +98,8 @@ def _config_header(
         f"#define GPS_NF {nf}",
         f"#define GPS_FAULT_IS_INPUT {int(fault_is_input)}",
         f"#define GPS_CS_MAX_STEP {_fmt(h)}",
+        f"#define GPS_CS_MIN_STEP {_fmt(CS_MIN_STEP)}",
+        f"#define GPS_MAX_SUBSTEPS {_fmt(MAX_SUBSTEPS)}",
     ]
     for key, name in fn.items():
         lines += [
@@ -178,7 +196,7 @@ def _model_description(
         ("logAll", "every FMI call (needs loggingOn)"),
     ):
         ET.SubElement(cats, "Category", {"name": name, "description": doc})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": "10.0"})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _fmt(DEFAULT_STOP_TIME)})
     mv = ET.SubElement(root, "ModelVariables")
 
     def var(name: str, vr: int, attrs: dict[str, str], real: dict[str, str], doc: str = "") -> None:
@@ -242,7 +260,7 @@ def _model_description(
         CS_STEP_NAME,
         vr,
         {"causality": "parameter", "variability": "fixed", "initial": "exact"},
-        {"start": _fmt(cs_max_step), "min": "0.0"},
+        {"start": _fmt(cs_max_step), "min": _fmt(CS_MIN_STEP)},
         "Co-Simulation only: largest RK4 sub-step of fmi2DoStep [s]",
     )
 
@@ -317,14 +335,21 @@ def export_fmu(
 
     if not isinstance(system, ControlAffineSystem):
         raise TypeError(f"system must be a ControlAffineSystem, got {type(system).__name__}")
-    identifier = model_identifier or system.name
-    if not identifier.isidentifier():
-        raise ValueError(f"model_identifier must be a C identifier, got {identifier!r}")
-    if not (math.isfinite(cs_max_step) and cs_max_step > 0):
-        raise ValueError(f"cs_max_step must be positive and finite, got {cs_max_step}")
-    x0v = np.zeros(system.n) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)
-    if x0v.size != system.n or not np.isfinite(x0v).all():
-        raise ValueError(f"x0 must be {system.n} finite numbers, got {x0v}")
+    identifier = system.name if model_identifier is None else model_identifier
+    if not isinstance(identifier, str) or not _C_IDENT.match(identifier) or identifier in _C_KEYWORDS:
+        raise ValueError(
+            f"model_identifier (default: the system's name) must be a plain C identifier (ASCII letters, "
+            f"digits, '_'; not a C keyword), got {identifier!r}"
+        )
+    h = check_real(cs_max_step, "cs_max_step")
+    if not h >= CS_MIN_STEP:
+        raise ValueError(
+            f"cs_max_step must be at least {CS_MIN_STEP:g} s (the {DEFAULT_STOP_TIME:g} s default experiment "
+            f"in at most {MAX_SUBSTEPS:g} RK4 sub-steps), got {cs_max_step!r}"
+        )
+    x0v = check_x0(system, x0)
+    if not isinstance(fault, str):
+        raise TypeError(f"fault must be a str, got {type(fault).__name__}")
     fv = fault_vars(system, fault)
     check_names(system, fv, (CS_STEP_NAME,))
     unit_map = units_of(system, units)
@@ -336,22 +361,29 @@ def export_fmu(
         raise ValueError(f"units given for unknown variable(s) {sorted(unknown)}")
     nf = len(fv.theta) + len(fv.bias)
     desc = description if description is not None else f"gpsafe control-affine model {system.name}"
+    check_text(desc, "description")
+    for p in system.params:
+        check_text(p.doc or "", f"the doc of parameter {p.name!r}")
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
     out = Path(path)
+    if out.is_dir():
+        raise ValueError(f"path {str(out)!r} is a directory; give the .fmu file to write")
     with tempfile.TemporaryDirectory(prefix="gpsafe_fmu_") as tmp:
         root_dir = Path(tmp)
         src = root_dir / "sources"
         src.mkdir()
         _write_sources(system, src)
         # deterministic GUID: hash of the generated sources and of the description without the GUID
-        md0 = _xml_bytes(_model_description(system, identifier, "", x0v, fault, unit_map, cs_max_step, desc))
+        md0 = _xml_bytes(_model_description(system, identifier, "", x0v, fault, unit_map, h, desc))
         digest = hashlib.sha256(md0)
         for name in sorted(os.listdir(src)):
             digest.update(name.encode() + b"\0" + (src / name).read_bytes())
         guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "gpsafe:" + digest.hexdigest())) + "}"
         (src / "gpsafe_model.h").write_text(
-            _config_header(system, guid, identifier, x0v, nf, fault == "inputs", cs_max_step)
+            _config_header(system, guid, identifier, x0v, nf, fault == "inputs", h)
         )
-        md = _xml_bytes(_model_description(system, identifier, guid, x0v, fault, unit_map, cs_max_step, desc))
+        md = _xml_bytes(_model_description(system, identifier, guid, x0v, fault, unit_map, h, desc))
         (root_dir / "modelDescription.xml").write_bytes(md)
         binary = root_dir / "binaries" / platform / f"{identifier}{sharedLibraryExtension}"
         build_binary(src, binary)

@@ -23,7 +23,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from gpsafe.fmu._common import check_names, fault_vars, units_of
+from gpsafe.fmu._common import check_names, check_text, check_x0, fault_vars, units_of
 from gpsafe.systems import ControlAffineSystem
 
 __all__ = ["ERF_FUNCTION", "erf_function", "export_modelica", "modelica_expression", "modelica_identifier"]
@@ -258,12 +258,22 @@ def export_modelica(
     """
     if not isinstance(system, ControlAffineSystem):
         raise TypeError(f"system must be a ControlAffineSystem, got {type(system).__name__}")
-    name = model_name or system.name
-    if not _IDENT.match(name) or name in _MODELICA_KEYWORDS:
-        raise ValueError(f"model_name must be a plain Modelica identifier, got {name!r}")
-    x0v = np.zeros(system.n) if x0 is None else np.asarray(x0, dtype=float).reshape(-1)
-    if x0v.size != system.n or not np.isfinite(x0v).all():
-        raise ValueError(f"x0 must be {system.n} finite numbers, got {x0v}")
+    name = system.name if model_name is None else model_name
+    if not isinstance(name, str) or not _IDENT.match(name) or name in _MODELICA_KEYWORDS:
+        raise ValueError(
+            f"model_name (default: the system's name) must be a plain Modelica identifier, got {name!r}"
+        )
+    x0v = check_x0(system, x0)
+    if not isinstance(fault, str):
+        raise TypeError(f"fault must be a str, got {type(fault).__name__}")
+    if description is not None:
+        check_text(description, "description")
+    for prm in system.params:
+        check_text(prm.doc or "", f"the doc of parameter {prm.name!r}")
+    if not isinstance(path, str | os.PathLike):
+        raise TypeError(f"path must be a str or os.PathLike, got {type(path).__name__}")
+    if Path(path).is_dir():
+        raise ValueError(f"path {str(path)!r} is a directory; give the .mo file to write")
     fv = fault_vars(system, fault)
     check_names(system, fv)
     unit_map = units_of(system, units)
