@@ -268,16 +268,9 @@ _SETTINGS = _settings()
 
 def _csc(M: np.ndarray) -> sp.csc_matrix:
     """Dense to CSC without scipy's generic (slow) conversion path."""
-    rows, cols = np.nonzero(M.T)  # column-major order: (column, row) pairs
-    indptr = np.zeros(M.shape[1] + 1, dtype=np.int64)
-    np.add.at(indptr, rows + 1, 1)
-    out = sp.csc_matrix(M.shape)
-    out.data, out.indices, out.indptr = (
-        M.T[rows, cols].astype(float),
-        cols.astype(np.int64),
-        np.cumsum(indptr),
-    )
-    return out
+    cols, rows = np.nonzero(M.T)  # column-major order
+    indptr = np.searchsorted(cols, np.arange(M.shape[1] + 1)).astype(np.int64)
+    return sp.csc_matrix((M[rows, cols].astype(float), rows.astype(np.int64), indptr), shape=M.shape)
 
 
 def _clarabel(
@@ -415,7 +408,7 @@ def _kkt_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     LU when regular, least squares when rank-deficient (redundant apex equations)."""
     d = np.ones(K.shape[0])
     Ks = K.copy()
-    for _ in range(8):
+    for _ in range(4):
         nrm = np.sqrt(np.abs(Ks).max(axis=1))
         nrm = np.where(nrm > 0, nrm, 1.0)
         Ks = Ks / nrm[:, None] / nrm[None, :]
@@ -506,7 +499,7 @@ def _polish(S: _Scaled, x0: np.ndarray, lin, smooth, apex, prior: np.ndarray):
         corr = np.asarray(np.asarray(rhs, LD) - K.astype(LD) @ step.astype(LD), float)
         step = (step + _kkt_solve(K, corr)).astype(LD)
         alpha = LD(1.0)
-        for _ in range(30):  # backtracking on the residual's max-norm
+        for _ in range(12):  # backtracking on the residual's max-norm
             xt, mt = x + alpha * step[:n], mult + alpha * step[n:]
             new = _kkt_residual(S, xt, mt, lin, smooth, apex)
             if new is not None and float(np.abs(new[0]).max(initial=0.0)) < rnorm:

@@ -184,3 +184,43 @@ def test_nonfinite_point_is_an_error():
     P = _qp([[2.0]], [0.0], [[1.0]], [0.0], np.array([-1.0]), np.array([1.0]))
     with pytest.raises(ValueError):
         relative_violation(P, np.array([np.nan]))
+
+
+def test_agrees_with_ecos_on_random_socps():
+    """Cross-check with a different interior-point solver (ECOS through cvxpy, unscaled) on
+    moderately scaled random SOCPs with rows, a cone, a soft row and a box: the reference is
+    feasible, never worse in objective, and agrees to ECOS's own accuracy (an IPM's primal
+    error along an active cone is ~1e-5; the polished reference is exact to rounding)."""
+    cp = pytest.importorskip("cvxpy")
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        m = int(rng.integers(1, 4))
+        lb, ub = -rng.uniform(0.5, 3, m), rng.uniform(0.5, 3, m)
+        uf = rng.uniform(0.5 * lb, 0.5 * ub)
+        b1 = rng.normal(size=m)
+        a1 = -b1 @ uf + rng.exponential(0.3)
+        M = rng.normal(size=(m + 1, m))
+        c = rng.normal(size=m + 1) * 0.3
+        b = rng.normal(size=m)
+        a = np.linalg.norm(M @ uf + c) - b @ uf + rng.exponential(0.3)
+        bs, as_ = rng.normal(size=m), rng.normal()
+        r = rng.normal(size=m) * 3
+        wd = rng.uniform(1, 10)
+        nw = m + 1
+        A = np.zeros((2, nw))
+        A[0, :m], A[1, :m], A[1, m] = b1, bs, 1.0
+        Mw = np.hstack([M, np.zeros((m + 1, 1))])
+        bw = np.concatenate([b, [0.0]])
+        H = np.diag([2.0] * m + [2 * wd])
+        F = np.concatenate([-2 * r, [0.0]])
+        P = _qp(H, F, A, [a1, as_], lb, ub, cones=[(Mw, c, a, bw)], n_u=m)
+        ref = conic_reference(P)
+        w = cp.Variable(nw)
+        cons = [a1 + b1 @ w[:m] >= 0, as_ + bs @ w[:m] + w[m] >= 0, w[:m] >= lb, w[:m] <= ub]
+        cons.append(cp.norm(M @ w[:m] + c, 2) <= a + b @ w[:m])
+        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(w, H) + F @ w), cons)
+        prob.solve(solver="ECOS", abstol=1e-10, reltol=1e-10, feastol=1e-10)
+        assert ref.status == "optimal" and ref.polished
+        assert ref.violation <= 1e-12
+        assert np.abs(ref.w - w.value).max() <= 1e-4 * (1 + np.abs(w.value).max())
+        assert ref.objective <= prob.value + 1e-9 * (1 + abs(prob.value))  # ECOS: feastol 1e-10
