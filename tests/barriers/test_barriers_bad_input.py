@@ -4,6 +4,7 @@
 import math
 
 import casadi as ca
+import numpy as np
 import pytest
 
 from gpsafe.barriers import CLF, HOCBF, RelativeDegreeError, relative_degree
@@ -69,3 +70,17 @@ def test_override_below_the_degree_hidden_by_a_cancellation():
     assert relative_degree(sysm, x[0]) == 2
     with pytest.raises(RelativeDegreeError, match="zero at every sampled state"):
         relative_degree(sysm, x[0], override=1)
+
+
+def test_relative_degree_options_are_checked(acc):
+    h = acc.nominal.x[1] - 1.8 * acc.nominal.x[0]
+    assert relative_degree(acc.nominal, h, max_order=np.int64(2), samples=np.int32(8)) == 1
+    for kwargs, what in (
+        ({"samples": 2.5}, "samples"),
+        ({"samples": 0}, "samples"),
+        ({"max_order": True}, "max_order"),
+        ({"rtol": math.nan}, "rtol"),
+        ({"atol": -1.0}, "atol"),
+    ):
+        with pytest.raises(ValueError, match=what):
+            relative_degree(acc.nominal, h, **kwargs)

@@ -63,3 +63,10 @@ def test_absurd_noise_covariance_mean_and_seed():
     n.start(2, np.random.default_rng(0))
     y = n.measure(np.zeros(2))
     assert np.isfinite(y).all() and np.isfinite(y**2).all()
+
+
+def test_fault_model_input_count():
+    assert FaultModel(ActuatorFault(0.0, bias=1.0), np.int64(2)).n_inputs == 2
+    for bad in (0, True, 2.0):
+        with pytest.raises(ValueError, match="n_inputs must be a positive integer"):
+            FaultModel(ActuatorFault(0.0, bias=1.0), bad)

@@ -156,10 +156,14 @@ def relative_degree(
     h = scalar_function(system, h, extra=[extra.symbols])
     if max_order is None:
         max_order = system.n
-    if not isinstance(max_order, int) or max_order < 1:
+    if isinstance(max_order, bool) or not isinstance(max_order, (int, np.integer)) or max_order < 1:
         raise ValueError(f"max_order must be a positive integer, got {max_order!r}")
-    if samples < 1:
-        raise ValueError("samples must be >= 1")
+    max_order = int(max_order)
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ValueError(f"samples must be a positive integer, got {samples!r}")
+    for label, tol in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(tol, (int, float, np.floating)) and np.isfinite(tol) and tol >= 0):
+            raise ValueError(f"{label} must be a finite number >= 0, got {tol!r}")
     xs = _sample_states(system, region, samples, seed)
     subst = (extra.symbols, ca.SX(ca.DM(extra.defaults))) if len(extra) else None
     return _detect(system, h, max_order, override, xs, system.param_defaults, rtol, atol, subst)

@@ -99,9 +99,9 @@ class FaultModel:
         for f in faults:
             if not isinstance(f, ActuatorFault):
                 raise TypeError(f"faults must be ActuatorFault instances, got {type(f).__name__}")
-        if not isinstance(n_inputs, int) or n_inputs < 1:
+        if isinstance(n_inputs, bool) or not isinstance(n_inputs, (int, np.integer)) or n_inputs < 1:
             raise ValueError(f"n_inputs must be a positive integer, got {n_inputs!r}")
-        self.n_inputs = n_inputs
+        self.n_inputs = n_inputs = int(n_inputs)
         self.input_names = (
             tuple(input_names) if input_names is not None else tuple(f"u{i + 1}" for i in range(n_inputs))
         )
