@@ -27,12 +27,21 @@ from fmpy.fmi2 import fmi2Real
 from test_fmu_export import _instantiated
 
 from gpsafe.cli import plant_model
+from gpsafe.fmu._common import FAULT_MODES
+from gpsafe.systems import plants
 
 CASES = [
     (name, which, fault)
     for name in PLANT_NAMES
     for which, fault in (("true", "none"), ("nominal", "none"), ("true", "parameters"), ("true", "inputs"))
 ]
+
+
+def test_fmu_every_bundled_plant_is_covered():
+    """The cases are every plant factory of gpsafe.systems.plants (a new plant cannot be missed)."""
+    factories = {n for n in plants.__all__ if n != "PlantModels"}
+    assert factories == set(PLANT_NAMES)
+    assert {f for _, _, f in CASES} == set(FAULT_MODES)
 
 
 def _reference(system, fault):
