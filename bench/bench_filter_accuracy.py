@@ -45,6 +45,7 @@ class Tally:
         self.status: collections.Counter[str] = collections.Counter()
         self.recovered = 0
         self.ref_failures = 0
+        self.unpolished = 0
         self.max_err = 0.0
         self.times: list[float] = []
         self.examples: list[str] = []
@@ -53,6 +54,7 @@ class Tally:
         self.n += 1
         self.status[v.status] += 1
         self.recovered += int(v.recovered)
+        self.unpolished += int(not v.polished)
         self.times.append(v.seconds)
         if v.status == "optimal" and np.isfinite(v.u_err):
             self.max_err = max(self.max_err, v.u_err)
@@ -69,6 +71,7 @@ class Tally:
         self.status += other.status
         self.recovered += other.recovered
         self.ref_failures += other.ref_failures
+        self.unpolished += other.unpolished
         self.max_err = max(self.max_err, other.max_err)
         self.times += other.times
 
@@ -140,6 +143,7 @@ def main() -> None:
     for f, t in tallies.items():
         ex = f"; e.g. {' | '.join(t.examples)}" if t.examples else ""
         rf = f"; reference failures: {t.ref_failures}" if t.ref_failures else ""
+        rf += f"; reference not polished (Clarabel only): {t.unpolished}" if t.unpolished else ""
         print(f"  {f}: {dict(t.status)}{rf}{ex}")
     bad = sum(total.fails[k] for k in FAIL_KINDS)
     print(f"\ntarget (0 failures of any kind): {'met' if bad == 0 else f'not met ({bad} failures)'}")

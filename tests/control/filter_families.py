@@ -214,12 +214,13 @@ def fam_pinned(rng):
     lb, ub = np.where(pin, val, lb), np.where(pin, val, ub)
     U = _scaleU(lb, ub)
     uf = np.where(pin, val, _interior(rng, lb, ub))
-    rows = [_row_at(rng, uf, _logu(rng, 1e-6, 1e6), U, active_p=0.5)]
+    p_act = 0.0 if pin.all() else 0.5  # all pinned: an active row would make t* = 0 exactly
+    rows = [_row_at(rng, uf, _logu(rng, 1e-6, 1e6), U, active_p=p_act)]
     cone = None
     if st.kind == "qp":
-        rows.append(_row_at(rng, uf, _logu(rng, 1e-6, 1e6), U))
+        rows.append(_row_at(rng, uf, _logu(rng, 1e-6, 1e6), U, active_p=p_act))
     else:
-        cone = _cone_at(rng, uf, _logu(rng, 1e-6, 1e6), st.m, U, active_p=0.5)
+        cone = _cone_at(rng, uf, _logu(rng, 1e-6, 1e6), st.m, U, active_p=p_act)
     return st, _assemble(st, lb, ub, rows, cone, _cost(rng, st, lb, ub), _clf(rng, st, lb, ub))
 
 
@@ -478,6 +479,7 @@ class Verdict:
     recovered: bool
     seconds: float
     failures: tuple[str, ...]
+    polished: bool = True
 
 
 def judge(inst: Instance) -> Verdict:
