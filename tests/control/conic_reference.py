@@ -134,27 +134,30 @@ def objective(P: ProblemData, w: np.ndarray) -> float:
     return float(0.5 * w @ P.H @ w + P.F @ w)
 
 
+def _row_slack_scale(P: ProblemData) -> np.ndarray:
+    """The largest row scale (without δ) of the rows each slack relaxes (1 if none)."""
+    m, ns = P.n_u, P.H.shape[0] - P.n_u
+    srow, _ = constraint_scales(P)
+    out = np.ones(ns)
+    for j in range(ns):
+        uses = np.abs(P.A[:, m + j]) > 0 if len(P.a) else np.zeros(0, bool)
+        if uses.any() and srow[uses].max() > 0:
+            out[j] = srow[uses].max()
+    return out
+
+
 def _slack_scale(P: ProblemData) -> np.ndarray:
     """A scale for each slack: the smaller of the largest row scale (without δ) of the rows it
     relaxes and the size that balances its cost curvature with the inputs'
-    (``D² H_δδ = mean_i H_ii U_i²``).  Both bound a typical optimal ``|δ|``; the smaller keeps every
-    scaled coefficient ≤ 1 (any positive scaling is valid for the interior-point solve)."""
-    m, ns = P.n_u, P.H.shape[0] - P.n_u
+    (``D² H_δδ = mean_i H_ii U_i²``); the smaller keeps every scaled coefficient ≤ 1.  Any positive
+    scaling is valid for the interior-point solve; :func:`conic_reference` retries others."""
+    m = P.n_u
     U = input_scale(P)
-    srow, _ = constraint_scales(P)
     hd = np.abs(np.diag(P.H))
     ref = float(np.mean(hd[:m] * U**2)) if m else 1.0
-    S = np.ones(ns)
-    for j in range(ns):
-        cands = []
-        uses = np.abs(P.A[:, m + j]) > 0 if len(P.a) else np.zeros(0, bool)
-        if uses.any() and srow[uses].max() > 0:
-            cands.append(float(srow[uses].max()))
-        if hd[m + j] > 0 and ref > 0:
-            cands.append(math.sqrt(ref / hd[m + j]))
-        if cands:
-            S[j] = min(cands)
-    return S
+    S = _row_slack_scale(P)
+    bal = np.sqrt(ref / np.where(hd[m:] > 0, hd[m:], np.inf))
+    return np.where((bal > 0) & (bal < S), bal, S)
 
 
 def objective_gap(P: ProblemData, w: np.ndarray, w_star: np.ndarray) -> float:
@@ -192,7 +195,9 @@ class _Scaled:
         return w
 
 
-def _scaled(P: ProblemData, with_rows: bool = True, hard_only: bool = False) -> _Scaled:
+def _scaled(
+    P: ProblemData, with_rows: bool = True, hard_only: bool = False, slack_scale: np.ndarray | None = None
+) -> _Scaled:
     m, nw = P.n_u, P.H.shape[0]
     U = input_scale(P)
     pinned = np.zeros(nw, bool)
@@ -200,7 +205,7 @@ def _scaled(P: ProblemData, with_rows: bool = True, hard_only: bool = False) -> 
     free = ~pinned
     w_fixed = np.zeros(nw)
     w_fixed[:m][pinned[:m]] = P.lbw[:m][pinned[:m]]
-    D = np.concatenate([U, _slack_scale(P)])[free]
+    D = np.concatenate([U, _slack_scale(P) if slack_scale is None else slack_scale])[free]
     Hf = P.H[np.ix_(free, free)] * np.outer(D, D)
     qf = (P.F + P.H @ w_fixed)[free] * D
     cost_scale = max(float(np.abs(Hf).max(initial=0.0)), float(np.abs(qf).max(initial=0.0)), 1e-300)
@@ -650,28 +655,13 @@ def _neighbours(S: _Scaled, cand, out, x0: np.ndarray) -> list[tuple]:
     return moves
 
 
-def conic_reference(P: ProblemData) -> Reference:
-    """Scaled Clarabel + KKT polish; see the module docstring.  Raises :class:`ReferenceFailure`
-    if neither the polish nor Clarabel give a verified answer.
-
-    The active set is guessed from Clarabel's primal-dual pair, then corrected by primal-dual
-    active-set moves from each rejected polish, then (rarely) by enumeration near the guess."""
-    t_star = feasibility_margin(P)
-    if t_star < -1e-9:
-        return Reference("infeasible", None, None, None, math.nan, math.nan, t_star, True)
-    S = _scaled(P)
-    n = S.q.size
-    if n == 0:
-        w = S.w_of(np.zeros(0))
-        return Reference(
-            "optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), relative_violation(P, w), t_star, True
-        )
+def _attempt(P: ProblemData, S: _Scaled, t_star: float):
+    """One scaled Clarabel solve and its polish: a :class:`Reference`, or Clarabel's point."""
     sol = _clarabel(S.P, S.q, S.C, S.d, S.cones)
     status = str(sol.status)
     if status not in ("Solved", "AlmostSolved", "MaxIterations", "InsufficientProgress"):
-        raise ReferenceFailure(f"Clarabel status {status} with t* = {t_star:.3e}")
+        return None, status
     x0, z, s = np.array(sol.x), np.array(sol.z), np.array(sol.s)
-    f0 = 0.5 * x0 @ S.P @ x0 + S.q @ x0
     enum = _candidates(S, x0, z, s)
     stack = [next(enum)]
     seen: set = set()
@@ -696,7 +686,7 @@ def conic_reference(P: ProblemData) -> Reference:
                     + tuple(f"cone{k}" for k in smooth)
                     + tuple(f"apex{k}" for k in apex)
                 )
-                return Reference(
+                ref = Reference(
                     "optimal",
                     w,
                     w[: P.n_u],
@@ -707,11 +697,53 @@ def conic_reference(P: ProblemData) -> Reference:
                     True,
                     names,
                 )
+                return ref, status
         if len(seen) < 60:
             stack.extend(reversed([c for c in _neighbours(S, cand, out, x0) if c not in seen]))
-    # no polished KKT point: Clarabel's answer if it is feasible to its own accuracy
-    w = S.w_of(x0)
-    viol = relative_violation(P, w)
-    if status in ("Solved", "AlmostSolved") and viol <= 1e-8 and math.isfinite(f0):
-        return Reference("optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), viol, t_star, False)
-    raise ReferenceFailure(f"no verified answer (Clarabel {status}, violation {viol:.2e}, t* {t_star:.2e})")
+    return S.w_of(x0), status
+
+
+def conic_reference(P: ProblemData) -> Reference:
+    """Scaled Clarabel + KKT polish; see the module docstring.  Raises :class:`ReferenceFailure`
+    if neither the polish nor Clarabel give a verified answer.
+
+    The active set is guessed from Clarabel's primal-dual pair, then corrected by primal-dual
+    active-set moves from each rejected polish, then (rarely) by enumeration near the guess.
+    Slacks have no box to scale them: if the first slack scaling fails, the rows' scale and then
+    the size of Clarabel's own ``δ`` are tried."""
+    t_star = feasibility_margin(P)
+    if t_star < -1e-9:
+        return Reference("infeasible", None, None, None, math.nan, math.nan, t_star, True)
+    S = _scaled(P)
+    if S.q.size == 0:
+        w = S.w_of(np.zeros(0))
+        return Reference(
+            "optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), relative_violation(P, w), t_star, True
+        )
+    scalings = [None]
+    if P.H.shape[0] > P.n_u:
+        scalings.append(_row_slack_scale(P))
+    best, last = None, "?"
+    tried = 0
+    while tried < len(scalings):
+        sc = scalings[tried]
+        tried += 1
+        S = _scaled(P, slack_scale=sc)
+        out, last = _attempt(P, S, t_star)
+        if isinstance(out, Reference):
+            return out
+        if out is None:
+            continue
+        viol = relative_violation(P, out)
+        if last in ("Solved", "AlmostSolved") and (best is None or viol < best[1]):
+            best = (out, viol)
+        if P.H.shape[0] > P.n_u and tried == len(scalings) and len(scalings) < 4:
+            d = np.abs(out[P.n_u :])
+            base = _row_slack_scale(P)
+            scalings.append(np.where(d > 1e-12 * base, d, base))  # Clarabel's own δ size
+    if best is not None and best[1] <= 1e-8:
+        w = best[0]
+        return Reference("optimal", w, w[: P.n_u], w[P.n_u :], objective(P, w), best[1], t_star, False)
+    raise ReferenceFailure(
+        f"no verified answer (Clarabel {last}, violation {best[1] if best else math.nan:.2e}, t* {t_star:.2e})"
+    )
