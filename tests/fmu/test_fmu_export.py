@@ -9,6 +9,7 @@ import sys
 import xml.etree.ElementTree as ET
 import zipfile
 
+import casadi as ca
 import numpy as np
 import pytest
 from conftest import PLANT_NAMES, input_sequence, reference
@@ -23,8 +24,9 @@ from fmpy.fmi2 import (
 from fmpy.validation import validate_fmu
 
 from gpsafe.cli import plant_model
-from gpsafe.fmu import FMUPlant, export_fmu, safe_extract
+from gpsafe.fmu import FMUPlant, export_fmu, export_modelica, safe_extract
 from gpsafe.fmu.export import CS_MIN_STEP
+from gpsafe.systems import ControlAffineSystem
 
 DT, STEPS = 0.05, 20
 
@@ -278,6 +280,19 @@ def test_fmu_export_refuses_bad_arguments(tmp_path, kwargs, error, match):
     with pytest.raises(error, match=match):
         export_fmu(system, tmp_path / "c.fmu", **kwargs)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_fmu_export_refuses_a_model_that_cannot_start(tmp_path):
+    """log(x) at x0 = 0: the FMU could not initialise; refused at export (FMU and Modelica), not later.
+    sqrt(x) at 0 (finite right-hand side, infinite Jacobian) is a valid model and exports."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    system = ControlAffineSystem(x, u, ca.log(x), ca.SX(1.0), name="logx")
+    for export, name in ((export_fmu, "l.fmu"), (export_modelica, "l.mo")):
+        with pytest.raises(ValueError, match="not finite at the start"):
+            export(system, tmp_path / name, x0=[0.0])
+    assert list(tmp_path.iterdir()) == []
+    tank = ControlAffineSystem(x, u, -ca.sqrt(x), ca.SX(1.0), name="tank")
+    assert export_modelica(tank, tmp_path / "tank.mo", x0=[0.0]).is_file()
 
 
 def test_fmu_export_refuses_bad_paths(tmp_path):

@@ -170,3 +170,15 @@ def check_real(value: Any, what: str) -> float:
     if not np.isfinite(v):
         raise ValueError(f"{what} must be finite, got {v}")
     return v
+
+
+def check_finite_start(system: ControlAffineSystem, x0: np.ndarray) -> None:
+    """The right-hand side is finite where the exported model starts (``x0``, inputs 0, fault gain 1 and
+    bias 0, default parameters): otherwise the model could not even initialise (the FMU would fail in
+    ``fmi2ExitInitializationMode``).  An infinite Jacobian there (``sqrt`` at 0) is allowed."""
+    value = np.asarray(system.xdot(x0, np.zeros(system.m)), dtype=float)
+    if not np.isfinite(value).all():
+        raise ValueError(
+            f"model {system.name!r}: the right-hand side is not finite at the start (x0 = {list(x0)}, "
+            f"inputs 0, default parameters {system.params.as_dict()}): der = {value.tolist()}"
+        )

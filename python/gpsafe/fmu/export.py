@@ -26,6 +26,7 @@ import numpy as np
 from gpsafe.fmu._common import (
     CS_STEP_NAME,
     FMUBuildError,
+    check_finite_start,
     check_names,
     check_real,
     check_text,
@@ -348,6 +349,7 @@ def export_fmu(
             f"in at most {MAX_SUBSTEPS:g} RK4 sub-steps), got {cs_max_step!r}"
         )
     x0v = check_x0(system, x0)
+    check_finite_start(system, x0v)
     if not isinstance(fault, str):
         raise TypeError(f"fault must be a str, got {type(fault).__name__}")
     fv = fault_vars(system, fault)

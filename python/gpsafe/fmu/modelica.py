@@ -23,7 +23,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from gpsafe.fmu._common import check_names, check_text, check_x0, fault_vars, units_of
+from gpsafe.fmu._common import (
+    check_finite_start,
+    check_names,
+    check_text,
+    check_x0,
+    fault_vars,
+    units_of,
+)
 from gpsafe.systems import ControlAffineSystem
 
 __all__ = ["ERF_FUNCTION", "erf_function", "export_modelica", "modelica_expression", "modelica_identifier"]
@@ -264,6 +271,7 @@ def export_modelica(
             f"model_name (default: the system's name) must be a plain Modelica identifier, got {name!r}"
         )
     x0v = check_x0(system, x0)
+    check_finite_start(system, x0v)
     if not isinstance(fault, str):
         raise TypeError(f"fault must be a str, got {type(fault).__name__}")
     if description is not None:
