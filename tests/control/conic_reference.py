@@ -360,6 +360,7 @@ def feasibility_margin(P: ProblemData) -> float:
     x = np.array(sol.x)
     # evaluate the exact min relative margin at Clarabel's point (a lower bound on t*, tight ~1e-10)
     w = S.w_of(np.concatenate([x[:m_free], np.zeros(int(S.free.sum()) - m_free)]))
+    w[: P.n_u] = np.clip(w[: P.n_u], P.lbw[: P.n_u], P.ubw[: P.n_u])  # a point of the box: a certificate
     rel = relative_margins(P, w)
     nrow = len(P.a)
     hard = np.concatenate([rel[:nrow][~soft], rel[nrow : nrow + len(P.cones)]])

@@ -22,7 +22,17 @@ from conic_reference import cone_sup
 
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter, Slack, forms
 
-__all__ = ["FAMILIES", "Instance", "Structure", "filter_for", "generate", "instance"]
+__all__ = [
+    "FAMILIES",
+    "Instance",
+    "Structure",
+    "Verdict",
+    "apply",
+    "filter_for",
+    "generate",
+    "instance",
+    "judge",
+]
 
 
 @dataclass(frozen=True)

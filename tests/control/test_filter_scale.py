@@ -17,8 +17,8 @@ import collections
 
 import numpy as np
 import pytest
-from conic_reference import conic_reference, input_scale, relative_violation
-from filter_families import FAMILIES, T_TOL, U_TOL, VIOL_TOL, generate, judge
+from conic_reference import conic_reference, input_scale, relative_margins, relative_violation
+from filter_families import FAMILIES, T_TOL, U_TOL, VIOL_TOL, apply, generate, instance, judge
 
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter
 
@@ -146,3 +146,35 @@ def test_family_sweep(family, capsys):
         f"#{v.index} {v.status} t*={v.t_star:.2e} viol={v.violation:.2e} u_err={v.u_err:.2e} {v.failures}"
         for v in worst
     )
+
+
+def test_families_are_deterministic_and_what_they_claim():
+    """Same seed, same instance; and each family has the property it is named for (checked on
+    the reference, so that the sweep cannot pass on trivial instances)."""
+    a, b = instance("apex", 3, seed=2), instance("apex", 3, seed=2)
+    assert a.structure == b.structure and all(np.array_equal(a.values[k], b.values[k]) for k in a.values)
+    n = 40
+    refs = {
+        fam: [(inst, conic_reference(apply(inst).problem())) for inst in generate(fam, n, seed=9)]
+        for fam in FAMILIES
+    }
+    apex = sum(any(x.startswith("apex") for x in r.active) for _, r in refs["apex"])
+    assert apex >= 0.3 * n, apex  # optimum exactly at the apex
+    for i, _r in refs["parallel"]:  # two rows at an angle 1e-10..1e-6, both tight at the optimum
+        b1, b2 = i.values["r1.b"], i.values["r2.b"]
+        cos = b1 @ b2 / np.linalg.norm(b1) / np.linalg.norm(b2)
+        assert np.sqrt(max(0.0, 2 * (1 - cos))) <= 2e-6
+    tight = sum(
+        np.abs(relative_margins(apply(i).problem(), r.w)[:2]).max() <= 1e-9 for i, r in refs["parallel"]
+    )
+    assert tight >= 0.8 * n, tight
+    assert all((i.values["lb"] == i.values["ub"]).any() for i, _ in refs["pinned"])
+    far = [i for i, _ in refs["far_uref"] if "u_ref" in i.values]
+    assert far and all(
+        np.abs(i.values["u_ref"] - 0.5 * (i.values["lb"] + i.values["ub"])).max()
+        >= 50 * np.max(i.values["ub"] - i.values["lb"])
+        for i in far
+    )
+    scales = [abs(i.values["r1.a"]) + np.abs(i.values["r1.b"]).sum() for i, _ in refs["coef_range"]]
+    assert max(scales) / min(scales) >= 1e12
+    assert all(r.status == "infeasible" for _, r in refs["infeasible"])
