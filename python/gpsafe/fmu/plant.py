@@ -527,7 +527,9 @@ class FMUPlant:
         cont = ~self._disc
         with self._calls("setting the continuous inputs", self.t):
             if cont.any():
-                inst.set_real([vr for vr, c in zip(self._in_vr, cont, strict=True) if c], [float(v) for v in uv[cont]])
+                inst.set_real(
+                    [vr for vr, c in zip(self._in_vr, cont, strict=True) if c], [float(v) for v in uv[cont]]
+                )
         if self._disc.any():
             ud = uv[self._disc]
             if self._u_disc is None or not np.array_equal(ud, self._u_disc):
@@ -562,7 +564,7 @@ class FMUPlant:
         while t < t_end:
             t_stop = min(t_end, self._next_time_event)
             x = self._cont_states()
-            above = self._indicators(t, x) > 0
+            above = self._side(t, x, t_stop, rhs)
             kind = ""
             if nx > 0 and t_stop > t:
                 solver = self._solver_cls(rhs, t, x, t_stop, rtol=self.rtol, atol=self.atol)
@@ -610,6 +612,20 @@ class FMUPlant:
                     )
                 self._handle_event(t)
         self.t = t_end
+
+    def _side(self, t: float, x: np.ndarray, t_stop: float, rhs: Callable[..., np.ndarray]) -> np.ndarray:
+        """``z > 0`` per indicator at the start of a segment.  An indicator that is exactly 0 there (e.g. a
+        ball just reset to the floor) takes the side it moves to, so that a crossing back within the
+        first step (a short hop) is still seen as a sign change."""
+        z = self._indicators(t, x)
+        above = z > 0
+        zero = z == 0
+        if zero.any() and self._nx and t_stop > t:
+            delta = min(t_stop - t, 1e-8 * max(1.0, abs(t)))
+            ahead = self._indicators(t + delta, x + delta * rhs(t, x))
+            above = np.where(zero, ahead > 0, above)
+            self._indicators(t, x)  # leave the FMU at the segment start
+        return above
 
     def _locate(
         self, dense: Callable[[float], np.ndarray], lo: float, hi: float, above: np.ndarray
