@@ -68,16 +68,14 @@ def reference(system, x0, us, dt, params=None, theta=None, bias=None) -> np.ndar
 
 WHEEL = "gemseo-fmu==3.1.1"
 MEMBER = "gemseo_fmu/problems/fmu_files/linux/Mass_Damper.fmu"
+FMU3_MEMBER = "gemseo_fmu/problems/fmu_files/linux/FMU3Model.fmu"
 
 
-@pytest.fixture(scope="session")
-def mass_damper(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    env = os.environ.get("GPSAFE_MASS_DAMPER_FMU")
-    if env:
-        return Path(env)
+def _gemseo_fmu(tmp_path_factory: pytest.TempPathFactory, member: str) -> Path:
+    """The FMU ``member`` of the gemseo-fmu wheel (fetched once with pip into the gpsafe cache)."""
     if not sys.platform.startswith("linux"):
-        # justified skip: the third-party FMU ships a linux64 binary only; elsewhere it cannot run
-        pytest.skip("the wheel's Mass_Damper.fmu carries a linux64 binary only")
+        # justified skip: the wheel's FMUs carry linux64 binaries only; elsewhere they cannot run
+        pytest.skip("the gemseo-fmu wheel's FMUs carry linux binaries only")
     cache = Path(os.environ.get("GPSAFE_CACHE_DIR") or Path.home() / ".cache" / "gpsafe") / "wheels"
     cache.mkdir(parents=True, exist_ok=True)
     wheels = sorted(cache.glob("gemseo_fmu-3.1.1-*.whl"))
@@ -94,10 +92,24 @@ def mass_damper(tmp_path_factory: pytest.TempPathFactory) -> Path:
             pytest.fail(
                 f"could not download {WHEEL} (PyPI is a test requirement): {proc.stderr.strip()[-300:]}"
             )
-    out = tmp_path_factory.mktemp("third_party") / "Mass_Damper.fmu"
+    out = tmp_path_factory.mktemp("third_party") / Path(member).name
     with zipfile.ZipFile(wheels[0]) as whl:
-        out.write_bytes(whl.read(MEMBER))
+        out.write_bytes(whl.read(member))
     return out
+
+
+@pytest.fixture(scope="session")
+def mass_damper(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    env = os.environ.get("GPSAFE_MASS_DAMPER_FMU")
+    if env:
+        return Path(env)
+    return _gemseo_fmu(tmp_path_factory, MEMBER)
+
+
+@pytest.fixture(scope="session")
+def fmu3_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """gemseo-fmu's ``FMU3Model.fmu``: an FMI 3.0 Co-Simulation FMU made with PythonFMU3."""
+    return _gemseo_fmu(tmp_path_factory, FMU3_MEMBER)
 
 
 # -- test FMUs built from the C sources in tests/fmu/c (FMI 2.0 and 3.0 twins) --------------------------

@@ -74,3 +74,27 @@ def test_fmu_third_party_cs_by_do_step(mass_damper):
     ref = reference(system, x0, us, dt)
     err = np.max(np.abs(got - ref), axis=0) / np.max(np.abs(ref), axis=0)
     assert np.all(err < 0.05), err
+
+
+def test_fmu_third_party_fmi3_cs(fmu3_model):
+    """gemseo-fmu's FMI 3.0 ``FMU3Model.fmu`` (PythonFMU3, CS): ``output = 3 + increment * input`` at the
+    end of initialisation, then ``output += increment`` at every step (its documented model); fmpy agrees."""
+    from fmpy import simulate_fmu
+
+    inc, n, dt = 2.5, 6, 0.1
+    with FMUPlant(
+        fmu3_model, inputs=["input"], outputs=["output"], mode="CS", parameters={"increment": inc}
+    ) as p:
+        assert p.fmi_version == "3"
+        x0 = p.reset()
+        got = np.array([x0, *[p.advance([0.0], dt) for _ in range(n)]])[:, 0]
+        assert p.t == pytest.approx(n * dt, rel=1e-15)
+    np.testing.assert_array_equal(got, 3.0 + inc * np.arange(n + 1))
+    ref = simulate_fmu(
+        str(fmu3_model),
+        stop_time=n * dt,
+        output_interval=dt,
+        start_values={"increment": inc},
+        output=["output"],
+    )
+    np.testing.assert_array_equal(got, ref["output"])
