@@ -3,7 +3,8 @@
 * :func:`export_fmu` — FMI 2.0 FMU (Model Exchange + Co-Simulation in one binary) built from the
   CasADi-generated C of a :class:`~gpsafe.systems.ControlAffineSystem` and ``fmus/fmi2_wrapper.c``.
 * :func:`export_modelica` — a self-contained Modelica model (no MSL) with the same equations.
-* :class:`FMUPlant` — any FMI 2.0 FMU (ME or CS) behind the ``Plant`` protocol, loaded safely.
+* :class:`FMUPlant` — any FMI 2.0 or 3.0 FMU (ME or CS) behind the ``Plant`` protocol, loaded safely
+  (archive limits, path confinement, ELF validation before loading; see ``docs/fmu.md``).
 """
 
 from gpsafe.fmu._common import FMUBuildError, FMUError
