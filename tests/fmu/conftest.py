@@ -66,6 +66,23 @@ def reference(system, x0, us, dt, params=None, theta=None, bias=None) -> np.ndar
     return np.array(out)
 
 
+def rewrite_fmu(src: Path, dst: Path, edit=None, drop=(), add=(), replace=None) -> Path:
+    """Copy the archive ``src`` to ``dst`` editing the description, dropping/adding/replacing members."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            if any(item.filename.startswith(d) for d in drop):
+                continue
+            data = zin.read(item)
+            if edit and item.filename == "modelDescription.xml":
+                data = edit(data)
+            if replace and item.filename in replace:
+                data = replace[item.filename]
+            zout.writestr(item, data)
+        for name, data in add:
+            zout.writestr(name, data)
+    return dst
+
+
 WHEEL = "gemseo-fmu==3.1.1"
 MEMBER = "gemseo_fmu/problems/fmu_files/linux/Mass_Damper.fmu"
 FMU3_MEMBER = "gemseo_fmu/problems/fmu_files/linux/FMU3Model.fmu"

@@ -18,28 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import rewrite_fmu as _rewrite
 
 from gpsafe.fmu import FMUError, FMUPlant, safe_extract
 from gpsafe.fmu._common import compiler
 
 BALL = {"inputs": [], "outputs": ["h", "v"]}
-
-
-def _rewrite(src: Path, dst: Path, edit=None, drop=(), add=(), replace=None) -> Path:
-    """Copy the archive ``src`` to ``dst`` editing the description, dropping/adding/replacing members."""
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            if any(item.filename.startswith(d) for d in drop):
-                continue
-            data = zin.read(item)
-            if edit and item.filename == "modelDescription.xml":
-                data = edit(data)
-            if replace and item.filename in replace:
-                data = replace[item.filename]
-            zout.writestr(item, data)
-        for name, data in add:
-            zout.writestr(name, data)
-    return dst
 
 
 def _listing(folder: Path) -> list[str]:

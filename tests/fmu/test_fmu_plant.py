@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import os
-import zipfile
 
 import numpy as np
 import pytest
 from conftest import input_sequence
+from conftest import rewrite_fmu as _rewrite
 
 from gpsafe.cli import plant_model
 from gpsafe.fmu import FMUError, FMUPlant
@@ -56,20 +56,6 @@ def test_fmu_plant_outputs_only(exported):
     with FMUPlant(exported("acc_ch6"), inputs=["force"], outputs=["z"]) as plant:
         np.testing.assert_array_equal(plant.reset(), [x0[1]])
         assert plant.advance([0.0], 0.1).shape == (1,)
-
-
-def _rewrite(src, dst, edit=None, drop=(), add=()):
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for item in zin.infolist():
-            if any(item.filename.startswith(d) for d in drop):
-                continue
-            data = zin.read(item)
-            if edit and item.filename == "modelDescription.xml":
-                data = edit(data)
-            zout.writestr(item, data)
-        for name, data in add:
-            zout.writestr(name, data)
-    return dst
 
 
 def _listing(folder):

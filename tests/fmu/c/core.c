@@ -47,3 +47,45 @@ int core_do_step(Model *m, double t, double h) {
   model_derivatives(m);
   return 0;
 }
+
+const char *core_get(Model *m, const unsigned vr[], size_t n, double v[]) {
+  model_derivatives(m);
+  for (size_t i = 0; i < n; i++) {
+    if (vr[i] >= N_VARS) return "unknown value reference";
+    v[i] = m->v[vr[i]];
+  }
+  return NULL;
+}
+
+const char *core_set(Model *m, int continuous_time_mode, const unsigned vr[], size_t n, const double v[]) {
+  for (size_t i = 0; i < n; i++) {
+    if (vr[i] >= N_VARS || !SETTABLE[vr[i]]) return "variable is not settable";
+    if (DISCRETE_INPUT[vr[i]] && continuous_time_mode) return "a discrete input cannot be set in Continuous-Time Mode";
+    m->v[vr[i]] = v[i];
+  }
+  return NULL;
+}
+
+const char *core_states(Model *m, double x[], size_t nx, int set) {
+  if (nx != N_STATES) return "wrong number of states";
+  for (size_t i = 0; i < nx; i++) {
+    if (set)
+      m->v[STATE_VR[i]] = x[i];
+    else
+      x[i] = m->v[STATE_VR[i]];
+  }
+  return NULL;
+}
+
+const char *core_derivatives(Model *m, double dx[], size_t nx) {
+  if (nx != N_STATES) return "wrong number of states";
+  model_derivatives(m);
+  for (size_t i = 0; i < nx; i++) dx[i] = m->v[DER_VR[i]];
+  return NULL;
+}
+
+const char *core_indicators(Model *m, double z[], size_t nz) {
+  if (nz != N_INDICATORS) return "wrong number of event indicators";
+  model_indicators(m, z);
+  return NULL;
+}

@@ -22,6 +22,8 @@ static fmi2Status fail(Inst *c, fmi2Status status, const char *msg) {
   return status;
 }
 
+static fmi2Status check(Inst *c, const char *err) { return err ? fail(c, fmi2Error, err) : fmi2OK; }
+
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
@@ -77,23 +79,11 @@ fmi2Status fmi2Reset(fmi2Component c) {
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
-  Inst *s = c;
-  model_derivatives(&s->m);
-  for (size_t i = 0; i < n; i++) {
-    if (vr[i] >= N_VARS) return fail(s, fmi2Error, "fmi2GetReal: unknown value reference");
-    v[i] = s->m.v[vr[i]];
-  }
-  return fmi2OK;
+  return check(c, core_get(&((Inst *)c)->m, vr, n, v));
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
   Inst *s = c;
-  for (size_t i = 0; i < n; i++) {
-    if (vr[i] >= N_VARS || !SETTABLE[vr[i]]) return fail(s, fmi2Error, "fmi2SetReal: variable is not settable");
-    if (DISCRETE_INPUT[vr[i]] && s->mode == CONTINUOUS)
-      return fail(s, fmi2Error, "fmi2SetReal: a discrete input cannot be set in Continuous-Time Mode");
-    s->m.v[vr[i]] = v[i];
-  }
-  return fmi2OK;
+  return check(s, core_set(&s->m, s->mode == CONTINUOUS, vr, n, v));
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
   (void)vr, (void)v;
@@ -152,29 +142,16 @@ fmi2Status fmi2SetTime(fmi2Component c, fmi2Real t) {
   return fmi2OK;
 }
 fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi2Error, "wrong number of states");
-  for (size_t i = 0; i < nx; i++) s->m.v[STATE_VR[i]] = x[i];
-  return fmi2OK;
+  return check(c, core_states(&((Inst *)c)->m, (fmi2Real *)x, nx, 1));
 }
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real dx[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi2Error, "wrong number of states");
-  model_derivatives(&s->m);
-  for (size_t i = 0; i < nx; i++) dx[i] = s->m.v[DER_VR[i]];
-  return fmi2OK;
+  return check(c, core_derivatives(&((Inst *)c)->m, dx, nx));
 }
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) {
-  Inst *s = c;
-  if (nz != N_INDICATORS) return fail(s, fmi2Error, "wrong number of event indicators");
-  model_indicators(&s->m, z);
-  return fmi2OK;
+  return check(c, core_indicators(&((Inst *)c)->m, z, nz));
 }
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi2Error, "wrong number of states");
-  for (size_t i = 0; i < nx; i++) x[i] = s->m.v[STATE_VR[i]];
-  return fmi2OK;
+  return check(c, core_states(&((Inst *)c)->m, x, nx, 0));
 }
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
   (void)c;

@@ -25,6 +25,8 @@ static fmi3Status fail(Inst *c, fmi3Status status, const char *msg) {
   return status;
 }
 
+static fmi3Status check(Inst *c, const char *err) { return err ? fail(c, fmi3Error, err) : fmi3OK; }
+
 const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, const fmi3String cat[]) {
   (void)c, (void)on, (void)n, (void)cat;
@@ -96,27 +98,16 @@ fmi3Status fmi3Reset(fmi3Instance c) {
 fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, fmi3Float64 v[], size_t nv) {
   Inst *s = c;
   if (nv != n) return fail(s, fmi3Error, "fmi3GetFloat64: arrays are not supported");
-  model_derivatives(&s->m);
-  for (size_t i = 0; i < n; i++) {
-    if (vr[i] == TIME_VR) {
-      v[i] = s->m.time;
-      continue;
-    }
-    if (vr[i] >= N_VARS) return fail(s, fmi3Error, "fmi3GetFloat64: unknown value reference");
-    v[i] = s->m.v[vr[i]];
+  if (n == 1 && vr[0] == TIME_VR) {
+    v[0] = s->m.time;
+    return fmi3OK;
   }
-  return fmi3OK;
+  return check(s, core_get(&s->m, vr, n, v));
 }
 fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t n, const fmi3Float64 v[], size_t nv) {
   Inst *s = c;
   if (nv != n) return fail(s, fmi3Error, "fmi3SetFloat64: arrays are not supported");
-  for (size_t i = 0; i < n; i++) {
-    if (vr[i] >= N_VARS || !SETTABLE[vr[i]]) return fail(s, fmi3Error, "fmi3SetFloat64: variable is not settable");
-    if (DISCRETE_INPUT[vr[i]] && s->mode == CONTINUOUS)
-      return fail(s, fmi3Error, "fmi3SetFloat64: a discrete input cannot be set in Continuous-Time Mode");
-    s->m.v[vr[i]] = v[i];
-  }
-  return fmi3OK;
+  return check(s, core_set(&s->m, s->mode == CONTINUOUS, vr, n, v));
 }
 
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *need, fmi3Boolean *terminate, fmi3Boolean *nominals,
@@ -147,29 +138,16 @@ fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 t) {
   return fmi3OK;
 }
 fmi3Status fmi3SetContinuousStates(fmi3Instance c, const fmi3Float64 x[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi3Error, "wrong number of states");
-  for (size_t i = 0; i < nx; i++) s->m.v[STATE_VR[i]] = x[i];
-  return fmi3OK;
+  return check(c, core_states(&((Inst *)c)->m, (fmi3Float64 *)x, nx, 1));
 }
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance c, fmi3Float64 dx[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi3Error, "wrong number of states");
-  model_derivatives(&s->m);
-  for (size_t i = 0; i < nx; i++) dx[i] = s->m.v[DER_VR[i]];
-  return fmi3OK;
+  return check(c, core_derivatives(&((Inst *)c)->m, dx, nx));
 }
 fmi3Status fmi3GetEventIndicators(fmi3Instance c, fmi3Float64 z[], size_t nz) {
-  Inst *s = c;
-  if (nz != N_INDICATORS) return fail(s, fmi3Error, "wrong number of event indicators");
-  model_indicators(&s->m, z);
-  return fmi3OK;
+  return check(c, core_indicators(&((Inst *)c)->m, z, nz));
 }
 fmi3Status fmi3GetContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t nx) {
-  Inst *s = c;
-  if (nx != N_STATES) return fail(s, fmi3Error, "wrong number of states");
-  for (size_t i = 0; i < nx; i++) x[i] = s->m.v[STATE_VR[i]];
-  return fmi3OK;
+  return check(c, core_states(&((Inst *)c)->m, x, nx, 0));
 }
 fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 x[], size_t nx) {
   (void)c;

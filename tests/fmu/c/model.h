@@ -3,6 +3,8 @@
 #ifndef GPSAFE_TEST_MODEL_H
 #define GPSAFE_TEST_MODEL_H
 
+#include <stddef.h>
+
 #define MAX_VARS 16
 
 typedef struct {
@@ -27,5 +29,12 @@ double model_fail_time(const Model *m);     /* CS: doStep past this time is disc
  * events handled at the end of the internal step where the indicator changed sign; returns 0, or 1
  * if the step is discarded (past model_fail_time). Shared by both glues: FMI 2.0 and 3.0 agree. */
 int core_do_step(Model *m, double t, double h);
+
+/* Value access shared by both glues; each returns NULL or the error message to log. */
+const char *core_get(Model *m, const unsigned vr[], size_t n, double v[]);
+const char *core_set(Model *m, int continuous_time_mode, const unsigned vr[], size_t n, const double v[]);
+const char *core_states(Model *m, double x[], size_t nx, int set); /* get, or set when set != 0 */
+const char *core_derivatives(Model *m, double dx[], size_t nx);
+const char *core_indicators(Model *m, double z[], size_t nz);
 
 #endif
