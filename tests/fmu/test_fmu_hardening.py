@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import subprocess
 import sys
 import textwrap
@@ -118,6 +119,37 @@ def test_decompression_bomb_is_refused(test_fmu, tmp_path):
     # under the default cap (1 GiB) the same archive is a legitimate FMU
     with FMUPlant(bomb, **BALL, extract_dir=tmp_path / "z") as p:
         assert p.reset()[0] == 1.0
+
+
+def _lie_about_size(path: Path, member: str, size: int) -> None:
+    """Patch the uncompressed size of ``member`` in its local header and central directory entry."""
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        off = zf.getinfo(member).header_offset
+    assert data[off : off + 4] == b"PK\x03\x04"
+    struct.pack_into("<I", data, off + 22, size)
+    i = data.find(b"PK\x01\x02")
+    while i >= 0:
+        n = struct.unpack_from("<H", data, i + 28)[0]
+        if data[i + 46 : i + 46 + n].decode() == member:
+            struct.pack_into("<I", data, i + 24, size)
+        i = data.find(b"PK\x01\x02", i + 4)
+    path.write_bytes(data)
+
+
+def test_lying_member_size_is_refused(test_fmu, tmp_path):
+    """A member that declares 10 bytes but inflates to 8 MiB passes the declared-size check; extraction
+    never writes past the declared size and the mismatch is an FMUError, not a raw zipfile error."""
+    bomb = _rewrite(
+        test_fmu("bouncing_ball"), tmp_path / "liar.fmu", add=[("resources/zeros.bin", bytes(8 << 20))]
+    )
+    _lie_about_size(bomb, "resources/zeros.bin", 10)
+    with pytest.raises(
+        FMUError, match=r"liar\.fmu: (cannot extract member 'resources/zeros\.bin'|extraction exceeded)"
+    ):
+        FMUPlant(bomb, **BALL, extract_dir=tmp_path / "x", max_unpacked_bytes=4 << 20)
+    written = tmp_path / "x" / "resources" / "zeros.bin"
+    assert not written.exists() or written.stat().st_size <= 4 << 20
 
 
 def test_member_count_is_capped(test_fmu, tmp_path):
