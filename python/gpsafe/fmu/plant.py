@@ -348,18 +348,18 @@ class FMUPlant:
         fn = f"fmi{version}Instantiate" + (
             "" if version == "2" else ("ModelExchange" if self.mode == "ME" else "CoSimulation")
         )
-        inst: Instance | None = None
         try:
             inst = Instance(version, self.mode, md, self._dir, ident, instance_name, logging_on)  # type: ignore[arg-type]
-        except FMUError:
-            raise
         except Exception as exc:
-            # fmpy: "Failed to load shared library" (dlopen), "Failed to instantiate" (NULL instance)
+            # fmpy raises plain exceptions: "Failed to load shared library ..." (dlopen) or
+            # "Failed to instantiate ..." (the FMU returned NULL, typically a GUID/token mismatch)
             token = "instantiationToken" if version == "3" else "GUID"
-            raise FMUError(
-                f"{self.path}: loading or {fn} failed: {exc} (does the binary match the description's "
-                f"{token} {md.guid!r}?)"
-            ) from exc
+            hint = (
+                f"{fn} returned NULL (does the binary match the description's {token} {md.guid!r}?)"
+                if "instantiate" in str(exc).lower()
+                else "the shared library could not be loaded"
+            )
+            raise FMUError(f"{self.path}: {hint}: {exc}") from exc
         self._inst = inst
         self._nx = md.numberOfContinuousStates
         self._nz = md.numberOfEventIndicators
