@@ -20,7 +20,8 @@ find_package(Eigen3 3.3 CONFIG REQUIRED)
 find_package(SUNDIALS CONFIG REQUIRED)
 
 add_library(gpsafe_core STATIC cpp/src/kernels.cpp cpp/src/cholesky.cpp cpp/src/gp.cpp
-                               cpp/src/compiled_function.cpp cpp/src/cvode_plant.cpp cpp/src/episode.cpp)
+                               cpp/src/compiled_function.cpp cpp/src/cvode_plant.cpp cpp/src/episode.cpp
+                               cpp/src/interrupt.cpp)
 target_include_directories(gpsafe_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(gpsafe_core PUBLIC Eigen3::Eigen SUNDIALS::cvode_shared SUNDIALS::nvecserial_shared
                                          SUNDIALS::sunmatrixdense_shared SUNDIALS::sunlinsoldense_shared

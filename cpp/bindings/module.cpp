@@ -7,7 +7,9 @@
 #include "gpsafe/cvode_plant.hpp"
 #include "gpsafe/episode.hpp"
 #include "gpsafe/gp.hpp"
+#include "gpsafe/interrupt.hpp"
 #include "gpsafe/kernels.hpp"
+#include "gpsafe/use_guard.hpp"
 
 namespace py = pybind11;
 using gpsafe::CompiledFunction;
@@ -17,6 +19,16 @@ using gpsafe::SEKernel;
 using gpsafe::StructuredGP;
 
 namespace {
+
+unsigned long g_main_thread = 0;
+
+// Polled by long loops in the core: raises KeyboardInterrupt (or whatever a signal handler
+// raised) in the main thread, which is where Python handles signals.
+void python_interrupt_hook() {
+  if (PyThread_get_thread_ident() != g_main_thread) return;
+  py::gil_scoped_acquire gil;
+  if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+}
 
 py::tuple gp_state(const StructuredGP& gp) {
   const auto& j = gp.jitter_policy();
@@ -58,8 +70,11 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "gpsafe C++ core: GP regression with incrementally maintained Cholesky factors";
 
   py::register_exception<gpsafe::NotPositiveDefinite>(m, "NotPositiveDefiniteError", PyExc_ValueError);
+  py::register_exception<gpsafe::ConcurrentUse>(m, "ConcurrentUseError", PyExc_RuntimeError);
+  g_main_thread = py::module_::import("threading").attr("main_thread")().attr("ident").cast<unsigned long>();
+  gpsafe::set_interrupt_hook(&python_interrupt_hook);
 
-  py::class_<SEKernel>(m, "SEKernel")
+  py::class_<SEKernel>(m, "SEKernel", "Squared-exponential ARD kernel. Immutable: safe to share between threads.")
       .def(py::init<const Eigen::VectorXd&, double>(), py::arg("length_scales"), py::arg("signal_std"))
       .def_property_readonly("length_scales", &SEKernel::length_scales)
       .def_property_readonly("signal_std", &SEKernel::signal_std)
@@ -78,7 +93,10 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("max", &gpsafe::JitterPolicy::max)
       .def_readwrite("min_pivot_rel", &gpsafe::JitterPolicy::min_pivot_rel);
 
-  py::class_<StructuredGP>(m, "StructuredGP")
+  py::class_<StructuredGP>(m, "StructuredGP",
+                           "Exact GP with a structured SE kernel. Threading: calls hold the GIL; a running "
+                           "run_episode reads the GP without it, and fit/add/remove/refactor/set_log_params "
+                           "raise ConcurrentUseError until it has finished.")
       .def(py::init<std::vector<SEKernel>, double, bool, gpsafe::JitterPolicy>(), py::arg("parts"),
            py::arg("noise_std"), py::arg("weighted"), py::arg("jitter") = gpsafe::JitterPolicy{})
       .def_property_readonly("dim", &StructuredGP::dim)
@@ -130,7 +148,10 @@ PYBIND11_MODULE(_core, m) {
       .def("lml_gradient", &StructuredGP::lml_gradient)
       .def(py::pickle(&gp_state, &gp_from_state));
 
-  py::class_<CompiledFunction, std::shared_ptr<CompiledFunction>>(m, "CompiledFunction")
+  py::class_<CompiledFunction, std::shared_ptr<CompiledFunction>>(
+      m, "CompiledFunction",
+      "A CasADi-generated C function. One work buffer: a call while another thread calls it (e.g. a "
+      "running episode) raises ConcurrentUseError.")
       .def(py::init<const std::string&, const std::string&>(), py::arg("library"), py::arg("name"))
       .def_property_readonly("name", &CompiledFunction::name)
       .def_property_readonly("n_in", &CompiledFunction::n_in)
@@ -147,7 +168,9 @@ PYBIND11_MODULE(_core, m) {
       .def_readwrite("max_step", &gpsafe::CvodeOptions::max_step)
       .def_readwrite("bdf", &gpsafe::CvodeOptions::bdf);
 
-  py::class_<CvodePlant>(m, "CvodePlant")
+  py::class_<CvodePlant>(m, "CvodePlant",
+                         "CVODE on a compiled right-hand side. One integrator state: while a run_episode "
+                         "holds it, any call from another thread raises ConcurrentUseError.")
       .def(py::init([](std::shared_ptr<CompiledFunction> rhs, std::shared_ptr<CompiledFunction> jac,
                        const Eigen::VectorXd& params, gpsafe::CvodeOptions options) {
              return std::make_unique<CvodePlant>(std::move(rhs), std::move(jac), params, options);
@@ -174,12 +197,20 @@ PYBIND11_MODULE(_core, m) {
 
   m.def(
       "run_episode",
-      [](CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
-         const std::vector<const StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt, int steps,
-         const RowMatrixXd& noise) {
+      [](CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault, const py::sequence& gps,
+         const Eigen::VectorXd& x0, double t0, double dt, int steps, const RowMatrixXd& noise) {
+        // Own a reference to every GP while the GIL is released (the list may change meanwhile).
+        std::vector<py::object> owned;
+        std::vector<const StructuredGP*> raw;
+        for (const auto& item : gps) {
+          owned.push_back(py::reinterpret_borrow<py::object>(item));
+          raw.push_back(owned.back().cast<const StructuredGP*>());
+        }
         py::gil_scoped_release release;
-        return gpsafe::run_episode(plant, policy, fault, gps, x0, t0, dt, steps, noise);
+        return gpsafe::run_episode(plant, policy, fault, raw, x0, t0, dt, steps, noise);
       },
+      "Run a closed-loop episode in C++ without the GIL. Holds the plant and the GPs for the whole run: a "
+      "conflicting call from another thread raises ConcurrentUseError; Ctrl-C is polled every 64 steps.",
       py::arg("plant"), py::arg("policy"), py::arg("fault"), py::arg("gps"), py::arg("x0"), py::arg("t0"),
       py::arg("dt"), py::arg("steps"), py::arg("noise"));
 }

@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
+#include <utility>
 
 namespace gpsafe {
 
@@ -42,6 +43,7 @@ struct CvodePlant::Impl {
   void* mem = nullptr;
   bool initialised = false;
   bool rhs_nonfinite = false;
+  std::exception_ptr callback_error;  // an exception in a callback, rethrown after CVode returns
   ~Impl() {
     if (mem) CVodeFree(&mem);
     if (LS) SUNLinSolFree(LS);
@@ -68,7 +70,12 @@ int CvodePlant::rhs_callback(double /*t*/, void* yv, void* ydotv, void* selfv) {
   N_Vector y = static_cast<N_Vector>(yv), ydot = static_cast<N_Vector>(ydotv);
   const double* arg[3] = {N_VGetArrayPointer(y), self->u_.data(), self->p_.data()};
   double* res[1] = {N_VGetArrayPointer(ydot)};
-  self->rhs_->call(arg, res);
+  try {  // never let an exception unwind through CVODE's C frames
+    self->rhs_->call(arg, res);
+  } catch (...) {
+    self->impl_->callback_error = std::current_exception();
+    return -1;  // unrecoverable
+  }
   for (int i = 0; i < self->n_; ++i)
     if (!std::isfinite(res[0][i])) {
       self->impl_->rhs_nonfinite = true;
@@ -89,13 +96,18 @@ CvodePlant::CvodePlant(std::shared_ptr<const CompiledFunction> rhs, std::shared_
   if (!rhs_) throw std::invalid_argument("CvodePlant: no right-hand side");
   if (rhs_->n_in() != 3 || rhs_->n_out() != 1)
     throw std::invalid_argument("CvodePlant: the right-hand side must map (x, u, p) to xdot");
-  n_ = static_cast<int>(rhs_->numel_in(0));
-  m_ = static_cast<int>(rhs_->numel_in(1));
-  if (rhs_->numel_out(0) != n_) throw std::invalid_argument("CvodePlant: xdot and x differ in size");
-  if (jac_ && (jac_->n_in() != 3 || jac_->numel_out(0) != static_cast<long long>(n_) * n_))
-    throw std::invalid_argument("CvodePlant: the Jacobian must map (x, u, p) to an n x n matrix");
-  if (!(opt_.rtol > 0) || !(opt_.atol > 0) || opt_.max_steps <= 0 || opt_.max_step < 0)
-    throw std::invalid_argument("CvodePlant: tolerances must be > 0, max_steps > 0, max_step >= 0");
+  const long long n = rhs_->numel_in(0), m = rhs_->numel_in(1), np = rhs_->numel_in(2);
+  if (n < 1 || n > (1 << 20) || m > (1 << 20))
+    throw std::invalid_argument("CvodePlant: implausible state/input sizes " + std::to_string(n) + ", " +
+                                std::to_string(m));
+  rhs_->require_shape("CvodePlant: the right-hand side", {n, m, np}, {n});
+  if (jac_) jac_->require_shape("CvodePlant: the Jacobian", {n, m, np}, {n * n});
+  n_ = static_cast<int>(n);
+  m_ = static_cast<int>(m);
+  if (!(opt_.rtol > 0) || !std::isfinite(opt_.rtol) || !(opt_.atol > 0) || !std::isfinite(opt_.atol) ||
+      opt_.max_steps <= 0 || !(opt_.max_step >= 0) || !std::isfinite(opt_.max_step))
+    throw std::invalid_argument(
+        "CvodePlant: rtol and atol must be finite and > 0, max_steps > 0, max_step finite and >= 0");
   u_ = Eigen::VectorXd::Zero(m_);
   set_params(params);
 
@@ -125,11 +137,19 @@ CvodePlant::~CvodePlant() = default;
 namespace {
 
 int jac_callback(realtype /*t*/, N_Vector y, N_Vector /*fy*/, SUNMatrix J, void* user, N_Vector, N_Vector, N_Vector) {
-  auto* self = static_cast<CvodePlant*>(user);
-  return self->jacobian_into(N_VGetArrayPointer(y), SM_DATA_D(J)) ? 0 : 1;
+  return static_cast<CvodePlant*>(user)->jacobian_callback(N_VGetArrayPointer(y), SM_DATA_D(J));
 }
 
 }  // namespace
+
+int CvodePlant::jacobian_callback(const double* x, double* dense_colmajor) {
+  try {  // never let an exception unwind through CVODE's C frames
+    return jacobian_into(x, dense_colmajor) ? 0 : 1;
+  } catch (...) {
+    impl_->callback_error = std::current_exception();
+    return -1;
+  }
+}
 
 bool CvodePlant::jacobian_into(const double* x, double* dense_colmajor) const {
   const double* arg[3] = {x, u_.data(), p_.data()};
@@ -141,6 +161,7 @@ bool CvodePlant::jacobian_into(const double* x, double* dense_colmajor) const {
 }
 
 void CvodePlant::set_params(const Eigen::VectorXd& p) {
+  const auto held = lease("set_params");
   if (p.size() != rhs_->numel_in(2))
     throw std::invalid_argument("CvodePlant: expected " + std::to_string(rhs_->numel_in(2)) + " parameters, got " +
                                 std::to_string(p.size()));
@@ -148,9 +169,13 @@ void CvodePlant::set_params(const Eigen::VectorXd& p) {
   p_ = p;
 }
 
-Eigen::VectorXd CvodePlant::x() const { return Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(impl_->y), n_); }
+Eigen::VectorXd CvodePlant::x() const {
+  const auto held = lease("x");
+  return Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(impl_->y), n_);
+}
 
 void CvodePlant::reset(const Eigen::VectorXd& x0, double t0) {
+  const auto held = lease("reset");
   if (x0.size() != n_)
     throw std::invalid_argument("reset: x0 has " + std::to_string(x0.size()) + " entries, expected " +
                                 std::to_string(n_));
@@ -167,11 +192,18 @@ Eigen::VectorXd CvodePlant::advance(const Eigen::VectorXd& u, double dt) {
                                 std::to_string(m_));
   if (!u.allFinite()) throw std::invalid_argument("advance: u contains NaN or Inf");
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("advance: dt must be finite and > 0");
+  const auto held = lease("advance");
   Impl& s = *impl_;
-  u_ = u;
   const double t_end = t_ + dt;
+  if (!(t_end > t_) || !std::isfinite(t_end)) {
+    std::ostringstream msg;
+    msg << "advance: dt = " << dt << " is below the resolution of t = " << t_;
+    throw std::invalid_argument(msg.str());
+  }
+  u_ = u;
   const Eigen::VectorXd x_start = x();
   s.rhs_nonfinite = false;
+  s.callback_error = nullptr;
   check(CVodeReInit(s.mem, t_, s.y), "CVodeReInit");
   check(CVodeSetStopTime(s.mem, t_end), "CVodeSetStopTime");
   double t_ret = t_;
@@ -181,6 +213,7 @@ Eigen::VectorXd CvodePlant::advance(const Eigen::VectorXd& u, double dt) {
   n_steps_ += nst;
   if (flag < 0) {
     Eigen::Map<Eigen::VectorXd>(N_VGetArrayPointer(s.y), n_) = x_start;  // leave the plant where it was
+    if (s.callback_error) std::rethrow_exception(std::exchange(s.callback_error, nullptr));
     std::ostringstream msg;
     msg << "CVODE could not integrate from t=" << t_ << " to " << t_end;
     if (s.rhs_nonfinite) msg << ": the right-hand side returned NaN/Inf";
@@ -190,13 +223,14 @@ Eigen::VectorXd CvodePlant::advance(const Eigen::VectorXd& u, double dt) {
     throw std::runtime_error(msg.str());
   }
   t_ = t_end;
-  const Eigen::VectorXd xe = x();
+  const Eigen::VectorXd xe = Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(s.y), n_);
   if (!xe.allFinite()) throw std::runtime_error("CVODE returned a non-finite state at t=" + std::to_string(t_));
   return xe;
 }
 
 Eigen::VectorXd CvodePlant::xdot(const Eigen::VectorXd& x, const Eigen::VectorXd& u) const {
   if (x.size() != n_ || u.size() != m_) throw std::invalid_argument("xdot: wrong sizes of x or u");
+  const auto held = lease("xdot");
   Eigen::VectorXd out(n_);
   const double* arg[3] = {x.data(), u.data(), p_.data()};
   double* res[1] = {out.data()};

@@ -1,10 +1,13 @@
 #include "gpsafe/episode.hpp"
 
 #include <chrono>
+#include <climits>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+
+#include "gpsafe/interrupt.hpp"
 
 namespace gpsafe {
 
@@ -19,24 +22,31 @@ void require(bool ok, const std::string& msg) {
 EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
                        const std::vector<const StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt,
                        int steps, const RowMatrixXd& noise) {
+  // Every array handed to a compiled function below is sized from these checks.
   const int n = plant.n_states(), m = plant.n_inputs();
-  require(steps >= 0, "steps must be >= 0");
-  require(dt > 0 && std::isfinite(dt), "dt must be finite and > 0");
-  require(policy.n_in() == 3 && policy.n_out() == 2, "the policy must map (x, t, g) to (u, diagnostics)");
-  require(policy.numel_in(0) == n && policy.numel_in(1) == 1 && policy.numel_out(0) == m,
-          "policy sizes do not match the plant (x: " + std::to_string(n) + ", u: " + std::to_string(m) + ")");
+  require(steps >= 0 && steps < INT_MAX, "steps must be >= 0 and < " + std::to_string(INT_MAX));
+  require(dt > 0 && std::isfinite(dt) && std::isfinite(t0) && std::isfinite(t0 + steps * dt),
+          "dt must be finite and > 0, t0 and the final time finite");
   long long G = 0;
   for (const auto* gp : gps) {
     require(gp != nullptr && gp->dim() == n, "every GP must take the full state as input");
     G += gp->n_parts() + static_cast<long long>(gp->n_parts()) * gp->n_parts();
   }
+  require(policy.n_in() == 3 && policy.n_out() == 2, "the policy must map (x, t, g) to (u, diagnostics)");
   require(policy.numel_in(2) == G, "the policy's GP input has " + std::to_string(policy.numel_in(2)) +
                                        " entries, the GPs give " + std::to_string(G));
-  if (fault)
-    require(fault->n_in() == 2 && fault->numel_in(0) == 1 && fault->numel_in(1) == m && fault->numel_out(0) == m,
-            "the fault model must map (t, u) to u");
+  policy.require_shape("run_episode: the policy (x, t, g) -> (u, diagnostics)", {n, 1, G}, {m, -1});
+  if (fault) fault->require_shape("run_episode: the fault model (t, u) -> u", {1, m}, {m});
   const bool noisy = noise.size() > 0;
   if (noisy) require(noise.rows() == steps && noise.cols() == n, "noise must be steps x n");
+  require(x0.size() == n, "x0 has " + std::to_string(x0.size()) + " entries, expected " + std::to_string(n));
+  require(noise.allFinite(), "noise must be finite");
+
+  // Held for the whole run: another thread's plant.advance()/reset() or GP add()/remove()/fit()
+  // gets ConcurrentUse instead of reallocating what this loop reads.
+  const auto plant_lease = plant.lease("run_episode");
+  std::vector<UseGuard::Lease> gp_leases;
+  for (const auto* gp : gps) gp_leases.push_back(gp->read_lease("run_episode"));
 
   const int D = static_cast<int>(policy.numel_out(1));
   EpisodeLog log;
@@ -53,6 +63,7 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
   const auto start = std::chrono::steady_clock::now();
   plant.reset(x0, t0);
   for (int k = 0; k < steps; ++k) {
+    if (k % 64 == 0) poll_interrupt();
     t = t0 + k * dt;
     log.t[k] = t;
     log.x.row(k) = plant.x().transpose();

@@ -1,9 +1,12 @@
 #include "gpsafe/gp.hpp"
 
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <string>
+
+#include "gpsafe/interrupt.hpp"
 
 namespace gpsafe {
 
@@ -13,7 +16,28 @@ constexpr double kLog2Pi = 1.8378770664093453;
 void require(bool ok, const std::string& msg) {
   if (!ok) throw std::invalid_argument(msg);
 }
+
+// A number that overflowed (or became NaN) on the way: an error, never a value.
+void require_finite(bool ok, const std::string& msg) {
+  if (!ok) throw std::overflow_error(msg);
+}
+
+void check_noise(double sn, const char* where) {
+  require(std::isfinite(sn) && sn > 0.0, std::string(where) + ": noise std must be finite and > 0");
+  const double sn2 = sn * sn;
+  if (!(std::isfinite(sn2) && sn2 > 0.0)) {
+    std::ostringstream msg;
+    msg << where << ": the noise variance sn^2 = " << sn << "^2 is not a finite positive double";
+    throw std::invalid_argument(msg.str());
+  }
+}
 }  // namespace
+
+double variance_resolution(double prior, double q, int n) {
+  // |fl(prior - q) - (prior - q)| <~ (n + 2) eps (prior + q): the rounding of the n-term sum q
+  // and of the difference; a triangular solve adds a comparable relative error to q.
+  return (n + 2) * std::numeric_limits<double>::epsilon() * (std::abs(prior) + std::abs(q));
+}
 
 StructuredGP::StructuredGP(std::vector<SEKernel> parts, double noise_std, bool weighted, JitterPolicy jitter)
     : parts_(std::move(parts)), noise_std_(noise_std), weighted_(weighted), policy_(jitter) {
@@ -21,9 +45,14 @@ StructuredGP::StructuredGP(std::vector<SEKernel> parts, double noise_std, bool w
   require(weighted_ || parts_.size() == 1, "StructuredGP: an unweighted GP has exactly one kernel part");
   for (const auto& k : parts_)
     require(k.dim() == parts_.front().dim(), "StructuredGP: every kernel part must have the same input dimension");
-  require(std::isfinite(noise_std_) && noise_std_ > 0.0, "StructuredGP: noise std must be finite and > 0");
-  require(policy_.first > 0 && policy_.factor > 1 && policy_.max >= policy_.first && policy_.min_pivot_rel >= 0,
-          "StructuredGP: jitter policy needs 0 < first <= max, factor > 1, min_pivot_rel >= 0");
+  check_noise(noise_std_, "StructuredGP");
+  require(std::isfinite(policy_.first) && std::isfinite(policy_.factor) && std::isfinite(policy_.max) &&
+              std::isfinite(policy_.min_pivot_rel) && policy_.first > 0 && policy_.factor > 1 &&
+              policy_.max >= policy_.first && policy_.min_pivot_rel >= 0,
+          "StructuredGP: jitter policy needs finite 0 < first <= max, factor > 1, min_pivot_rel >= 0");
+  require(std::log(policy_.max / policy_.first) / std::log(policy_.factor) <= kMaxJitterRetries,
+          "StructuredGP: the jitter policy needs more than " + std::to_string(kMaxJitterRetries) +
+              " retries from first to max; use a larger factor");
   Xs_.resize(parts_.size());
 }
 
@@ -48,6 +77,7 @@ void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta
   require(theta.size() == n_params(), "StructuredGP: expected " + std::to_string(n_params()) + " log-parameters, got " +
                                           std::to_string(theta.size()));
   require(theta.allFinite(), "StructuredGP: log-parameters must be finite");
+  const auto lease = write_lease("set_log_params");
   StructuredGP backup = *this;
   try {
     int o = 0;
@@ -56,7 +86,7 @@ void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta
       o += k.n_params();
     }
     noise_std_ = std::exp(theta[o]);
-    require(noise_std_ > 0.0, "StructuredGP: noise std underflowed to zero");
+    check_noise(noise_std_, "set_log_params");
     rescale_inputs();
     jitter_ = 0.0;
     if (n_ > 0) {
@@ -146,6 +176,8 @@ Eigen::MatrixXd StructuredGP::gram() const {
         K.col(j) += col;
     }
   }
+  require_finite(K.allFinite(), "the kernel matrix of " + std::to_string(n_) +
+                                    " points has non-finite entries (signal variance x weights^2 overflows)");
   return K;
 }
 
@@ -155,12 +187,35 @@ double StructuredGP::target_scale() const {
   return s / std::max(n_, 1) + noise_std_ * noise_std_;
 }
 
+UseGuard::Lease StructuredGP::write_lease(const char* what) const {
+  return guard_.exclusive(std::string("StructuredGP.") + what);
+}
+
+UseGuard::Lease StructuredGP::read_lease(const std::string& who) const {
+  auto lease = guard_.shared(who + ": StructuredGP");
+  alpha();  // computed now, so the readers never race to fill the cache
+  return lease;
+}
+
+double StructuredGP::posterior_variance(double prior, double v, const char* where) const {
+  if (!std::isfinite(v) || !std::isfinite(prior)) {
+    std::ostringstream msg;
+    msg << where << ": the posterior variance is not finite (prior " << prior << ", posterior " << v
+        << "): the kernel scale overflows double precision";
+    throw std::overflow_error(msg.str());
+  }
+  return std::max(v, variance_resolution(prior, prior - v, n_));
+}
+
 void StructuredGP::factor_with_policy() {
   Eigen::MatrixXd K = gram();
   K.diagonal().array() += noise_std_ * noise_std_;
   const double s = target_scale();
+  require_finite(std::isfinite(s) && s > 0.0, "the mean prior variance of the targets is not finite");
   double j = jitter_;
-  for (;;) {
+  // Bounded: j reaches policy_.max * s within kMaxJitterRetries + 1 retries (checked at construction).
+  for (int retry = 0; retry <= kMaxJitterRetries + 1; ++retry) {
+    poll_interrupt();
     Eigen::MatrixXd A = K;
     if (j > 0.0) A.diagonal().array() += j;
     if (chol_.factor(A)) {
@@ -168,30 +223,31 @@ void StructuredGP::factor_with_policy() {
       return;
     }
     j = (j == 0.0) ? policy_.first * s : j * policy_.factor;
-    if (j > policy_.max * s * (1.0 + 1e-12)) {
-      std::ostringstream msg;
-      msg << "kernel matrix of " << n_ << " points is not positive definite even with jitter " << policy_.max * s
-          << " (" << policy_.max
-          << " x the mean prior variance); duplicated inputs with tiny noise, or extreme hyperparameters?";
-      throw NotPositiveDefinite(msg.str());
-    }
+    if (!(j <= policy_.max * s * (1.0 + 1e-12))) break;
   }
+  std::ostringstream msg;
+  msg << "kernel matrix of " << n_ << " points is not positive definite even with jitter " << policy_.max * s << " ("
+      << policy_.max << " x the mean prior variance); duplicated inputs with tiny noise, or extreme hyperparameters?";
+  throw NotPositiveDefinite(msg.str());
 }
 
 void StructuredGP::update_weights() {
   white_.head(n_) = y_.head(n_);
   auto wv = white_.head(n_);
   chol_.solve_lower_in_place(wv);
-  alpha_valid_ = false;
+  invalidate_alpha();
 }
 
 const Eigen::VectorXd& StructuredGP::alpha() const {
-  if (!alpha_valid_) {
-    alpha_ = white_.head(n_);
-    chol_.solve_upper_in_place(alpha_);
-    alpha_valid_ = true;
+  if (!alpha_.valid.load(std::memory_order_acquire)) {
+    std::lock_guard<std::mutex> lock(alpha_.m);
+    if (!alpha_.valid.load(std::memory_order_relaxed)) {
+      alpha_.value = white_.head(n_);
+      chol_.solve_upper_in_place(alpha_.value);
+      alpha_.valid.store(true, std::memory_order_release);
+    }
   }
-  return alpha_;
+  return alpha_.value;
 }
 
 void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<const RowMatrixXd>& W,
@@ -205,6 +261,7 @@ void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<
             "fit: weights must be " + std::to_string(n) + " x " + std::to_string(n_parts()));
     require(W.allFinite(), "fit: weights must not contain NaN or Inf");
   }
+  const auto lease = write_lease("fit");
   StructuredGP backup = *this;
   try {
     n_ = 0;
@@ -233,6 +290,7 @@ void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::
                        double y) {
   check_point(x, w, "add");
   require(std::isfinite(y), "add: y must be finite");
+  const auto lease = write_lease("add");
   reserve(n_ + 1);
   const int n = n_;
   X_.row(n) = x.transpose();
@@ -245,11 +303,13 @@ void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::
   Eigen::VectorXd cross(n);
   cross_sum(x, W_.row(n).transpose(), cross);
   const double diag = prior_var_sum(W_.row(n).transpose()) + noise_std_ * noise_std_ + jitter_;
+  require_finite(cross.allFinite() && std::isfinite(diag),
+                 "add: the kernel entries of the new point are not finite (signal variance x weights^2 overflows)");
   if (chol_.append(cross, diag, policy_.min_pivot_rel * diag)) {
     const auto L = chol_.L();
     white_[n] = (y - L.row(n).head(n).dot(white_.head(n))) / L(n, n);
     n_ = n + 1;
-    alpha_valid_ = false;
+    invalidate_alpha();
     return;
   }
   // The appended pivot was numerically zero: escalate jitter over the whole matrix.
@@ -269,6 +329,7 @@ void StructuredGP::remove(int i) {
   if (i < 0 || i >= n_)
     throw std::out_of_range("remove: index " + std::to_string(i) + " out of range for " + std::to_string(n_) +
                             " training points");
+  const auto lease = write_lease("remove");
   const int tail = n_ - i - 1;
   if (tail > 0) {
     X_.middleRows(i, tail) = X_.middleRows(i + 1, tail).eval();
@@ -282,6 +343,7 @@ void StructuredGP::remove(int i) {
 }
 
 void StructuredGP::refactor() {
+  const auto lease = write_lease("refactor");
   jitter_ = 0.0;
   rescale_inputs();
   if (n_ > 0)
@@ -307,6 +369,7 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
   Eigen::MatrixXd Ks(n_, M);
   for (int j = 0; j < M; ++j) cross_sum(Xq.row(j).transpose(), wrow(j), Ks.col(j));
   mean = (n_ > 0) ? Eigen::VectorXd(Ks.transpose() * alpha()) : Eigen::VectorXd::Zero(M);
+  require_finite(mean.allFinite(), "predict: the posterior mean is not finite (weights x kernel overflow)");
   if (!var && !cov) return;
   // Ks becomes V = L^{-1} K(X, Xq). Eigen's blocked matrix solve is slow for a few columns, so
   // those are solved one vector at a time.
@@ -322,8 +385,10 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
   }
   if (var) {
     var->resize(M);
-    for (int j = 0; j < M; ++j)
-      (*var)[j] = std::max(0.0, prior_var_sum(wrow(j)) - (n_ > 0 ? Ks.col(j).squaredNorm() : 0.0));
+    for (int j = 0; j < M; ++j) {
+      const double prior = prior_var_sum(wrow(j));
+      (*var)[j] = posterior_variance(prior, prior - (n_ > 0 ? Ks.col(j).squaredNorm() : 0.0), "predict");
+    }
   }
   if (cov) {
     cov->resize(M, M);
@@ -336,8 +401,10 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
         }
         (*cov)(a, b) = (*cov)(b, a) = k;
       }
+    const Eigen::VectorXd prior = cov->diagonal();
     if (n_ > 0) cov->noalias() -= Ks.transpose() * Ks;
-    for (int a = 0; a < M; ++a) (*cov)(a, a) = std::max(0.0, (*cov)(a, a));
+    for (int a = 0; a < M; ++a) (*cov)(a, a) = posterior_variance(prior[a], (*cov)(a, a), "predict");
+    require_finite(cov->allFinite(), "predict: the posterior covariance is not finite");
   }
 }
 
@@ -348,14 +415,16 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
   const Eigen::Ref<const Eigen::VectorXd> ww = weighted_ ? w : Eigen::Ref<const Eigen::VectorXd>(ones);
   if (n_ == 0) {
     mean = 0.0;
-    var = prior_var_sum(ww);
+    var = posterior_variance(prior_var_sum(ww), prior_var_sum(ww), "predict");
     return;
   }
   scratch_.resize(n_);
   cross_sum(x, ww, scratch_);
   mean = scratch_.dot(alpha());
+  require_finite(std::isfinite(mean), "predict: the posterior mean is not finite (weights x kernel overflow)");
   chol_.solve_lower_in_place(scratch_);
-  var = std::max(0.0, prior_var_sum(ww) - scratch_.squaredNorm());
+  const double prior = prior_var_sum(ww);
+  var = posterior_variance(prior, prior - scratch_.squaredNorm(), "predict");
 }
 
 void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
@@ -375,9 +444,11 @@ void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, E
     if (weighted_) C.col(p).array() *= W_.col(p).head(n_).array();
   }
   mean = C.transpose() * alpha();
+  require_finite(mean.allFinite(), "posterior: the posterior mean is not finite");
   chol_.solve_lower_in_place(C);
   cov.noalias() -= C.transpose() * C;
-  for (int p = 0; p < P; ++p) cov(p, p) = std::max(0.0, cov(p, p));
+  for (int p = 0; p < P; ++p) cov(p, p) = posterior_variance(parts_[p].variance(), cov(p, p), "posterior");
+  require_finite(cov.allFinite(), "posterior: the posterior covariance is not finite");
 }
 
 double StructuredGP::log_marginal_likelihood() const {
@@ -402,6 +473,7 @@ Eigen::VectorXd StructuredGP::lml_gradient() const {
     Eigen::VectorXd g = Eigen::VectorXd::Zero(k.n_params());
     Eigen::VectorXd s2(d);
     for (int j = 0; j < n_; ++j) {
+      if (j % 64 == 0) poll_interrupt();
       const double wj = W_(j, p);
       // diagonal: only the signal variance contributes
       g[d] += 0.5 * M(j, j) * wj * wj * 2.0 * sf2;

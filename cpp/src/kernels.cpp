@@ -1,6 +1,7 @@
 #include "gpsafe/kernels.hpp"
 
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
@@ -17,6 +18,22 @@ SEKernel::SEKernel(const Eigen::VectorXd& length_scales, double signal_std)
   }
   if (!std::isfinite(signal_std_) || signal_std_ <= 0.0)
     throw std::invalid_argument("SEKernel: signal std must be finite and > 0, got " + std::to_string(signal_std_));
+  // The kernel works with sf^2: it must neither overflow (an infinite prior variance made the
+  // jitter escalation loop forever) nor underflow to zero.
+  if (!std::isfinite(variance()) || !(variance() > 0.0)) {
+    std::ostringstream msg;
+    msg << "SEKernel: the signal variance sf^2 = " << signal_std_ << "^2 is not a finite positive double";
+    throw std::invalid_argument(msg.str());
+  }
+}
+
+void SEKernel::check_pair(const Eigen::Ref<const Eigen::VectorXd>& a, const Eigen::Ref<const Eigen::VectorXd>& b,
+                          const char* where) const {
+  if (a.size() != dim() || b.size() != dim())
+    throw std::invalid_argument(std::string("SEKernel.") + where + ": a and b must have " + std::to_string(dim()) +
+                                " entries each, got " + std::to_string(a.size()) + " and " + std::to_string(b.size()));
+  if (!a.allFinite() || !b.allFinite())
+    throw std::invalid_argument(std::string("SEKernel.") + where + ": a and b must not contain NaN or Inf");
 }
 
 Eigen::VectorXd SEKernel::log_params() const {
@@ -35,6 +52,7 @@ void SEKernel::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta) {
 
 double SEKernel::operator()(const Eigen::Ref<const Eigen::VectorXd>& a,
                             const Eigen::Ref<const Eigen::VectorXd>& b) const {
+  check_pair(a, b, "__call__");
   const double r2 = ((a - b).array() / length_scales_.array()).square().sum();
   return variance() * std::exp(-0.5 * r2);
 }
@@ -53,6 +71,8 @@ void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const E
 }
 
 Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A, const Eigen::Ref<const RowMatrixXd>& B) const {
+  if (!A.allFinite() || !B.allFinite())
+    throw std::invalid_argument("SEKernel.matrix: A and B must not contain NaN or Inf");
   const Eigen::MatrixXd As = scale(A), Bs = scale(B);
   Eigen::MatrixXd K(A.rows(), B.rows());
   for (Eigen::Index j = 0; j < B.rows(); ++j) cross_scaled(As, Bs.col(j), K.col(j));
@@ -61,6 +81,7 @@ Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A, const E
 
 Eigen::VectorXd SEKernel::gradient(const Eigen::Ref<const Eigen::VectorXd>& a,
                                    const Eigen::Ref<const Eigen::VectorXd>& b) const {
+  check_pair(a, b, "gradient");
   Eigen::VectorXd g(n_params());
   const Eigen::ArrayXd s2 = ((a - b).array() / length_scales_.array()).square();
   const double k = variance() * std::exp(-0.5 * s2.sum());

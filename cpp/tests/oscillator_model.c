@@ -44,3 +44,66 @@ int osc_jac_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casa
   *sz_arg = 3, *sz_res = 1, *sz_iw = 0, *sz_w = 0;
   return 0;
 }
+
+/* For the shape checks of run_episode: a policy (x[2], t, g[0]) -> (u = -x1, d = t) and a
+ * "fault" with two outputs (t, u) -> (u, u), which the episode must refuse. */
+static const casadi_int empty[] = {0, 1, 1};
+int osc_policy(const double** arg, double** res, casadi_int* iw, double* w, int mem) {
+  (void)iw, (void)w, (void)mem;
+  if (res[0]) res[0][0] = -arg[0][0];
+  if (res[1]) res[1][0] = arg[1][0];
+  return 0;
+}
+casadi_int osc_policy_n_in(void) { return 3; }
+casadi_int osc_policy_n_out(void) { return 2; }
+const casadi_int* osc_policy_sparsity_in(casadi_int i) { return i == 0 ? vec2 : i == 1 ? vec1 : empty; }
+const casadi_int* osc_policy_sparsity_out(casadi_int i) {
+  (void)i;
+  return vec1;
+}
+int osc_policy_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  *sz_arg = 3, *sz_res = 2, *sz_iw = 0, *sz_w = 0;
+  return 0;
+}
+
+int osc_fault2(const double** arg, double** res, casadi_int* iw, double* w, int mem) {
+  (void)iw, (void)w, (void)mem;
+  res[0][0] = arg[1][0];
+  res[1][0] = arg[1][0];
+  return 0;
+}
+casadi_int osc_fault2_n_in(void) { return 2; }
+casadi_int osc_fault2_n_out(void) { return 2; }
+const casadi_int* osc_fault2_sparsity_in(casadi_int i) {
+  (void)i;
+  return vec1;
+}
+const casadi_int* osc_fault2_sparsity_out(casadi_int i) {
+  (void)i;
+  return vec1;
+}
+int osc_fault2_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  *sz_arg = 2, *sz_res = 2, *sz_iw = 0, *sz_w = 0;
+  return 0;
+}
+
+/* A malformed pattern (row index 5 in a 2 x 1 output): loading must refuse it. */
+static const casadi_int bad_pattern[] = {2, 1, 0, 1, 5};
+int osc_bad(const double** arg, double** res, casadi_int* iw, double* w, int mem) {
+  (void)arg, (void)res, (void)iw, (void)w, (void)mem;
+  return 0;
+}
+casadi_int osc_bad_n_in(void) { return 1; }
+casadi_int osc_bad_n_out(void) { return 1; }
+const casadi_int* osc_bad_sparsity_in(casadi_int i) {
+  (void)i;
+  return vec1;
+}
+const casadi_int* osc_bad_sparsity_out(casadi_int i) {
+  (void)i;
+  return bad_pattern;
+}
+int osc_bad_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  *sz_arg = 1, *sz_res = 1, *sz_iw = 0, *sz_w = 0;
+  return 0;
+}

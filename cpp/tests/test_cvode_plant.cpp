@@ -3,9 +3,11 @@
 #include <cmath>
 #include <memory>
 #include <stdexcept>
+#include <thread>
 
 #include "gpsafe/compiled_function.hpp"
 #include "gpsafe/cvode_plant.hpp"
+#include "gpsafe/episode.hpp"
 
 using gpsafe::CompiledFunction;
 using gpsafe::CvodePlant;
@@ -77,4 +79,57 @@ TEST_CASE("CVODE plant rejects bad input and keeps its state") {
   CHECK(plant.x()[0] == 1.0);
   CHECK_THROWS_AS(CompiledFunction("/nonexistent/model.so", "f"), std::runtime_error);
   CHECK_THROWS_AS(CompiledFunction(GPSAFE_TEST_MODEL, "no_such_function"), std::runtime_error);
+}
+
+TEST_CASE("CVODE plant refuses non-finite tolerances and step sizes") {
+  for (double bad : {double(INFINITY), double(NAN), 0.0, -1e-6}) {
+    gpsafe::CvodeOptions opt;
+    opt.rtol = bad;
+    CHECK_THROWS_AS(CvodePlant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5), opt), std::invalid_argument);
+    opt = {};
+    opt.atol = bad;
+    CHECK_THROWS_AS(CvodePlant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5), opt), std::invalid_argument);
+  }
+  gpsafe::CvodeOptions opt;
+  opt.max_step = INFINITY;
+  CHECK_THROWS_AS(CvodePlant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5), opt), std::invalid_argument);
+  CvodePlant plant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5));
+  plant.reset(Eigen::Vector2d(1.0, 0.0), 1e6);
+  CHECK_THROWS_AS(plant.advance(Eigen::VectorXd::Zero(1), 1e-20), std::invalid_argument);  // t + dt == t
+  CHECK(plant.t() == 1e6);
+}
+
+TEST_CASE("compiled functions: shapes are checked before raw arrays are handed over") {
+  CHECK_THROWS_WITH_AS(CompiledFunction(GPSAFE_TEST_MODEL, "osc_bad"), doctest::Contains("malformed sparsity"),
+                       std::runtime_error);
+  auto policy = load("osc_policy"), fault2 = load("osc_fault2");
+  CHECK_NOTHROW(policy->require_shape("policy", {2, 1, 0}, {1, -1}));
+  CHECK_THROWS_WITH_AS(fault2->require_shape("fault", {1, 1}, {1}), doctest::Contains("returns (1, 1)"),
+                       std::invalid_argument);
+  // The crash of issue 11: a fault model with two outputs made call() write through res[1].
+  CvodePlant plant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5));
+  const Eigen::Vector2d x0(1.0, 0.0);
+  CHECK_THROWS_WITH_AS(gpsafe::run_episode(plant, *policy, fault2.get(), {}, x0, 0.0, 0.01, 10, {}),
+                       doctest::Contains("fault model"), std::invalid_argument);
+  CHECK_THROWS_AS(gpsafe::run_episode(plant, *fault2, nullptr, {}, x0, 0.0, 0.01, 10, {}), std::invalid_argument);
+  const auto log = gpsafe::run_episode(plant, *policy, nullptr, {}, x0, 0.0, 0.01, 10, {});
+  CHECK(log.u_command(0, 0) == -1.0);
+}
+
+TEST_CASE("a plant held by one thread refuses another thread, and is re-entrant in its own") {
+  CvodePlant plant(load("osc_rhs"), nullptr, Eigen::Vector2d(4.0, 0.5));
+  plant.reset(Eigen::Vector2d(1.0, 0.0), 0.0);
+  const auto held = plant.lease("test");
+  CHECK_NOTHROW(plant.advance(Eigen::VectorXd::Zero(1), 0.01));  // same thread
+  bool refused = false;
+  std::thread other([&] {
+    try {
+      plant.advance(Eigen::VectorXd::Zero(1), 0.01);
+    } catch (const gpsafe::ConcurrentUse&) {
+      refused = true;
+    }
+  });
+  other.join();
+  CHECK(refused);
+  CHECK(plant.t() == doctest::Approx(0.01));
 }

@@ -1,6 +1,8 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <stdexcept>
+#include <thread>
 #include <vector>
 
 #include "gpsafe/gp.hpp"
@@ -228,4 +230,75 @@ TEST_CASE("bad input is rejected with invalid_argument") {
   CHECK_THROWS_AS(gp.remove(4), std::out_of_range);
   StructuredGP c = compound_gp(2, 1);
   CHECK_THROWS_AS(c.fit(X, gpsafe_test::random_matrix(4, 1, 1), Eigen::VectorXd::Zero(4)), std::invalid_argument);
+}
+
+TEST_CASE("overflow is an error where it is built, and every jitter loop is bounded") {
+  const RowMatrixXd X = gpsafe_test::random_matrix(5, 2, 3);
+  const Eigen::VectorXd y = Eigen::VectorXd::Zero(5);
+  CHECK_THROWS_AS(StructuredGP({SEKernel(Eigen::Vector2d(1, 1), 1.0)}, 1e300, false), std::invalid_argument);
+  // finite hyperparameters, but weights^2 x sf^2 overflows: was an endless jitter escalation
+  StructuredGP cgp = compound_gp(2, 1);
+  RowMatrixXd W = affine_weights(gpsafe_test::random_matrix(5, 1, 4, 1e160));
+  CHECK_THROWS_AS(cgp.fit(X, W, y), std::overflow_error);
+  CHECK(cgp.size() == 0);
+  W = affine_weights(gpsafe_test::random_matrix(5, 1, 4));
+  cgp.fit(X, W, y);
+  CHECK_THROWS_AS(cgp.add(X.row(0).transpose(), Eigen::Vector2d(1.0, 1e200), 0.0), std::overflow_error);
+  CHECK(cgp.size() == 5);
+  Eigen::VectorXd mean, var;
+  CHECK_THROWS_AS(cgp.predict(X.topRows(1), RowMatrixXd::Constant(1, 2, 1e200), mean, &var, nullptr),
+                  std::overflow_error);  // the NaN variance was reported as std 0
+  // log-noise 400: sn^2 overflows
+  StructuredGP gp = plain_gp(2);
+  gp.fit(X, RowMatrixXd(), y);
+  Eigen::VectorXd theta = gp.log_params();
+  theta[theta.size() - 1] = 400.0;
+  CHECK_THROWS_AS(gp.set_log_params(theta), std::invalid_argument);
+  CHECK(gp.noise_std() == doctest::Approx(0.2));
+  gpsafe::JitterPolicy slow;
+  slow.factor = 1.0 + 1e-9;  // ~1e10 retries
+  CHECK_THROWS_AS(StructuredGP({SEKernel(Eigen::Vector2d(1, 1), 1.0)}, 0.1, false, slow), std::invalid_argument);
+  gpsafe::JitterPolicy endless;
+  endless.max = INFINITY;
+  CHECK_THROWS_AS(StructuredGP({SEKernel(Eigen::Vector2d(1, 1), 1.0)}, 0.1, false, endless), std::invalid_argument);
+}
+
+TEST_CASE("a variance lost to cancellation is reported at its resolution, never as 0") {
+  const RowMatrixXd X = gpsafe_test::random_matrix(5, 2, 5);
+  StructuredGP gp({SEKernel(Eigen::Vector2d(1, 1), 1e150)}, 0.1, false);
+  gp.fit(X, RowMatrixXd(), Eigen::VectorXd::Zero(5));
+  double mean = 0, var = 0;
+  gp.predict_one(X.row(0).transpose(), Eigen::VectorXd(), mean, var);
+  // sf^2 = 1e300: no digit of k(x,x) - k^T K^-1 k survives; the resolution is ~ 7 eps 2e300
+  CHECK(var >= gpsafe::variance_resolution(1e300, 1e300, 5) * (1 - 1e-12));
+  CHECK(var > 0.01);  // at least the true (noise-limited) variance
+  // at ordinary scales the floor is far below any variance and changes nothing
+  StructuredGP ok = plain_gp(2);
+  ok.fit(X, RowMatrixXd(), Eigen::VectorXd::Zero(5));
+  ok.predict_one(X.row(0).transpose(), Eigen::VectorXd(), mean, var);
+  CHECK(var > 1e6 * gpsafe::variance_resolution(1.69, 1.69, 5));
+}
+
+TEST_CASE("mutators refuse while another thread reads the GP") {
+  StructuredGP gp = plain_gp(2);
+  const RowMatrixXd X = gpsafe_test::random_matrix(6, 2, 6);
+  gp.fit(X, RowMatrixXd(), Eigen::VectorXd::Ones(6));
+  bool refused = false;
+  {
+    const auto lease = gp.read_lease("test");
+    std::thread writer([&] {
+      try {
+        gp.add(Eigen::Vector2d(0.5, 0.5), Eigen::VectorXd(), 1.0);
+      } catch (const gpsafe::ConcurrentUse&) {
+        refused = true;
+      }
+    });
+    writer.join();
+    CHECK_THROWS_AS(gp.remove(0), gpsafe::ConcurrentUse);
+    const auto second = gp.read_lease("another reader");  // readers share
+  }
+  CHECK(refused);
+  CHECK(gp.size() == 6);
+  gp.add(Eigen::Vector2d(0.5, 0.5), Eigen::VectorXd(), 1.0);  // free again
+  CHECK(gp.size() == 7);
 }

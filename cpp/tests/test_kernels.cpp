@@ -58,3 +58,17 @@ TEST_CASE("SE kernel rejects non-positive or non-finite hyperparameters") {
   CHECK_THROWS_AS(k.matrix(gpsafe_test::random_matrix(3, 3, 1), gpsafe_test::random_matrix(3, 3, 1)),
                   std::invalid_argument);
 }
+
+TEST_CASE("SE kernel checks every size and refuses an overflowing signal variance") {
+  const SEKernel k(Eigen::Vector2d(1.0, 2.0), 1.5);
+  const Eigen::Vector2d a(0.1, 0.2);
+  const Eigen::VectorXd wrong = Eigen::VectorXd::Ones(5);
+  CHECK_THROWS_AS(k(a, wrong), std::invalid_argument);  // read past a before
+  CHECK_THROWS_AS(k(wrong, a), std::invalid_argument);  // silently used 2 of 5 entries before
+  CHECK_THROWS_AS(k.gradient(a, Eigen::VectorXd::Ones(1)), std::invalid_argument);
+  CHECK_THROWS_AS(k(a, Eigen::Vector2d(NAN, 0.0)), std::invalid_argument);
+  CHECK(k(a, a) == doctest::Approx(2.25));
+  CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, 1.0), 1e300), std::invalid_argument);   // sf^2 = inf
+  CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, 1.0), 1e-300), std::invalid_argument);  // sf^2 = 0
+  CHECK_NOTHROW(SEKernel(Eigen::Vector2d(1.0, 1.0), 1e150));
+}

@@ -5,9 +5,12 @@
 // with casadi_int = long long (CasADi's default).
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <string>
 #include <vector>
+
+#include "gpsafe/use_guard.hpp"
 
 namespace gpsafe {
 
@@ -19,9 +22,12 @@ struct Sparsity {
   bool dense() const { return nnz() == rows * cols; }
 };
 
+// Threading: call() uses one work buffer per instance, so it refuses (ConcurrentUse) a call from a
+// second thread while one runs; load one instance per thread for parallel use.
 class CompiledFunction {
  public:
-  // Throws std::runtime_error naming the library or symbol when loading fails.
+  // Throws std::runtime_error naming the library or symbol when loading fails or a sparsity
+  // pattern the library reports is malformed.
   CompiledFunction(const std::string& library, const std::string& name);
   ~CompiledFunction();
   CompiledFunction(const CompiledFunction&) = delete;
@@ -35,8 +41,15 @@ class CompiledFunction {
   long long numel_in(int i) const { return in_.at(i).rows * in_.at(i).cols; }
   long long numel_out(int i) const { return out_.at(i).rows * out_.at(i).cols; }
 
-  // Inputs must be dense (checked at load). Each res[i] (may be null) receives the dense
-  // column-major output i. Not thread-safe: one work buffer per instance.
+  // Throws std::invalid_argument naming `role` unless the function has exactly in.size()
+  // inputs and out.size() outputs with these numbers of entries (-1: any size). Callers that
+  // hand raw arrays to call() check their shapes with this first.
+  void require_shape(const std::string& role, const std::vector<long long>& in,
+                     const std::vector<long long>& out) const;
+
+  // Inputs must be dense (checked at load). arg must hold n_in() arrays of numel_in(i) entries
+  // and res n_out() pointers (each may be null) to numel_out(i) entries: output i is written
+  // dense, column-major. Throws ConcurrentUse when called from two threads at once.
   void call(const double* const* arg, double* const* res) const;
 
  private:
@@ -52,6 +65,7 @@ class CompiledFunction {
   mutable std::vector<long long> iw_;
   mutable std::vector<double> w_;
   mutable std::vector<std::vector<double>> nz_;  // nonzeros of sparse outputs before scattering
+  mutable std::atomic_flag busy_ = ATOMIC_FLAG_INIT;
 };
 
 }  // namespace gpsafe

@@ -4,10 +4,12 @@
 #pragma once
 
 #include <Eigen/Dense>
+#include <exception>
 #include <memory>
 #include <string>
 
 #include "gpsafe/compiled_function.hpp"
+#include "gpsafe/use_guard.hpp"
 
 namespace gpsafe {
 
@@ -19,6 +21,9 @@ struct CvodeOptions {
   bool bdf = false;         // false: Adams + fixed-point (non-stiff); true: BDF + Newton, dense LU (stiff)
 };
 
+// Threading: one integrator state. Every method that touches it takes the plant exclusively
+// (re-entrant within one thread), so a second thread (a second episode, a Python loop while an
+// episode runs) gets ConcurrentUse instead of an interleaved, wrong trajectory.
 class CvodePlant {
  public:
   // rhs: (x, u, p) -> xdot; jac_x (may be null): (x, u, p) -> dF/dx, used by the Newton solver.
@@ -45,9 +50,13 @@ class CvodePlant {
 
   long steps() const { return n_steps_; }  // internal CVODE steps since construction
 
+  // Holds the plant for this thread until released (a whole episode); re-entrant.
+  UseGuard::Lease lease(const std::string& who) const { return guard_.exclusive(who + ": CvodePlant"); }
+
   // Callback plumbing (public for the C callbacks; not part of the API).
   static int rhs_callback(double t, void* y, void* ydot, void* self);
   bool jacobian_into(const double* x, double* dense_colmajor) const;
+  int jacobian_callback(const double* x, double* dense_colmajor);  // 0 ok, 1 recoverable, -1 error
 
  private:
   struct Impl;
@@ -58,6 +67,7 @@ class CvodePlant {
   double t_ = 0.0;
   long n_steps_ = 0;
   std::unique_ptr<Impl> impl_;
+  UseGuard guard_;
 };
 
 }  // namespace gpsafe

@@ -26,7 +26,13 @@ struct EpisodeLog {
 // policy: (x[n], t[1], g[G]) -> (u[m], diagnostics[D]), where g stacks, for each GP, the joint
 // posterior of its parts at the measured x: mean (P) then covariance (P x P, column-major).
 // fault (may be null): (t[1], u[m]) -> applied u[m]. noise: steps x n (or empty for none).
-// Throws std::runtime_error naming the step when the policy returns NaN/Inf or the plant fails.
+// Throws std::invalid_argument before the first step when a function's inputs/outputs do not
+// match these shapes, std::runtime_error naming the step when the policy returns NaN/Inf or
+// the plant fails.
+// Threading: holds the plant exclusively and each GP shared for the whole run (ConcurrentUse
+// for a conflicting call from another thread, including a second episode on the same plant);
+// policy and fault are called from this thread only (ConcurrentUse if another thread calls
+// them meanwhile). Polls poll_interrupt() every 64 steps.
 EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
                        const std::vector<const StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt,
                        int steps, const RowMatrixXd& noise);

@@ -13,14 +13,31 @@
 // min_pivot_rel * diag) is retried with jitter = first * s, first * factor * s, ... up to
 // max * s, where s is the mean prior variance of the training targets. Past max, the call throws
 // NotPositiveDefinite and the model keeps its previous state. The jitter in use is reported and
-// only ever grows until the next fit() or set_log_params(), which restart from zero.
+// only ever grows until the next fit() or set_log_params(), which restart from zero. The policy
+// must be finite and reach max in at most kMaxJitterRetries retries, so escalation is bounded.
+//
+// Numbers: a kernel matrix, prior variance, mean or variance that is not finite (signal
+// variance x weights^2 overflowing) is an error (std::overflow_error), never clipped. A
+// posterior variance is computed as prior - k^T K^-1 k; when that difference is below its
+// rounding resolution (variance_resolution()) its digits are noise, and the variance is
+// reported as that resolution: a conservative value, never an exact 0 claimed from noise.
+//
+// Threading: const methods read only, except predict_one (a scratch buffer): they may run in
+// several threads at once. The mutators (fit, add, remove, refactor, set_log_params) take
+// the object exclusively and throw ConcurrentUse while another thread holds it (a native
+// episode holds shared leases on its GPs for its whole run). From Python every call holds the
+// GIL; the episode releases it and is the only concurrent reader.
 #pragma once
 
 #include <Eigen/Dense>
+#include <atomic>
+#include <mutex>
+#include <string>
 #include <vector>
 
 #include "gpsafe/cholesky.hpp"
 #include "gpsafe/kernels.hpp"
+#include "gpsafe/use_guard.hpp"
 
 namespace gpsafe {
 
@@ -30,6 +47,12 @@ struct JitterPolicy {
   double max = 1e-6;             // largest relative jitter before giving up
   double min_pivot_rel = 1e-12;  // appended pivot^2 below this * diag counts as a failure
 };
+
+constexpr int kMaxJitterRetries = 64;  // a policy needing more retries is refused
+
+// The rounding resolution of a variance computed as prior - q (q = ||L^-1 k||^2 over n points):
+// a difference below it carries no digits.
+double variance_resolution(double prior, double q, int n);
 
 class StructuredGP {
  public:
@@ -77,6 +100,10 @@ class StructuredGP {
   // Gradient with respect to log_params().
   Eigen::VectorXd lml_gradient() const;
 
+  // A shared (read) lease for the whole of a concurrent read (a native episode): mutators
+  // throw ConcurrentUse until it is released. Throws ConcurrentUse while a mutator runs.
+  UseGuard::Lease read_lease(const std::string& who) const;
+
  private:
   void check_point(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                    const char* where) const;
@@ -91,6 +118,10 @@ class StructuredGP {
   void factor_with_policy();  // full factorisation, escalating jitter; throws on failure
   void update_weights();      // w_ = L^{-1} y and alpha_ = K^{-1} y
   const Eigen::VectorXd& alpha() const;
+  void invalidate_alpha() { alpha_.valid.store(false, std::memory_order_release); }
+  UseGuard::Lease write_lease(const char* what) const;
+  // A posterior variance v = prior - q as computed: checked finite, floored at its resolution.
+  double posterior_variance(double prior, double v, const char* where) const;
 
   std::vector<SEKernel> parts_;
   double noise_std_;
@@ -103,10 +134,23 @@ class StructuredGP {
   std::vector<Eigen::MatrixXd> Xs_;  // per part: d x capacity scaled inputs
   Eigen::VectorXd y_;
   IncrementalCholesky chol_;
-  Eigen::VectorXd white_;          // L^{-1} y
-  mutable Eigen::VectorXd alpha_;  // K^{-1} y, computed lazily
-  mutable bool alpha_valid_ = false;
+  Eigen::VectorXd white_;  // L^{-1} y
+  // K^{-1} y, computed lazily by the first reader (under a lock, so concurrent readers agree).
+  struct AlphaCache {
+    Eigen::VectorXd value;
+    std::atomic<bool> valid{false};
+    std::mutex m;
+    AlphaCache() = default;
+    AlphaCache(const AlphaCache& o) : value(o.value), valid(o.valid.load()) {}
+    AlphaCache& operator=(const AlphaCache& o) {
+      value = o.value;
+      valid.store(o.valid.load());
+      return *this;
+    }
+  };
+  mutable AlphaCache alpha_;
   mutable Eigen::VectorXd scratch_;  // cross-covariance buffer for single-point queries
+  UseGuard guard_;
 };
 
 }  // namespace gpsafe

@@ -14,7 +14,8 @@ using RowMatrixXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen:
 class SEKernel {
  public:
   SEKernel() = default;
-  // Throws std::invalid_argument unless every length-scale and sf are finite and > 0.
+  // Throws std::invalid_argument unless every length-scale and sf are finite and > 0 and sf^2
+  // is a finite positive double.
   SEKernel(const Eigen::VectorXd& length_scales, double signal_std);
 
   int dim() const { return static_cast<int>(length_scales_.size()); }
@@ -27,6 +28,7 @@ class SEKernel {
   Eigen::VectorXd log_params() const;
   void set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta);
 
+  // k(a, b); a and b must have dim() finite entries (std::invalid_argument otherwise).
   double operator()(const Eigen::Ref<const Eigen::VectorXd>& a, const Eigen::Ref<const Eigen::VectorXd>& b) const;
   // Gram/cross matrix between the rows of A (n x d) and the rows of B (m x d).
   Eigen::MatrixXd matrix(const Eigen::Ref<const RowMatrixXd>& A, const Eigen::Ref<const RowMatrixXd>& B) const;
@@ -35,11 +37,13 @@ class SEKernel {
   // k(x_j, q) for every column x_j of scaled inputs Xs (d x n), q already scaled.
   void cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const Eigen::Ref<const Eigen::VectorXd>& qs,
                     Eigen::Ref<Eigen::VectorXd> out) const;
-  // d k(a, b) / d log-params, in the order of log_params().
+  // d k(a, b) / d log-params, in the order of log_params(); sizes checked as for operator().
   Eigen::VectorXd gradient(const Eigen::Ref<const Eigen::VectorXd>& a,
                            const Eigen::Ref<const Eigen::VectorXd>& b) const;
 
  private:
+  void check_pair(const Eigen::Ref<const Eigen::VectorXd>& a, const Eigen::Ref<const Eigen::VectorXd>& b,
+                  const char* where) const;
   Eigen::VectorXd length_scales_;
   double signal_std_ = 1.0;
 };

@@ -8,16 +8,26 @@ from sklearn.utils.validation import check_is_fitted
 
 from gpsafe import _core
 from gpsafe.learning._hyperparameters import FitResult, maximise_likelihood
+from gpsafe.learning._validation import as_integer
 
 
 class CoreBackedGP:
-    """Mixin: everything that only needs ``self._core`` and ``self.random_state``."""
+    """Mixin: everything that only needs ``self._core`` and ``self.random_state``.
+
+    Threading: a model is not for concurrent use from several threads, except that any number
+    of native episodes (``gpsafe.sim.episode.run_native_episode``, which runs without the GIL)
+    may read it at once. While one runs, ``add``/``remove``/``refactor`` raise
+    ``gpsafe._core.ConcurrentUseError`` (a ``RuntimeError``) instead of changing what the episode
+    reads; ``fit`` builds a new core, which the running episode does not see.
+    """
 
     _core: _core.StructuredGP
 
     def _fit_hyperparameters(self, tie: np.ndarray, phi0: np.ndarray, bounds: np.ndarray) -> FitResult:
         rng = np.random.default_rng(self.random_state)  # type: ignore[attr-defined]
-        result = maximise_likelihood(self._core, tie, phi0, bounds, int(self.n_restarts), rng)  # type: ignore[attr-defined]
+        result = maximise_likelihood(
+            self._core, tie, phi0, bounds, as_integer(self.n_restarts, "n_restarts"), rng
+        )  # type: ignore[attr-defined]
         self.optimizer_result_ = result
         return result
 
@@ -33,14 +43,15 @@ class CoreBackedGP:
         return self._core.log_marginal_likelihood()
 
     def remove(self, i: int):
-        """Remove training point ``i`` (negative counts from the end) in O(N^2)."""
+        """Remove training point ``i`` (an integer, numpy integers too; negative counts from the end) in O(N^2)."""
         self._check_fitted()
         n = self._core.size
-        if not -n <= int(i) < n:
-            raise IndexError(f"index {i} out of range for {n} training points")
+        index = as_integer(i, "index")  # refuses 1.7 (no truncation) and '1'
+        if not -n <= index < n:
+            raise IndexError(f"index {index} out of range for {n} training points")
         if n == 1:
             raise ValueError("cannot remove the last training point; fit new data instead")
-        self._core.remove(int(i) % n)
+        self._core.remove(index % n)
         return self
 
     def refactor(self):

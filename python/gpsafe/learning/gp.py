@@ -45,6 +45,12 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         Extra L-BFGS-B starts drawn uniformly in the log-bounds.
     random_state : int or None
         Seed of the restarts.
+    Threading: native episodes may read the model from other threads (without the GIL); while
+    one does, ``add``/``remove``/``refactor`` raise ``gpsafe._core.ConcurrentUseError``.
+    Numerics: overflowing scales (``signal_std**2``, weights² × variance) raise where they are
+    built. A posterior variance ``k(x,x) - kᵀK⁻¹k`` below its rounding resolution
+    ``(N + 2) eps (k(x,x) + kᵀK⁻¹k)`` has no digits left; that resolution is reported instead
+    (a conservative value, never an exact 0 that is really noise).
     """
 
     def __init__(

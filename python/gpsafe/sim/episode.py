@@ -10,6 +10,13 @@ plant integrated by CVODE (``NativePlant``) and the GP posteriors from the C++ G
 Measurement noise is drawn in Python (seeded) and handed over, so the native episode and the
 Python loop see the same noise and give the same trajectory. Computation delays are not modelled
 here; use the Python loop for them.
+
+Threading: the episode runs without the GIL, so other Python threads go on meanwhile (and
+episodes on *different* plants run in parallel). For its whole run it holds the plant
+exclusively and reads the GPs: from another thread, any use of that plant (including a second
+episode) and ``add``/``remove``/``refactor`` on those GPs raise ``gpsafe._core.ConcurrentUseError``
+(a ``RuntimeError``); predictions and further episodes reading the same GPs are allowed. Ctrl-C
+stops an episode run from the main thread within 64 steps (``KeyboardInterrupt``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ from gpsafe import _cc, _core
 from gpsafe.sim.native import NativePlant
 from gpsafe.sim.simulate import package_versions
 from gpsafe.sim.trajectory import Trajectory
+
+_MAX_STEPS = 2**31 - 1  # the core counts steps in a C int
 
 
 @dataclass
@@ -96,10 +105,17 @@ def run_native_episode(
     seed: int | None = None,
     diagnostic_names: Sequence[str] | None = None,
 ) -> EpisodeResult:
-    """Simulate ``t_final`` seconds at period ``dt`` entirely in C++."""
+    """Simulate ``t_final`` seconds at period ``dt`` entirely in C++.
+
+    The policy, fault model and GPs are checked against the plant's sizes before the first step
+    (``ValueError`` naming the function and the sizes it should have). See the module docstring
+    for the threading contract.
+    """
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
         raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
     steps = round(t_final / dt)
+    if steps >= _MAX_STEPS:
+        raise ValueError(f"t_final / dt = {t_final / dt:.3g} steps; at most {_MAX_STEPS - 1} in one episode")
     n = plant.n_states
     noise = np.zeros((0, 0))
     if noise_std is not None:

@@ -12,6 +12,9 @@ tolerances are opt-in. Use ``method="bdf"`` for stiff plants.
 
 from __future__ import annotations
 
+import math
+import numbers
+import operator
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -32,8 +35,36 @@ def compile_model(system: ControlAffineSystem) -> Path:
     return _cc.shared_library(source, stem=system.name if system.name.isidentifier() else "model")
 
 
+def _positive_float(value: object, name: str) -> float:
+    """A finite real number > 0 (not a bool, not a string)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+def _positive_int(value: object, name: str) -> int:
+    """An integer >= 1 (numpy integers too; 1.5 and True refused)."""
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    try:
+        v = operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}") from None
+    if not 1 <= v <= 2**62:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return v
+
+
 class NativePlant:
     """A ``ControlAffineSystem`` as a plant: ``reset(x0)``, ``advance(u, dt) -> x``.
+
+    Threading: one integrator state, so one user at a time. A native episode holds the plant
+    for its whole run (without the GIL); meanwhile every call from another thread (``reset``,
+    ``advance``, ``x``, a second episode) raises ``gpsafe._core.ConcurrentUseError`` (a
+    ``RuntimeError``) instead of interleaving two trajectories. Use one plant per thread.
 
     Parameters
     ----------
@@ -56,12 +87,14 @@ class NativePlant:
     ) -> None:
         if method not in ("bdf", "adams"):
             raise ValueError(f"method must be 'bdf' or 'adams', got {method!r}")
+        rtol, atol = _positive_float(rtol, "rtol"), _positive_float(atol, "atol")
+        max_steps = _positive_int(max_steps, "max_steps")
         self.system = system
         self.library = compile_model(system)
         rhs = _core.CompiledFunction(str(self.library), f"{_PREFIX}_rhs")
         jac = _core.CompiledFunction(str(self.library), f"{_PREFIX}_rhs_jac_x")
         opt = _core.CvodeOptions()
-        opt.rtol, opt.atol, opt.max_steps, opt.bdf = float(rtol), float(atol), int(max_steps), method == "bdf"
+        opt.rtol, opt.atol, opt.max_steps, opt.bdf = rtol, atol, max_steps, method == "bdf"
         self._plant = _core.CvodePlant(rhs, jac, system.params.vector(params), opt)
         self.n_states, self.n_inputs = system.n, system.m
         self.state_names = tuple(system.state_names)
