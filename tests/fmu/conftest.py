@@ -86,6 +86,7 @@ def rewrite_fmu(src: Path, dst: Path, edit=None, drop=(), add=(), replace=None) 
 WHEEL = "gemseo-fmu==3.1.1"
 MEMBER = "gemseo_fmu/problems/fmu_files/linux/Mass_Damper.fmu"
 FMU3_MEMBER = "gemseo_fmu/problems/fmu_files/linux/FMU3Model.fmu"
+RAMP_MEMBER = "gemseo_fmu/problems/fmu_files/linux/ramp.fmu"
 
 
 def _gemseo_fmu(tmp_path_factory: pytest.TempPathFactory, member: str) -> Path:
@@ -127,6 +128,12 @@ def mass_damper(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def fmu3_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """gemseo-fmu's ``FMU3Model.fmu``: an FMI 3.0 Co-Simulation FMU made with PythonFMU3."""
     return _gemseo_fmu(tmp_path_factory, FMU3_MEMBER)
+
+
+@pytest.fixture(scope="session")
+def ramp_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """gemseo-fmu's ``ramp.fmu`` (OpenModelica, FMI 2.0): no states, two time-dependent event indicators."""
+    return _gemseo_fmu(tmp_path_factory, RAMP_MEMBER)
 
 
 # -- test FMUs built from the C sources in tests/fmu/c (FMI 2.0 and 3.0 twins) --------------------------

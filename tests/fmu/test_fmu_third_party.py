@@ -98,3 +98,28 @@ def test_fmu_third_party_fmi3_cs(fmu3_model):
         output=["output"],
     )
     np.testing.assert_array_equal(got, ref["output"])
+
+
+@pytest.mark.parametrize("mode", ["ME", "CS"])
+def test_fmu_third_party_ramp_events_without_states(ramp_fmu, mode):
+    """OpenModelica's Ramp has no continuous states; its branches switch on event indicators in time.
+    ME used to skip indicators without states and stayed at ``offset`` for ever.  Closed form:
+    ``offset + height * clip((t - startTime) / duration, 0, 1)``; fmpy agrees."""
+    from fmpy import simulate_fmu
+
+    par = {"ramp.startTime": 0.3, "ramp.duration": 0.5, "ramp.height": 2.0, "ramp.offset": 0.5}
+    n, dt = 12, 0.1
+    with FMUPlant(ramp_fmu, inputs=[], outputs=["out"], mode=mode, parameters=par) as p:
+        p.reset()
+        got = np.array([p.advance([], dt)[0] for _ in range(n)])
+    t = dt * np.arange(1, n + 1)
+    ref = par["ramp.offset"] + par["ramp.height"] * np.clip(
+        (t - par["ramp.startTime"]) / par["ramp.duration"], 0, 1
+    )
+    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    fmi_type = "ModelExchange" if mode == "ME" else "CoSimulation"
+    res = simulate_fmu(
+        str(ramp_fmu), fmi_type=fmi_type, stop_time=n * dt, output_interval=dt, start_values=par
+    )
+    rows = [np.flatnonzero(np.isclose(res["time"], tk, rtol=0, atol=1e-12))[-1] for tk in t]
+    np.testing.assert_allclose(got, res["out"][rows], rtol=1e-9, atol=1e-12)

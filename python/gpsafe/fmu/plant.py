@@ -595,9 +595,15 @@ class FMUPlant:
                         kind = "step"
                     if kind:
                         break
-            else:
-                t = t_stop
-                inst.set_time(t)
+            else:  # no continuous states: only time passes, indicators may still depend on it
+                t1 = t_stop
+                if self._nz and ((self._indicators(t1, x) > 0) != above).any():
+                    t1, _ = self._locate(lambda _s, x=x: x, t, t1, above)
+                    self._indicators(t1, x)
+                    kind = "state"
+                else:
+                    inst.set_time(t1)
+                t = t1
                 _step_event, terminate = inst.completed_integrator_step()
                 if terminate:
                     raise FMUError(f"{self.path}: the FMU requested termination at t = {t!r}")
