@@ -256,3 +256,36 @@ def test_guid_mismatch_names_the_fmu(test_fmu, tmp_path, version):
             "guid.fmu" in msg and "Instantiate" in msg and ("GUID" in msg or "instantiationToken" in msg)
         ), msg
         assert "wrong" in msg  # the FMU's own log message is quoted
+
+
+_LOGGER_CHILD = textwrap.dedent(
+    """
+    import gc, sys
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Model
+    from gpsafe.fmu import FMUError, FMUPlant
+    with FMUPlant(sys.argv[1], inputs=[], outputs=["h", "v"]) as p:
+        p.reset()
+    del p
+    gc.collect()
+    # fmpy's default callbacks log through its native proxy: the FMU logs "wrong GUID" here
+    fmu = FMU2Model(guid="{other}", unzipDirectory=extract(sys.argv[1]), modelIdentifier="bouncing_ball")
+    try:
+        fmu.instantiate()
+    except Exception as exc:
+        print("refused:", exc)
+    """
+)
+
+
+def test_closed_plant_leaves_no_dangling_logger(test_fmu):
+    """FMUPlant must not install its logger in fmpy's process-wide logger proxy: once the plant is gone,
+    the next FMU that logs through fmpy's default callbacks would call freed memory."""
+    proc = subprocess.run(
+        [sys.executable, "-c", _LOGGER_CHILD, str(test_fmu("bouncing_ball"))],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, f"rc {proc.returncode}: {proc.stderr[-2000:]}"
+    assert "refused: Failed to instantiate" in proc.stdout and "wrong GUID" in proc.stdout

@@ -9,7 +9,6 @@ so that errors can quote them.
 
 from __future__ import annotations
 
-import ctypes
 import inspect
 from collections import deque
 from pathlib import Path
@@ -47,6 +46,9 @@ class Instance:
         self.fmu = cls(guid=md.guid, unzipDirectory=str(unzip), modelIdentifier=identifier, instanceName=name)
         self.component_ok = False
         if version == "2":
+            # A plain ctypes logger, NOT fmpy's native logger proxy: the proxy keeps one process-wide
+            # Python logger that dangles (and crashes the next FMU that logs) once this instance is
+            # freed.  Without it printf arguments are not substituted; the message text is kept as is.
             from fmpy import calloc, free
             from fmpy.fmi2 import (
                 fmi2CallbackAllocateMemoryTYPE,
@@ -54,13 +56,11 @@ class Instance:
                 fmi2CallbackFunctions,
                 fmi2CallbackLoggerTYPE,
             )
-            from fmpy.logging import addLoggerProxy
 
             cb = fmi2CallbackFunctions()
             cb.logger = fmi2CallbackLoggerTYPE(self._log2)
             cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            addLoggerProxy(ctypes.byref(cb))
             self._callbacks = cb
         try:
             if version == "2":
