@@ -169,6 +169,7 @@ Eigen::MatrixXd StructuredGP::gram() const {
   for (int p = 0; p < n_parts(); ++p) {
     const auto Xs = Xs_[p].leftCols(n_);
     for (int j = 0; j < n_; ++j) {
+      if (j % 256 == 0) poll_interrupt();
       parts_[p].cross_scaled(Xs, Xs.col(j), col);
       if (weighted_)
         K.col(j).array() += W_(j, p) * W_.col(p).head(n_).array() * col.array();
@@ -344,13 +345,19 @@ void StructuredGP::remove(int i) {
 
 void StructuredGP::refactor() {
   const auto lease = write_lease("refactor");
-  jitter_ = 0.0;
-  rescale_inputs();
-  if (n_ > 0)
-    factor_with_policy();
-  else
-    chol_.clear();
-  update_weights();
+  StructuredGP backup = *this;  // a failure (or Ctrl-C) leaves the factor and its jitter as they were
+  try {
+    jitter_ = 0.0;
+    rescale_inputs();
+    if (n_ > 0)
+      factor_with_policy();
+    else
+      chol_.clear();
+    update_weights();
+  } catch (...) {
+    *this = std::move(backup);
+    throw;
+  }
 }
 
 void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
