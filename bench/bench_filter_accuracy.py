@@ -116,7 +116,7 @@ def main() -> None:
     args = ap.parse_args()
     n_total = 2_000 if args.quick else args.n
     fams = args.families
-    per = max(1, n_total // len(fams))
+    per = max(1, -(-n_total // len(fams)))  # ceil: at least n_total instances
     # compile every structure first, so that compilation is not timed as a solve
     for m in (1, 2, 3):
         for kind in ("qp", "socp"):
