@@ -76,12 +76,23 @@ def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DE
     return target
 
 
+_EXTERNAL_SOURCES: dict[str, str] = {}
+
+
+def register_external_source(symbol: str, source: str) -> None:
+    """C that defines the external CasADi function ``symbol``: appended to any generated code that
+    calls it, so a graph embedding it (e.g. the filter's conic solver) compiles without a library."""
+    _EXTERNAL_SOURCES[symbol] = source
+
+
 def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
-    """Generate C for CasADi ``functions`` (one file, with everything they call) and compile it."""
+    """Generate C for CasADi ``functions`` (one file, with everything they call, including the
+    registered sources of external functions they call) and compile it."""
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("gen.c", {"with_header": False})
         for fn in functions:
             gen.add(fn)
         gen.generate(tmp + os.sep)
         source = (Path(tmp) / "gen.c").read_text()
-    return shared_library(source, stem=stem)
+    extra = [src for sym, src in _EXTERNAL_SOURCES.items() if f"{sym}(" in source]
+    return shared_library(source + "".join(extra), stem=stem)

@@ -2,24 +2,20 @@
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
 from gpsafe.control import ConeConstraint, SafetyFilter, cone_diagnostics
 
 
 def _sup_margin(M, c, a, b, rng):
-    """max of the concave a + bᵀu − ‖Mu + c‖ over a huge box (L-BFGS-B, multistart): > 0 iff feasible
-    away from the boundary case; an unbounded sup shows up as a large value at the box edge."""
-    best = -np.inf
-    for _ in range(5):
-        r = minimize(
-            lambda u: -(a + b @ u - np.sqrt(np.sum((M @ u + c) ** 2) + 1e-16)),
-            rng.normal(size=b.size) * 3,
-            method="L-BFGS-B",
-            bounds=[(-1e5, 1e5)] * b.size,
-        )
-        best = max(best, -r.fun)
-    return best
+    """max of the concave a + bᵀu − ‖Mu + c‖ over a huge box, by an independent conic solver
+    (cvxpy + Clarabel): > 0 iff feasible away from the boundary case; an unbounded sup shows up as a
+    large value at the box edge.  (A multistart L-BFGS-B missed unbounded null-space directions.)"""
+    import cvxpy as cp
+
+    u = cp.Variable(b.size)
+    prob = cp.Problem(cp.Maximize(a + b @ u - cp.norm(M @ u + c)), [cp.abs(u) <= 1e5])
+    prob.solve(solver=cp.CLARABEL)
+    return float(prob.value)
 
 
 def test_theorem_6_4_1_is_exact_on_random_cones():

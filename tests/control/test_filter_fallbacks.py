@@ -55,24 +55,29 @@ def test_user_backup_vector():
 
 
 def _hard_socp(**kw):
-    f = SafetyFilter(2, [ConeConstraint("soc")], (-1, 1), tol=Tolerances(max_iter=1), **kw)
+    """A program whose answers can never verify: the KKT tolerance is below rounding."""
+    f = SafetyFilter(2, [ConeConstraint("soc")], (-1, 1), tol=Tolerances(kkt=1e-40), **kw)
     f.update({"u_ref": [2, 2], "soc.a": 0.5, "soc.b": [-1, 0.3], "soc.M": 0.3 * np.eye(2)})
     return f
 
 
-def test_unconverged_solver_is_never_optimal():
+def test_unverified_answer_is_never_optimal():
     f = _hard_socp(retry_with_reference=False)
     res = f.solve()
     assert res.status == "solver-error"
     assert res.fallback == "zero" and np.all(res.u == 0.0)
 
 
-def test_unconverged_solver_uses_backup_then_reference():
+def test_unverified_answer_uses_backup_then_reference():
     f = _hard_socp(retry_with_reference=False, backup=lambda s: [0.5, -0.5])
     res = f.solve()
     assert res.status == "solver-error" and res.fallback == "<lambda>"
     np.testing.assert_array_equal(res.u, [0.5, -0.5])
-    g = _hard_socp(retry_with_reference=True)
+    # a fast path that produces nothing (evaluation failed): the Ipopt retry gives the optimum
+    g = SafetyFilter(2, [ConeConstraint("soc")], (-1, 1), retry_with_reference=True)
+    g.update({"u_ref": [2, 2], "soc.a": 0.5, "soc.b": [-1, 0.3], "soc.M": 0.3 * np.eye(2)})
+    for prog in g._fast:
+        prog.trigger = lambda: None
     res = g.solve()
     assert res.status == "optimal" and res.solver == "ipopt"
     np.testing.assert_allclose(res.u, [0.46868463, 1.0], atol=1e-7)

@@ -167,7 +167,7 @@ class Chapter4Controller:
         backup: str | Callable[[np.ndarray], Any] | None = "braking",
         velocity_index: int = 0,
         input_scale: float = 1.0,
-        solver: str = "qrqp",
+        solver: str = "ipm",
         online: bool = False,
         noise_std: float = 0.0,
         seed: int | None = None,

@@ -226,7 +226,7 @@ class Chapter6Controller(ABC):
         du_max: float = 0.0,
         fault_time: float | None = None,
         diagnostics: bool = True,
-        solver: str = "qrqp",
+        solver: str = "ipm",
         name: str | None = None,
     ) -> None:
         if not isinstance(system, ControlAffineSystem):

@@ -11,19 +11,24 @@ Cost: ``"tracking"`` ``‖u − u_ref‖² + Σ_j w_j δ_j²`` or ``"quadratic"`
 
 The program is formulated once in CasADi with *all* numbers in one packed parameter vector
 :attr:`SafetyFilter.p` (named views via :meth:`SafetyFilter.view`); each step is one call.  The
-default backend (``"qrqp"``: CasADi's active-set QP, inside ``sqpmethod`` when there are cones) is
-generated as C, compiled once and called through CasADi's ``FunctionBuffer``.
+default backend (``"ipm"``: a dense conic interior-point method in C, :mod:`gpsafe.control.conic`)
+is generated as C together with the data preparation and the verification, compiled once and
+called through CasADi's ``FunctionBuffer``.
 
-**Honest status.**  Inside the same compiled call the answer is *verified*: ``u`` is projected on
-the box, every margin is recomputed with the exact norm, and the KKT conditions are checked with
-the solver's multipliers (stationarity per component, relative; multiplier signs; complementarity).
-``optimal`` means: every margin ``≥ −tol.feasibility`` and the KKT residual ``≤ tol.kkt``.  Anything
-else goes to the recovery chain (see :meth:`SafetyFilter.solve`).
+**Scale-invariant, honest status.**  Every row and cone is measured against its own scale ``σ``
+(:attr:`FilterResult.scales`): with ``U_i = max(|lb_i|, |ub_i|)``, ``σ = |a| + Σ|b_i|U_i`` for a row
+(``+ |δ|`` with a slack), ``σ = |a| + Σ|b_i|U_i + Σ‖M_{:,i}‖U_i + ‖c‖`` for a cone, ``U_i`` for a box
+side.  Inside the same compiled call the answer is *verified* in these units: ``u`` is projected on
+the box, every margin is recomputed with the exact norm, the multipliers are projected on the dual
+cone, and stationarity (per component, relative to its terms) and the complementarity of every
+block are checked.  ``optimal`` means: every relative margin ``≥ −tol.feasibility`` and the KKT
+residual ``≤ tol.kkt``.  Anything else goes to the recovery chain (see :meth:`SafetyFilter.solve`).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -34,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.control._codegen import CompileError, compile_functions
+from gpsafe.control.conic import conic_solver
 from gpsafe.control.diagnostics import ConeDiagnostics, cone_diagnostics
 
 __all__ = [
@@ -56,15 +62,20 @@ RELAXED = "relaxed"
 INFEASIBLE_FALLBACK = "infeasible-fallback"
 SOLVER_ERROR = "solver-error"
 
-SOLVERS = ("daqp", "qrqp", "ipopt")
-_TINY = 1e-300
-_EPS_NORM = 1e-12  # smoothing of ‖z‖ seen by the solver: sqrt(‖z‖² + ε²) ≥ ‖z‖ (conservative by ≤ ε)
+SOLVERS = ("ipm", "ipopt")
+_EPS_NORM = 1e-12  # Ipopt's smoothing of ‖v‖ in normalised units: sqrt(‖v‖² + ε²) ≥ ‖v‖
+_N_CHECK = 7  # [violation, kkt, relaxation, solver status, iterations, violation′, kkt′]
 
 
 def _n_nonfinite(v: ca.SX) -> ca.SX:
     """Number of NaN/Inf entries (comparisons are false for NaN; CasADi folds ``0 * x`` to 0, so
     the usual ``0 * sum(x)`` trick does not survive simplification)."""
     return v.numel() - ca.sum1(ca.fabs(v) < 1e308)
+
+
+def _seg(v: Any, a: int, b: int) -> Any:
+    """``v[a:b]`` as a column (CasADi slices an empty range of MX as 1×0)."""
+    return v[a:b] if b > a else type(v)(0, 1)
 
 
 @dataclass(frozen=True)
@@ -95,12 +106,13 @@ class ConeConstraint:
 
 @dataclass(frozen=True)
 class Tolerances:
-    """``feasibility``: absolute, on every margin; ``kkt``: relative KKT residual; ``solver``:
-    inner tolerance (sqpmethod ``tol_pr``/``tol_du``, Ipopt ``tol``); ``max_iter``: SQP/IPM iterations."""
+    """``feasibility``: on every margin relative to its scale ``σ``; ``kkt``: KKT residual in the
+    same normalised units; ``solver``: the interior-point stopping tolerance (Ipopt ``tol``);
+    ``max_iter``: interior-point iterations."""
 
     feasibility: float = 1e-9
     kkt: float = 1e-9
-    solver: float = 1e-12
+    solver: float = 1e-13
     max_iter: int = 50
 
 
@@ -113,7 +125,9 @@ class FilterResult:
     ``infeasible-fallback`` (program infeasible, ``u`` from the backup law named in ``fallback``),
     ``solver-error`` (no verified solution; ``u`` from the backup law, or 0 projected on the box).
     ``margins`` follow :attr:`SafetyFilter.margin_names` (rows, cones, ``u − lb``, ``ub − u``) and are
-    evaluated at the returned ``u``; ``slack`` holds ``δ``.
+    evaluated at the returned ``u``; ``scales`` are their scales ``σ`` (``margins / scales`` are the
+    relative margins the verification uses); ``slack`` holds ``δ``.  ``violation`` (largest relative
+    violation) and ``kkt_residual`` are those of the program that decided the status.
     """
 
     u: np.ndarray
@@ -127,10 +141,18 @@ class FilterResult:
     violation: float = 0.0
     kkt_residual: float = 0.0
     diagnostics: tuple[ConeDiagnostics, ...] = field(default_factory=tuple)
+    scales: np.ndarray | None = None
 
     @property
     def optimal(self) -> bool:
         return self.status == OPTIMAL
+
+    @property
+    def relative_margins(self) -> np.ndarray:
+        """``margins / scales``: each margin in units of its own constraint's scale."""
+        if self.scales is None:
+            raise ValueError("this result carries no scales")
+        return self.margins / self.scales
 
 
 @dataclass(frozen=True)
@@ -178,19 +200,21 @@ class _Layout:
 
 
 class _Program:
-    """One compiled (or in-process) verified solve: ``p -> (w, margins, check)`` on buffers."""
+    """One compiled (or in-process) verified solve: ``p -> (w, margins, scales, check)`` on buffers."""
 
     def __init__(self, fn: ca.Function, p: np.ndarray, n_w: int, n_marg: int, n_chk: int, label: str) -> None:
         self.fn = fn
         self.label = label
         self.w = np.zeros(n_w)
         self.margins = np.zeros(n_marg)
+        self.scales = np.zeros(n_marg)
         self.check = np.zeros(n_chk)
         self._buf, self.trigger = fn.buffer()
         self._buf.set_arg(0, memoryview(p))
         self._buf.set_res(0, memoryview(self.w))
         self._buf.set_res(1, memoryview(self.margins))
-        self._buf.set_res(2, memoryview(self.check))
+        self._buf.set_res(2, memoryview(self.scales))
+        self._buf.set_res(3, memoryview(self.check))
 
     def arm(self) -> None:
         """Evaluate; the check is poisoned first so a failed evaluation (which leaves the
@@ -219,7 +243,8 @@ class SafetyFilter:
         ``"tracking"`` (parameter ``u_ref``, slack weights ``<slack>.weight``) or ``"quadratic"``
         (parameters ``H`` (n_w × n_w, symmetric positive definite) and ``F`` (n_w), ``w = [u; δ]``).
     solver:
-        ``"qrqp"`` (fast default; ``sqpmethod`` + ``qrqp`` with cones) or ``"ipopt"`` (reference).
+        ``"ipm"`` (fast default: the compiled conic interior-point method) or ``"ipopt"`` (reference).
+        ``"qrqp"`` (the former default) is accepted as an alias of ``"ipm"`` with a warning.
     fallback:
         What to return when the program is infeasible: ``"relax"`` (least-violation relaxation,
         status ``relaxed``) or ``"backup"`` (the ``backup`` law, status ``infeasible-fallback``).
@@ -245,7 +270,7 @@ class SafetyFilter:
         *,
         slacks: Sequence[Slack] = (),
         cost: Literal["tracking", "quadratic"] = "tracking",
-        solver: str = "qrqp",
+        solver: str = "ipm",
         fallback: Literal["relax", "backup"] = "relax",
         backup: Backup | None = None,
         retry_with_reference: bool = True,
@@ -261,6 +286,11 @@ class SafetyFilter:
             raise ValueError(f"filter name must be an identifier (it names generated C), got {name!r}")
         if cost not in ("tracking", "quadratic"):
             raise ValueError(f"cost must be 'tracking' or 'quadratic', got {cost!r}")
+        if solver == "qrqp":
+            warnings.warn(
+                "solver='qrqp' is replaced by the conic solver 'ipm'", DeprecationWarning, stacklevel=2
+            )
+            solver = "ipm"
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose one of {SOLVERS}")
         if fallback not in ("relax", "backup"):
@@ -349,6 +379,7 @@ class SafetyFilter:
         self._ktol = self.tol.kkt
         self._no_relax = np.zeros(len(self.hard))
         self.recoveries = 0  # steps on which the fast answer did not verify
+        self._busy = threading.Lock()
 
     # ------------------------------------------------------------------ parameters
     def view(self, name: str) -> np.ndarray:
@@ -416,239 +447,294 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ symbolic program
     def _build(self) -> None:
+        """The program in normalised units, written once as CasADi expressions of ``p``.
+
+        Inputs are scaled by ``U_i = max(|lb_i|, |ub_i|)``, slacks so that their curvature is 1,
+        the cost by its own size, and every row and cone by its own scale ``σ`` (see
+        :meth:`scales`), so a margin of the normalised program *is* the relative margin.  The
+        solver, the verification and the relaxation all see this one program."""
         m, nd, L = self.n_u, self.n_slack, self._layout
+        nw = self.n_w
         p = ca.SX.sym("p", L.size)
-        w = ca.SX.sym("w", self.n_w)
+        w = ca.SX.sym("w", nw)
         u, d = w[:m], w[m:]
         lb, ub = L.sx(p, "lb"), L.sx(p, "ub")
         slack_index = {s.name: j for j, s in enumerate(self.slacks)}
+
+        def nonzero(v: ca.SX) -> ca.SX:  # a scale of 0 (an all-zero block) counts as 1
+            return ca.if_else(v > 0, v, 1.0)
+
+        U = nonzero(ca.fmax(ca.fabs(lb), ca.fabs(ub)))
         if self.cost == "tracking":
             uref = L.sx(p, "u_ref")
-            f = ca.sumsqr(u - uref)
-            for j, s in enumerate(self.slacks):
-                f += L.sx(p, f"{s.name}.weight") * d[j] ** 2
-            u0 = ca.fmin(ca.fmax(uref, lb), ub)
-            gscale = ca.mmax(2 * (ca.fmax(ca.fabs(lb), ca.fabs(ub)) + ca.fabs(uref)))
+            hdiag = [2.0] * m + [2.0 * L.sx(p, f"{s.name}.weight") for s in self.slacks]
+            H = ca.diag(ca.vertcat(*hdiag))
+            F = ca.vertcat(-2.0 * uref, ca.DM.zeros(nd))
         else:
             H = L.sx(p, "H")
             H = 0.5 * (H + H.T)
             F = L.sx(p, "F")
-            f = 0.5 * ca.dot(w, H @ w) + ca.dot(F, w)
-            u0 = ca.fmin(ca.fmax(ca.DM.zeros(m), lb), ub)
-            bm = ca.vertcat(ca.fmax(ca.fabs(lb), ca.fabs(ub)), ca.DM.ones(nd))
-            gscale = ca.mmax((ca.fabs(H) @ bm + ca.fabs(F))[:m])
-        gscale = ca.fmax(gscale, 1e-12)
-        g_s, g_e, rowscale, norms = [], [], [], []
+        Huu = H[:m, :m] * (U @ U.T)
+        c_s = nonzero(ca.fmax(ca.mmax(ca.fabs(Huu)), ca.mmax(ca.fabs(F[:m] * U))))
+        # a slack in units of its (first) row's scale: δ = σ_row x, so the row reads ã + b̃ᵀx + x_δ
+        row_sigma = {}
+        for r in self.rows:
+            if r.slack is not None and r.slack not in row_sigma:
+                a, b = L.sx(p, f"{r.name}.a"), L.sx(p, f"{r.name}.b")
+                row_sigma[r.slack] = nonzero(ca.fabs(a) + ca.dot(ca.fabs(b), U))
+        S_d = ca.vertcat(*[row_sigma.get(s.name, ca.SX(1.0)) for s in self.slacks]) if nd else ca.SX(0, 1)
+        D = ca.vertcat(U, S_d)  # w = D x
+        Pn = H * (D @ D.T) / c_s
+        qn = F * D / c_s
+        self._cost_fn = ca.Function("cost", [w, p], [0.5 * ca.dot(w, H @ w) + ca.dot(F, w)])
+
+        # rows and cones: exact margins (original units), scales, normalised G/h blocks
+        g_e, scales, G_rows, h_rows, G_cones, h_cones, cone_dims = [], [], [], [], [], [], []
         for r in self.rows:
             a, b = L.sx(p, f"{r.name}.a"), L.sx(p, f"{r.name}.b")
             expr = a + ca.dot(b, u)
-            scale = ca.fabs(a) + ca.dot(ca.fabs(b), ca.fabs(u))
+            sig = nonzero(ca.fabs(a) + ca.dot(ca.fabs(b), U))
+            grow = ca.vertcat(b * U, ca.DM.zeros(nd))
             if r.slack is not None:
                 j = slack_index[r.slack]
                 expr += d[j]
-                scale += ca.fabs(d[j])
-            g_s.append(expr)
+                scales.append(sig + ca.fabs(d[j]))
+                grow[m + j] = S_d[j]
+            else:
+                scales.append(sig)
             g_e.append(expr)
-            rowscale.append(scale + _TINY)
-            if r.slack is None:
-                norms.append(ca.fmax(ca.norm_2(b), 1e-12))
+            G_rows.append(-grow.T / sig)
+            h_rows.append(a / sig)
         for c in self.cones:
             a, b = L.sx(p, f"{c.name}.a"), L.sx(p, f"{c.name}.b")
             M, cc = L.sx(p, f"{c.name}.M"), L.sx(p, f"{c.name}.c")
-            z = M @ u + cc
-            g_s.append(a + ca.dot(b, u) - ca.sqrt(ca.sumsqr(z) + _EPS_NORM**2))
-            g_e.append(a + ca.dot(b, u) - ca.norm_2(z))
-            rowscale.append(ca.fabs(a) + ca.dot(ca.fabs(b), ca.fabs(u)) + ca.norm_2(z) + _TINY)
-            norms.append(ca.fmax(ca.norm_2(b) + ca.norm_fro(M), 1e-12))
+            g_e.append(a + ca.dot(b, u) - ca.norm_2(M @ u + cc))
+            colnorms = ca.vertcat(*[ca.norm_2(M[:, i]) for i in range(m)])
+            sig = nonzero(ca.fabs(a) + ca.dot(ca.fabs(b), U) + ca.dot(colnorms, U) + ca.norm_2(cc))
+            scales.append(sig)
+            blk = ca.vertcat(b.T, M) * ca.repmat(U.T, M.shape[0] + 1, 1)
+            blk = ca.horzcat(blk, ca.DM.zeros(M.shape[0] + 1, nd))
+            G_cones.append(-blk / sig)
+            h_cones.append(ca.vertcat(a, cc) / sig)
+            cone_dims.append(M.shape[0] + 1)
         n_con = len(g_e)
-        box_margins = ca.vertcat(u - lb, ub - u)
-        self._margins_fn = ca.Function("margins", [w, p], [ca.vertcat(*g_e, box_margins)])
-        # The box goes to the solver as rows, not variable bounds: qrqp stalls ("Maximum number of
-        # iterations") on some 1-D problems with an active bound and an inactive row.
-        for i in range(m):
-            bsc = ca.fmax(ca.fabs(lb[i]), ca.fabs(ub[i])) + ca.fabs(u[i]) + _TINY
-            g_s += [u[i] - lb[i], ub[i] - u[i]]
-            g_e += [u[i] - lb[i], ub[i] - u[i]]
-            rowscale += [bsc, bsc]
-        g_s = ca.vertcat(*g_s)
-        g_e = ca.vertcat(*g_e)
-        self._sx = {"p": p, "w": w, "f": f, "g": g_s}
+        margins = ca.vertcat(*g_e, u - lb, ub - u)
+        self._margins_fn = ca.Function("margins", [w, p], [margins])
+        self._scales_fn = ca.Function("scales", [w, p], [ca.vertcat(*scales, U, U)])
+        self._n_marg = n_con + 2 * m
+        self._cone_dims = tuple(cone_dims)
+        self._D_fn = ca.Function("unscale", [p], [D])
+
+        nl = len(self.rows)
+        G = ca.vertcat(*G_rows, *G_cones) if (G_rows or G_cones) else ca.SX(0, nw)
+        h = ca.vertcat(*h_rows, *h_cones) if (h_rows or h_cones) else ca.SX(0, 1)
         inf = ca.inf
-        lbw = -inf * ca.DM.ones(self.n_w)
-        ubw = inf * ca.DM.ones(self.n_w)
-        kinds = ["free"] * self.n_w
-        self._nlp_p = {
-            "w": w,
-            "f": f,
-            "g": g_s,
-            "w0": ca.vertcat(u0, ca.DM.zeros(nd)),
-            "lbw": lbw,
-            "ubw": ubw,
-            "kkt": self._kkt(
-                w, p, f, g_s, g_e, ca.vertcat(*rowscale) if rowscale else ca.SX(0, 1), kinds, lb, ub
-            ),
+        lbx = ca.vertcat(lb / U, -inf * ca.DM.ones(nd))
+        ubx = ca.vertcat(ub / U, inf * ca.DM.ones(nd))
+        main = {"P": Pn, "q": qn, "G": G, "h": h, "lbx": lbx, "ubx": ubx, "n": nw}
+        # least-violation relaxation: hard block k gets + r_k (relative units), r >= 0,
+        # cost + ρ Σ (r_k + ½ r_k²), ρ = relax_weight in the normalised cost units
+        hard_rows = [i for i, r in enumerate(self.rows) if r.slack is None]
+        nh = len(hard_rows) + len(self.cones)
+        # the penalty must exceed the multipliers (exact relaxation): relax_weight × the largest
+        # cost curvature in normalised units (a CLF slack can dominate the cost by orders)
+        rho = self.relax_weight * ca.fmax(1.0, ca.mmax(ca.diag(Pn)))
+        Gr = ca.horzcat(G, ca.SX(G.shape[0], nh)) if nh else G
+        k = 0
+        for i in hard_rows:
+            Gr[i, nw + k] = -1.0
+            k += 1
+        off = nl
+        for dim in cone_dims:
+            Gr[off, nw + k] = -1.0
+            off += dim
+            k += 1
+        relaxed = {
+            "P": ca.diagcat(Pn, rho * ca.DM.eye(nh)) if nh else Pn,
+            "q": ca.vertcat(qn, rho * ca.DM.ones(nh)),
+            "G": Gr,
+            "h": h,
+            "lbx": ca.vertcat(lbx, ca.DM.zeros(nh)),
+            "ubx": ca.vertcat(ubx, inf * ca.DM.ones(nh)),
+            "n": nw + nh,
         }
-        # least-violation relaxation: hard constraint k becomes g_k / n_k + s_k >= 0, s >= 0,
-        # cost + ρ Σ (s_k + ½ s_k²) with ρ = relax_weight × gradient scale of the cost
-        nh = len(self.hard)
-        s = ca.SX.sym("s", nh)
-        wr = ca.vertcat(w, s)
-        rho = self.relax_weight * gscale
-        fr = f + rho * (ca.sum1(s) + 0.5 * ca.sumsqr(s)) if nh else f
-        gr, gre, rsc, k = [], [], [], 0
-        hard_idx = [i for i, r in enumerate(self.rows) if r.slack is None] + [
-            len(self.rows) + i for i in range(len(self.cones))
-        ]
-        hard_set = set(hard_idx)
-        for i in range(g_s.numel()):
-            if i in hard_set:
-                gr.append(g_s[i] / norms[k] + s[k])
-                gre.append(g_e[i] / norms[k] + s[k])
-                rsc.append(rowscale[i] / norms[k] + ca.fabs(s[k]))
-                k += 1
-            else:
-                gr.append(g_s[i])
-                gre.append(g_e[i])
-                rsc.append(rowscale[i])
-        gr = ca.vertcat(*gr) if gr else ca.SX(0, 1)
-        gre = ca.vertcat(*gre) if gre else ca.SX(0, 1)
-        self._nlp_r = {
-            "w": wr,
-            "f": fr,
-            "g": gr,
-            "w0": ca.vertcat(u0, ca.DM.zeros(nd), ca.DM.zeros(nh)),
-            "lbw": ca.vertcat(lbw, ca.DM.zeros(nh)),
-            "ubw": ca.vertcat(ubw, inf * ca.DM.ones(nh)),
-            "kkt": self._kkt(
-                wr,
-                p,
-                fr,
-                gr,
-                gre,
-                ca.vertcat(*rsc) if rsc else ca.SX(0, 1),
-                [*kinds, *(["nonneg"] * nh)],
-                lb,
-                ub,
-            ),
-        }
+        self._n_relax = nh
+        self._progs = {"main": main, "relaxed": relaxed}
+        self._sx = {"p": p}
         pre = ca.vertcat(_n_nonfinite(p), ca.mmin(ub - lb))
         self._pre_fn = ca.Function(f"{self.name}_pre", [p], [pre])
-        self._n_marg = n_con + 2 * m
 
-    def _kkt(
-        self,
-        w: ca.SX,
-        p: ca.SX,
-        f: ca.SX,
-        g_s: ca.SX,
-        g_e: ca.SX,
-        rowscale: ca.SX,
-        kinds: list[str],
-        lb: ca.SX,
-        ub: ca.SX,
-    ) -> ca.Function:
-        """``(w, p, lam_g, lam_x) -> [violation, kkt]`` with CasADi's sign convention
-        (``∇f + Jᵀλ_g + λ_x = 0``; ``λ ≤ 0`` on active lower bounds)."""
-        n, ng = w.numel(), g_s.numel()
-        lam_g, lam_x = ca.SX.sym("lam_g", ng), ca.SX.sym("lam_x", n)
-        gf = ca.gradient(f, w)
-        Hf = ca.jacobian(gf, w)
-        gf0 = ca.substitute(gf, w, ca.DM.zeros(n))
-        J = ca.jacobian(g_s, w) if ng else ca.SX(0, n)
-        r = gf + (J.T @ lam_g if ng else 0) + lam_x
-        sc = ca.fabs(Hf) @ ca.fabs(w) + ca.fabs(gf0) + ca.fabs(lam_x) + ca.fabs(ca.diag(Hf))
-        if ng:
-            sc += ca.fabs(J).T @ ca.fabs(lam_g)
-        gsc = ca.mmax(sc)
-        terms = [ca.mmax(ca.fabs(r) / sc)]
-        for k in range(ng):
-            jn = ca.mmax(ca.fabs(J[k, :]))
-            lam = lam_g[k]
-            terms.append(ca.fmin(ca.fmax(g_e[k], 0) / rowscale[k], ca.fabs(lam) * jn / gsc))
-            terms.append(ca.fmax(lam, 0) * jn / gsc)
-        for i, kind in enumerate(kinds):
-            lx = lam_x[i]
-            if kind == "box":
-                bsc = ca.fmax(ca.fabs(lb[i]), ca.fabs(ub[i])) + _TINY
-                terms.append(ca.fmin((w[i] - lb[i]) / bsc, ca.fmax(-lx, 0) / gsc))
-                terms.append(ca.fmin((ub[i] - w[i]) / bsc, ca.fmax(lx, 0) / gsc))
-            elif kind == "free":
-                terms.append(ca.fabs(lx) / gsc)
-            else:
-                terms.append(ca.fmin(ca.fmax(w[i], 0), ca.fmax(-lx, 0) / gsc))
-                terms.append(ca.fmax(lx, 0) / gsc)
-        viol = ca.fmax(0, -ca.mmin(g_e)) if ng else ca.SX(0)
-        nan_guard = ca.if_else(_n_nonfinite(ca.vertcat(w, lam_g, lam_x)) == 0, 0, math.nan)
-        out = ca.vertcat(viol + nan_guard, ca.mmax(ca.vertcat(*terms)) + nan_guard)
-        return ca.Function("kkt", [w, p, lam_g, lam_x], [out])
+    def _verify_fn(self, prog: dict[str, Any], n_primary: int) -> ca.Function:
+        """``(x, z, zl, zu, p) -> (x on the box, [violation, kkt])`` in normalised units.
 
-    def _solver_fn(self, nlp: dict[str, Any], backend: str, label: str) -> ca.Function:
+        Every quantity is recomputed from the certificate: ``x`` projected on the box, ``z``
+        projected on the dual cone, margins with the exact norm.  ``violation`` is the largest
+        relative margin violation; ``kkt`` the largest of the stationarity residual (per component,
+        relative to the size of its terms, at least the cost's scale 1) and the complementarity of
+        each block ``‖s∘z‖∞ / max(1, ‖z‖∞)`` (Jordan product; ``s z`` for a row).  The first ``n_primary`` variables are the program's
+        own; later ones (relaxation amounts) are kept ``≥ 0``."""
+        n = prog["n"]
+        nl = len(self.rows)
+        mg = prog["G"].shape[0]
         p = self._sx["p"]
-        prob = {"x": nlp["w"], "p": p, "f": nlp["f"], "g": nlp["g"]}
-        if backend == "qrqp":
-            qp_opts: dict[str, Any] = {
-                "print_iter": False,
-                "print_header": False,
-                "print_info": False,
-                "error_on_fail": False,
-            }
+        x = ca.SX.sym("x", n)
+        z = ca.SX.sym("z", mg)
+        zl = ca.SX.sym("zl", n)
+        zu = ca.SX.sym("zu", n)
+        m = self.n_u
+        lbx, ubx = prog["lbx"], prog["ubx"]
+        xs = ca.vertcat(
+            ca.fmin(ca.fmax(x[:m], lbx[:m]), ubx[:m]),
+            _seg(x, m, n_primary),
+            ca.fmax(_seg(x, n_primary, n), 0),
+        )
+        P, q, G, h = prog["P"], prog["q"], prog["G"], prog["h"]
+        s = h - G @ xs
+        parts, zp, comps = [], [], []
+        for i in range(nl):
+            zi = ca.fmax(z[i], 0)
+            zp.append(zi)
+            parts.append(s[i])
+            comps.append(ca.fabs(s[i] * zi) / ca.fmax(1, zi))
+        off = nl
+        for dim in self._cone_dims:
+            sk, zk = s[off : off + dim], z[off : off + dim]
+            z0 = ca.fmax(zk[0], ca.norm_2(zk[1:]))
+            zk = ca.vertcat(z0, zk[1:])
+            zp.append(zk)
+            parts.append(sk[0] - ca.norm_2(sk[1:]))
+            # Jordan product s∘z = (sᵀz, s0 z1 + z0 s1): its vector part aligns z with s (the gap
+            # sᵀz alone tolerates a misalignment of order sqrt(gap), i.e. u off by ~1e-7)
+            jord = ca.vertcat(ca.dot(sk, zk), sk[0] * zk[1:] + zk[0] * sk[1:])
+            comps.append(ca.mmax(ca.fabs(jord)) / ca.fmax(1, ca.mmax(ca.fabs(zk))))
+            off += dim
+        zpv = ca.vertcat(*zp) if zp else ca.SX(0, 1)
+        zlp = ca.SX.zeros(n)
+        zup = ca.SX.zeros(n)
+        for i in list(range(m)) + list(range(n_primary, n)):
+            zlp[i] = ca.fmax(zl[i], 0)
+            comps.append(ca.fabs((xs[i] - lbx[i]) * zlp[i]) / ca.fmax(1, zlp[i]))
+            if i < m:
+                zup[i] = ca.fmax(zu[i], 0)
+                comps.append(ca.fabs((ubx[i] - xs[i]) * zup[i]) / ca.fmax(1, zup[i]))
+        r = P @ xs + q - zlp + zup
+        den = ca.fabs(P) @ ca.fabs(xs) + ca.fabs(q) + ca.fabs(zlp) + ca.fabs(zup)
+        if mg:
+            r += G.T @ zpv
+            den += ca.fabs(G).T @ ca.fabs(zpv)
+        stat = ca.mmax(ca.fabs(r) / ca.fmax(den, 1))
+        viol = ca.fmax(0, -ca.mmin(ca.vertcat(*parts))) if parts else ca.SX(0)
+        kkt = ca.mmax(ca.vertcat(stat, *comps))
+        nan_guard = ca.if_else(_n_nonfinite(ca.vertcat(x, z, zl, zu)) == 0, 0, math.nan)
+        return ca.Function("verify", [x, z, zl, zu, p], [xs, ca.vertcat(viol + nan_guard, kkt + nan_guard)])
+
+    def _data_fn(self, prog: dict[str, Any]) -> ca.Function:
+        p = self._sx["p"]
+        data = ca.vertcat(
+            ca.vec(prog["P"]), prog["q"], ca.vec(prog["G"]), prog["h"], prog["lbx"], prog["ubx"]
+        )
+        return ca.Function("data", [p], [data])
+
+    def _ipopt(self, prog: dict[str, Any], label: str) -> ca.Function:
+        """The same normalised program for Ipopt (reference backend): cones as smooth constraints
+        ``t − sqrt(‖v‖² + ε²) ≥ 0``; multipliers returned in the conic convention."""
+        n, nl = prog["n"], len(self.rows)
+        x = ca.SX.sym("x", n)
+        pd = ca.SX.sym("d", self._data_fn(prog).size1_out(0))
+        mg = prog["G"].shape[0]
+        o = 0
+        P = ca.reshape(pd[o : o + n * n], n, n)
+        o += n * n
+        q = pd[o : o + n]
+        o += n
+        G = ca.reshape(pd[o : o + mg * n], mg, n)
+        o += mg * n
+        h = pd[o : o + mg]
+        s = h - G @ x
+        g = [s[:nl]] if nl else []
+        vhat = []
+        off = nl
+        for dim in self._cone_dims:
+            v = s[off + 1 : off + dim]
+            nv = ca.sqrt(ca.sumsqr(v) + _EPS_NORM**2)
+            g.append(s[off] - nv)
+            vhat.append(v / nv)
+            off += dim
+        g = ca.vertcat(*g) if g else ca.SX(0, 1)
+        f = 0.5 * ca.dot(x, P @ x) + ca.dot(q, x)
+        opts = {
+            "print_time": False,
+            "error_on_fail": False,
+            "ipopt.print_level": 0,
+            "ipopt.sb": "yes",
+            "ipopt.tol": self.tol.solver,
+            "ipopt.max_iter": max(200, self.tol.max_iter),
+            "ipopt.bound_relax_factor": 0.0,
+            "ipopt.mu_target": 0.0,
+        }
+        S = ca.nlpsol(f"{self.name}_{label}_ipopt", "ipopt", {"x": x, "p": pd, "f": f, "g": g}, opts)
+        D = ca.MX.sym("d", pd.numel())
+        lbx = D[pd.numel() - 2 * n : pd.numel() - n]
+        ubx = D[pd.numel() - n :]
+        x0 = ca.fmin(ca.fmax(0, lbx), ubx)
+        sol = S(x0=x0, p=D, lbx=lbx, ubx=ubx, lbg=0, ubg=ca.inf)
+        lam, lx = -sol["lam_g"], sol["lam_x"]  # CasADi: ∇f + Jᵀλ_g + λ_x = 0, λ_g ≤ 0 when active
+        zs = [lam[:nl]] if nl else []
+        vh = ca.Function("vhat", [x, pd], [ca.vertcat(*vhat) if vhat else ca.SX(0, 1)])(sol["x"], D)
+        o = 0
+        for k, dim in enumerate(self._cone_dims):
+            zs.append(ca.vertcat(lam[nl + k], -lam[nl + k] * vh[o : o + dim - 1]))
+            o += dim - 1
+        z = ca.vertcat(*zs) if zs else ca.MX(0, 1)
+        info = ca.MX.zeros(5)  # Ipopt's own verdict is not used: the verification decides
+        return ca.Function(
+            f"{self.name}_{label}_ipopt_raw", [D], [sol["x"], z, ca.fmax(-lx, 0), ca.fmax(lx, 0), info]
+        )
+
+    def _solver_fn(self, kind: str, backend: str) -> ca.Function:
+        """``p -> (w, margins, scales, check)``: solve, unscale, verify — one graph per program.
+
+        ``check = [violation, kkt, relaxation, solver status, iterations, violation′, kkt′]`` where
+        the primed entries verify the answer as a solution of the *primary* program (how a
+        relaxation with zero violation is recognised as the optimum)."""
+        prog = self._progs[kind]
+        main = self._progs["main"]
+        nw, n = self.n_w, prog["n"]
+        P = ca.MX.sym("p", self._layout.size)
+        data = self._data_fn(prog)(P)
+        if backend == "ipm":
+            solver = conic_solver(
+                n, len(self.rows), self._cone_dims, max_iter=self.tol.max_iter, tol=self.tol.solver
+            )
         else:
-            qp_opts = {"error_on_fail": False}
-        has_cones = bool(self.cones)
-        if backend == "ipopt":
-            opts = {
-                "print_time": False,
-                "error_on_fail": False,
-                "ipopt.print_level": 0,
-                "ipopt.sb": "yes",
-                "ipopt.tol": self.tol.solver,
-                "ipopt.max_iter": max(200, self.tol.max_iter),
-                "ipopt.bound_relax_factor": 0.0,
-                "ipopt.mu_target": 0.0,
-            }
-            S = ca.nlpsol(f"{label}_ipopt", "ipopt", prob, opts)
-        elif has_cones:
-            opts = {
-                "qpsol": backend,
-                "qpsol_options": qp_opts,
-                "print_header": False,
-                "print_iteration": False,
-                "print_status": False,
-                "print_time": False,
-                "error_on_fail": False,
-                "tol_pr": self.tol.solver,
-                "tol_du": self.tol.solver,
-                "max_iter": self.tol.max_iter,
-            }
-            S = ca.nlpsol(f"{label}_sqp", "sqpmethod", prob, opts)
+            solver = self._ipopt(prog, kind)
+        x, z, zl, zu, info = solver(data)
+        xs, chk = self._verify_fn(prog, nw)(x, z, zl, zu, P)
+        if kind == "relaxed":
+            _, chk_p = self._verify_fn(main, nw)(x[:nw], z, zl[:nw], zu[:nw], P)
+            relax = ca.mmax(ca.vertcat(_seg(xs, nw, n), 0))
         else:
-            S = ca.qpsol(f"{label}_{backend}", backend, prob, qp_opts)
-        P = ca.MX.sym("p", p.numel())
-        aux = ca.Function("aux", [p], [nlp["w0"], nlp["lbw"], nlp["ubw"]])
-        w0, lbw, ubw = aux(P)
-        sol = S(x0=w0, p=P, lbx=lbw, ubx=ubw, lbg=0, ubg=ca.inf)
-        x = sol["x"]
+            chk_p, relax = chk, ca.MX(0)
+        Dv = self._D_fn(P)
+        w = xs[:nw] * Dv
         m = self.n_u
         lb, ub = self._layout.sx(P, "lb"), self._layout.sx(P, "ub")
-        parts = [ca.fmin(ca.fmax(x[:m], lb), ub)]
-        if self.n_w > m:
-            parts.append(x[m : self.n_w])
-        if x.numel() > self.n_w:
-            parts.append(ca.fmax(x[self.n_w :], 0))
-        wc = ca.vertcat(*parts)
-        margins = self._margins_fn(wc[: self.n_w], P)
-        chk = nlp["kkt"](wc, P, sol["lam_g"], sol["lam_x"])
-        if x.numel() > self.n_w:
-            chk = ca.vertcat(chk, ca.mmax(wc[self.n_w :]))
-        else:
-            chk = ca.vertcat(chk, 0)
+        w = ca.vertcat(ca.fmin(ca.fmax(w[:m], lb), ub), _seg(w, m, nw))  # exact box after unscaling
+        wout = ca.vertcat(w, _seg(xs, nw, n))
+        margins = self._margins_fn(w, P)
+        scales = self._scales_fn(w, P)
+        check = ca.vertcat(chk, relax, info[0], info[1], chk_p)
         return ca.Function(
-            f"{self.name}_{label}_{backend}", [P], [wc, margins, chk], ["p"], ["w", "margins", "check"]
+            f"{self.name}_{kind}_{backend}",
+            [P],
+            [wout, margins, scales, check],
+            ["p"],
+            ["w", "margins", "scales", "check"],
         )
 
     def _make_programs(self, backend: str, compile: bool) -> tuple[_Program, _Program]:
-        fp = self._solver_fn(self._nlp_p, backend, "main")
-        fr = self._solver_fn(self._nlp_r, backend, "relaxed")
+        fp = self._solver_fn("main", backend)
+        fr = self._solver_fn("relaxed", backend)
         pre = self._pre_fn
         if backend == self.solver:
             self._graph = (fp, fr, pre)  # not compiled: embeddable in other CasADi graphs
@@ -662,10 +748,9 @@ class SafetyFilter:
             self._pre_buf, self._pre_trigger = pre.buffer()
             self._pre_buf.set_arg(0, memoryview(self.p))
             self._pre_buf.set_res(0, memoryview(self._pre))
-        n_s = len(self.hard)
         return (
-            _Program(fp, self.p, self.n_w, self._n_marg, 3, backend),
-            _Program(fr, self.p, self.n_w + n_s, self._n_marg, 3, backend),
+            _Program(fp, self.p, self.n_w, self._n_marg, _N_CHECK, backend),
+            _Program(fr, self.p, self.n_w + self._n_relax, self._n_marg, _N_CHECK, backend),
         )
 
     # ------------------------------------------------------------------ in a CasADi graph
@@ -712,12 +797,11 @@ class SafetyFilter:
         backup law; else 0 projected on the box, as :meth:`solve`).  Invalid parameters (NaN/Inf,
         ``lb > ub``), which :meth:`solve` rejects, give NaN ``u`` and ``status``."""
         if self.solver == "ipopt":
-            raise ValueError("symbolic() needs a code-generatable backend (solver='qrqp')")
+            raise ValueError("symbolic() needs a code-generatable backend (solver='ipm')")
         if backup is None and self.backup is not None:
             raise ValueError("this filter has a backup law: pass its input as backup=<expression>")
         fp, fr, pre = self._graph
         m, nw = self.n_u, self.n_w
-        n_con = len(self.rows) + len(self.cones)
         ftol, ktol = self._ftol, self._ktol
         P = ca.MX.sym("p", self._layout.size)
         B = ca.MX.sym("backup", m)
@@ -731,13 +815,13 @@ class SafetyFilter:
             return ca.logic_and(chk[0] <= ftol, chk[1] <= ktol)
 
         out_names = ["w", "margins", "status", "check"]
-        wm, mm, cm = fp(P)
+        wm, mm, _, cm = fp(P)
         Wm, Mm, Cm = (ca.MX.sym(k, e.numel()) for k, e in (("wm", wm), ("mm", mm), ("cm", cm)))
         keep = ca.Function("keep", [P, B, Wm, Mm, Cm], [Wm, Mm, ca.MX(0.0), Cm[:2]])
-        wr, mr, cr = fr(P)
+        wr, mr, _, cr = fr(P)
         wr = wr[:nw]
         ok_r = verified(cr)
-        zero_viol = ca.mmin(ca.vertcat(mr[:n_con], 0.0)) >= -ftol
+        zero_viol = verified(cr[5:7])  # the relaxation's answer verifies as the primary optimum
         infeasible_code = 1.0 if self.fallback == "relax" else 2.0
         use_relaxed = ca.logic_or(zero_viol, self.fallback == "relax")
         status = ca.if_else(ok_r, ca.if_else(zero_viol, 0.0, infeasible_code), 3.0)
@@ -772,40 +856,38 @@ class SafetyFilter:
         """Solve with the current parameters (after a checked :meth:`update` with ``values``).
 
         Recovery chain when the fast answer does not verify: the least-violation relaxation
-        (feasible with zero violation → ``optimal``; else the program is infeasible →
-        ``relaxed`` or the backup law per ``fallback``); if that does not verify either, Ipopt
+        (its answer verifies as the primary optimum → ``optimal``; else the program is infeasible
+        → ``relaxed`` or the backup law per ``fallback``); if that does not verify either, Ipopt
         (``retry_with_reference``); if nothing verifies → ``solver-error`` with the backup law
         (or ``0`` projected on the box).  ``state`` is passed to the backup law only.
+
+        Threading: a filter holds its parameters and answer buffers, so it is one filter per
+        thread; a second thread calling :meth:`solve` while one is running gets a ``RuntimeError``
+        (never the other thread's answer).
         """
         t0 = time.perf_counter()
-        if values is not None:
-            self.update(values)
-        self._pre_trigger()
-        pre = self._pre
-        if pre[0] != 0.0 or pre[1] < 0.0:
-            self._raise_bad_input()
-        prog = self._fast[0]
-        prog.arm()
-        viol, kkt, _ = prog.check
-        if viol <= self._ftol and kkt <= self._ktol:
-            w = prog.w
-            m = self.n_u
-            res = FilterResult(
-                w[:m].copy(),
-                OPTIMAL,
-                w[m:].copy(),
-                prog.margins.copy(),
-                0.0,
-                self._no_relax,
-                None,
-                prog.label,
-                float(viol),
-                float(kkt),
+        if not self._busy.acquire(blocking=False):
+            raise RuntimeError(
+                f"SafetyFilter {self.name!r} is being solved by another thread; use one filter per thread"
             )
-        else:
-            res = self._recover(state)
-        if self.diagnostics:
-            res.diagnostics = self._diagnose(res)
+        try:
+            if values is not None:
+                self.update(values)
+            self._pre_trigger()
+            pre = self._pre
+            if pre[0] != 0.0 or pre[1] < 0.0:
+                self._raise_bad_input()
+            prog = self._fast[0]
+            prog.arm()
+            chk = prog.check
+            if chk[0] <= self._ftol and chk[1] <= self._ktol:
+                res = self._result(prog, OPTIMAL, None)
+            else:
+                res = self._recover(state)
+            if self.diagnostics:
+                res.diagnostics = self._diagnose(res)
+        finally:
+            self._busy.release()
         res.solve_time = time.perf_counter() - t0
         return res
 
@@ -813,6 +895,9 @@ class SafetyFilter:
         if self._reference is None:
             self._reference = self._make_programs("ipopt", compile=False)
         return self._reference
+
+    def _verified(self, chk: np.ndarray, offset: int = 0) -> bool:
+        return bool(chk[offset] <= self._ftol and chk[offset + 1] <= self._ktol)  # NaN: False
 
     def _recover(self, state: Any) -> FilterResult:
         self.recoveries += 1
@@ -824,17 +909,16 @@ class SafetyFilter:
             main, relaxed = progs if progs is not None else self._reference_programs()
             if progs is None:
                 main.arm()
-                if main.check[0] <= self._ftol and main.check[1] <= self._ktol:
-                    return self._result(main, main.w, OPTIMAL, None)
+                if self._verified(main.check):
+                    return self._result(main, OPTIMAL, None)
             relaxed.arm()
-            rviol, rkkt, _ = relaxed.check
             last = (float(main.check[0]), float(main.check[1]))
-            if not (rviol <= self._ftol and rkkt <= self._ktol):
+            if not self._verified(relaxed.check):
                 continue
-            if relaxed.margins[: len(self.rows) + len(self.cones)].min(initial=0.0) >= -self._ftol:
-                return self._result(relaxed, relaxed.w, OPTIMAL, None)
+            if self._verified(relaxed.check, 5):  # zero violation: the primary optimum
+                return self._result(relaxed, OPTIMAL, None, primary=True)
             if self.fallback == "relax":
-                return self._result(relaxed, relaxed.w, RELAXED, "relax")
+                return self._result(relaxed, RELAXED, "relax")
             return self._backup_result(state, INFEASIBLE_FALLBACK, relaxed.label)
         res = self._backup_result(state, SOLVER_ERROR, self.solver)
         res.violation, res.kkt_residual = last
@@ -846,19 +930,24 @@ class SafetyFilter:
         ]
         return np.maximum(0.0, -margins[idx])
 
-    def _result(self, prog: _Program, w: np.ndarray, status: str, fallback: str | None) -> FilterResult:
+    def _result(
+        self, prog: _Program, status: str, fallback: str | None, primary: bool = False
+    ) -> FilterResult:
         m = self.n_u
+        w = prog.w
         margins = prog.margins.copy()
+        o = 5 if primary else 0
         return FilterResult(
             w[:m].copy(),
             status,
             w[m : self.n_w].copy(),
             margins,
-            relaxation=self._relaxation(margins),
+            relaxation=self._no_relax if status == OPTIMAL else self._relaxation(margins),
             fallback=fallback,
             solver=prog.label,
-            violation=float(prog.check[0]),
-            kkt_residual=float(prog.check[1]),
+            violation=float(prog.check[o]),
+            kkt_residual=float(prog.check[o + 1]),
+            scales=prog.scales.copy(),
         )
 
     def _backup_result(self, state: Any, status: str, solver: str) -> FilterResult:
@@ -873,6 +962,7 @@ class SafetyFilter:
         u = np.clip(raw, self._lb, self._ub)
         w = np.concatenate([u, np.zeros(self.n_slack)])
         margins = np.asarray(self._margins_fn(w, self.p)).reshape(-1)
+        scales = np.asarray(self._scales_fn(w, self.p)).reshape(-1)
         return FilterResult(
             u,
             status,
@@ -881,6 +971,7 @@ class SafetyFilter:
             relaxation=self._relaxation(margins),
             fallback=name,
             solver=solver,
+            scales=scales,
         )
 
     def _diagnose(self, res: FilterResult) -> tuple[ConeDiagnostics, ...]:
