@@ -114,13 +114,18 @@ def _robot(bound):
     return pm, gp, ctrl
 
 
-def test_robot_egpbarrier_episode_matches_python_step_by_step():
-    """Robot, thesis bound, FT from 1.01 s: at every measured state of the native run the Python
-    controller returns the same input and status.  (A closed-loop comparison is not used here:
-    the fast backend fails to verify on ~20 % of these robot steps with no Ipopt retry, right at
-    the tolerance, so 1e-13 differences between the two CVODE runs flip statuses.)"""
-    pm, gp, ctrl = _robot("thesis")
+@pytest.mark.parametrize(
+    ("bound", "ft"), [("thesis", True), ("thesis", False), ("joint", True), ("joint", False)]
+)
+def test_robot_egpbarrier_closed_loop_in_the_episode(bound, ft):
+    """Issue 10: every robot EGPBarrier variant runs in the C++ episode in closed loop on the fast
+    path alone (no Ipopt exists there): no step ends in solver-error, the Python loop with the same
+    noise gives the same trajectory, and the fast answer verifies on ≥ 99.5 % of the steps."""
+    pm, gp, ctrl = _robot(bound)
+    if not ft:
+        ctrl.du_max = 0.0
     dt, t_final = 0.02, 6.0
+    steps = round(t_final / dt)
     names = ctrl.episode_diagnostic_names
     native = run_native_episode(
         NativePlant(pm.true),
@@ -134,15 +139,18 @@ def test_robot_egpbarrier_episode_matches_python_step_by_step():
         diagnostic_names=names,
     )
     d = native.diagnostics
-    ctrl.reset()
-    for k, t in enumerate(native.t[:-1]):
-        out = ctrl.step(t, native.x_measured[k])
-        assert out.diagnostics["status"] == d["status"][k], k
-        np.testing.assert_allclose(out.u, native.u_command[k], rtol=0, atol=1e-8, err_msg=str(k))
-        assert out.diagnostics["beta_0"] == pytest.approx(d["beta_0"][k], rel=1e-12, abs=1e-12)
+    assert not np.isin(d["status"], [2.0, 3.0]).any(), np.unique(d["status"], return_counts=True)
+    noise = np.random.default_rng(4).normal(size=(steps, 4)) * 0.001
+    ctrl.filter.recoveries = 0
+    traj = simulate(NativePlant(pm.true), _Noisy(ctrl, noise), t_final, dt, x0=pm.x0, progress=False)
+    np.testing.assert_allclose(native.x, traj.x, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(d["status"], traj["diag.status"][:-1])
+    assert ctrl.filter.recoveries <= 0.005 * steps, ctrl.filter.recoveries
     assert np.sum(np.abs(d["margin"]) < 1e-6) > 50  # the cone is active
-    assert 0.0 in d["status"] and np.all(np.isin(d["status"], [0.0, 1.0, 3.0, 4.0]))
-    assert d["c_x"][native.t[:-1] > 1.01].min() > 0.0 and d["beta_0"].min() > 0.0
+    assert d["beta_0"].min() > 0.0
+    if ft:
+        assert d["c_x"][native.t[:-1] > 1.01].min() > 0.0
 
 
 def test_episode_policy_bad_inputs():
