@@ -10,7 +10,8 @@ program (``t* < −1e-6``); ``optimal`` but wrong (``|u − u*|∞ > 1e-6·max U
 1e-8); not ``optimal`` (relaxed / solver-error / fallback) on a program feasible with margin
 ``t* ≥ 1e-6``; recovery rate; max ``|u − u*|∞ / max U`` over optimal answers; latency of
 ``solve()`` (wall time per call from Python, recovery included): median, p99, max.
-Targets: 0 in every failure column.
+Targets: 0 in every failure column.  ``ref worse`` is the yardstick's self-check: a feasible filter
+answer with a lower objective than the reference (must be 0, else the reference is wrong).
 
 Run: ``python bench/bench_filter_accuracy.py`` (100,000), ``--quick`` (≈ 2,000), ``--n N``.
 """
@@ -31,9 +32,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "control"
 from conic_reference import ReferenceFailure
 from filter_families import FAMILIES, Structure, filter_for, instance, judge
 
-FAIL_KINDS = ("optimal_violated", "optimal_infeasible", "optimal_wrong", "not_optimal_feasible")
+FAIL_KINDS = (
+    "optimal_violated",
+    "optimal_infeasible",
+    "optimal_wrong",
+    "not_optimal_feasible",
+    "reference_worse",
+)
 HEAD = ("count", "opt viol>1e-6", "opt on infeas", "opt wrong", "not opt feas", "recovery", "max du/U",
-        "med [us]", "p99 [us]", "max [us]")  # fmt: skip
+        "med [us]", "p99 [us]", "max [us]", "ref worse")  # fmt: skip
 
 
 class Tally:
@@ -88,6 +95,7 @@ class Tally:
             f"{np.median(t):.1f}",
             f"{np.percentile(t, 99):.1f}",
             f"{t.max():.1f}",
+            self.fails["reference_worse"],
         )
 
 

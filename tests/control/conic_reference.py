@@ -515,7 +515,7 @@ def _polish(S: _Scaled, x0: np.ndarray, lin, smooth, apex, prior: np.ndarray):
             break
         x, mult, cur = xt, mt, new
     res, G, _ = cur
-    rnorm = float(np.abs(res).max(initial=0.0))
+    rnorm = float(np.abs(res[n:]).max(initial=0.0))  # the active constraints' equations
     if apex:  # nearest multipliers to Clarabel's that satisfy stationarity exactly
         J = np.asarray(G.T, float)
         g = np.asarray(S.P.astype(LD) @ x + S.q.astype(LD), float)
@@ -531,7 +531,11 @@ def _scaled_margins(S: _Scaled, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _verify(S: _Scaled, out) -> bool:
-    x, lam, mu, nu, n_apex, _ = out
+    """Active constraints hold as equations (complementarity: an apex is really an apex), every
+    constraint holds, multipliers have the right signs (apex: in the dual cone)."""
+    x, lam, mu, nu, n_apex, eq_res = out
+    if not eq_res <= _PRIMAL_TOL:
+        return False
     lin, cone = _scaled_margins(S, x)
     if (lin < -_PRIMAL_TOL).any() or (cone < -_PRIMAL_TOL).any():
         return False

@@ -477,7 +477,8 @@ class Verdict:
     """One instance judged against the reference.  Failure kinds: ``optimal_violated``
     (optimal, relative violation > VIOL_TOL), ``optimal_wrong`` (optimal, ``u`` off the reference
     by more than U_TOL·max(U) and the objective by more than OBJ_TOL), ``optimal_infeasible``
-    (optimal on ``t* < −T_TOL``), ``not_optimal_feasible`` (not optimal on ``t* ≥ T_TOL``)."""
+    (optimal on ``t* < −T_TOL``), ``not_optimal_feasible`` (not optimal on ``t* ≥ T_TOL``), and the
+    yardstick's self-check ``reference_worse`` (a feasible filter answer with a lower objective)."""
 
     family: str
     index: int
@@ -522,6 +523,8 @@ def judge(inst: Instance) -> Verdict:
             fails.append("optimal_infeasible")
     elif ref.t_star >= T_TOL:
         fails.append("not_optimal_feasible")
+    if ref.status == "optimal" and viol <= 1e-9 and obj_gap < -OBJ_TOL:
+        fails.append("reference_worse")  # a feasible answer beats the yardstick: the reference is wrong
     return Verdict(
         inst.family,
         inst.index,

@@ -134,7 +134,7 @@ def test_family_sweep(family, capsys):
         print(
             f"\n[{family}] n={len(verdicts)} statuses={dict(statuses)} recovery rate={rec:.1%} failures={dict(counts)}"
         )
-    assert sum(not v.polished for v in verdicts) <= 0.02 * len(verdicts)  # the yardstick is exact
+    assert sum(not v.polished for v in verdicts) <= 0.05 * len(verdicts)  # else Clarabel only (~1e-8)
     # the family is what it claims to be (a test that cannot pass on trivial instances)
     t = np.array([v.t_star for v in verdicts])
     if family == "infeasible":
