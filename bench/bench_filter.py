@@ -1,8 +1,11 @@
 """Safety-filter benchmark: gpsafe.control.SafetyFilter vs cvxpy (DPP; Clarabel, ECOS), raw Clarabel
 and CasADi+Ipopt on the same random QPs (one CBF row + box, m = 2) and SOCPs (one cone + box, m = 2).
 
-Per-call wall time from Python (median, p95) and the ratio to this filter; ``max|Δu|`` is the
-largest difference to this filter's answer over the instances.  Run: ``python bench/bench_filter.py``.
+Per-call wall time from Python (median, p95, p99, max — including any recovery) and the ratio to
+this filter; ``max|Δu|`` is the largest difference to this filter's answer over the instances; the
+recovery rate is the share of calls whose fast answer did not verify.  A last section replays the
+filter programs of a Chapter 6 robot closed loop (EGPBarrier, joint bound, FT).  Run:
+``python bench/bench_filter.py`` (``--quick`` for a smoke run).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ def gpsafe_solver(kind: str, solver: str):
     name = "cbf" if kind == "qp" else "soc"
     views = {k: f.view(k) for k in ("u_ref", "lb", "ub", f"{name}.a", f"{name}.b")}
     Mv = f.view("soc.M") if kind == "socp" else None
-    stats = {"not_optimal": 0}
+    stats = {"not_optimal": 0, "filter": f}
 
     def setup(d):
         views["u_ref"][:] = d["u_ref"]
@@ -151,10 +154,10 @@ def ipopt_solver(kind: str):
     return (lambda d: None), run, {}
 
 
-def bench(kind: str, n: int, repeat: int, slow_n: int) -> list[tuple[str, float, float, float, str]]:
+def bench(kind: str, n: int, repeat: int, slow_n: int) -> list[tuple]:
     data = instances(kind, n)
     contenders = [
-        ("gpsafe SafetyFilter (qrqp, compiled)", gpsafe_solver(kind, "qrqp"), n),
+        ("gpsafe SafetyFilter (ipm, compiled)", gpsafe_solver(kind, "ipm"), n),
         ("gpsafe SafetyFilter (ipopt backend)", gpsafe_solver(kind, "ipopt"), slow_n),
         ("cvxpy DPP + Clarabel", cvxpy_solver(kind, "CLARABEL"), slow_n),
         ("cvxpy DPP + ECOS", cvxpy_solver(kind, "ECOS"), slow_n),
@@ -163,24 +166,78 @@ def bench(kind: str, n: int, repeat: int, slow_n: int) -> list[tuple[str, float,
     ]
     rows, base, ref = [], None, None
     for label, (setup, run, stats), count in contenders:
-
-        def call(d, setup=setup, run=run):
-            return run(d)
-
         times, sols = [], []
         for d in data[:count]:
             setup(d)
-            t, s = timeit(call, [d], repeat if count == n else 1)
+            t, s = timeit(run, [d], repeat if count == n else 1)
             times.append(t)
             sols.extend(s)
         t = np.concatenate(times)
-        med, p95 = np.median(t) * 1e6, np.percentile(t, 95) * 1e6
+        q = np.percentile(t, [50, 95, 99]) * 1e6
         if base is None:
-            base, ref = med, sols
+            base, ref = q[0], sols
         err = max(float(np.abs(s - r).max()) for s, r in zip(sols, ref, strict=False))
-        note = f"not optimal: {stats['not_optimal']}" if "not_optimal" in stats else ""
-        rows.append((label, med, p95, med / base, f"{err:.1e}", note))
+        note = ""
+        if "filter" in stats:
+            calls = len(t)
+            note = f"not optimal: {stats['not_optimal']}; recovery {stats['filter'].recoveries / calls:.2%}"
+        rows.append((label, q[0], q[1], q[2], t.max() * 1e6, q[0] / base, f"{err:.1e}", note))
     return rows
+
+
+def robot_steps(quick: bool) -> tuple[np.ndarray, float, int]:
+    """Filter programs of a Chapter 6 robot closed loop (EGPBarrier, joint bound, FT at 1.01 s),
+    replayed through the same filter: per-call times and the recovery rate."""
+    from gpsafe.control.chapter6 import EGPBarrier, Goal, linear_feedback
+    from gpsafe.learning import CompoundGP
+    from gpsafe.sim import simulate
+    from gpsafe.sim.native import NativePlant
+    from gpsafe.systems import plants
+
+    pm = plants.robot_ch6()
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-3, 3, size=(40, 4))
+    U = rng.uniform(-1, 1, size=(40, 2))
+    y = 0.1 * X[:, 2] - 0.2 * X[:, 3] + 0.3 * U[:, 0] * X[:, 0] + 0.05 * rng.normal(size=40)
+    gp = CompoundGP(n_inputs=2, f_length_scale=1.5, f_signal_std=0.5, g_length_scale=0.7, g_signal_std=1.3)
+    gp.fit(X, U, y)
+    K = 20.0 * np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    ctrl = EGPBarrier(
+        pm.nominal,
+        pm.safety["obstacle"],
+        (1.0, 1.0),
+        gp=gp,
+        bound="joint",
+        psi_f=1.9,
+        psi_g=0.85,
+        params=pm.objective_params,
+        reference=linear_feedback(K),
+        goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
+        du_max=0.2,
+        fault_time=1.01,
+    )
+    F = ctrl.filter
+    F.retry_with_reference = False
+    recorded = []
+    solve = F.solve
+
+    def record(*a, **k):
+        recorded.append(F.p.copy())
+        return solve(*a, **k)
+
+    F.solve = record
+    simulate(NativePlant(pm.true), ctrl, 2.0 if quick else 6.0, 0.02, x0=pm.x0, progress=False)
+    F.solve = solve
+    F.retry_with_reference = True
+    F.recoveries = 0
+    times = []
+    for pv in recorded:
+        F.p[:] = pv
+        for _ in range(5):
+            t0 = time.perf_counter()
+            F.solve()
+            times.append(time.perf_counter() - t0)
+    return np.array(times) * 1e6, F.recoveries / len(times), len(recorded)
 
 
 def main() -> None:
@@ -188,16 +245,33 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=300, help="instances for this filter")
     ap.add_argument("--slow-n", type=int, default=100, help="instances for the slower contenders")
     ap.add_argument("--repeat", type=int, default=20, help="timed repeats per instance for this filter")
+    ap.add_argument("--quick", action="store_true", help="small counts (smoke run)")
     args = ap.parse_args()
+    if args.quick:
+        args.n, args.slow_n, args.repeat = 30, 5, 3
     for kind, target in (("qp", 15.0), ("socp", 25.0)):
         rows = bench(kind, args.n, args.repeat, args.slow_n)
-        print(f"\n{kind.upper()} (m = {M_U}); target from Python: median <= {target:.0f} us")
-        print(f"| {'solver':40s} | median [us] | p95 [us] | × this filter | max abs du | note |")
-        print(f"|{'-' * 42}|-------------|----------|---------------|------------|------|")
-        for label, med, p95, ratio, err, note in rows:
-            print(f"| {label:40s} | {med:11.1f} | {p95:8.1f} | {ratio:13.1f} | {err:>10s} | {note} |")
+        print(f"\n{kind.upper()} (m = {M_U}); target from Python: median <= {target:.0f} us, p99 <= 100 us")
+        print(
+            f"| {'solver':40s} | median [us] | p95 [us] | p99 [us] | max [us] | × this filter | max abs du | note |"
+        )
+        print(
+            f"|{'-' * 42}|-------------|----------|----------|----------|---------------|------------|------|"
+        )
+        for label, med, p95, p99, mx, ratio, err, note in rows:
+            print(
+                f"| {label:40s} | {med:11.1f} | {p95:8.1f} | {p99:8.1f} | {mx:8.1f} | {ratio:13.1f} | {err:>10s} | {note} |"
+            )
         cvx = min(r[1] for r in rows if r[0].startswith("cvxpy"))
-        print(f"speed-up vs fastest cvxpy: {cvx / rows[0][1]:.0f}×; target met: {rows[0][1] <= target}")
+        print(
+            f"speed-up vs fastest cvxpy: {cvx / rows[0][1]:.0f}×; median target met: {rows[0][1] <= target}"
+        )
+    t, rec, steps = robot_steps(args.quick)
+    q = np.percentile(t, [50, 95, 99])
+    print(f"\nRobot closed loop (EGPBarrier joint + FT, {steps} steps replayed ×5), target recovery <= 0.5 %")
+    print("| median [us] | p95 [us] | p99 [us] | max [us] | recovery |")
+    print("|-------------|----------|----------|----------|----------|")
+    print(f"| {q[0]:11.1f} | {q[1]:8.1f} | {q[2]:8.1f} | {t.max():8.1f} | {rec:8.2%} |")
 
 
 if __name__ == "__main__":

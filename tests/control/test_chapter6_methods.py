@@ -241,6 +241,11 @@ def test_bad_inputs_fail_clearly(robot):
         make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=-1.0)
     with pytest.raises(ValueError, match="radius"):
         Goal([0.0, 0.0], 0.0, np.eye(2, 4))
+    for bad in (float("nan"), float("inf")):  # the FT margin would never switch on
+        with pytest.raises(ValueError, match="fault_time"):
+            make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=0.2, fault_time=bad)
+    with pytest.raises(TypeError, match="fault_time"):
+        make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=0.2, fault_time="1.0")
     assert isinstance(gps["sk"], GaussianProcess) and isinstance(gps["adp"], AffineDotProductGP)
 
 

@@ -249,6 +249,16 @@ class Chapter6Controller(ABC):
         self.reference = reference
         self.goal = goal
         self.du_max = float(du_max)
+        if fault_time is not None:
+            if isinstance(fault_time, bool) or not isinstance(
+                fault_time, (int, float, np.integer, np.floating)
+            ):
+                raise TypeError(f"fault_time must be a real number or None, got {fault_time!r}")
+            if not math.isfinite(float(fault_time)):
+                raise ValueError(
+                    f"fault_time must be finite (the FT terms would never switch on), got {fault_time!r}"
+                )
+            fault_time = float(fault_time)
         self.fault_time = fault_time
         blocks = self._blocks()
         self.has_cone = any(isinstance(b, ConeConstraint) for b in blocks)
