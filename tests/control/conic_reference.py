@@ -47,7 +47,7 @@ LD = np.longdouble
 _ACTIVE_TOL = 1e-7  # normalized margin below which a constraint is a candidate for the active set
 _PRIMAL_TOL = 1e-12  # polished point: normalized margins ≥ −_PRIMAL_TOL
 _DUAL_TOL = 1e-9  # polished multipliers ≥ −_DUAL_TOL·(1 + max|λ|)
-_STAT_TOL = 1e-10  # polished stationarity, relative to the cost's gradient scale
+_STAT_TOL = 1e-9  # polished stationarity, per component relative to its own terms
 
 
 class ReferenceFailure(RuntimeError):
@@ -162,8 +162,9 @@ def _slack_scale(P: ProblemData) -> np.ndarray:
 
 def objective_gap(P: ProblemData, w: np.ndarray, w_star: np.ndarray) -> float:
     """``(f(w) − f(w*))`` relative to the offset-invariant cost scale at the reference
-    ``½ D|H|D + |∇f(w*)|·D`` (``D``: input scale ``U``, slack scale)."""
-    D = np.concatenate([input_scale(P), _slack_scale(P)])
+    ``½ D|H|D + |∇f(w*)|·D`` (``D``: input scale ``U``; slack scale, at least ``|δ*|``)."""
+    # slacks: at least their own size at w* (a δ of 1e9 carries rounding of its own size)
+    D = np.concatenate([input_scale(P), np.maximum(_slack_scale(P), np.abs(w_star[P.n_u :]))])
     g = P.H @ w_star + P.F
     scale = 0.5 * D @ np.abs(P.H) @ D + np.abs(g) @ D
     d = np.asarray(w, float) - w_star
@@ -579,6 +580,24 @@ def _stationarity(S: _Scaled, x, lin, smooth, apex, lam, mu, nu) -> float:
     return float(np.max(np.abs(r) / scale, initial=0.0))
 
 
+def _project_dual(nu: np.ndarray, S: _Scaled, apex) -> np.ndarray:
+    """Each apex block of ``ν`` projected on the second-order cone."""
+    out, off = nu.copy(), 0
+    for k in apex:
+        n = S.cones[k][0].shape[0] + 1
+        t, z = nu[off], nu[off + 1 : off + n]
+        nz = np.linalg.norm(z)
+        if nz > t:
+            if nz <= -t:
+                out[off : off + n] = 0.0
+            else:
+                al = 0.5 * (t + nz)
+                out[off] = al
+                out[off + 1 : off + n] = al * z / nz
+        off += n
+    return out
+
+
 def _candidates(S: _Scaled, x: np.ndarray, z: np.ndarray, s: np.ndarray):
     """Active-set guesses from Clarabel's primal/dual pair, most likely first."""
     nlin = S.C.shape[0]
@@ -667,6 +686,7 @@ def _attempt(P: ProblemData, S: _Scaled, t_star: float):
     if status not in ("Solved", "AlmostSolved", "MaxIterations", "InsufficientProgress"):
         return None, status
     x0, z, s = np.array(sol.x), np.array(sol.z), np.array(sol.s)
+    f0 = 0.5 * x0 @ S.P @ x0 + S.q @ x0
     enum = _candidates(S, x0, z, s)
     stack = [next(enum)]
     seen: set = set()
@@ -684,7 +704,13 @@ def _attempt(P: ProblemData, S: _Scaled, t_star: float):
         out = _polish(S, x0, lin, smooth, apex, _prior(S, z, lin, smooth, apex))
         if out is not None and _verify(S, out):
             x, lam, mu, nu, _, _ = out
-            if _stationarity(S, x, lin, smooth, apex, lam, mu, nu) <= _STAT_TOL:
+            fx = 0.5 * x @ S.P @ x + S.q @ x
+            # a KKT point of a convex program cannot be worse than Clarabel's (near-)feasible point
+            # stationarity with the multipliers projected on their cones: a negative multiplier
+            # counts as a residual in every component it contributes to (not in one global scale)
+            lam_p, mu_p, nu_p = np.maximum(lam, 0.0), np.maximum(mu, 0.0), _project_dual(nu, S, apex)
+            stat = _stationarity(S, x, lin, smooth, apex, lam_p, mu_p, nu_p)
+            if stat <= _STAT_TOL and fx <= f0 + 1e-7 * (1 + abs(f0)):
                 w = S.w_of(x)
                 names = (
                     tuple(S.lin_names[i] for i in lin)
@@ -728,6 +754,10 @@ def conic_reference(P: ProblemData) -> Reference:
     scalings = [None]
     if P.H.shape[0] > P.n_u:
         scalings.append(_row_slack_scale(P))
+        hd = np.abs(np.diag(P.H))
+        bal = float(np.mean(hd[: P.n_u] * input_scale(P) ** 2))
+        if bal > 0 and (hd[P.n_u :] > 0).all():
+            scalings.append(np.sqrt(bal / hd[P.n_u :]))  # the cost-balanced size
     best, last = None, "?"
     tried = 0
     while tried < len(scalings):
@@ -742,7 +772,7 @@ def conic_reference(P: ProblemData) -> Reference:
         viol = relative_violation(P, out)
         if last in ("Solved", "AlmostSolved") and (best is None or viol < best[1]):
             best = (out, viol)
-        if P.H.shape[0] > P.n_u and tried == len(scalings) and len(scalings) < 4:
+        if P.H.shape[0] > P.n_u and tried == len(scalings) and len(scalings) < 5:
             d = np.abs(out[P.n_u :])
             base = _row_slack_scale(P)
             scalings.append(np.where(d > 1e-12 * base, d, base))  # Clarabel's own δ size
