@@ -243,9 +243,9 @@ def test_bad_inputs_fail_clearly(robot):
         Goal([0.0, 0.0], 0.0, np.eye(2, 4))
     for bad in (float("nan"), float("inf")):  # the FT margin would never switch on
         with pytest.raises(ValueError, match="fault_time"):
-            make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=0.2, fault_time=bad)
+            make("ft-egpbarrier", pm.nominal, setup.h, **_kwargs("ft-egpbarrier", setup, gps, fault_time=bad))
     with pytest.raises(TypeError, match="fault_time"):
-        make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=0.2, fault_time="1.0")
+        make("ft-egpbarrier", pm.nominal, setup.h, **_kwargs("ft-egpbarrier", setup, gps, fault_time="1.0"))
     assert isinstance(gps["sk"], GaussianProcess) and isinstance(gps["adp"], AffineDotProductGP)
 
 

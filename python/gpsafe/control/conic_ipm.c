@@ -294,7 +294,8 @@ static void gpsafe_ipm_kkt_solve(const gpsafe_ipm_problem* R, const gpsafe_ipm_b
  * equation G dx + ds = -rz. */
 static void gpsafe_ipm_direction(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks* B, const gpsafe_ipm_scaling* S,
                                  const double* L, const double* Gt, const double* lam, const double* rx,
-                                 const double* rz, const double* dtarget, double* dx, double* dz, double* ds) {
+                                 const double* rz, const double* dtarget, int refine, double* dx, double* dz,
+                                 double* ds) {
   const int n = R->n, m = R->m;
   double t[GPSAFE_IPM_MMAX], b1[GPSAFE_IPM_NMAX], b2[GPSAFE_IPM_MMAX];
   double e1[GPSAFE_IPM_NMAX], e2[GPSAFE_IPM_MMAX], cx[GPSAFE_IPM_NMAX], cz[GPSAFE_IPM_MMAX];
@@ -305,7 +306,7 @@ static void gpsafe_ipm_direction(const gpsafe_ipm_problem* R, const gpsafe_ipm_b
   for (int j = 0; j < n; ++j) b1[j] = -rx[j];
   gpsafe_ipm_kkt_solve(R, B, S, L, Gt, b1, b2, dx, dz);
   const double bscale = fmax(gpsafe_ipm_amax(b1, n), gpsafe_ipm_amax(b2, m));
-  for (int ref = 0; ref < 3; ++ref) {
+  for (int ref = 0; ref < refine; ++ref) {
     for (int j = 0; j < n; ++j) {
       double v = b1[j];
       for (int k = 0; k < n; ++k) v -= R->P[j * n + k] * dx[k];
@@ -452,7 +453,9 @@ static int gpsafe_ipm_core(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks*
     /* predictor: d = -lambda o lambda */
     gpsafe_ipm_jprod(B, lam, lam, d);
     for (int i = 0; i < m; ++i) d[i] = -d[i];
-    gpsafe_ipm_direction(R, B, &S, K, Gt, lam, rx, rz, d, dxa, dza, dsa);
+    /* the scaling is badly conditioned only near the end: refine the Newton systems there */
+    const int refine = gap / nu < 1e-5 ? 3 : 0;
+    gpsafe_ipm_direction(R, B, &S, K, Gt, lam, rx, rz, d, refine, dxa, dza, dsa);
     const double aa = fmin(gpsafe_ipm_step(B, s, dsa, 1.0), gpsafe_ipm_step(B, z, dza, 1.0));
     const double mu = gap / nu;
     double sigma = 1.0 - aa;
@@ -468,7 +471,7 @@ static int gpsafe_ipm_core(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks*
     gpsafe_ipm_jprod(B, lam, lam, d);
     for (int i = 0; i < m; ++i) d[i] = -d[i] - dsc[i];
     gpsafe_ipm_add_e(B, d, sigma * mu);
-    gpsafe_ipm_direction(R, B, &S, K, Gt, lam, rx, rz, d, dx, dzc, dsc);
+    gpsafe_ipm_direction(R, B, &S, K, Gt, lam, rx, rz, d, refine, dx, dzc, dsc);
     double a = fmin(gpsafe_ipm_step(B, s, dsc, INFINITY), gpsafe_ipm_step(B, z, dzc, INFINITY));
     a = fmin(1.0, 0.99 * a);
     if (!(a > 0.0)) return 3;
