@@ -211,8 +211,17 @@ static int gpsafe_ipm_nt(const gpsafe_ipm_blocks* B, const double* s, const doub
   return 1;
 }
 
-/* in-place dense Cholesky of the n x n matrix K (row-major, lower part used); 0 on failure */
+/* in-place Cholesky of the symmetric n x n matrix K (row-major, lower part used) after a symmetric
+ * diagonal equilibration (K_ii -> 1: the curvatures of inputs and of a CLF slack can differ by 1e16);
+ * the scaling is stored after the factor, so K needs n (n + 1) entries.  0 on failure. */
 static int gpsafe_ipm_chol(double* K, int n) {
+  double* dsc = K + n * n;
+  for (int i = 0; i < n; ++i) {
+    if (!(K[i * n + i] > 0.0) || !isfinite(K[i * n + i])) return 0;
+    dsc[i] = 1.0 / sqrt(K[i * n + i]);
+  }
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j <= i; ++j) K[i * n + j] *= dsc[i] * dsc[j];
   for (int j = 0; j < n; ++j) {
     double d = K[j * n + j];
     for (int k = 0; k < j; ++k) d -= K[j * n + k] * K[j * n + k];
@@ -229,6 +238,8 @@ static int gpsafe_ipm_chol(double* K, int n) {
 }
 
 static void gpsafe_ipm_cholsolve(const double* L, int n, double* x) {
+  const double* dsc = L + n * n;
+  for (int i = 0; i < n; ++i) x[i] *= dsc[i];
   for (int i = 0; i < n; ++i) {
     double v = x[i];
     for (int k = 0; k < i; ++k) v -= L[i * n + k] * x[k];
@@ -239,6 +250,7 @@ static void gpsafe_ipm_cholsolve(const double* L, int n, double* x) {
     for (int k = i + 1; k < n; ++k) v -= L[k * n + i] * x[k];
     x[i] = v / L[i * n + i];
   }
+  for (int i = 0; i < n; ++i) x[i] *= dsc[i];
 }
 
 static double gpsafe_ipm_dot(const double* a, const double* b, int n) {
@@ -338,7 +350,7 @@ static void gpsafe_ipm_direction(const gpsafe_ipm_problem* R, const gpsafe_ipm_b
 static int gpsafe_ipm_core(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks* B, int max_iter, double tol, double* x,
                            double* s, double* z, double* info) {
   const int n = R->n, m = R->m;
-  double K[GPSAFE_IPM_NMAX * GPSAFE_IPM_NMAX], Gt[GPSAFE_IPM_MMAX * GPSAFE_IPM_NMAX];
+  double K[GPSAFE_IPM_NMAX * (GPSAFE_IPM_NMAX + 1)], Gt[GPSAFE_IPM_MMAX * GPSAFE_IPM_NMAX];
   double rx[GPSAFE_IPM_NMAX], rz[GPSAFE_IPM_MMAX], lam[GPSAFE_IPM_MMAX], d[GPSAFE_IPM_MMAX];
   double dxa[GPSAFE_IPM_NMAX], dza[GPSAFE_IPM_MMAX], dsa[GPSAFE_IPM_MMAX];
   double dx[GPSAFE_IPM_NMAX], dzc[GPSAFE_IPM_MMAX], dsc[GPSAFE_IPM_MMAX];
@@ -822,7 +834,7 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
   double xr[GPSAFE_IPM_NMAX] = {0}, sr[GPSAFE_IPM_MMAX] = {0}, zr[GPSAFE_IPM_MMAX] = {0};
   int status;
   if (m == 0) { /* unconstrained (all free, no rows): one solve */
-    double L[GPSAFE_IPM_NMAX * GPSAFE_IPM_NMAX];
+    double L[GPSAFE_IPM_NMAX * (GPSAFE_IPM_NMAX + 1)];
     memcpy(L, R->P, sizeof(double) * (size_t)(nf * nf));
     for (int a = 0; a < nf; ++a) xr[a] = -R->q[a];
     status = (nf == 0 || gpsafe_ipm_chol(L, nf)) ? 0 : 3;
