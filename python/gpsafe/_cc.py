@@ -70,6 +70,8 @@ def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DE
         src.write_text(source)
         out = Path(tmp) / "lib.so"
         proc = subprocess.run([cc, *flags, "-o", str(out), str(src), "-lm"], capture_output=True, text=True)
+        if proc.returncode == -2:  # the compiler got the terminal's Ctrl-C (SIGINT): not a compile error
+            raise KeyboardInterrupt(f"compiling {stem} interrupted")
         if proc.returncode != 0:
             raise RuntimeError(f"compiling {stem} failed ({cc}):\n{proc.stderr[-4000:]}")
         os.replace(out, target)  # atomic: concurrent builders never see a half-written library

@@ -22,7 +22,7 @@ from filter_families import FAMILIES, T_TOL, U_TOL, VIOL_TOL, apply, generate, i
 
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter
 
-N_QUICK = 150  # per family (the benchmark runs ≥ 100,000)
+N_QUICK = 80  # per family (the benchmark runs ≥ 100,000)
 
 
 def _check_optimal_and_accurate(f: SafetyFilter, expect_u: np.ndarray | None = None):

@@ -29,5 +29,7 @@ def compile_functions(fns: Sequence[ca.Function], tag: str = "filter") -> tuple[
     try:
         so_path = _cc.casadi_library(fns, stem=tag)
     except (_cc.CompilerNotFoundError, RuntimeError) as exc:
+        if "interrupt" in str(exc).lower():  # Ctrl-C inside CasADi's code generator: not a compile failure
+            raise KeyboardInterrupt(str(exc)) from exc
         raise CompileError(str(exc)) from exc
     return [ca.external(fn.name(), str(so_path)) for fn in fns], so_path.with_suffix(".c")

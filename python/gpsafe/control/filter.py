@@ -742,6 +742,8 @@ class SafetyFilter:
             try:
                 (fp, fr, pre), self.source = compile_functions([fp, fr, pre], tag=f"gpsafe_{self.name}")
             except (CompileError, RuntimeError) as exc:
+                if "interrupt" in str(exc).lower():  # Ctrl-C (CasADi reports it as a RuntimeError)
+                    raise KeyboardInterrupt(str(exc)) from exc
                 warnings.warn(f"filter not compiled ({exc}); using in-process CasADi (slower)", stacklevel=3)
         if backend == self.solver:
             self._pre = np.zeros(2)
