@@ -1,6 +1,6 @@
 """Barrier and Lyapunov functions derived automatically from a symbolic model.
 
-* :mod:`~gpsafe.barriers.lie` — Lie derivatives and relative-degree detection;
+* Lie derivatives and relative-degree detection, re-exported from :mod:`gpsafe.systems.lie`;
 * :mod:`~gpsafe.barriers.class_k` — class-K forms (thesis forms 1-3, sign-preserving variants);
 * :class:`HOCBF` — levels ``beta_0..beta_{r-1}``, ``a(x)``, ``b(x)``, ``S(h)`` for any ``r >= 1``;
 * :class:`CLF` — ``V``, ``L_f V``, ``L_g V``, ``xi(V)``;
@@ -12,7 +12,7 @@ from gpsafe.barriers.class_k import ClassK, as_class_k, custom, linear, quadrati
 from gpsafe.barriers.clf import CLF
 from gpsafe.barriers.compile import CompiledTerms, compile_terms, compile_true_terms
 from gpsafe.barriers.hocbf import HOCBF
-from gpsafe.barriers.lie import RelativeDegreeError, lie_derivative, lie_f_chain, relative_degree
+from gpsafe.systems.lie import RelativeDegreeError, lie_derivative, lie_f_chain, relative_degree
 
 __all__ = [
     "CLF",

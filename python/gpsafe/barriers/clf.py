@@ -12,13 +12,9 @@ from typing import Any
 import casadi as ca
 
 from gpsafe.barriers.class_k import ClassK, as_class_k
-from gpsafe.barriers.lie import lie_derivative, scalar_function
-from gpsafe.systems.control_affine import (
-    ControlAffineSystem,
-    ParameterSet,
-    check_finite_expression,
-    check_symbols,
-)
+from gpsafe.systems.control_affine import ControlAffineSystem
+from gpsafe.systems.lie import lie_derivative, scalar_function
+from gpsafe.systems.symbolic import ParameterSet, check_finite_expression, check_symbols
 
 __all__ = ["CLF"]
 

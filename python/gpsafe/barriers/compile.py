@@ -23,7 +23,8 @@ import numpy as np
 
 from gpsafe.barriers.clf import CLF
 from gpsafe.barriers.hocbf import HOCBF
-from gpsafe.systems.control_affine import ControlAffineSystem, ParameterSet
+from gpsafe.systems.control_affine import ControlAffineSystem
+from gpsafe.systems.symbolic import ParameterSet
 
 __all__ = ["CompiledTerms", "compile_terms", "compile_true_terms"]
 

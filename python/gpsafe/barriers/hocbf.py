@@ -32,14 +32,10 @@ from typing import Any
 import casadi as ca
 
 from gpsafe.barriers.class_k import ClassK, as_class_k
-from gpsafe.barriers.lie import lie_derivative, lie_f_chain, scalar_function
-from gpsafe.barriers.lie import relative_degree as detect_relative_degree
-from gpsafe.systems.control_affine import (
-    ControlAffineSystem,
-    ParameterSet,
-    check_finite_expression,
-    check_symbols,
-)
+from gpsafe.systems.control_affine import ControlAffineSystem
+from gpsafe.systems.lie import lie_derivative, lie_f_chain, scalar_function
+from gpsafe.systems.lie import relative_degree as detect_relative_degree
+from gpsafe.systems.symbolic import ParameterSet, check_finite_expression, check_symbols
 
 __all__ = ["HOCBF"]
 
@@ -80,7 +76,7 @@ class HOCBF:
     name:
         Prefix of this barrier's terms in compiled outputs.
     rd_options:
-        Keyword arguments for :func:`gpsafe.barriers.lie.relative_degree` (``region``, ``samples``, ``seed``, ``rtol``, ``atol``, ``max_order``).
+        Keyword arguments for :func:`gpsafe.systems.lie.relative_degree` (``region``, ``samples``, ``seed``, ``rtol``, ``atol``, ``max_order``).
     """
 
     def __init__(
@@ -173,12 +169,6 @@ class HOCBF:
             "delta_g": lg_true - self.b,
         }
         return terms, merged
-
-    def function(self) -> ca.Function:
-        """This barrier alone compiled to one Function of the packed ``[x; p]``."""
-        from gpsafe.barriers.compile import compile_terms
-
-        return compile_terms(self.system, [self]).function
 
     def __repr__(self) -> str:
         return f"HOCBF(name={self.name!r}, r={self.r}, alphas={[a.name for a in self.alphas]})"

@@ -2,7 +2,9 @@
 
 :class:`ControlAffineSystem` holds ``xdot = f(x, p) + g(x, p) u`` on CasADi SX with named
 parameters; :mod:`~gpsafe.systems.plants` builds the nominal and true models of every thesis
-experiment.
+experiment.  Inside the package the layers are :mod:`~gpsafe.systems.symbolic` (parameters, SX
+checks) < :mod:`~gpsafe.systems.lie` (Lie derivatives, relative degree) <
+:mod:`~gpsafe.systems.control_affine` < :mod:`~gpsafe.systems.plants`.
 """
 
 from gpsafe.systems.control_affine import (

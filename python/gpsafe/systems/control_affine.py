@@ -8,19 +8,35 @@ FMU/Modelica) with its parameters intact.
 
 The nominal model and the true plant are two instances; the uncertainty is their difference
 (:meth:`ControlAffineSystem.uncertainty`).
+
+:class:`Parameter`, :class:`ParameterSet` and the SX checks live in :mod:`gpsafe.systems.symbolic`
+and the Lie derivatives in :mod:`gpsafe.systems.lie` (both below this module); they are
+re-exported here.
 """
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
+
+from gpsafe.systems.lie import lie_derivative
+from gpsafe.systems.lie import relative_degree as _relative_degree
+from gpsafe.systems.symbolic import (
+    Parameter,
+    ParameterSet,
+    as_box,
+    as_sx,
+    check_finite_expression,
+    check_symbols,
+    nonfinite_constants,
+    symbol_ids,
+)
 
 __all__ = [
     "CodegenResult",
@@ -37,224 +53,6 @@ __all__ = [
 
 class NotControlAffineError(ValueError):
     """Raised when ``F(x, u)`` is not affine in ``u`` (its Jacobian in ``u`` depends on ``u``)."""
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One named scalar parameter: its SX symbol, default value and a short description."""
-
-    name: str
-    symbol: ca.SX
-    default: float
-    doc: str = ""
-
-
-def _finite_float(value: Any, what: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{what} must be a real number, got {value!r}") from exc
-    if not math.isfinite(v):
-        raise ValueError(f"{what} must be finite, got {v}")
-    return v
-
-
-class ParameterSet:
-    """An ordered set of named scalar SX parameters with defaults.
-
-    ``add`` returns the symbol to use in expressions.  The order of addition is the order in the
-    packed parameter vector ``symbols``.  Defaults must be finite (NaN/inf raise ``ValueError``).
-    """
-
-    def __init__(self, params: Iterable[Parameter] = ()) -> None:
-        self._params: dict[str, Parameter] = {}
-        for p in params:
-            self._insert(p)
-
-    # -- construction ---------------------------------------------------------------------------
-    def _insert(self, p: Parameter) -> None:
-        if not isinstance(p.name, str) or not p.name.isidentifier():
-            raise ValueError(f"parameter name must be an identifier, got {p.name!r}")
-        if p.name in self._params:
-            raise ValueError(f"duplicate parameter name {p.name!r}")
-        if not isinstance(p.symbol, ca.SX) or not p.symbol.is_scalar() or not p.symbol.is_symbolic():
-            raise TypeError(f"parameter {p.name!r}: symbol must be a scalar symbolic casadi.SX")
-        self._params[p.name] = Parameter(
-            p.name, p.symbol, _finite_float(p.default, f"default of {p.name!r}"), p.doc
-        )
-
-    def add(self, name: str, default: float, doc: str = "") -> ca.SX:
-        """Declare a parameter and return its SX symbol."""
-        sym = ca.SX.sym(name)
-        self._insert(Parameter(name, sym, default, doc))
-        return sym
-
-    def add_symbol(self, symbol: ca.SX, default: float, doc: str = "") -> ca.SX:
-        """Declare an existing scalar SX symbol (named after the symbol) as a parameter."""
-        if not isinstance(symbol, ca.SX) or not symbol.is_scalar() or not symbol.is_symbolic():
-            raise TypeError("add_symbol expects a scalar symbolic casadi.SX")
-        self._insert(Parameter(symbol.name(), symbol, default, doc))
-        return symbol
-
-    @classmethod
-    def coerce(cls, params: ParameterSet | Iterable[Any] | Mapping[str, float] | None) -> ParameterSet:
-        """Accept a ParameterSet, an iterable of ``Parameter`` / ``(symbol, default[, doc])`` or None."""
-        if params is None:
-            return cls()
-        if isinstance(params, ParameterSet):
-            return params
-        if isinstance(params, Mapping):
-            raise TypeError(
-                "params given as a mapping of names has no symbols; use ParameterSet.add or "
-                "(symbol, default) pairs, or ControlAffineSystem.from_functions"
-            )
-        out = cls()
-        for item in params:
-            if isinstance(item, Parameter):
-                out._insert(item)
-            elif isinstance(item, tuple) and len(item) in (2, 3):
-                out.add_symbol(*item)
-            else:
-                raise TypeError(f"cannot interpret {item!r} as a parameter (want (symbol, default[, doc]))")
-        return out
-
-    def merged(self, other: ParameterSet) -> ParameterSet:
-        """Union by name; the same name must be the same symbol (else ``ValueError``)."""
-        out = ParameterSet(self)
-        for p in other:
-            if p.name in out._params:
-                if not ca.is_equal(out._params[p.name].symbol, p.symbol):
-                    raise ValueError(f"parameter {p.name!r} is declared twice with different symbols")
-                continue
-            out._insert(p)
-        return out
-
-    def with_defaults(self, **overrides: float) -> ParameterSet:
-        """Copy with some defaults replaced (same symbols).  Unknown names raise ``KeyError``."""
-        unknown = set(overrides) - set(self._params)
-        if unknown:
-            raise KeyError(f"unknown parameter(s) {sorted(unknown)}; known: {self.names}")
-        return ParameterSet(
-            Parameter(p.name, p.symbol, overrides.get(p.name, p.default), p.doc) for p in self
-        )
-
-    # -- access ---------------------------------------------------------------------------------
-    def __iter__(self) -> Iterator[Parameter]:
-        return iter(self._params.values())
-
-    def __len__(self) -> int:
-        return len(self._params)
-
-    def __contains__(self, name: object) -> bool:
-        return name in self._params
-
-    def __getitem__(self, name: str) -> ca.SX:
-        return self._params[name].symbol
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(self._params)
-
-    @property
-    def symbols(self) -> ca.SX:
-        """Column of the parameter symbols in declaration order (0 x 1 when empty)."""
-        return ca.vertcat(*[p.symbol for p in self]) if self._params else ca.SX(0, 1)
-
-    @property
-    def defaults(self) -> np.ndarray:
-        return np.array([p.default for p in self], dtype=float)
-
-    def as_dict(self) -> dict[str, float]:
-        return {p.name: p.default for p in self}
-
-    def vector(self, values: Mapping[str, float] | None = None) -> np.ndarray:
-        """Defaults with ``values`` substituted by name; validates names and finiteness."""
-        vec = self.defaults
-        if values:
-            index = {n: i for i, n in enumerate(self._params)}
-            for k, v in values.items():
-                if k not in index:
-                    raise KeyError(f"unknown parameter {k!r}; known: {self.names}")
-                vec[index[k]] = _finite_float(v, f"parameter {k!r}")
-        return vec
-
-    def __repr__(self) -> str:
-        return "ParameterSet(" + ", ".join(f"{p.name}={p.default:g}" for p in self) + ")"
-
-
-def as_sx(expr: Any, what: str = "expression") -> ca.SX:
-    """Convert numbers, lists of SX/numbers and numpy arrays to a dense-or-sparse SX; MX is refused."""
-    if isinstance(expr, ca.SX):
-        return expr
-    if isinstance(expr, ca.MX):
-        raise TypeError(f"{what}: casadi.MX is not supported, build the model with casadi.SX")
-    if isinstance(expr, (int, float, np.floating, np.integer, ca.DM)):
-        return ca.SX(expr)
-    if isinstance(expr, np.ndarray) and expr.dtype != object:
-        return ca.SX(ca.DM(expr.astype(float)))
-    if isinstance(expr, (list, tuple, np.ndarray)):
-        rows = list(expr)
-        if rows and all(isinstance(r, (list, tuple, np.ndarray)) for r in rows):
-            return ca.vertcat(*[ca.horzcat(*[as_sx(e, what) for e in r]) for r in rows])
-        return ca.vertcat(*[as_sx(e, what) for e in rows])
-    raise TypeError(f"{what}: cannot convert {type(expr).__name__} to casadi.SX")
-
-
-def _symbol_ids(*groups: ca.SX) -> set[int]:
-    ids: set[int] = set()
-    for grp in groups:
-        for i in range(grp.numel()):
-            ids.add(grp[i].element_hash())
-    return ids
-
-
-def check_symbols(
-    expr: ca.SX, allowed: Sequence[ca.SX], what: str, forbidden: Mapping[str, ca.SX] | None = None
-) -> None:
-    """Raise ``ValueError`` if ``expr`` depends on a forbidden symbol group or any undeclared symbol."""
-    for label, sym in (forbidden or {}).items():
-        if sym.numel() and ca.depends_on(expr, sym):
-            raise ValueError(f"{what} depends on the {label} {sym}; it must not")
-    ok = _symbol_ids(*allowed)
-    stray = [s.name() for s in ca.symvar(expr) if s.element_hash() not in ok]
-    if stray:
-        raise ValueError(f"{what} depends on undeclared symbol(s) {stray}; declare them as parameters")
-
-
-def nonfinite_constants(expr: ca.SX) -> list[float]:
-    """The NaN/Inf numeric constants stored in the SX graph of ``expr`` (empty if there are none)."""
-    if expr.nnz() == 0:
-        return []
-    fn = ca.Function("consts", ca.symvar(expr), [expr])
-    bad = []
-    for k in range(fn.n_instructions()):
-        if fn.instruction_id(k) == ca.OP_CONST:
-            c = fn.instruction_constant(k)
-            if not math.isfinite(c):
-                bad.append(c)
-    return bad
-
-
-def check_finite_expression(expr: ca.SX, what: str, params: ParameterSet | None = None) -> None:
-    """Raise ``ValueError`` if ``expr`` holds a NaN/Inf constant, or becomes one once the parameters
-    are replaced by their defaults (``1/m`` with ``m = 0``, ``log(p)`` with ``p < 0``).
-
-    CasADi folds operations on constants, so substituting the defaults turns every parameter-only
-    subexpression into a number; a non-finite number there would make the model NaN/Inf at every
-    state.  State-dependent singularities (``1/x`` at ``x = 0``) are not reported.
-    """
-    bad = nonfinite_constants(expr)
-    if bad:
-        raise ValueError(f"{what} contains the non-finite constant(s) {sorted(set(map(str, bad)))}")
-    if params is not None and len(params):
-        sub = ca.substitute(expr, params.symbols, ca.SX(ca.DM(params.defaults)))
-        bad = nonfinite_constants(sub)
-        if bad:
-            raise ValueError(
-                f"{what} is not finite at the parameter values {params.as_dict()} (a parameter-only "
-                f"subexpression evaluates to {sorted(set(map(str, bad)))}, e.g. a division by a zero "
-                "parameter)"
-            )
 
 
 @dataclass(frozen=True)
@@ -309,7 +107,7 @@ class ControlAffineSystem:
                 raise ValueError(
                     f"{label} must be a dense purely symbolic SX column vector, got shape {sym.shape}"
                 )
-        if ca.depends_on(x, u) or _symbol_ids(x) & _symbol_ids(u):
+        if ca.depends_on(x, u) or symbol_ids(x) & symbol_ids(u):
             raise ValueError("x and u share symbols")
         if not name.isidentifier():
             raise ValueError(f"name must be a C identifier, got {name!r}")
@@ -331,7 +129,7 @@ class ControlAffineSystem:
         p = self.params.symbols
         for expr, what in ((f, "f"), (g, "g")):
             check_symbols(expr, [x, p], what, forbidden={"input u": u})
-        if _symbol_ids(p) & _symbol_ids(x, u):
+        if symbol_ids(p) & symbol_ids(x, u):
             raise ValueError("a parameter symbol is also a state or input symbol")
         for expr, what in ((f, "f"), (g, "g")):
             check_finite_expression(expr, f"model {name!r}: {what}", self.params)
@@ -339,8 +137,8 @@ class ControlAffineSystem:
         self.g = g
         self.state_names = self._names(state_names, n, "x", "state_names")
         self.input_names = self._names(input_names, m, "u", "input_names")
-        self.u_bounds = self._box(u_bounds, m, "u_bounds", strict=True)
-        self.x_region = None if x_region is None else self._box(x_region, n, "x_region")
+        self.u_bounds = as_box(u_bounds, m, "u_bounds", strict=True)
+        self.x_region = None if x_region is None else as_box(x_region, n, "x_region")
         self._fns: dict[str, ca.Function] = {}
 
     # -- validation helpers ---------------------------------------------------------------------
@@ -354,46 +152,6 @@ class ControlAffineSystem:
         if len(set(names)) != k or not all(isinstance(s, str) and s for s in names):
             raise ValueError(f"{what} must be distinct non-empty strings, got {names}")
         return names
-
-    @staticmethod
-    def _box(bounds: Any, k: int, what: str, strict: bool = False) -> np.ndarray:
-        """Return a (k, 2) array [lower, upper]; accepts (lo, hi) scalars/vectors or a (k, 2) array.
-
-        ``strict``: every interval must have positive width (an input box ``lo == hi`` leaves the
-        controller nothing to choose)."""
-        if bounds is None:
-            return np.tile([-np.inf, np.inf], (k, 1))
-        try:
-            arr = np.asarray(bounds, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"{what} must be (lower, upper) numbers or a ({k}, 2) array, got {bounds!r}"
-            ) from exc
-        if arr.ndim == 0:
-            raise ValueError(
-                f"{what} must be a (lower, upper) pair or a ({k}, 2) array, got the scalar {bounds!r}; "
-                f"for a symmetric box write (-b, b)"
-            )
-        if arr.shape == (k, 2) and not (k == 2 and isinstance(bounds, tuple)):
-            box = arr.copy()
-        elif len(arr) == 2:
-            try:
-                lo = np.broadcast_to(np.asarray(bounds[0], dtype=float), (k,))
-                hi = np.broadcast_to(np.asarray(bounds[1], dtype=float), (k,))
-            except ValueError as exc:
-                raise ValueError(
-                    f"{what}: lower and upper must be scalars or have {k} entries, got {bounds!r}"
-                ) from exc
-            box = np.column_stack([lo, hi])
-        else:
-            raise ValueError(f"{what} must be (lower, upper) or a ({k}, 2) array, got shape {arr.shape}")
-        if np.isnan(box).any():
-            raise ValueError(f"{what} contains NaN")
-        if (box[:, 0] > box[:, 1]).any():
-            raise ValueError(f"{what}: lower bound above upper bound: {box.tolist()}")
-        if strict and (box[:, 0] >= box[:, 1]).any():
-            raise ValueError(f"{what}: an interval has zero width (lower == upper): {box.tolist()}")
-        return box
 
     # -- alternative constructors ---------------------------------------------------------------
     @classmethod
@@ -463,9 +221,9 @@ class ControlAffineSystem:
         zero_u = ca.SX.zeros(u.shape)
         if ca.depends_on(J, u) and ca.depends_on(ca.simplify(J), u):
             m = u.numel()
-            xbox = cls._box(kwargs.get("x_region"), n, "x_region")
+            xbox = as_box(kwargs.get("x_region"), n, "x_region")
             xbox = np.where(np.isfinite(xbox), xbox, np.tile([-1.0, 1.0], (n, 1)))
-            ubox = cls._box(kwargs.get("u_bounds"), m, "u_bounds")
+            ubox = as_box(kwargs.get("u_bounds"), m, "u_bounds")
             ubox = np.where(np.isfinite(ubox), ubox, np.tile([-10.0, 10.0], (m, 1)))
             p = pset.symbols
             jf = ca.Function("J", [x, u, p], [ca.densify(J)])
@@ -527,21 +285,17 @@ class ControlAffineSystem:
             x_region=self.x_region,
         )
 
-    # -- Lie derivatives (thin wrappers over gpsafe.barriers.lie) --------------------------------
+    # -- Lie derivatives (thin wrappers over gpsafe.systems.lie) --------------------------------
     def lie(self, h: Any, field: str | ca.SX = "f") -> ca.SX:
         """``L_field h``: ``field`` is ``"f"``, ``"g"`` or any SX with n rows."""
-        from gpsafe.barriers.lie import lie_derivative
-
         vf = {"f": self.f, "g": self.g}.get(field, field) if isinstance(field, str) else field
         if isinstance(vf, str):
             raise ValueError(f"field must be 'f', 'g' or an SX, got {field!r}")
         return lie_derivative(h, self.x, vf)
 
     def relative_degree(self, h: Any, **kwargs: Any) -> int:
-        """Relative degree of ``h``; see :func:`gpsafe.barriers.lie.relative_degree`."""
-        from gpsafe.barriers.lie import relative_degree
-
-        return relative_degree(self, h, **kwargs)
+        """Relative degree of ``h``; see :func:`gpsafe.systems.lie.relative_degree`."""
+        return _relative_degree(self, h, **kwargs)
 
     # -- numeric evaluation ---------------------------------------------------------------------
     def function(self, which: str = "rhs") -> ca.Function:
@@ -617,7 +371,7 @@ class ControlAffineSystem:
                 old.append(prm.symbol)
                 new.append(self.params[prm.name])
             else:
-                merged._insert(prm)
+                merged = merged.merged(ParameterSet([prm]))
         fo, go = ca.substitute([other.f, other.g], old, new)
         return fo, go, merged
 

@@ -1,5 +1,8 @@
 """Lie derivatives and relative-degree detection on CasADi SX.
 
+The relative degree is a property of a model and an output (Definition 2.4.2), so this lives with
+the models; :mod:`gpsafe.barriers` builds the HOCBF levels and the CLF terms on it.
+
 ``L_F h = (dh/dx) F`` for a scalar ``h`` and a field ``F`` with n rows (``F = f`` gives a scalar,
 ``F = g`` a 1 x m row).  The relative degree of ``h`` (Definition 2.4.2) is the smallest ``r`` with
 ``L_g L_f^{r-1} h`` not identically zero.
@@ -30,9 +33,9 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from gpsafe.systems.control_affine import ParameterSet, as_sx, check_finite_expression, check_symbols
+from gpsafe.systems.symbolic import ParameterSet, as_box, as_sx, check_finite_expression, check_symbols
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # annotations only: control_affine builds on this module, not the reverse
     from gpsafe.systems.control_affine import ControlAffineSystem
 
 __all__ = [
@@ -92,7 +95,7 @@ def _structurally_zero(expr: ca.SX) -> bool:
 
 def _sample_states(system: ControlAffineSystem, region: Any, samples: int, seed: int) -> np.ndarray:
     if region is not None:
-        box = system._box(region, system.n, "region")
+        box = as_box(region, system.n, "region")
     elif system.x_region is not None:
         box = system.x_region
     else:
