@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from conic_reference import conic_reference
 
 from gpsafe.control import LinearConstraint, SafetyFilter, Slack, forms
-from gpsafe.control.reference import qp_reference
 
 rng = np.random.default_rng(11)
 
@@ -108,6 +108,7 @@ def test_acc_ch4_ft_gp_clf_hocbf_qp_step():
     forms.set_row(f, "cbf", forms.hocbf_row(terms["h.a"], terms["h.b"], -0.02, 0.1, 1.2, 1.0))
     res = f.solve()
     assert res.status == "optimal"
-    ref = qp_reference(f.problem())
-    assert abs(res.u[0] - ref[0]) <= 1e-6 * max(1.0, abs(ref[0]))
-    assert abs(res.slack[0] - ref[1]) <= 1e-6 * max(1.0, abs(ref[1]))
+    ref = conic_reference(f.problem())  # independent of gpsafe's solvers (Clarabel + KKT polish)
+    assert ref.status == "optimal"
+    assert abs(res.u[0] - ref.u[0]) <= 1e-6 * max(1.0, abs(ref.u[0]))
+    assert abs(res.slack[0] - ref.slack[0]) <= 1e-6 * max(1.0, abs(ref.slack[0]))
