@@ -1,7 +1,8 @@
 """Closed-loop simulation: plants, the simulator, trajectories, metrics and figures.
 
 * :class:`Plant`, :class:`Controller`, :class:`Learner`, :class:`ControlOutput` — the protocols;
-* :class:`ScipyPlant` — ``solve_ivp`` reference plant (``NativePlant``: CVODE in the C++ core);
+* :class:`ScipyPlant` — ``solve_ivp`` plant, the independent check of ``NativePlant`` (CVODE in the
+  C++ core);
 * :func:`simulate` — the loop with faults, noise, computation delay and learning;
 * :class:`Trajectory` — named columns, CSV/NPZ with metadata, metrics;
 * :mod:`gpsafe.sim.plot` — figures (imported on demand: ``from gpsafe.sim import plot``).
@@ -10,7 +11,7 @@
 from typing import Any
 
 from gpsafe.sim.protocols import Controller, ControlOutput, Learner, Plant, PlantError, SimulationError
-from gpsafe.sim.reference import ScipyPlant
+from gpsafe.sim.scipy_plant import ScipyPlant
 from gpsafe.sim.simulate import package_versions, run_many, safety_monitors, simulate
 from gpsafe.sim.trajectory import Trajectory, Violation
 

@@ -1,7 +1,7 @@
 """``ScipyPlant``: a :class:`~gpsafe.sim.protocols.Plant` integrated by ``scipy.integrate.solve_ivp``.
 
-It is the tight-tolerance reference the CVODE plant is tested against, and a fallback where no
-compiler is available. The right-hand side is the model's CasADi Function called through a
+It is the tight-tolerance independent integrator the CVODE plant is tested against, and a fallback
+where no compiler is available. The right-hand side is the model's CasADi Function called through a
 preallocated ``FunctionBuffer`` (no per-call argument conversion); implicit methods (``Radau``,
 ``BDF``, ``LSODA``) also get the exact state Jacobian.
 """
