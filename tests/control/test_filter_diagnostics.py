@@ -65,7 +65,7 @@ def test_thesis_form_values():
     M = psi * np.diag(k)
     b = np.array([0.3, -0.1])
     d = cone_diagnostics("egp", M, np.zeros(2), -1.0, b)
-    K = np.diag(k**2)  # K̂ with k̂ a standard deviation (SPEC.md, cone units)
+    K = np.diag(k**2)  # K̂ of (6.20): k̂ is a standard deviation, so the cone is ψ_g‖diag(k̂) u‖
     assert d.lemma_6_4_2_value == pytest.approx(1 - b @ np.linalg.solve(K, b) / psi**2)
     assert d.zeta == pytest.approx(np.linalg.eigvalsh(psi**2 * K - np.outer(b, b)).min())
     # with c = 0 and a < 0, feasibility without a box is exactly ‖K^{-1/2} b‖ > ψ

@@ -1,4 +1,5 @@
-"""Thesis plants: numbers from SPEC.md, nominal vs true differ exactly by the stated uncertainty."""
+"""Thesis plants: numbers of the experiments (3.30), (4.22), (5.25), (5.26), (6.32), (6.34); nominal
+vs true differ exactly by the stated uncertainty."""
 
 import casadi as ca
 import numpy as np

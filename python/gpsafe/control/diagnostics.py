@@ -1,9 +1,10 @@
 """Feasibility diagnostics of one cone ``‖M u + c‖ ≤ a + bᵀu`` (Theorem 6.4.1, Lemmas 6.4.2/6.4.3).
 
 The thesis states the conditions for the EGPBarrier cone ``ψ_g ‖diag(k̂) u‖ ≤ a + b u``, i.e.
-``c = 0`` and ``MᵀM = ψ_g² K̂`` with ``K̂ = diag(k̂²)`` (SPEC.md, "cone units").  Here they are
-evaluated for a general ``M`` with ``MᵀM`` in the place of ``ψ_g² K̂`` and ``c`` ignored by the
-lemmas (they are printed for ``c = 0``):
+``c = 0`` and ``MᵀM = ψ_g² K̂`` with ``K̂ = diag(k̂²)``: the ``k̂_i`` of (6.20), (6.28) are already
+standard deviations, so the cone is ``ψ_g ‖diag(k̂) u‖``, not ``sqrt(uᵀ diag(k̂) u)`` (as
+``docs/chapter6.md`` records).  Here they are evaluated for a general ``M`` with ``MᵀM`` in the
+place of ``ψ_g² K̂`` and ``c`` ignored by the lemmas (they are printed for ``c = 0``):
 
 * ``theorem_6_4_1`` — whether *some* ``u ∈ R^m`` (no input box, no other constraint) satisfies the
   cone.  Computed exactly from the dual ``min_u ‖Mu + c‖ − bᵀu = max{wᵀc : Mᵀw = b, ‖w‖ ≤ 1}``.

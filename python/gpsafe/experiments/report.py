@@ -1,4 +1,6 @@
-"""The reproduction report: claims of SPEC.md with the numbers measured behind them.
+"""The reproduction report: the thesis's qualitative claims about its figures, with the numbers
+measured behind them (R4.1–R4.3 for Figures 4.3–4.5, R6.1–R6.4 for Figures 6.2–6.5; the verdicts
+are tabulated in ``docs/chapter4.md`` and ``docs/chapter6.md``).
 
 Each chapter module returns a :class:`ChapterResult`; :func:`write_report` turns the results of one
 ``gpsafe reproduce`` run into ``report.md``. Every run carries a fresh ``run_id`` that is also
@@ -63,7 +65,7 @@ class Claim:
 
     id: str  # e.g. "R4.1"
     figure: str  # thesis figure, e.g. "4.3"
-    claim: str  # the qualitative claim of SPEC.md
+    claim: str  # the thesis's qualitative claim about the figure
     measured: dict[str, Any]  # the numbers behind the verdict
     holds: bool | None  # None: could not be decided (say why in comment)
     comment: str = ""

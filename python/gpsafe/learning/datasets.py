@@ -8,9 +8,10 @@ plant it is measured by finite differences at the interval midpoint (thesis (4.9
     x_j = (x(t) + x(t+Δt)) / 2,
 
 with the nominal Lie derivatives. The thesis subtracts ``β_r`` / ``h^r``, which also contain
-``α_r(β_{r−1})``; the finite difference does not, so ``α_r`` cancels and is left out here (SPEC.md,
-"Residual measurements"). With exact derivatives instead of differences, ``y`` equals the true
-residual ``Δβ_f(x) + Δβ_g(x) u`` (tested). For a CLF the level is ``V`` itself.
+``α_r(β_{r−1})``; the finite difference does not, so ``α_r`` cancels and is left out here (the
+choice is recorded in ``docs/methods.md``, "Residual measurements for learning"). With exact
+derivatives instead of differences, ``y`` equals the true residual ``Δβ_f(x) + Δβ_g(x) u``
+(tested). For a CLF the level is ``V`` itself.
 """
 
 from __future__ import annotations

@@ -5,8 +5,9 @@ true model (nominal parameters + the uncertainty parameters, *the same symbols*)
 state, the thesis's safety functions ``h`` and CLFs ``V`` as SX, and the parameters those use.
 Keyword overrides change any default (nominal, uncertainty or objective) by name; input bounds
 that the thesis states in terms of parameters (``±0.3 m g``) are computed from the overridden
-values.  Numbers are those of ``SPEC.md``; choices where the thesis is silent are in ``notes`` and
-in ``docs/methods.md``.
+values.  Numbers are those of the thesis's experiments (3.30), (4.22), (5.25), (5.26), (6.32) and
+(6.34); choices where the thesis is silent or wrong (e.g. the sign typo of the robot obstacle in
+(5.26)) are in ``notes`` and in ``docs/methods.md`` ("Choices where the thesis is silent or wrong").
 """
 
 from __future__ import annotations
