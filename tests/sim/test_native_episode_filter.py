@@ -1,4 +1,4 @@
-"""EGPBarrier (SafetyFilter.symbolic) inside the C++ episode equals the same controller in Python."""
+"""EGPBarrier (its SafeController.policy) inside the C++ episode equals the same controller in Python."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from gpsafe.control.chapter6 import EGPBarrier, Goal, linear_feedback
+from gpsafe.control import Goal, linear_feedback, make
 from gpsafe.learning import CompoundGP
 from gpsafe.sim import simulate
 from gpsafe.sim.episode import gp_input, run_native_episode
@@ -38,10 +38,11 @@ def _acc(bound, v_d):
     y = -0.05 * X[:, 0] + 1e-4 * U[:, 0] + 0.01 * rng.normal(size=30)
     gp = CompoundGP(n_inputs=1, f_length_scale=5.0, g_length_scale=5.0, g_signal_std=1e-3).fit(X, U, y)
     mass = pm.nominal.param_defaults[0]
-    ctrl = EGPBarrier(
+    ctrl = make(
+        "ft-egpbarrier",
         pm.nominal,
         pm.safety["distance"],
-        (1.0, 2.0),
+        alphas=(1.0, 2.0),
         gp=gp,
         bound=bound,
         params=pm.objective_params,
@@ -58,10 +59,10 @@ def test_acc_egpbarrier_episode_equals_python_loop(bound, v_d):
     pm, gp, ctrl = _acc(bound, v_d)
     dt, t_final = 0.05, 20.0
     steps = round(t_final / dt)
-    names = ctrl.episode_diagnostic_names
+    names = ctrl.diagnostic_names
     native = run_native_episode(
         NativePlant(pm.true),
-        ctrl.episode_policy(),
+        ctrl.policy(),
         t_final,
         dt,
         pm.x0,
@@ -76,18 +77,18 @@ def test_acc_egpbarrier_episode_equals_python_loop(bound, v_d):
     np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=0, atol=1e-8)
     d = native.diagnostics
     np.testing.assert_array_equal(d["status"], traj["diag.status"][:-1])
-    np.testing.assert_array_equal(d["ft_active"], traj["diag.ft_active"][:-1])
-    for key in ("beta_0", "beta_1", "c_x"):
+    np.testing.assert_array_equal(d["fault_active"], traj["diag.fault_active"][:-1])
+    for key in ("beta_0", "beta_1", "egp.fault_margin"):
         np.testing.assert_allclose(d[key], traj[f"diag.{key}"][:-1], rtol=1e-12, atol=1e-9)
     # the run is informative: the cone is active on many steps, the FT margin switches on at
     # t_F, and the filter both verifies (0) and relaxes infeasible steps (1)
     assert np.sum(np.abs(d["margin"]) < 1e-6) > 10
-    assert d["c_x"][native.t[:-1] < 2.525].max() == 0.0 and d["c_x"][native.t[:-1] > 2.525].min() > 0.0
+    assert d["egp.fault_margin"][native.t[:-1] < 2.525].max() == 0.0 and d["egp.fault_margin"][native.t[:-1] > 2.525].min() > 0.0
     assert {0.0, 1.0} <= set(np.unique(d["status"]))
     assert np.ptp(native.u_command) > 1000
 
 
-def _robot(bound):
+def _robot(bound, ft=True):
     pm = plants.robot_ch6()
     rng = np.random.default_rng(1)
     X = rng.uniform(-3, 3, size=(40, 4))
@@ -96,10 +97,11 @@ def _robot(bound):
     gp = CompoundGP(n_inputs=2, f_length_scale=1.5, f_signal_std=0.5, g_length_scale=0.7, g_signal_std=1.3)
     gp.fit(X, U, y)
     K = 20.0 * np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
-    ctrl = EGPBarrier(
+    ctrl = make(
+        "ft-egpbarrier" if ft else "egpbarrier",
         pm.nominal,
         pm.safety["obstacle"],
-        (1.0, 1.0),
+        alphas=(1.0, 1.0),
         gp=gp,
         bound=bound,
         psi_f=1.9,
@@ -107,8 +109,7 @@ def _robot(bound):
         params=pm.objective_params,
         reference=linear_feedback(K),
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
-        du_max=0.2,
-        fault_time=1.01,
+        **({"du_max": 0.2, "fault_time": 1.01} if ft else {}),
     )
     ctrl.filter.retry_with_reference = False
     return pm, gp, ctrl
@@ -121,15 +122,13 @@ def test_robot_egpbarrier_closed_loop_in_the_episode(bound, ft):
     """Issue 10: every robot EGPBarrier variant runs in the C++ episode in closed loop on the fast
     path alone (no Ipopt exists there): no step ends in solver-error, the Python loop with the same
     noise gives the same trajectory, and the fast answer verifies on ≥ 99.5 % of the steps."""
-    pm, gp, ctrl = _robot(bound)
-    if not ft:
-        ctrl.du_max = 0.0
+    pm, gp, ctrl = _robot(bound, ft)
     dt, t_final = 0.02, 6.0
     steps = round(t_final / dt)
-    names = ctrl.episode_diagnostic_names
+    names = ctrl.diagnostic_names
     native = run_native_episode(
         NativePlant(pm.true),
-        ctrl.episode_policy(),
+        ctrl.policy(),
         t_final,
         dt,
         pm.x0,
@@ -150,16 +149,17 @@ def test_robot_egpbarrier_closed_loop_in_the_episode(bound, ft):
     assert np.sum(np.abs(d["margin"]) < 1e-6) > 50  # the cone is active
     assert d["beta_0"].min() > 0.0
     if ft:
-        assert d["c_x"][native.t[:-1] > 1.01].min() > 0.0
+        assert d["egp.fault_margin"][native.t[:-1] > 1.01].min() > 0.0
 
 
 def test_episode_policy_bad_inputs():
     pm, gp, ctrl = _acc("thesis", 30.0)
     # a reference that turns NaN: Python rejects the step, the episode stops on a non-finite input
-    ctrl_nan = EGPBarrier(
+    ctrl_nan = make(
+        "egpbarrier",
         pm.nominal,
         pm.safety["distance"],
-        (1.0, 2.0),
+        alphas=(1.0, 2.0),
         gp=gp,
         params=pm.objective_params,
         reference=lambda t, x: (0.5 * 1650.0 * (30.0 - x[0])) * ca.log(1.0 - t),  # -inf at t = 1
@@ -167,11 +167,17 @@ def test_episode_policy_bad_inputs():
     with pytest.raises(ValueError, match="finite"):
         ctrl_nan.step(1.0, pm.x0)
     with pytest.raises(RuntimeError, match="non-finite input at step 20"):
-        run_native_episode(NativePlant(pm.true), ctrl_nan.episode_policy(), 2.0, 0.05, pm.x0, gps=[gp])
+        run_native_episode(NativePlant(pm.true), ctrl_nan.policy(), 2.0, 0.05, pm.x0, gps=[gp])
     with pytest.raises(ValueError, match="GP input"):  # the policy needs the GP posterior in g
-        run_native_episode(NativePlant(pm.true), ctrl.episode_policy(), 1.0, 0.05, pm.x0)
+        run_native_episode(NativePlant(pm.true), ctrl.policy(), 1.0, 0.05, pm.x0)
     with pytest.raises(TypeError, match="CasADi symbols"):  # numeric-only reference
-        ctrl.reference = lambda t, x: np.asarray(x, dtype=float)[:1]
-        ctrl.episode_policy()
-    u, diag = ctrl.episode_policy(reference=lambda t, x: 0.0 * x[0])(pm.x0, 0.0, gp_input([gp], pm.x0))
-    assert np.isfinite(float(u)) and np.asarray(diag).ravel()[2] == 0.0
+        make(
+            "egpbarrier",
+            pm.nominal,
+            pm.safety["distance"],
+            gp=gp,
+            params=pm.objective_params,
+            reference=lambda t, x: np.asarray(x, dtype=float)[:1],
+        )
+    u, diag = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0))
+    assert np.isfinite(float(u))

@@ -1,5 +1,25 @@
-"""Safety filters: the CLF-HOCBF QP and the SOCP family as one parametric CasADi program."""
+"""Safe controllers: constraint blocks composed into one verified QP/SOCP filter, run in Python or C++.
 
+* :class:`SafetyFilter` — the parametric program (QP/SOCP, verified statuses and fallbacks);
+* :mod:`~gpsafe.control.blocks` — one constraint block per concept (HOCBF row, CLF row, GP
+  residual, compound-GP cone, bias-fault margin, robust vertices);
+* :class:`SafeController` — blocks + reference + cost + goal, compiled once: ``step`` in Python,
+  ``policy()`` for the C++ episode;
+* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.recipes`).
+"""
+
+from gpsafe.control.blocks import (
+    BiasMargin,
+    Block,
+    CLFRow,
+    CompoundGPCone,
+    CompoundGPRows,
+    GPResidual,
+    HOCBFRow,
+    Modifier,
+    RobustVertices,
+)
+from gpsafe.control.controller import SafeController
 from gpsafe.control.diagnostics import ConeDiagnostics, cone_diagnostics
 from gpsafe.control.filter import (
     INFEASIBLE_FALLBACK,
@@ -15,7 +35,9 @@ from gpsafe.control.filter import (
     Slack,
     Tolerances,
 )
+from gpsafe.control.laws import BrakingLaw, Goal, QuadraticCost, linear_feedback
 from gpsafe.control.registry import MethodInfo, available, make, register
+from gpsafe.status import Status
 
 __all__ = [
     "INFEASIBLE_FALLBACK",
@@ -23,17 +45,32 @@ __all__ = [
     "RELAXED",
     "SOLVERS",
     "SOLVER_ERROR",
+    "BiasMargin",
+    "Block",
+    "BrakingLaw",
+    "CLFRow",
+    "CompoundGPCone",
+    "CompoundGPRows",
     "ConeConstraint",
     "ConeDiagnostics",
     "FilterResult",
+    "GPResidual",
+    "Goal",
+    "HOCBFRow",
     "LinearConstraint",
     "MethodInfo",
+    "Modifier",
     "ProblemData",
+    "QuadraticCost",
+    "RobustVertices",
+    "SafeController",
     "SafetyFilter",
     "Slack",
+    "Status",
     "Tolerances",
     "available",
     "cone_diagnostics",
+    "linear_feedback",
     "make",
     "register",
 ]

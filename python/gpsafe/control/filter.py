@@ -41,6 +41,7 @@ import numpy as np
 from gpsafe.control._codegen import CompileError, compile_functions
 from gpsafe.control.conic import conic_solver
 from gpsafe.control.diagnostics import ConeDiagnostics, cone_diagnostics
+from gpsafe.status import Status
 
 __all__ = [
     "INFEASIBLE_FALLBACK",
@@ -57,10 +58,10 @@ __all__ = [
     "Tolerances",
 ]
 
-OPTIMAL = "optimal"
-RELAXED = "relaxed"
-INFEASIBLE_FALLBACK = "infeasible-fallback"
-SOLVER_ERROR = "solver-error"
+OPTIMAL = Status.OPTIMAL
+RELAXED = Status.RELAXED
+INFEASIBLE_FALLBACK = Status.INFEASIBLE_FALLBACK
+SOLVER_ERROR = Status.SOLVER_ERROR
 
 SOLVERS = ("ipm", "ipopt")
 _EPS_NORM = 1e-12  # Ipopt's smoothing of ‖v‖ in normalised units: sqrt(‖v‖² + ε²) ≥ ‖v‖
@@ -131,7 +132,7 @@ class FilterResult:
     """
 
     u: np.ndarray
-    status: str
+    status: Status
     slack: np.ndarray
     margins: np.ndarray
     solve_time: float = 0.0
@@ -933,7 +934,7 @@ class SafetyFilter:
         return np.maximum(0.0, -margins[idx])
 
     def _result(
-        self, prog: _Program, status: str, fallback: str | None, primary: bool = False
+        self, prog: _Program, status: Status, fallback: str | None, primary: bool = False
     ) -> FilterResult:
         m = self.n_u
         w = prog.w
@@ -952,7 +953,7 @@ class SafetyFilter:
             scales=prog.scales.copy(),
         )
 
-    def _backup_result(self, state: Any, status: str, solver: str) -> FilterResult:
+    def _backup_result(self, state: Any, status: Status, solver: str) -> FilterResult:
         m = self.n_u
         if self.backup is not None:
             raw = np.asarray(self.backup(state), dtype=float).reshape(-1)

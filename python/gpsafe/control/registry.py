@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 #: modules that register methods when imported
-METHOD_MODULES = ("gpsafe.control.chapter4", "gpsafe.control.chapter6")
+METHOD_MODULES = ("gpsafe.control.recipes",)
 
 
 @dataclass(frozen=True)

@@ -27,13 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gpsafe.control.chapter4 import (
-    Chapter4Controller,
-    clf_hocbf_qp,
-    ft_gp_clf_hocbf_qp,
-    gp_clf_hocbf_qp,
-    gp_hocbf_ref38,
-)
+from gpsafe.control import SafeController, make
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
@@ -98,7 +92,7 @@ def collect_data(
 ) -> tuple[Trajectory, ResidualDataset, ResidualDataset]:
     """Run the nominal filter (4.4) of ``form`` on the true ``plant`` and measure ``Δh^r`` and ``ΔV``
     (4.9) until a level turns negative (noise ``N(0, noise_var)``, seeded)."""
-    ctrl = clf_hocbf_qp(models, form=form, gains=s.gains[form], xi=s.xi)
+    ctrl = make("clf-hocbf-qp", models, form=form, gains=s.gains[form], xi=s.xi)
     traj = simulate(
         plant,
         ctrl,
@@ -251,7 +245,7 @@ class _Runner:
 
     def sim(
         self,
-        ctrl: Chapter4Controller,
+        ctrl: SafeController,
         x0: np.ndarray,
         faults: Any = None,
         name: str | None = None,
@@ -324,10 +318,9 @@ def _experiment(
     for form in FORMS:
         gp_h, gp_V = gps[form]
         common["gains"] = s.gains[form]
-        ctrl = gp_clf_hocbf_qp(models, gp_h=gp_h, gp_V=gp_V, form=form, **common)
+        ctrl = make("gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form=form, **common)
         trajs[f"gp_{form}"] = runner.sim(ctrl, x0, name=f"gp_{form}", user={"form": form})
-        ctrl = ft_gp_clf_hocbf_qp(
-            models, gp_h=gp_h, gp_V=gp_V, form=form, du_max=S, detection_time=onset, **common
+        ctrl = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form=form, du_max=S, detection_time=onset, **common
         )
         trajs[f"ft_{form}"] = runner.sim(
             ctrl, x0, _fault(s, S, onset), name=f"ft_{form}", user={"form": form, "bias_N": S}
@@ -335,12 +328,11 @@ def _experiment(
     gp_h, gp_V = gps["linear"]
     common["gains"] = s.gains["linear"]
     for label, mult in (("half", 0.5), ("full", 1.0)):
-        base = gp_hocbf_ref38(models, gp_h=gp_h, gp_V=gp_V, form="linear", **common)
+        base = make("gp-hocbf-ref38", models, gp_h=gp_h, gp_V=gp_V, form="linear", **common)
         trajs[f"base_{label}"] = runner.sim(
             base, x0, _fault(s, mult * S, onset), name=f"base_{label}", user={"bias_N": mult * S}
         )
-    ft = ft_gp_clf_hocbf_qp(
-        models, gp_h=gp_h, gp_V=gp_V, form="linear", du_max=S, detection_time=onset, **common
+    ft = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form="linear", du_max=S, detection_time=onset, **common
     )
     trajs["ft_half"] = runner.sim(ft, x0, _fault(s, 0.5 * S, onset), name="ft_half", user={"bias_N": 0.5 * S})
     return trajs, {**info, "gps": gps}
@@ -384,8 +376,7 @@ def run(config: RunConfig) -> ChapterResult:
     # beyond the thesis: how large a bias the baseline tolerates
     gp_h, gp_V = gps["linear"]
     for mult in s.sweep:
-        base = gp_hocbf_ref38(
-            models, gp_h=gp_h, gp_V=gp_V, form="linear", gains=s.gains["linear"], xi=s.xi, psi=s.psi
+        base = make("gp-hocbf-ref38", models, gp_h=gp_h, gp_V=gp_V, form="linear", gains=s.gains["linear"], xi=s.xi, psi=s.psi
         )
         trajs[f"base_x{mult:g}"] = runner.sim(
             base, models.x0, _fault(s, mult * S, s.t_F), name=f"base_x{mult:g}", user={"bias_N": mult * S}

@@ -1,4 +1,4 @@
-"""Chapter 6 reproduction: Figures 6.2–6.5 and claims R6.1–R6.4 (SPEC.md).
+"""Chapter 6 reproduction: Figures 6.2–6.5 and claims R6.1–R6.4.
 
 Pipeline per plant (ACC (6.32), robot (6.34)):
 
@@ -7,7 +7,7 @@ Pipeline per plant (ACC (6.32), robot (6.34)):
    midpoints with noise variance 0.25 (``ResidualTarget``/``residuals_from_trajectory``), saved with
    the run (``ch6/data/<plant>.npz``); for the ACC also the CLF residual ``ΔV`` on the same samples
    (``ch6/data/acc_clf.npz``, :func:`collect_clf_data`).
-2. **GPs** with the SPEC hyperparameters: the compound GP (EGPBarrier), one SE GP on ``x``
+2. **GPs** with the hyperparameters printed in Section 6.5: the compound GP (EGPBarrier), one SE GP on ``x``
    (GP-SK), the affine-dot-product GP (GP-ADP(L/H)) and, for the ACC, the compound GP of ``ΔV``
    behind the GP-CLF reference (6.32) that every ACC method uses (``acc_reference="nominal"``: the
    nominal CLF instead).
@@ -33,7 +33,8 @@ import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import make
-from gpsafe.control.chapter6 import CLFReference, Goal, linear_feedback
+from gpsafe.control import SafeController
+from gpsafe.control.laws import Goal, linear_feedback
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
@@ -119,21 +120,22 @@ def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
     P = pm.nominal.params.as_dict()
     psi_f, psi_g = 1.5, 0.1
 
-    def drag(t: float, x: np.ndarray) -> np.ndarray:
-        v = float(x[0])
-        return np.array([P["f0"] + P["f1"] * v + P["f2"] * v * v])
+    def drag(t: Any, x: Any) -> Any:  # generic arithmetic: also the compiled policy's reference
+        v = x[0]
+        return P["f0"] + P["f1"] * v + P["f2"] * v * v
 
-    def make_reference(gps: dict[str, Any] | None = None) -> CLFReference:
+    def make_reference(gps: dict[str, Any] | None = None) -> SafeController:
         # cost ‖(u − F_r)/m‖² + δ² (the H = diag(2/m², 2), F = [−2F_r/m², 0] of Chapter 4)
         gp = (gps or {}).get("clf") if reference == "gp" else None
         if reference == "gp" and gps and gp is None:
             raise ValueError("reference='gp' needs the fitted CLF residual GP gps['clf'] (fit_gps)")
-        return CLFReference(
+        return make(
+            "clf-qp",
             pm.nominal,
             pm.clf["speed"],
-            CLF_RATE,
-            P["m"] ** 2,
-            drag,
+            rate=CLF_RATE,
+            weight=P["m"] ** 2,
+            u_nominal=drag,
             params=pm.objective_params,
             gp=gp,
             psi_f=psi_f,

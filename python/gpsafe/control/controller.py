@@ -1,0 +1,593 @@
+"""``SafeController``: a safety filter composed of blocks, written once, run in Python or in C++.
+
+One control step is three parts, built once from the blocks as CasADi ``SX`` Functions of the
+:class:`~gpsafe.control.context.StepContext` symbols ``(x, t, g, s, k)`` and the reference ``r``:
+
+1. ``pre`` → the filter's packed parameters (every block's data, scaled inputs), the backup input,
+   the goal flag and the step's diagnostics;
+2. the :class:`~gpsafe.control.filter.SafetyFilter` program (``solve`` in Python with its full
+   recovery chain, :meth:`SafetyFilter.symbolic` in a compiled policy);
+3. ``post`` → the input (the program's, or the goal's hybrid law), diagnostics, the next
+   controller state.
+
+:meth:`SafeController.step` evaluates them numerically; :meth:`SafeController.policy` composes the
+same Functions into ONE CasADi Function for :func:`gpsafe.sim.episode.run_native_episode`.  The two
+differ only where the Python step can do more: the Ipopt retry of an unverified step (the compiled
+chain reports ``solver-error`` instead), the cone diagnostics of Chapter 6 and ``solve_time``.
+
+Input scaling lives here and nowhere else: the program is solved in ``ũ = u / s`` (``s`` per
+input, default ``max |u bound|``), which leaves the minimiser unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from gpsafe.barriers import CLF, HOCBF, compile_terms
+from gpsafe.control.blocks import Block, Modifier
+from gpsafe.control.context import Learner, StepContext, learner_of
+from gpsafe.control.filter import ConeConstraint, FilterResult, SafetyFilter, Tolerances
+from gpsafe.control.laws import Goal, QuadraticCost
+from gpsafe.protocols import ControlOutput
+from gpsafe.status import Status
+
+__all__ = ["SafeController"]
+
+_HYBRID = Status.HYBRID.code
+
+
+def _vector_names(name: str, size: int) -> list[str]:
+    return [name] if size == 1 else [f"{name}[{i}]" for i in range(size)]
+
+
+class SafeController:
+    """A composed safe controller (see the module doc); a :class:`~gpsafe.protocols.Controller`.
+
+    Parameters
+    ----------
+    system:
+        The nominal :class:`~gpsafe.systems.ControlAffineSystem` (what the controller knows);
+        its input box must be finite.
+    blocks:
+        Constraint blocks and modifiers (:mod:`gpsafe.control.blocks`).
+    reference:
+        ``reference(t, x) -> u_ref`` in generic arithmetic (numbers and CasADi symbols), another
+        :class:`SafeController` (e.g. the CLF-QP reference of Chapter 6), or ``None`` (``u_ref = 0``).
+        With the default tracking cost the program is ``min ‖u − u_ref‖²``.
+    cost:
+        ``None`` (tracking) or a :class:`~gpsafe.control.laws.QuadraticCost` over ``w = [u; δ]``.
+    goal:
+        :class:`~gpsafe.control.laws.Goal` of the hybrid law (status ``hybrid`` inside).
+    backup:
+        Backup law ``backup(x) -> u`` in generic arithmetic (e.g.
+        :class:`~gpsafe.control.laws.BrakingLaw`): applied when the program is infeasible (status
+        ``infeasible-fallback``) or unverified.  ``None``: the least-violation relaxation (``relaxed``).
+    fault_time:
+        Fault detection time: the fault-tolerance terms (:class:`~gpsafe.control.blocks.BiasMargin`)
+        are on for ``t ≥ fault_time`` (``-inf``: from the start; ``None``: only after :meth:`detect`).
+    fault_time_tol:
+        Absolute tolerance of that comparison (for detection times on the sampling grid).
+    input_scale:
+        ``s`` (scalar or one per input); default ``max |u bound|``.
+    params:
+        Extra parameters of the barriers/CLF (e.g. ``PlantModels.objective_params``).
+    cone_diagnostics:
+        Report Theorem 6.4.1 / Lemmas 6.4.2–6.4.3 for every cone in the Python step (slower).
+    """
+
+    def __init__(
+        self,
+        system: Any,
+        blocks: Sequence[Block],
+        *,
+        reference: Callable[[Any, Any], Any] | SafeController | None = None,
+        cost: QuadraticCost | None = None,
+        goal: Goal | None = None,
+        backup: Callable[[Any], Any] | None = None,
+        fault_time: float | None = None,
+        fault_time_tol: float = 0.0,
+        input_scale: float | Sequence[float] | None = None,
+        params: Any = None,
+        solver: str = "ipm",
+        tol: Tolerances | None = None,
+        cone_diagnostics: bool = False,
+        name: str = "safe",
+        method: str | None = None,
+        settings: dict[str, Any] | None = None,
+    ) -> None:
+        from gpsafe.systems.control_affine import ControlAffineSystem
+
+        if not isinstance(system, ControlAffineSystem):
+            raise TypeError(f"system must be a ControlAffineSystem, got {type(system).__name__}")
+        self.system = system
+        self.n, self.m = system.n, system.m
+        self.name = name
+        self.method = method or name
+        self.settings = dict(settings or {})
+        bounds = np.asarray(system.u_bounds, dtype=float)
+        if not np.isfinite(bounds).all():
+            raise ValueError("a safe controller needs finite input bounds (set them on the system)")
+        self.lb, self.ub = bounds[:, 0].copy(), bounds[:, 1].copy()
+        if input_scale is None:
+            scale = np.full(self.m, float(np.abs(bounds).max()) or 1.0)
+        else:
+            scale = np.broadcast_to(np.asarray(input_scale, dtype=float), (self.m,)).copy()
+        if not (np.isfinite(scale).all() and (scale > 0).all()):
+            raise ValueError(f"input_scale must be finite and > 0, got {input_scale!r}")
+        self.scale = scale
+        self.blocks = list(blocks)
+        for b in self.blocks:
+            if not isinstance(b, Block):
+                raise TypeError(f"blocks must be Block instances, got {type(b).__name__}")
+        self.constraints = [b for b in self.blocks if not isinstance(b, Modifier)]
+        self.modifiers = [b for b in self.blocks if isinstance(b, Modifier)]
+        names = [c.name for b in self.constraints for c in b.constraints()]
+        if not names:
+            raise ValueError("a safe controller needs at least one constraint block")
+        for mod in self.modifiers:
+            if not any(b.name == mod.on for b in self.constraints):
+                raise ValueError(f"modifier {mod.name!r} acts on unknown block {mod.on!r}")
+        if reference is not None and not callable(reference) and not isinstance(reference, SafeController):
+            raise TypeError("reference must be callable: reference(t, x) -> u_ref (or a SafeController)")
+        self.reference = reference
+        if goal is not None and not isinstance(goal, Goal):
+            raise TypeError(f"goal must be a Goal, got {type(goal).__name__}")
+        self.goal = goal
+        self.backup = backup
+        self.cost = cost
+        if fault_time is not None and (isinstance(fault_time, bool) or math.isnan(float(fault_time))):
+            raise ValueError(f"fault_time must be a number (or ±inf) or None, got {fault_time!r}")
+        self.fault_time = math.inf if fault_time is None else float(fault_time)
+        if not (math.isfinite(fault_time_tol) and fault_time_tol >= 0):
+            raise ValueError(f"fault_time_tol must be finite and >= 0, got {fault_time_tol!r}")
+        self.fault_time_tol = float(fault_time_tol)
+
+        # -- what the blocks read: barriers (one compiled term function) and learners ---------------
+        hocbfs: list[HOCBF] = []
+        clfs: list[CLF] = []
+        for b in self.blocks:
+            for obj in b.barriers():
+                group = clfs if isinstance(obj, CLF) else hocbfs
+                if not any(o is obj for o in group):
+                    group.append(obj)
+        if len(clfs) > 1:
+            raise ValueError("one CLF per controller")
+        self.barriers = hocbfs
+        self.clf = clfs[0] if clfs else None
+        self.terms = (
+            compile_terms(system, hocbfs, self.clf, params=params, name=f"{name}_terms")
+            if hocbfs or clfs
+            else None
+        )
+        learners: list[Learner] = []
+        for b in self.blocks:
+            for gp in b.gps():
+                if not any(lr.gp is gp for lr in learners):
+                    learners.append(learner_of(gp))
+        self.own_learners = tuple(learners)
+        if isinstance(reference, SafeController):
+            for lr in reference.learners:
+                if not any(o.gp is lr.gp for o in learners):
+                    learners.append(lr)
+            if reference.state_names:
+                raise ValueError("a reference controller with state is not supported")
+        self.learners = tuple(learners)
+        self.native = all(lr.native for lr in self.learners)
+        state0: dict[str, float] = {}
+        for b in self.blocks:
+            state0.update(getattr(b, "state_vars", lambda: {})())
+        self.state_names = tuple(state0)
+        self.s0 = np.array(list(state0.values()), dtype=float)
+        self.s = self.s0.copy()
+        self.knob_names = ("fault_time", "fault_time_tol")
+        self.k = np.array([self.fault_time, self.fault_time_tol])
+
+        # -- the program --------------------------------------------------------------------------
+        slacks = []
+        for b in self.blocks:
+            for sl in b.slacks():
+                if not any(o.name == sl.name for o in slacks):
+                    slacks.append(sl)
+        progs = [c for b in self.constraints for c in b.constraints()]
+        s = self.scale
+        if cost is not None:
+            nw = self.m + len(slacks)
+            if cost.H.shape != (nw, nw):
+                raise ValueError(f"H must be {nw}x{nw} (w = [u; delta]), got {cost.H.shape}")
+        if backup is not None and not callable(backup):
+            raise TypeError("backup must be callable: backup(x) -> u")
+        self._backup_val = np.zeros(self.m)
+        self.filter = SafetyFilter(
+            self.m,
+            progs,
+            (self.lb / s, self.ub / s),
+            slacks=[type(sl)(sl.name, sl.weight / float(s.max()) ** 2) for sl in slacks]
+            if cost is None
+            else slacks,
+            cost="tracking" if cost is None else "quadratic",
+            solver=solver,
+            tol=tol,
+            fallback="backup" if backup is not None else "relax",
+            backup=self._backup_value if backup is not None else None,
+            diagnostics=cone_diagnostics and any(isinstance(c, ConeConstraint) for c in progs),
+            name="".join(ch if ch.isalnum() else "_" for ch in name).strip("_") or "safe",
+        )
+        if cost is not None:
+            S = np.diag(np.concatenate([s, np.ones(len(slacks))]))
+            self.filter.set("H", S @ cost.H @ S)
+        self.n_hard = len(self.filter.rows) + len(self.filter.cones)
+        self._build()
+        self.last: FilterResult | None = None
+        #: online residual learning (:class:`~gpsafe.control.online.OnlineResiduals`), if any
+        self.online: Any = None
+
+    # ------------------------------------------------------------------ build
+    def _build(self) -> None:
+        ctx = StepContext(
+            self.system, self.learners, self.terms, self.state_names, self.knob_names, (self.lb, self.ub)
+        )
+        self.ctx = ctx
+        m, s = self.m, ca.DM(self.scale)
+        r = ca.SX.sym("r", m)
+        ctx.u_ref = r
+        data: dict[str, dict[str, Any]] = {}
+        for b in self.constraints:
+            out = b.write(ctx)
+            expected = {c.name for c in b.constraints()}
+            if set(out) != expected:
+                raise ValueError(f"block {b.name!r} wrote {sorted(out)}, declared {sorted(expected)}")
+            for cname, d in out.items():
+                d["block"] = b.name
+                data[cname] = d
+        ctx.rows = data
+        for mod in self.modifiers:
+            for cname, d in data.items():
+                if d["block"] == mod.on:
+                    data[cname] = mod.modify(ctx, cname, d)
+        F = self.filter
+        vals: dict[str, Any] = {}
+        diag: dict[str, Any] = {}
+        for cname, d in data.items():
+            vals[f"{cname}.a"] = d["a"]
+            vals[f"{cname}.b"] = ca.vec(d["b"]) * s
+            if f"{cname}.M" in F.param_names:
+                vals[f"{cname}.M"] = d["M"] * ca.repmat(s.T, d["M"].shape[0], 1)
+                vals[f"{cname}.c"] = d["c"]
+            diag.update(d.get("diag", {}))
+        if self.cost is None:
+            vals["u_ref"] = r / s
+        else:
+            T = self.terms
+            zsym = ca.vertcat(self.system.x, T.params.symbols) if T is not None else self.system.x
+            Ffn = ca.Function("F", [zsym], [self.cost.F_expr(F.n_w)])
+            z = ca.vertcat(ctx.x, ca.DM(T.z[T.n_x :])) if T is not None else ctx.x
+            Fx = Ffn(z)
+            vals["F"] = Fx * ca.DM(np.concatenate([self.scale, np.ones(F.n_slack)]))
+        p = _pack(F, vals)
+        if self.backup is not None:
+            try:
+                bk = ca.vec(ca.SX(self.backup(ctx.x)))
+            except Exception as exc:
+                raise TypeError(
+                    f"the backup law {self.backup!r} must accept CasADi symbols (generic arithmetic): {exc}"
+                ) from exc
+            if bk.numel() != m:
+                raise ValueError(f"the backup law gives {bk.numel()} inputs, expected {m}")
+            bk = bk / s
+        else:
+            bk = ca.SX.zeros(m)
+        inside = ca.SX(0.0) if self.goal is None else ca.if_else(self.goal.inside(ctx.x), 1.0, 0.0)
+        # diagnostics known before the solve
+        pre_diag: list[tuple[str, Any]] = []
+        single = len(self.barriers) == 1
+        for bar in self.barriers:
+            beta = ctx.term(f"{bar.name}.beta")
+            for i in range(beta.numel()):
+                pre_diag.append((f"beta_{i}" if single else f"{bar.name}.beta_{i}", beta[i]))
+        if self.cost is None:
+            uref_diag = ca.fmin(ca.fmax(r, ca.DM(self.lb)), ca.DM(self.ub))
+        else:
+            Hu = self.cost.H[:m, :m]
+            uref_diag = -ca.mtimes(ca.DM(np.linalg.inv(Hu)), Fx[:m])
+        pre_diag.append(("u_ref", uref_diag))
+        pre_diag.append(("fault_active", ctx.fault_active))
+        pre_diag += list(diag.items())
+        self._pre_layout = [(k, int(ca.SX(v).numel())) for k, v in pre_diag]
+        dpre = ca.densify(ca.vertcat(*[ca.vec(ca.SX(v)) for _, v in pre_diag]))
+        bk, inside = ca.densify(bk), ca.densify(ca.SX(inside))
+        self._pre = ca.Function(
+            f"{self.filter.name}_pre",
+            [*ctx.inputs, r],
+            [p, bk, inside, dpre],
+            ["x", "t", "g", "s", "k", "r"],
+            ["p", "backup", "inside", "diag"],
+        )
+        # -- post: the input, the solve-dependent diagnostics, the next state -----------------------
+        us = ca.SX.sym("u_s", m)
+        st = ca.SX.sym("status")
+        mg = ca.SX.sym("margins", len(F.margin_names))
+        dp = ca.SX.sym("dpre", dpre.numel())
+        sat = lambda v: ca.fmin(ca.fmax(v, ca.DM(self.lb)), ca.DM(self.ub))  # noqa: E731
+        u_prog = us * s
+        if self.goal is not None:
+            u = ca.if_else(inside > 0, sat(self.goal.law(ctx.x)), u_prog)
+            status = ca.if_else(inside > 0, _HYBRID, st)
+        else:
+            u, status = u_prog, st
+        nan = ca.DM(math.nan)
+        hyb = inside > 0
+        fallback = ca.if_else(
+            status == 0, 0.0, ca.if_else(status == 1, 1.0, ca.if_else(status == _HYBRID, 3.0, 2.0))
+        )
+        post_diag: list[tuple[str, Any]] = [
+            ("status", status),
+            ("feasible", ca.if_else(hyb, nan, ca.if_else(st == 0, 1.0, 0.0))),
+            ("fallback", fallback),
+            ("margin", ca.if_else(hyb, nan, ca.mmin(mg[: self.n_hard]))),
+        ]
+        for i, nm in enumerate(F.margin_names[: self.n_hard]):
+            post_diag.append((f"margin_{nm}", ca.if_else(hyb, nan, mg[i])))
+        sl = ca.SX.sym("slack", F.n_slack)
+        if F.n_slack:
+            post_diag.append(("slack", ca.if_else(hyb, nan, sl[0])))
+        next_state = dict(zip(self.state_names, [ctx.s[i] for i in range(len(self.state_names))], strict=True))
+        for b in self.blocks:
+            upd = getattr(b, "next_state", None)
+            if upd is not None:
+                next_state.update(upd(ctx, u))
+        s_next = ca.vertcat(*next_state.values()) if next_state else ca.SX(0, 1)
+        self._post_layout = [(k, int(ca.SX(v).numel())) for k, v in post_diag]
+        dpost = ca.densify(ca.vertcat(*[ca.vec(ca.SX(v)) for _, v in post_diag]))
+        u, s_next = ca.densify(u), ca.densify(s_next)
+        self._post = ca.Function(
+            f"{self.filter.name}_post",
+            [*ctx.inputs, r, dp, us, sl, st, mg],
+            [u, ca.vertcat(dp, dpost), s_next],
+            ["x", "t", "g", "s", "k", "r", "dpre", "u_s", "slack", "status", "margins"],
+            ["u", "diag", "s_next"],
+        )
+        self.diagnostic_names = tuple(
+            nm for key, n in self._pre_layout + self._post_layout for nm in _vector_names(key, n)
+        )
+        self._ref_fn = None
+        if self.reference is not None and not isinstance(self.reference, SafeController):
+            self._ref_fn = self._reference_function()
+        self._pre_buffers()
+
+    def _reference_function(self) -> ca.Function:
+        x, t = ca.SX.sym("x", self.n), ca.SX.sym("t")
+        try:
+            r = self.reference(t, x)  # type: ignore[misc]
+        except Exception as exc:
+            raise TypeError(
+                f"the reference {self.reference!r} must accept CasADi symbols (generic arithmetic): {exc}"
+            ) from exc
+        r = ca.vec(ca.SX(r)) if not isinstance(r, ca.SX) else ca.vec(r)
+        if r.numel() != self.m:
+            raise ValueError(f"the reference gives {r.numel()} inputs, expected {self.m}")
+        return ca.Function(f"{self.filter.name}_reference", [x, t], [r])
+
+    def _pre_buffers(self) -> None:
+        """Numeric evaluation on preallocated arrays (no per-call argument conversion)."""
+        F = self.filter
+        n_s, n_k = len(self.state_names), len(self.knob_names)
+        self._xin = np.zeros(self.n)
+        self._tin = np.zeros(1)
+        self._gin = np.zeros(self.ctx.G)
+        self._sin = np.zeros(n_s)
+        self._kin = np.zeros(n_k)
+        self._rin = np.zeros(self.m)
+        self._bk = np.zeros(self.m)
+        self._inside = np.zeros(1)
+        self._dpre = np.zeros(sum(n for _, n in self._pre_layout))
+        ins = (self._xin, self._tin, self._gin, self._sin, self._kin, self._rin)
+        self._pre_buf, self._pre_go = _buffer(self._pre, ins, (F.p, self._bk, self._inside, self._dpre))
+        self._us = np.zeros(self.m)
+        self._sl = np.zeros(F.n_slack)
+        self._code = np.zeros(1)
+        self._mg = np.zeros(len(F.margin_names))
+        self._u = np.zeros(self.m)
+        self._dvec = np.zeros(self._dpre.size + sum(n for _, n in self._post_layout))
+        self._snext = np.zeros(n_s)
+        self._post_buf, self._post_go = _buffer(
+            self._post,
+            (*ins, self._dpre, self._us, self._sl, self._code, self._mg),
+            (self._u, self._dvec, self._snext),
+        )
+        if self._ref_fn is not None:
+            self._ref_out = np.zeros(self.m)
+            self._ref_buf, self._ref_go = _buffer(self._ref_fn, (self._xin, self._tin), (self._ref_out,))
+
+    # ------------------------------------------------------------------ controller protocol
+    def reset(self) -> None:
+        """Start an episode: initial controller state; the detection time as configured."""
+        self.s = self.s0.copy()
+        self.k[0] = self.fault_time
+        self.last = None
+        if isinstance(self.reference, SafeController):
+            self.reference.reset()
+        if self.online is not None:
+            self.online.reset()
+
+    def observe(self, t: float, x: np.ndarray, u_applied: np.ndarray, x_next: np.ndarray, dt: float) -> None:
+        """Learner hook (``simulate(..., learner=ctrl)``): online learning when configured."""
+        if self.online is not None:
+            self.online.observe(t, x, u_applied, x_next, dt)
+
+    def detect(self, t: float) -> None:
+        """Report a fault detection at ``t`` (Algorithm 4.1): the FT terms apply from now on."""
+        if not math.isfinite(t):
+            raise ValueError(f"detection time must be finite, got {t!r}")
+        self.k[0] = min(self.k[0], float(t))
+
+    @property
+    def fault_detected_at(self) -> float | None:
+        return None if math.isinf(self.k[0]) and self.k[0] > 0 else float(self.k[0])
+
+    def posterior_input(self, x: np.ndarray) -> np.ndarray:
+        """The ``g`` input at ``x``: every learner's posterior, as the native episode stacks it."""
+        parts = []
+        for lr in self.learners:
+            mean, cov = lr.posterior(x)
+            parts += [mean.reshape(-1), cov.reshape(-1, order="F")]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def reference_value(self, t: float, x: np.ndarray) -> np.ndarray:
+        """``u_ref`` at ``(t, x)`` (numbers)."""
+        if self.reference is None:
+            return np.zeros(self.m)
+        if isinstance(self.reference, SafeController):
+            return np.asarray(self.reference.step(t, x).u, dtype=float)
+        self._xin[:] = x
+        self._tin[0] = t
+        self._ref_go()
+        r = self._ref_out
+        if not np.isfinite(r).all():
+            raise ValueError(f"the reference returned {r} at t = {t:g}; expected {self.m} finite values")
+        return r
+
+    def step(self, t: float, x: Any) -> ControlOutput:
+        """One control step (see the module doc); ``ValueError`` for a non-finite state."""
+        xv = np.asarray(x, dtype=float).reshape(-1)
+        if xv.size != self.n:
+            raise ValueError(f"state must have {self.n} entries, got {xv.size}")
+        if not np.isfinite(xv).all() or not math.isfinite(t):
+            raise ValueError(f"non-finite state or time (t = {t!r}, x = {xv}): no input computed")
+        self._xin[:] = xv
+        self._tin[0] = t
+        self._gin[:] = self.posterior_input(xv)
+        self._sin[:] = self.s
+        self._kin[:] = self.k
+        self._rin[:] = self.reference_value(t, xv)
+        self._pre_go()
+        F = self.filter
+        if self._inside[0] > 0:
+            res = None
+            self._us[:] = 0.0
+            self._sl[:] = 0.0
+            self._code[0] = math.nan
+            self._mg[:] = math.nan
+        else:
+            res = F.solve(state=xv)
+            self.last = res
+            self._us[:] = res.u
+            self._sl[:] = res.slack
+            self._code[0] = res.status.code
+            self._mg[:] = res.margins
+        self._post_go()
+        u = self._u.copy()
+        dvec = self._dvec
+        self.s = self._snext.copy()
+        diag: dict[str, Any] = {}
+        o = 0
+        for key, n in self._pre_layout + self._post_layout:
+            diag[key] = float(dvec[o]) if n == 1 else dvec[o : o + n].copy()
+            o += n
+        if res is not None:
+            diag["solve_time"] = res.solve_time
+            if res.diagnostics:
+                d = res.diagnostics[0]
+                diag["thm641"] = float(d.theorem_6_4_1)
+                diag["lemma642"] = d.lemma_6_4_2_value
+                diag["lemma643_zeta"] = d.zeta
+        return ControlOutput(u, diag)
+
+    def _backup_value(self, state: Any) -> np.ndarray:
+        return self._bk
+
+    # ------------------------------------------------------------------ one description, C++
+    def _policy_parts(self, X: ca.MX, T: ca.MX, G: ca.MX, S: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """``(u, diagnostics, s_next)`` as MX of the episode's inputs (``G``: :attr:`learners`)."""
+        if not self.native:
+            bad = [type(lr.gp).__name__ for lr in self.learners if not lr.native]
+            raise TypeError(f"learners {bad} have no C++ posterior: this controller runs in the Python loop only")
+        K = ca.DM(self.k)
+        if self.reference is None:
+            R = ca.MX.zeros(self.m)
+        elif isinstance(self.reference, SafeController):
+            inner = self.reference
+            R = inner._policy_parts(X, T, _slice_g(G, self.learners, inner.learners), ca.MX(0, 1))[0]
+        else:
+            R = self._ref_fn(X, T)
+        p, bk, _, dpre = self._pre(X, T, G, S, K, R)
+        sol = self.filter.symbolic(p, backup=bk if self.filter.backup is not None else None)
+        return self._post(X, T, G, S, K, R, dpre, sol["u"], sol["slack"], sol["status"], sol["margins"])
+
+    @property
+    def gps(self) -> list[Any]:
+        """The GPs to pass to :func:`~gpsafe.sim.episode.run_native_episode` (``gps=``), in order."""
+        return [lr.gp for lr in self.learners]
+
+    def policy(self, name: str | None = None) -> ca.Function:
+        """This controller as ONE CasADi Function for the C++ episode:
+        ``(x, t, g) -> (u, diagnostics)`` (``(x, t, g, s) -> (u, diagnostics, s_next)`` with
+        controller state), diagnostics in :attr:`diagnostic_names` order.  Parameters, GP data and
+        the detection time are read now: rebuild it after changing them."""
+        X, T = ca.MX.sym("x", self.n), ca.MX.sym("t")
+        G = ca.MX.sym("g", self.ctx.G)
+        S = ca.MX.sym("s", len(self.state_names))
+        u, diag, s_next = self._policy_parts(X, T, G, S)
+        fname = name or f"{self.filter.name}_policy"
+        if self.state_names:
+            return ca.Function(fname, [X, T, G, S], [u, diag, s_next], ["x", "t", "g", "s"], ["u", "diagnostics", "s_next"])
+        return ca.Function(fname, [X, T, G], [u, diag], ["x", "t", "g"], ["u", "diagnostics"])
+
+    def describe(self) -> dict[str, Any]:
+        """Settings for the trajectory metadata."""
+        return {
+            "method": self.method,
+            "blocks": [b.describe() for b in self.blocks],
+            "input_scale": self.scale.tolist(),
+            "fault_time": self.fault_time,
+            **self.settings,
+        }
+
+    def __repr__(self) -> str:
+        return f"SafeController({self.method!r}, blocks={[type(b).__name__ for b in self.blocks]})"
+
+
+def _buffer(fn: ca.Function, ins: Sequence[np.ndarray], outs: Sequence[np.ndarray]) -> tuple[Any, Any]:
+    buf, go = fn.buffer()
+    for i, a in enumerate(ins):
+        buf.set_arg(i, memoryview(a))
+    for i, a in enumerate(outs):
+        buf.set_res(i, memoryview(a))
+    return buf, go
+
+
+def _slice_g(G: ca.MX, have: Sequence[Learner], want: Sequence[Learner]) -> ca.MX:
+    """The posterior input of learners ``want`` cut from ``G`` stacked for learners ``have``."""
+    segs, o = {}, 0
+    for lr in have:
+        size = lr.parts + lr.parts**2
+        segs[id(lr.gp)] = G[o : o + size]
+        o += size
+    parts = [segs[id(lr.gp)] for lr in want]
+    return ca.vertcat(*parts) if parts else ca.MX(0, 1)
+
+
+def _pack(F: SafetyFilter, vals: dict[str, Any]) -> ca.SX:
+    """The filter's packed parameter vector as SX: given entries, the rest at their current value."""
+    unknown = [k for k in vals if k not in F.param_names]
+    if unknown:
+        raise KeyError(f"unknown filter parameter(s) {unknown}; known: {F.param_names}")
+    parts = []
+    for key, (_, shape, _) in F._layout.fields.items():
+        n = int(np.prod(shape)) if shape else 1
+        if key not in vals:
+            parts.append(ca.SX(ca.DM(F.view(key).reshape(-1))))
+            continue
+        v = ca.densify(ca.SX(vals[key]))
+        if v.numel() == 1 and n > 1:
+            v = ca.repmat(v, n, 1)
+        elif len(shape) == 2 and v.shape != shape:
+            raise ValueError(f"parameter {key!r} needs shape {shape}, got {v.shape}")
+        elif v.numel() != n:
+            raise ValueError(f"parameter {key!r} needs {n} values, got shape {v.shape}")
+        parts.append(ca.vec(v.T) if len(shape) == 2 else ca.vec(v))
+    return ca.densify(ca.vertcat(*parts))
