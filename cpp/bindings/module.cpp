@@ -193,24 +193,33 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("u_command", &gpsafe::EpisodeLog::u_command)
       .def_readonly("u_applied", &gpsafe::EpisodeLog::u_applied)
       .def_readonly("diagnostics", &gpsafe::EpisodeLog::diagnostics)
+      .def_readonly("controller_state", &gpsafe::EpisodeLog::controller_state)
+      .def_readonly("learned", &gpsafe::EpisodeLog::learned)
       .def_readonly("seconds", &gpsafe::EpisodeLog::seconds);
 
   m.def(
       "run_episode",
       [](CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault, const py::sequence& gps,
-         const Eigen::VectorXd& x0, double t0, double dt, int steps, const RowMatrixXd& noise) {
-        // Own a reference to every GP while the GIL is released (the list may change meanwhile).
+         const Eigen::VectorXd& x0, double t0, double dt, int steps, const RowMatrixXd& noise,
+         const Eigen::VectorXd& s0, const CompiledFunction* learn) {
+        // Own a reference to every GP while the GIL is released (the list may change meanwhile);
+        // plant, policy, fault and learn are held by this call's arguments.
         std::vector<py::object> owned;
-        std::vector<const StructuredGP*> raw;
+        std::vector<StructuredGP*> raw;
+        const auto count = py::len(gps);
+        owned.reserve(count);
+        raw.reserve(count);
         for (const auto& item : gps) {
           owned.push_back(py::reinterpret_borrow<py::object>(item));
-          raw.push_back(owned.back().cast<const StructuredGP*>());
+          raw.push_back(owned.back().cast<StructuredGP*>());
         }
         py::gil_scoped_release release;
-        return gpsafe::run_episode(plant, policy, fault, raw, x0, t0, dt, steps, noise);
+        return gpsafe::run_episode(plant, policy, fault, raw, x0, t0, dt, steps, noise, s0, learn);
       },
-      "Run a closed-loop episode in C++ without the GIL. Holds the plant and the GPs for the whole run: a "
-      "conflicting call from another thread raises ConcurrentUseError; Ctrl-C is polled every 64 steps.",
+      "Run a closed-loop episode in C++ without the GIL. Holds the plant and the GPs for the whole run (the GPs "
+      "exclusively when learn is given): a conflicting call from another thread raises ConcurrentUseError; Ctrl-C "
+      "is polled every 64 steps. s0: initial controller state (empty for a policy (x, t, g)); learn: None or "
+      "(x, t, s, u_prev) -> (flags, points).",
       py::arg("plant"), py::arg("policy"), py::arg("fault"), py::arg("gps"), py::arg("x0"), py::arg("t0"),
-      py::arg("dt"), py::arg("steps"), py::arg("noise"));
+      py::arg("dt"), py::arg("steps"), py::arg("noise"), py::arg("s0") = Eigen::VectorXd(), py::arg("learn") = nullptr);
 }

@@ -198,6 +198,25 @@ UseGuard::Lease StructuredGP::read_lease(const std::string& who) const {
   return lease;
 }
 
+UseGuard::Lease StructuredGP::exclusive_lease(const std::string& who) {
+  return guard_.exclusive(who + ": StructuredGP");
+}
+
+RowMatrixXd StructuredGP::X() const {
+  const auto lease = guard_.shared("StructuredGP.X");
+  return X_.topRows(n_);
+}
+
+RowMatrixXd StructuredGP::W() const {
+  const auto lease = guard_.shared("StructuredGP.W");
+  return W_.topRows(n_);
+}
+
+Eigen::VectorXd StructuredGP::y() const {
+  const auto lease = guard_.shared("StructuredGP.y");
+  return y_.head(n_);
+}
+
 double StructuredGP::posterior_variance(double prior, double v, const char* where) const {
   if (!std::isfinite(v) || !std::isfinite(prior)) {
     std::ostringstream msg;
@@ -362,6 +381,7 @@ void StructuredGP::refactor() {
 
 void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
                            Eigen::VectorXd& mean, Eigen::VectorXd* var, Eigen::MatrixXd* cov) const {
+  const auto lease = guard_.shared("StructuredGP.predict");
   const int M = static_cast<int>(Xq.rows());
   require(Xq.cols() == dim(),
           "predict: X has " + std::to_string(Xq.cols()) + " columns, expected " + std::to_string(dim()));
@@ -418,6 +438,7 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
 void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                                double& mean, double& var) const {
   check_point(x, w, "predict");
+  const auto lease = guard_.shared("StructuredGP.predict_one");
   const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n_parts());
   const Eigen::Ref<const Eigen::VectorXd> ww = weighted_ ? w : Eigen::Ref<const Eigen::VectorXd>(ones);
   if (n_ == 0) {
@@ -436,6 +457,7 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
 
 void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
                                    Eigen::MatrixXd& cov) const {
+  const auto lease = guard_.shared("StructuredGP.parts_posterior");
   const int P = n_parts();
   require(x.size() == dim(),
           "posterior: x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
@@ -459,11 +481,13 @@ void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, E
 }
 
 double StructuredGP::log_marginal_likelihood() const {
+  const auto lease = guard_.shared("StructuredGP.log_marginal_likelihood");
   const auto wv = white_.head(n_);
   return -0.5 * wv.squaredNorm() - 0.5 * chol_.log_det() - 0.5 * n_ * kLog2Pi;
 }
 
 Eigen::VectorXd StructuredGP::lml_gradient() const {
+  const auto lease = guard_.shared("StructuredGP.lml_gradient");
   Eigen::VectorXd grad = Eigen::VectorXd::Zero(n_params());
   if (n_ == 0) return grad;
   Eigen::MatrixXd Kinv = Eigen::MatrixXd::Identity(n_, n_);

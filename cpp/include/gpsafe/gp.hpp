@@ -25,8 +25,11 @@
 // Threading: const methods read only, except predict_one (a scratch buffer): they may run in
 // several threads at once. The mutators (fit, add, remove, refactor, set_log_params) take
 // the object exclusively and throw ConcurrentUse while another thread holds it (a native
-// episode holds shared leases on its GPs for its whole run). From Python every call holds the
-// GIL; the episode releases it and is the only concurrent reader.
+// episode holds shared leases on its GPs for its whole run). The readers of the training data
+// (X, W, y, predict, predict_one, parts_posterior, the likelihood and its gradient) take a
+// shared lease per call, so they throw ConcurrentUse while another thread holds the object
+// exclusively (a native episode that learns into it: exclusive_lease). From Python every call
+// holds the GIL; the episode releases it and is the only concurrent user.
 #pragma once
 
 #include <Eigen/Dense>
@@ -69,9 +72,9 @@ class StructuredGP {
   const std::vector<SEKernel>& parts() const { return parts_; }
 
   // Training data (copies of the active rows).
-  RowMatrixXd X() const { return X_.topRows(n_); }
-  RowMatrixXd W() const { return W_.topRows(n_); }
-  Eigen::VectorXd y() const { return y_.head(n_); }
+  RowMatrixXd X() const;
+  RowMatrixXd W() const;
+  Eigen::VectorXd y() const;
 
   // All log-hyperparameters: part 0 [log l.., log sf], part 1, ..., then log sn.
   Eigen::VectorXd log_params() const;
@@ -103,6 +106,11 @@ class StructuredGP {
   // A shared (read) lease for the whole of a concurrent read (a native episode): mutators
   // throw ConcurrentUse until it is released. Throws ConcurrentUse while a mutator runs.
   UseGuard::Lease read_lease(const std::string& who) const;
+  // An exclusive (write) lease for the whole of a run that adds points from one thread (a native
+  // episode that learns): from another thread, the mutators and the readers of the training data
+  // (see Threading above) throw ConcurrentUse until it is released; the holding thread's own calls
+  // go through. Throws ConcurrentUse while another thread holds a lease or runs such a call.
+  UseGuard::Lease exclusive_lease(const std::string& who);
 
  private:
   void check_point(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,

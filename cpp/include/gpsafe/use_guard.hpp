@@ -11,6 +11,7 @@
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <thread>
 
 namespace gpsafe {
@@ -55,22 +56,23 @@ class UseGuard {
     bool shared_ = false;
   };
 
-  // `what` names the object and the operation for the error message.
-  Lease exclusive(const std::string& what) const {
+  // `what` names the object and the operation for the error message (only read when refusing,
+  // so a literal costs no allocation on the fast path).
+  Lease exclusive(std::string_view what) const {
     std::lock_guard<std::mutex> lock(m_);
     const auto me = std::this_thread::get_id();
     if (readers_ > 0 || (depth_ > 0 && owner_ != me))
-      throw ConcurrentUse(what + ": the object is in use by another thread" +
+      throw ConcurrentUse(std::string(what) + ": the object is in use by another thread" +
                           (readers_ > 0 ? " (a running native episode reads it)" : "") +
                           "; use one object per thread, or wait until the other call has returned");
     owner_ = me;
     ++depth_;
     return Lease(this, false);
   }
-  Lease shared(const std::string& what) const {
+  Lease shared(std::string_view what) const {
     std::lock_guard<std::mutex> lock(m_);
     if (depth_ > 0 && owner_ != std::this_thread::get_id())
-      throw ConcurrentUse(what +
+      throw ConcurrentUse(std::string(what) +
                           ": the object is being modified or run by another thread; use one object per "
                           "thread, or wait until the other call has returned");
     ++readers_;

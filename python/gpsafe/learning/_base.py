@@ -1,5 +1,10 @@
 """Behaviour shared by every model backed by a ``gpsafe._core.StructuredGP``: online removal,
-refactoring, likelihood inspection and the likelihood fit. Subclasses build the core in ``fit``."""
+refactoring, likelihood inspection and the likelihood fit. Subclasses build the core in ``fit``.
+
+``native`` (the core itself) and ``n_parts`` are the public handles for code that hands the model
+to C++ (``gpsafe.sim.episode.run_native_episode``). Nothing about the data is cached in Python:
+sizes and training data are read from the core, so points a native episode adds are seen at once.
+"""
 
 from __future__ import annotations
 
@@ -18,10 +23,28 @@ class CoreBackedGP:
     of native episodes (``gpsafe.sim.episode.run_native_episode``, which runs without the GIL)
     may read it at once. While one runs, ``add``/``remove``/``refactor`` raise
     ``gpsafe._core.ConcurrentUseError`` (a ``RuntimeError``) instead of changing what the episode
-    reads; ``fit`` builds a new core, which the running episode does not see.
+    reads; an episode that *learns* into the model holds it exclusively, so then predictions and
+    data reads raise too. ``fit`` builds a new core, which the running episode does not see.
     """
 
     _core: _core.StructuredGP
+
+    def _n_parts_unfitted(self) -> int:  # subclasses whose structure depends on parameters
+        return 1
+
+    @property
+    def native(self) -> _core.StructuredGP:
+        """The C++ model (``gpsafe._core.StructuredGP``) this estimator wraps; NotFittedError before ``fit``.
+
+        A new object after every ``fit``; ``add``/``remove`` change it in place."""
+        self._check_fitted()
+        return self._core
+
+    @property
+    def n_parts(self) -> int:
+        """Number of kernel parts P (1 for a plain GP, m + 1 for the [1, u] models); known before ``fit``."""
+        core = self.__dict__.get("_core")
+        return int(core.n_parts) if core is not None else self._n_parts_unfitted()
 
     def _fit_hyperparameters(self, tie: np.ndarray, phi0: np.ndarray, bounds: np.ndarray) -> FitResult:
         rng = np.random.default_rng(self.random_state)  # type: ignore[attr-defined]

@@ -111,6 +111,9 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
             parts.append((positive_array(ell_i, d, "g_length_scale"), float(g_sf[i]), np.ndim(ell_i) == 0))
         return parts
 
+    def _n_parts_unfitted(self) -> int:
+        return self._m() + 1
+
     def _m(self) -> int:
         m = self.n_inputs
         if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 1:

@@ -7,6 +7,18 @@ state: mean (P) then covariance (P×P, column-major). The optional fault model i
 ``fault(t, u) -> u_applied``. Both are compiled to C once (cached) and called from C++, with the
 plant integrated by CVODE (``NativePlant``) and the GP posteriors from the C++ GP core.
 
+Controller state (integrators, counters, a composed controller's memory): a policy
+``policy(x, t, g, s) -> (u, diagnostics, s_next)`` with ``s0=`` gets ``s_k`` at step ``k`` and
+returns ``s_{k+1}``; the states are logged (``controller_state``, columns ``s.<name>``).
+
+Online learning: ``learn(x, t, s, u_prev) -> (flags, points)`` is called at the start of every
+step k >= 1, before that step's GP posteriors, with the measured state, ``s_k`` and the input
+applied over step k − 1. ``flags`` has one entry per GP of ``gps``; for each flag > 0.5 the GP's
+segment ``[x (n), w (W), y (1)]`` of ``points`` (segments concatenated in the order of ``gps``;
+W = ``n_parts`` for the weighted [1, u] models, 0 for ``GaussianProcess``) is added to it, so it
+already shapes the control of step k; ``learned`` counts the points per step and GP. The points
+stay in the GPs after the episode (also when it fails later).
+
 Measurement noise is drawn in Python (seeded) and handed over, so the native episode and the
 Python loop see the same noise and give the same trajectory. Computation delays are not modelled
 here; use the Python loop for them.
@@ -15,8 +27,9 @@ Threading: the episode runs without the GIL, so other Python threads go on meanw
 episodes on *different* plants run in parallel). For its whole run it holds the plant
 exclusively and reads the GPs: from another thread, any use of that plant (including a second
 episode) and ``add``/``remove``/``refactor`` on those GPs raise ``gpsafe._core.ConcurrentUseError``
-(a ``RuntimeError``); predictions and further episodes reading the same GPs are allowed. Ctrl-C
-stops an episode run from the main thread within 64 steps (``KeyboardInterrupt``).
+(a ``RuntimeError``); predictions and further episodes reading the same GPs are allowed. With
+``learn`` it holds the GPs exclusively: then predictions, data reads and other episodes on them
+raise too. Ctrl-C stops an episode run from the main thread within 64 steps (``KeyboardInterrupt``).
 """
 
 from __future__ import annotations
@@ -49,6 +62,9 @@ class EpisodeResult:
     state_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     meta: dict = field(default_factory=dict)
+    controller_state: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))  # (steps + 1, S)
+    controller_state_names: tuple[str, ...] = ()
+    learned: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # (steps, n_gps)
 
     def to_trajectory(self) -> Trajectory:
         """The same run as a :class:`Trajectory` (columns as ``simulate`` writes them)."""
@@ -67,6 +83,8 @@ class EpisodeResult:
             cols[f"u.{name}"] = padded(self.u_applied[:, i])
         for key, v in self.diagnostics.items():
             cols[f"diag.{key}"] = padded(v)
+        for i, name in enumerate(self.controller_state_names):  # row k: the state step k starts with
+            cols[f"s.{name}"] = self.controller_state[:, i]
         assert all(len(c) == steps + 1 for c in cols.values())
         return Trajectory(cols, {**self.meta, "engine": "native", "wall_time": self.seconds})
 
@@ -78,18 +96,55 @@ def compile_function(fn: ca.Function) -> _core.CompiledFunction:
     return _core.CompiledFunction(str(_cc.casadi_library([wrapped], stem=fn.name())), name)
 
 
+def _native_gp(gp: object) -> _core.StructuredGP:
+    """The core of a GP model (``gp.native``), or a ``_core.StructuredGP`` itself."""
+    return gp if isinstance(gp, _core.StructuredGP) else gp.native  # type: ignore[attr-defined]
+
+
 def gp_input_size(gps: Sequence[object]) -> int:
     """Length of the policy's ``g`` input for these GPs."""
-    return sum(gp._core.n_parts + gp._core.n_parts**2 for gp in gps)
+    return sum(gp.n_parts + gp.n_parts**2 for gp in gps)  # type: ignore[attr-defined]
 
 
 def gp_input(gps: Sequence[object], x: np.ndarray) -> np.ndarray:
     """The ``g`` input as the native episode builds it (for Python controllers that must match)."""
     parts = []
     for gp in gps:
-        mean, cov = gp._core.parts_posterior(np.ascontiguousarray(x, dtype=float))
+        mean, cov = _native_gp(gp).parts_posterior(np.ascontiguousarray(x, dtype=float))
         parts += [mean, cov.reshape(-1, order="F")]
     return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def learn_points_size(gps: Sequence[object], n: int) -> int:
+    """Length of the learner's ``points`` output: per GP ``n + W + 1`` (W = n_parts if weighted, else 0)."""
+    total = 0
+    for gp in gps:
+        core = _native_gp(gp)
+        total += n + (core.n_parts if core.weighted else 0) + 1
+    return total
+
+
+def _controller_state(policy: ca.Function, s0: object, state_names: Sequence[str] | None) -> tuple:
+    """(s0 as a float vector, names) checked against the policy's form; ValueError otherwise."""
+    if policy.n_in() == 4:
+        S = policy.numel_in(3)
+        if s0 is None:
+            raise ValueError(f"the policy '{policy.name()}' has a controller state s ({S} entries): pass s0=")
+        s = np.asarray(s0, dtype=float).reshape(-1)
+        if s.size != S:
+            raise ValueError(f"s0 has {s.size} entries, the policy's controller state s has {S}")
+        if not np.all(np.isfinite(s)):
+            raise ValueError(f"s0 must be finite, got {s.tolist()}")
+    else:
+        if s0 is not None:
+            raise ValueError(f"s0 given, but the policy '{policy.name()}' (x, t, g) has no controller state")
+        if state_names is not None and len(state_names) > 0:
+            raise ValueError("state_names given, but the policy has no controller state")
+        s = np.zeros(0)
+    names = tuple(state_names) if state_names is not None else tuple(f"s{i}" for i in range(s.size))
+    if len(names) != s.size:
+        raise ValueError(f"{len(names)} state names for a controller state of {s.size} entries")
+    return s, names
 
 
 def run_native_episode(
@@ -104,12 +159,22 @@ def run_native_episode(
     noise_std: float | Sequence[float] | None = None,
     seed: int | None = None,
     diagnostic_names: Sequence[str] | None = None,
+    s0: object | None = None,
+    state_names: Sequence[str] | None = None,
+    learn: ca.Function | None = None,
 ) -> EpisodeResult:
     """Simulate ``t_final`` seconds at period ``dt`` entirely in C++.
 
-    The policy, fault model and GPs are checked against the plant's sizes before the first step
-    (``ValueError`` naming the function and the sizes it should have). See the module docstring
-    for the threading contract.
+    ``policy`` is ``(x, t, g) -> (u, diagnostics)`` or, with controller state,
+    ``(x, t, g, s) -> (u, diagnostics, s_next)``; ``s0`` (required then) is the initial state and
+    ``state_names`` names its entries (default ``s0..s{S-1}``). ``learn`` (optional) is
+    ``(x, t, s, u_prev) -> (flags[len(gps)], points[learn_points_size(gps, n)])`` (see the module
+    docstring); without controller state its ``s`` has 0 entries.
+
+    The policy, learner, fault model, GPs and ``s0`` are checked against the plant's sizes before
+    the first step (``ValueError`` naming the function and the sizes it should have). A
+    non-finite input or state from the policy, a non-finite flag or a point that cannot be added
+    is a ``RuntimeError`` naming the step. See the module docstring for the threading contract.
     """
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
         raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
@@ -117,29 +182,34 @@ def run_native_episode(
     if steps >= _MAX_STEPS:
         raise ValueError(f"t_final / dt = {t_final / dt:.3g} steps; at most {_MAX_STEPS - 1} in one episode")
     n = plant.n_states
+    s_init, s_names = _controller_state(policy, s0, state_names)
     noise = np.zeros((0, 0))
     if noise_std is not None:
         std = np.broadcast_to(np.asarray(noise_std, dtype=float), (n,))
         if np.any(std < 0) or not np.all(np.isfinite(std)):
             raise ValueError(f"noise_std must be finite and >= 0, got {noise_std!r}")
         noise = np.ascontiguousarray(np.random.default_rng(seed).normal(size=(steps, n)) * std)
+    D = policy.numel_out(1) if policy.n_out() > 1 else 0  # the core refuses other forms
+    names = list(diagnostic_names) if diagnostic_names is not None else [f"d{i}" for i in range(D)]
+    if len(names) != D:  # before the run: a learning episode changes its GPs
+        raise ValueError(f"{len(names)} diagnostic names for {D} diagnostics")
+    cores = [_native_gp(gp) for gp in gps]
     compiled = compile_function(policy)
     fault_c = compile_function(fault) if fault is not None else None
+    learn_c = compile_function(learn) if learn is not None else None
     log = _core.run_episode(
-        plant._plant,
+        plant.native,
         compiled,
         fault_c,
-        [gp._core for gp in gps],
+        cores,
         np.asarray(x0, dtype=float).reshape(-1),
         0.0,
         float(dt),
         steps,
         noise,
+        s_init,
+        learn_c,
     )
-    D = log.diagnostics.shape[1]
-    names = list(diagnostic_names) if diagnostic_names is not None else [f"d{i}" for i in range(D)]
-    if len(names) != D:
-        raise ValueError(f"{len(names)} diagnostic names for {D} diagnostics")
     return EpisodeResult(
         t=log.t,
         x=log.x,
@@ -150,6 +220,9 @@ def run_native_episode(
         seconds=log.seconds,
         state_names=plant.state_names,
         input_names=plant.input_names,
+        controller_state=log.controller_state,
+        controller_state_names=s_names,
+        learned=log.learned,
         meta={
             "t_final": t_final,
             "dt": dt,
@@ -160,6 +233,8 @@ def run_native_episode(
             "integrator": plant.options,
             "policy": policy.name(),
             "fault": None if fault is None else fault.name(),
+            "s0": s_init.tolist() if s_init.size else None,
+            "learn": None if learn is None else learn.name(),
             "versions": package_versions(),
         },
     )

@@ -102,6 +102,11 @@ class NativePlant:
         self.options = {"rtol": rtol, "atol": atol, "method": method, "max_steps": max_steps}
 
     @property
+    def native(self) -> _core.CvodePlant:
+        """The C++ integrator (``gpsafe._core.CvodePlant``) behind this plant, e.g. for ``_core.run_episode``."""
+        return self._plant
+
+    @property
     def t(self) -> float:
         return self._plant.t
 
