@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpsafe.control import available, make
-from gpsafe.control.chapter4 import STATUS_CODES, Chapter4Controller, class_k_form
+from gpsafe.control import BiasMargin, GPResidual, SafeController, Status, available, make
+from gpsafe.control.recipes import class_k_form
 from gpsafe.experiments.ch4 import Settings, bias_law, collect_data, fit_residual_gp
 from gpsafe.faults import ActuatorFault
 from gpsafe.sim import safety_monitors, simulate
@@ -73,22 +73,29 @@ def test_registry_builds_every_ch4_name(models, gps):
     built = {name: make(name, models, gp_h=gp_h, gp_V=gp_V) for name in CH4[1:]}
     built["clf-hocbf-qp"] = make("clf-hocbf-qp", models)
     for name, ctrl in built.items():
-        assert isinstance(ctrl, Chapter4Controller) and ctrl.name == name
-        assert ctrl.r == 2 and [a.name for a in ctrl.alphas] == ["linear(1.0)", "linear(1.0)"]
-    assert built["clf-hocbf-qp"].gp_h is None
-    assert built["gp-clf-hocbf-qp"].psi == 1.2 and not built["gp-clf-hocbf-qp"].fault_tolerant
+        assert isinstance(ctrl, SafeController) and ctrl.method == name
+        assert ctrl.r == 2 and [a.name for a in ctrl.barrier.alphas] == ["linear(1.0)", "linear(1.0)"]
+
+    def kinds(ctrl):
+        return [type(b).__name__ for b in ctrl.blocks]
+
+    assert kinds(built["clf-hocbf-qp"]) == ["HOCBFRow", "CLFRow"]
+    gp = built["gp-clf-hocbf-qp"]
+    assert [b.psi for b in gp.blocks if isinstance(b, GPResidual)] == [1.2, 1.2]
+    assert not any(isinstance(b, BiasMargin) for b in gp.blocks)
     ft = built["ft-gp-clf-hocbf-qp"]
-    assert ft.fault_tolerant and ft.du_max == 1.0 and ft.detection_time == 0.25
-    assert not built["gp-hocbf-ref38"].fault_tolerant and built["gp-hocbf-ref38"].du_max == 0.0
+    assert [b.du_max for b in ft.blocks if isinstance(b, BiasMargin)] == [1.0, 1.0]
+    assert ft.fault_time == 0.25
+    assert not any(isinstance(b, BiasMargin) for b in built["gp-hocbf-ref38"].blocks)
     # thesis weights H = diag(2/m², 2), solved in u/m: scaled H = diag(2, 2)
-    assert np.allclose(ft._H, np.diag([2.0, 2.0]))
+    assert np.allclose(ft.filter.view("H"), np.diag([2.0, 2.0]))
     q = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, form="sqrt", gains=0.5, du_max=300.0)
-    assert q.du_max == 300.0 and q.alphas[0].name.startswith("sqrt(0.5")
+    assert q.du_max == 300.0 and q.barrier.alphas[0].name.startswith("sqrt(0.5")
 
 
 def test_bad_input_is_refused(models, gps):
     gp_h, _ = gps["linear"]
-    with pytest.raises(ValueError, match="needs a fitted gp_h"):
+    with pytest.raises(ValueError, match="needs a fitted GP"):
         make("gp-clf-hocbf-qp", models)
     with pytest.raises(ValueError, match="unknown class-K form"):
         make("clf-hocbf-qp", models, form="cubic")
@@ -96,7 +103,7 @@ def test_bad_input_is_refused(models, gps):
         make("gp-clf-hocbf-qp", models, gp_h=gp_h, psi=-1.0)
     with pytest.raises(TypeError, match="predict"):
         make("gp-clf-hocbf-qp", models, gp_h=object())
-    with pytest.raises(TypeError, match="PlantModels"):
+    with pytest.raises(ValueError, match="safety function"):
         make("clf-hocbf-qp", models.nominal)
     with pytest.raises(ValueError, match="no fault terms"):
         make("gp-hocbf-ref38", models, gp_h=gp_h, du_max=1.0)
@@ -150,11 +157,12 @@ def test_ft_keeps_levels_positive_where_baseline_goes_negative(models, true_plan
     ft = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, du_max=S)
     traj_ft = _run(true_plant, ft, models, fault)
     assert min(_levels(traj_ft)) >= 0
-    assert np.all(traj_ft.diag("fault_mode")[:-1][traj_ft.t[:-1] >= 0.25] == 1.0)
+    assert np.all(traj_ft.diag("fault_active")[:-1][traj_ft.t[:-1] >= 0.25] == 1.0)
     base = make("gp-hocbf-ref38", models, gp_h=gp_h, gp_V=gp_V)
     traj_b = _run(true_plant, base, models, fault)
     assert min(_levels(traj_b)) < 0
-    assert np.all(traj_b.diag("ft_h")[:-1] == 0.0)  # the baseline never uses fault terms
+    assert not traj_b.has_diag("hocbf.fault_margin")  # the baseline has no fault terms
+    assert np.all(traj_b.diag("fault_active")[:-1] == 0.0)
 
 
 def test_ft_terms_exactly_zero_before_detection(models, true_plant, gps):
@@ -167,19 +175,22 @@ def test_ft_terms_exactly_zero_before_detection(models, true_plant, gps):
     b = _run(true_plant, gp, models, t_final=8.0)
     before = a.t[:-1] < t_det
     assert before.sum() == 250
-    for key in ("ft_h", "ft_V", "fault_mode"):
+    for key in ("hocbf.fault_margin", "clf.fault_margin", "fault_active"):
         assert np.all(a.diag(key)[:-1][before] == 0.0)
     assert np.array_equal(a.u_cmd[:-1][before], b.u_cmd[:-1][before])
     after = ~before
-    assert np.all(a.diag("ft_h")[:-1][after] == pytest.approx(400.0 / models.nominal.params.as_dict()["m"]))
-    assert np.all(a.diag("ft_V")[:-1][after] > 0)
+    assert np.all(
+        a.diag("hocbf.fault_margin")[:-1][after]
+        == pytest.approx(400.0 / models.nominal.params.as_dict()["m"])
+    )
+    assert np.all(a.diag("clf.fault_margin")[:-1][after] > 0)
     assert not np.array_equal(a.u_cmd[:-1][after], b.u_cmd[:-1][after])
     # a manual detection (no detection_time) switches at the call
     ctrl = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, du_max=400.0, detection_time=None)
     ctrl.reset()
-    assert ctrl.step(1.0, models.x0).diagnostics["ft_h"] == 0.0
+    assert ctrl.step(1.0, models.x0).diagnostics["hocbf.fault_margin"] == 0.0
     ctrl.detect(1.0)
-    assert ctrl.step(1.02, models.x0).diagnostics["ft_h"] > 0.0
+    assert ctrl.step(1.02, models.x0).diagnostics["hocbf.fault_margin"] > 0.0
 
 
 def test_no_data_is_added_after_a_detected_fault(models, true_plant, settings):
@@ -192,7 +203,7 @@ def test_no_data_is_added_after_a_detected_fault(models, true_plant, settings):
     )
     fault = ActuatorFault(1.0, bias=400.0)
     simulate(true_plant, ctrl, 2.0, DT, x0=models.x0, faults=fault, learner=ctrl, progress=False)
-    assert ctrl.added == 50 and ctrl.refused == 50  # intervals [0, 1) learned, [1, 2) refused
+    assert ctrl.online.added == 50 and ctrl.online.refused == 50  # intervals [0, 1) learned, [1, 2) refused
     assert gp_h.n_train_ == n0 + 50 and gp_V.n_train_ == n0 + 50
     # the online points are the (4.9) measurements: near the true residual −ΔF_r/m at the midpoint
     v = gp_h.X_train_[n0:, 0]
@@ -208,14 +219,12 @@ def test_braking_fallback_when_infeasible(models):
     u_max = models.nominal.u_bounds[0, 1]
     assert out.u[0] == pytest.approx(-u_max)
     d = out.diagnostics
-    assert (
-        d["status"] == STATUS_CODES["infeasible-fallback"] and d["feasible"] == 0.0 and d["fallback"] == 1.0
-    )
+    assert d["status"] == Status.INFEASIBLE_FALLBACK.code and d["feasible"] == 0.0 and d["fallback"] == 2.0
     out = ctrl.step(0.0, np.array([0.0, 10.5]))  # at rest: feasible again
     assert out.diagnostics["status"] == 0.0 and out.diagnostics["feasible"] == 1.0
     relax = make("clf-hocbf-qp", models, backup=None)
     relax.reset()
-    assert relax.step(0.0, np.array([25.0, 10.5])).diagnostics["status"] == STATUS_CODES["relaxed"]
+    assert relax.step(0.0, np.array([25.0, 10.5])).diagnostics["status"] == Status.RELAXED.code
 
 
 def test_step_reports_and_matches_closed_form(models):

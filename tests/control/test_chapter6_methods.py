@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpsafe.control import available, forms, make
-from gpsafe.control.chapter6 import CLFReference, EGPBarrier, Goal, Nominal
+from gpsafe.control import Goal, SafeController, available, forms, make
 from gpsafe.control.filter import LinearConstraint, SafetyFilter, Slack
 from gpsafe.experiments import RunConfig, ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
@@ -98,17 +97,18 @@ def test_ft_terms_are_exactly_zero_before_the_fault(robot):
         base = ch6.build("egpbarrier" if bound == "thesis" else "egpbarrier-joint", setup, gps, None)
         ft = ch6.build("ft-egpbarrier" if bound == "thesis" else "ft-egpbarrier-joint", setup, gps, 1.0)
         d_base, d_before = base.step(0.5, x).diagnostics, ft.step(0.5, x).diagnostics
-        assert d_before["c_x"] == 0.0 and d_before["ft_active"] == 0.0
+        assert d_before["egp.fault_margin"] == 0.0 and d_before["fault_active"] == 0.0
         for key in ("egp.a", "egp.b", "egp.M", "egp.c"):
             np.testing.assert_array_equal(ft.filter.view(key), base.filter.view(key))
         d_after = ft.step(1.5, x).diagnostics
-        b = np.array(ft.terms["safe.b"])
-        expect = forms.fault_margin(b, d_after["mu_g"], d_after["sigma_g"], ft.psi_g_hat, setup.du_max)
-        assert d_after["c_x"] == pytest.approx(expect, rel=1e-12) and expect > 0
+        b = ft.terms.evaluate(x)["hocbf.b"]
+        hat = setup.psi_g if bound == "thesis" else max(setup.psi_f, setup.psi_g)
+        expect = forms.fault_margin(b, d_after["egp.mu_g"], d_after["egp.sigma_g"], hat, setup.du_max)
+        assert d_after["egp.fault_margin"] == pytest.approx(expect, rel=1e-12) and expect > 0
         assert ft.filter.view("egp.a")[0] == pytest.approx(
             base.filter.view("egp.a")[0] - expect, rel=1e-9, abs=1e-9
         )
-        np.testing.assert_allclose(d_base["mu_g"], d_after["mu_g"])
+        np.testing.assert_allclose(d_base["egp.mu_g"], d_after["egp.mu_g"])
     rob = make("ch6-robust", pm.nominal, setup.h, **_kwargs("ch6-robust", setup, gps))
     ftr = make("ch6-ft-robust", pm.nominal, setup.h, **_kwargs("ch6-ft-robust", setup, gps, fault_time=1.0))
     rob.step(0.5, x)
@@ -133,9 +133,9 @@ def test_fault_margin_form_option_changes_c_with_negative_mu_g(robot):
             **kw,
         )
         c[form] = ctrl.step(0.0, x).diagnostics
-    mu = c["bound"]["mu_g"]
+    mu = c["bound"]["egp.mu_g"]
     assert (mu < 0).any()  # this state makes the |μ_g| correction matter
-    assert c["bound"]["c_x"] > c["thesis"]["c_x"]
+    assert c["bound"]["egp.fault_margin"] > c["thesis"]["egp.fault_margin"]
 
 
 def test_socp_and_qp_agree_when_the_cone_term_vanishes():
@@ -147,14 +147,11 @@ def test_socp_and_qp_agree_when_the_cone_term_vanishes():
     U = rng.uniform(-4, 4, (40, 2))
     gp = CompoundGP(**setup.compound, noise_std=0.5).fit(X, U, np.zeros(40))
     ref = setup.reference()
-    nominal = Nominal(pm.nominal, setup.h, params=pm.objective_params, reference=ref)
+    kw = {"params": pm.objective_params, "reference": ref}
+    nominal = make("ch6-nominal", pm.nominal, setup.h, **kw)
     socps = [
-        EGPBarrier(
-            pm.nominal, setup.h, params=pm.objective_params, reference=ref, gp=gp, psi_f=0.0, psi_g=0.0
-        ),
-        EGPBarrier(
-            pm.nominal, setup.h, params=pm.objective_params, reference=ref, gp=gp, bound="joint", psi=0.0
-        ),
+        make("egpbarrier", pm.nominal, setup.h, gp=gp, psi_f=0.0, psi_g=0.0, **kw),
+        make("egpbarrier-joint", pm.nominal, setup.h, gp=gp, psi=0.0, **kw),
     ]
     active = 0
     for x in np.column_stack(
@@ -176,7 +173,8 @@ def test_gp_sk_row_matches_a_hand_built_qp(robot):
     ctrl = ch6.build("gp-sk", setup, gps, None)
     x = np.array([-2.4, 2.4, 0.6, -0.6])
     out = ctrl.step(0.0, x)
-    a, b = float(ctrl.terms["safe.a"]), np.array(ctrl.terms["safe.b"])
+    T = ctrl.terms.evaluate(x)
+    a, b = float(T["hocbf.a"]), T["hocbf.b"]
     mean, std = gps["sk"].predict(x[None], return_std=True)
     filt = SafetyFilter(2, [LinearConstraint("r")], (-4.5, 4.5))
     forms.set_row(filt, "r", forms.hocbf_row(a, b, mean[0], std[0], setup.psi_sk))
@@ -190,18 +188,19 @@ def test_robust_rows_bound_the_true_constraint(robot):
     pm = setup.models
     rob = make("ch6-robust", pm.nominal, setup.h, **_kwargs("ch6-robust", setup, gps))
     rng = np.random.default_rng(7)
-    TT = rob.true_terms
+    vertices = rob.blocks[0]
+    TT = vertices.true_terms
     for _ in range(20):
         x = np.concatenate([rng.uniform(-3, 1, 2), rng.uniform(-2, 2, 2)])
         u = rng.uniform(-4.5, 4.5, 2)
         rob.step(0.0, x)
         rows = [
             rob.filter.view(f"vertex{i}.a")[0] + rob.filter.view(f"vertex{i}.b") @ (u / rob.scale)
-            for i in range(len(rob.vertices))
+            for i in range(len(vertices.vertices))
         ]
         theta = {k: rng.uniform(lo, hi) for k, (lo, hi) in setup.intervals.items()}
         ev = TT.evaluate(x, {**dict(zip(TT.param_names, TT.z[TT.n_x :], strict=True)), **theta})
-        true_val = float(ev["safe.a_true"] + ev["safe.b_true"].reshape(-1) @ u)
+        true_val = float(ev["hocbf.a_true"] + ev["hocbf.b_true"].reshape(-1) @ u)
         assert min(rows) <= true_val + 1e-9
 
 
@@ -217,17 +216,20 @@ def test_hybrid_law_inside_the_goal_region(robot):
 def test_bad_inputs_fail_clearly(robot):
     setup, _, _, gps, _ = robot
     pm = setup.models
+    P = pm.objective_params
     with pytest.raises(TypeError, match="fitted GP"):
-        make("egpbarrier", pm.nominal, setup.h)
+        make("egpbarrier", pm.nominal, setup.h, params=P)
     with pytest.raises(ValueError, match="not fitted"):
-        make("egpbarrier", pm.nominal, setup.h, gp=CompoundGP(2))
+        make("egpbarrier", pm.nominal, setup.h, params=P, gp=CompoundGP(2))
     with pytest.raises(ValueError, match="bound"):
-        make("egpbarrier", pm.nominal, setup.h, gp=gps["compound"], bound="tight")
+        make("egpbarrier", pm.nominal, setup.h, params=P, gp=gps["compound"], bound="tight")
     with pytest.raises(ValueError, match="inputs"):
         X = np.zeros((3, 4))
-        make("egpbarrier", pm.nominal, setup.h, gp=CompoundGP(1).fit(X, np.ones((3, 1)), np.zeros(3)))
+        make(
+            "egpbarrier", pm.nominal, setup.h, params=P, gp=CompoundGP(1).fit(X, np.ones((3, 1)), np.zeros(3))
+        )
     with pytest.raises(ValueError, match="intervals"):
-        make("ch6-robust", pm.nominal, setup.h, true_system=pm.true)
+        make("ch6-robust", pm.nominal, setup.h, params=P, true_system=pm.true)
     with pytest.raises(ValueError, match="unknown uncertain"):
         make(
             "ch6-robust",
@@ -238,7 +240,7 @@ def test_bad_inputs_fail_clearly(robot):
             intervals={"zz": (0.0, 1.0)},
         )
     with pytest.raises(ValueError, match="du_max"):
-        make("ft-egpbarrier", pm.nominal, setup.h, gp=gps["compound"], du_max=-1.0)
+        make("ft-egpbarrier", pm.nominal, setup.h, params=P, gp=gps["compound"], du_max=-1.0)
     with pytest.raises(ValueError, match="radius"):
         Goal([0.0, 0.0], 0.0, np.eye(2, 4))
     for bad in (float("nan"), float("inf")):  # the FT margin would never switch on
@@ -289,7 +291,7 @@ def test_gp_clf_reference_brings_the_true_car_closer_to_v_d(acc):
     v_d = 24.0
     speeds = {}
     for kind, ref in (("nominal", setup.reference()), ("gp", setup.reference(gps))):
-        assert (ref.gp is None) == (kind == "nominal")
+        assert (ref.gps == []) == (kind == "nominal")
         tr = simulate(plant, _ReferenceOnly(ref), 15.0, st.dt, x0=setup.models.x0, progress=False)
         late = tr.t >= 5.0  # settled, still inside the region the collection run covered
         speeds[kind] = float(np.mean(tr["x.v"][late]))
@@ -304,12 +306,15 @@ def test_gp_clf_rows_match_a_hand_built_program(acc):
     ref = setup.reference(gps)
     m = pm.nominal.params.as_dict()["m"]
     for x in (np.array([20.0, 100.0]), np.array([18.5, 60.0]), np.array([16.2, 15.0])):
-        u = ref(0.0, x)
-        T = ref._terms
+        out = ref.step(0.0, x)
+        u = out.u
+        T = ref.terms.evaluate(x)
         LfV, LgV, xi = float(T["clf.LfV"]), float(np.ravel(T["clf.LgV"])[0]), float(T["clf.xi"])
         p = gps["clf"].posterior_parts(x)
-        assert (p.mean_f, p.std_f) == pytest.approx(ref.last_posterior[:2])
-        s = ref.scale
+        assert (p.mean_f, p.std_f) == pytest.approx(
+            (out.diagnostics["clf.mu_f"], out.diagnostics["clf.sigma_f"])
+        )
+        s = float(ref.scale[0])
         filt = SafetyFilter(
             1,
             [LinearConstraint("p", slack="d"), LinearConstraint("n", slack="d")],
@@ -333,12 +338,13 @@ def test_gp_clf_with_a_zero_gp_and_no_margin_is_the_nominal_clf(acc):
     gp0 = CompoundGP(**setup.compound, noise_std=0.5).fit(ds.X, ds.U, np.zeros(len(ds)))
     nominal = setup.reference()
     P = pm.nominal.params.as_dict()
-    zero = CLFReference(
+    zero = make(
+        "clf-qp",
         pm.nominal,
         pm.clf["speed"],
-        ch6.CLF_RATE,
-        P["m"] ** 2,
-        nominal.u_nominal,
+        rate=ch6.CLF_RATE,
+        weight=P["m"] ** 2,
+        u_nominal=nominal.reference,
         params=pm.objective_params,
         gp=gp0,
         psi_f=0.0,
@@ -352,10 +358,10 @@ def test_every_acc_method_uses_the_one_gp_clf_reference(acc):
     setup, _, _, _, _, gps = acc
     for method in ch6.ALL_METHODS + ch6.FT_METHODS:
         ctrl = ch6.build(method, setup, gps, 5.0)
-        assert isinstance(ctrl.reference, CLFReference) and ctrl.reference.gp is gps["clf"], method
+        assert isinstance(ctrl.reference, SafeController) and ctrl.reference.gps == [gps["clf"]], method
     nominal_setup = ch6.acc_setup("nominal")
     assert nominal_setup.reference_mode == "nominal"
-    assert ch6.build("egpbarrier", nominal_setup, gps, None).reference.gp is None
+    assert ch6.build("egpbarrier", nominal_setup, gps, None).reference.gps == []
     with pytest.raises(ValueError, match="reference must be"):
         ch6.acc_setup("clf")
     no_clf = {k: v for k, v in gps.items() if k != "clf"}
@@ -363,4 +369,4 @@ def test_every_acc_method_uses_the_one_gp_clf_reference(acc):
         ch6.build("ch6-nominal", setup, no_clf, None)
     with pytest.raises(ValueError, match="one input"):
         robot = ch6.robot_setup().models
-        CLFReference(robot.nominal, robot.nominal.x[0] ** 2, gp=gps["clf"])
+        make("clf-qp", robot.nominal, robot.nominal.x[0] ** 2, gp=gps["clf"])

@@ -38,14 +38,8 @@ FORBIDDEN = {
     "gpsafe.control": ("gpsafe.sim", "gpsafe.experiments"),
 }
 
-# removed by the issue-12 rewrite (the lead's files control/chapter4.py, chapter6.py,
-# episode_policy.py); test_pending_entries_still_occur fails once an entry no longer occurs,
-# so delete each entry together with the import it names.
-PENDING_IN_REWRITE = {
-    "cycle: gpsafe.control.chapter6 -> gpsafe.control.episode_policy -> gpsafe.control.chapter6",
-    "layer: gpsafe.control.chapter4 -> gpsafe.sim.protocols",
-    "layer: gpsafe.control.chapter6 -> gpsafe.sim.protocols",
-}
+#: known violations waiting for a fix (each entry must still occur: see test_pending_entries_still_occur)
+PENDING_IN_REWRITE: set[str] = set()
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,10 @@ def test_acc_egpbarrier_episode_equals_python_loop(bound, v_d):
     # the run is informative: the cone is active on many steps, the FT margin switches on at
     # t_F, and the filter both verifies (0) and relaxes infeasible steps (1)
     assert np.sum(np.abs(d["margin"]) < 1e-6) > 10
-    assert d["egp.fault_margin"][native.t[:-1] < 2.525].max() == 0.0 and d["egp.fault_margin"][native.t[:-1] > 2.525].min() > 0.0
+    assert (
+        d["egp.fault_margin"][native.t[:-1] < 2.525].max() == 0.0
+        and d["egp.fault_margin"][native.t[:-1] > 2.525].min() > 0.0
+    )
     assert {0.0, 1.0} <= set(np.unique(d["status"]))
     assert np.ptp(native.u_command) > 1000
 
@@ -179,5 +182,5 @@ def test_episode_policy_bad_inputs():
             params=pm.objective_params,
             reference=lambda t, x: np.asarray(x, dtype=float)[:1],
         )
-    u, diag = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0))
+    u, _ = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0))
     assert np.isfinite(float(u))

@@ -207,7 +207,7 @@ class CompoundGPCone(Block):
         m = barrier.system.m
         if not lr.native or lr.parts != m + 1:
             raise ValueError(
-                f"the cone needs a compound GP of the C++ core with {m + 1} parts (f and one per input), "
+                f"the cone needs a compound GP of the C++ core with {m + 1} parts (f and one per input: the system has {m} inputs), "
                 f"got {type(gp).__name__} with {lr.parts}"
             )
         self.barrier, self.gp, self.bound, self.name = barrier, gp, bound, name
@@ -382,7 +382,9 @@ class RobustVertices(Block):
         from gpsafe.systems.control_affine import ControlAffineSystem
 
         if not isinstance(true_system, ControlAffineSystem):
-            raise TypeError("RobustVertices needs true_system= (the true model with its uncertain parameters)")
+            raise TypeError(
+                "RobustVertices needs true_system= (the true model with its uncertain parameters)"
+            )
         if not intervals:
             raise ValueError("RobustVertices needs intervals={parameter: (low, high)}")
         for key, (lo, hi) in intervals.items():
@@ -391,12 +393,15 @@ class RobustVertices(Block):
         self.barrier, self.true_system, self.name = barrier, true_system, name
         self.intervals = {k: (float(lo), float(hi)) for k, (lo, hi) in intervals.items()}
         self.vertices = [
-            dict(zip(self.intervals, combo, strict=True)) for combo in itertools.product(*self.intervals.values())
+            dict(zip(self.intervals, combo, strict=True))
+            for combo in itertools.product(*self.intervals.values())
         ]
         self.true_terms = compile_true_terms(true_system, [barrier], name=f"{name}_true_terms")
         unknown = [k for k in self.intervals if k not in self.true_terms.param_names]
         if unknown:
-            raise ValueError(f"unknown uncertain parameter(s) {unknown}; known: {self.true_terms.param_names}")
+            raise ValueError(
+                f"unknown uncertain parameter(s) {unknown}; known: {self.true_terms.param_names}"
+            )
         TT = self.true_terms
         base = dict(zip(TT.param_names, TT.z[TT.n_x :], strict=True))
         self._pvecs = [TT.params.vector({**base, **v}) for v in self.vertices]

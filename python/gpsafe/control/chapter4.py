@@ -14,7 +14,15 @@ from gpsafe.control.controller import SafeController
 from gpsafe.control.recipes import FORMS, acc_cost, class_k_form
 from gpsafe.control.registry import make
 
-__all__ = ["FORMS", "acc_cost", "class_k_form", "clf_hocbf_qp", "ft_gp_clf_hocbf_qp", "gp_clf_hocbf_qp", "gp_hocbf_ref38"]
+__all__ = [
+    "FORMS",
+    "acc_cost",
+    "class_k_form",
+    "clf_hocbf_qp",
+    "ft_gp_clf_hocbf_qp",
+    "gp_clf_hocbf_qp",
+    "gp_hocbf_ref38",
+]
 
 
 def _models(models: Any) -> Any:

@@ -18,6 +18,8 @@ from gpsafe.control.registry import make
 __all__ = ["Goal", "clf_reference", "linear_feedback"]
 
 
-def clf_reference(system: Any, V: Any, rate: Any = 1.0, weight: float = 1.0, u_nominal: Any = None, **kw: Any) -> SafeController:
+def clf_reference(
+    system: Any, V: Any, rate: Any = 1.0, weight: float = 1.0, u_nominal: Any = None, **kw: Any
+) -> SafeController:
     """CLF-QP reference ``min ‖u − u_nom‖² + w δ²`` (``gp=``: the GP-CLF of Chapter 6)."""
     return make("clf-qp", system, V, rate=rate, weight=weight, u_nominal=u_nominal, **kw)

@@ -78,6 +78,10 @@ class SafeController:
         Extra parameters of the barriers/CLF (e.g. ``PlantModels.objective_params``).
     cone_diagnostics:
         Report Theorem 6.4.1 / Lemmas 6.4.2–6.4.3 for every cone in the Python step (slower).
+    learning:
+        Online learning (:class:`~gpsafe.control.online.OnlineResiduals`): points added each
+        interval, by :meth:`observe` in the Python loop (``simulate(..., learner=ctrl)``) and by
+        the C++ episode (:meth:`native_episode_args`).
     """
 
     def __init__(
@@ -99,6 +103,7 @@ class SafeController:
         name: str = "safe",
         method: str | None = None,
         settings: dict[str, Any] | None = None,
+        learning: Any = None,
     ) -> None:
         from gpsafe.systems.control_affine import ControlAffineSystem
 
@@ -181,6 +186,12 @@ class SafeController:
         state0: dict[str, float] = {}
         for b in self.blocks:
             state0.update(getattr(b, "state_vars", lambda: {})())
+        self.online = learning
+        if learning is not None:
+            for gp, _ in learning.targets:
+                if not any(lr.gp is gp for lr in learners):
+                    raise ValueError("online learning of a GP the controller does not use")
+            state0.update(learning.state_vars(self.n))
         self.state_names = tuple(state0)
         self.s0 = np.array(list(state0.values()), dtype=float)
         self.s = self.s0.copy()
@@ -215,7 +226,9 @@ class SafeController:
             fallback="backup" if backup is not None else "relax",
             backup=self._backup_value if backup is not None else None,
             diagnostics=cone_diagnostics and any(isinstance(c, ConeConstraint) for c in progs),
-            name="".join(ch if ch.isalnum() else "_" for ch in name).strip("_") or "safe",
+            name=_program_name(
+                self.m, progs, slacks, cost is None, solver, tol, backup is not None, cone_diagnostics
+            ),
         )
         if cost is not None:
             S = np.diag(np.concatenate([s, np.ones(len(slacks))]))
@@ -223,8 +236,6 @@ class SafeController:
         self.n_hard = len(self.filter.rows) + len(self.filter.cones)
         self._build()
         self.last: FilterResult | None = None
-        #: online residual learning (:class:`~gpsafe.control.online.OnlineResiduals`), if any
-        self.online: Any = None
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
@@ -335,11 +346,25 @@ class SafeController:
         sl = ca.SX.sym("slack", F.n_slack)
         if F.n_slack:
             post_diag.append(("slack", ca.if_else(hyb, nan, sl[0])))
-        next_state = dict(zip(self.state_names, [ctx.s[i] for i in range(len(self.state_names))], strict=True))
+        next_state = dict(
+            zip(self.state_names, [ctx.s[i] for i in range(len(self.state_names))], strict=True)
+        )
         for b in self.blocks:
             upd = getattr(b, "next_state", None)
             if upd is not None:
                 next_state.update(upd(ctx, u))
+        self._learn_fn = None
+        if self.online is not None:
+            next_state.update(self.online.next_state(ctx))
+            u_prev = ca.SX.sym("u_prev", m)
+            flags, points = self.online.learn(ctx, self.terms, u_prev)
+            self._learn_fn = ca.Function(
+                f"{self.filter.name}_learn_k",
+                [ctx.x, ctx.t, ctx.s, ctx.k, u_prev],
+                [ca.densify(flags), ca.densify(points)],
+                ["x", "t", "s", "k", "u_prev"],
+                ["flags", "points"],
+            )
         s_next = ca.vertcat(*next_state.values()) if next_state else ca.SX(0, 1)
         self._post_layout = [(k, int(ca.SX(v).numel())) for k, v in post_diag]
         dpost = ca.densify(ca.vertcat(*[ca.vec(ca.SX(v)) for _, v in post_diag]))
@@ -415,9 +440,13 @@ class SafeController:
             self.online.reset()
 
     def observe(self, t: float, x: np.ndarray, u_applied: np.ndarray, x_next: np.ndarray, dt: float) -> None:
-        """Learner hook (``simulate(..., learner=ctrl)``): online learning when configured."""
-        if self.online is not None:
-            self.online.observe(t, x, u_applied, x_next, dt)
+        """Learner hook (``simulate(..., learner=ctrl)``): with online learning, the ``learn``
+        Function at the start of the next step (``x_next``, ``t + dt``, the applied input) — what
+        the C++ episode evaluates before that step's posteriors."""
+        if self._learn_fn is None:
+            return
+        flags, points = self._learn_fn(x_next, t + dt, self.s, self.k, u_applied)
+        self.online.add(self, np.asarray(flags, dtype=float).ravel(), np.asarray(points, dtype=float).ravel())
 
     def detect(self, t: float) -> None:
         """Report a fault detection at ``t`` (Algorithm 4.1): the FT terms apply from now on."""
@@ -425,9 +454,9 @@ class SafeController:
             raise ValueError(f"detection time must be finite, got {t!r}")
         self.k[0] = min(self.k[0], float(t))
 
-    @property
-    def fault_detected_at(self) -> float | None:
-        return None if math.isinf(self.k[0]) and self.k[0] > 0 else float(self.k[0])
+    def fault_detected(self, t: float) -> bool:
+        """Whether the fault-tolerance terms are on at ``t`` (detection time reached or reported)."""
+        return bool(t >= self.k[0] - self.k[1])
 
     def posterior_input(self, x: np.ndarray) -> np.ndarray:
         """The ``g`` input at ``x``: every learner's posterior, as the native episode stacks it."""
@@ -486,7 +515,7 @@ class SafeController:
         diag: dict[str, Any] = {}
         o = 0
         for key, n in self._pre_layout + self._post_layout:
-            diag[key] = float(dvec[o]) if n == 1 else dvec[o : o + n].copy()
+            diag[key] = float(dvec[o]) if n == 1 and key != "u_ref" else dvec[o : o + n].copy()
             o += n
         if res is not None:
             diag["solve_time"] = res.solve_time
@@ -497,6 +526,10 @@ class SafeController:
                 diag["lemma643_zeta"] = d.zeta
         return ControlOutput(u, diag)
 
+    def __call__(self, t: float, x: Any) -> np.ndarray:
+        """The input alone (a controller used as a reference law): ``step(t, x).u``."""
+        return self.step(t, x).u
+
     def _backup_value(self, state: Any) -> np.ndarray:
         return self._bk
 
@@ -505,7 +538,9 @@ class SafeController:
         """``(u, diagnostics, s_next)`` as MX of the episode's inputs (``G``: :attr:`learners`)."""
         if not self.native:
             bad = [type(lr.gp).__name__ for lr in self.learners if not lr.native]
-            raise TypeError(f"learners {bad} have no C++ posterior: this controller runs in the Python loop only")
+            raise TypeError(
+                f"learners {bad} have no C++ posterior: this controller runs in the Python loop only"
+            )
         K = ca.DM(self.k)
         if self.reference is None:
             R = ca.MX.zeros(self.m)
@@ -523,6 +558,29 @@ class SafeController:
         """The GPs to pass to :func:`~gpsafe.sim.episode.run_native_episode` (``gps=``), in order."""
         return [lr.gp for lr in self.learners]
 
+    def native_episode_args(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gpsafe.sim.episode.run_native_episode` for this controller
+        (policy, GPs, diagnostic and state names, initial state, online learning)."""
+        out: dict[str, Any] = {
+            "policy": self.policy(),
+            "gps": self.gps,
+            "diagnostic_names": self.diagnostic_names,
+        }
+        if self.state_names:
+            out.update(s0=self.s0.copy(), state_names=self.state_names)
+        if self._learn_fn is not None:
+            X, T = ca.MX.sym("x", self.n), ca.MX.sym("t")
+            S, U = ca.MX.sym("s", len(self.state_names)), ca.MX.sym("u_prev", self.m)
+            flags, points = self._learn_fn(X, T, S, ca.DM(self.k), U)
+            out["learn"] = ca.Function(
+                f"{self.filter.name}_learn",
+                [X, T, S, U],
+                [flags, points],
+                ["x", "t", "s", "u_prev"],
+                ["flags", "points"],
+            )
+        return out
+
     def policy(self, name: str | None = None) -> ca.Function:
         """This controller as ONE CasADi Function for the C++ episode:
         ``(x, t, g) -> (u, diagnostics)`` (``(x, t, g, s) -> (u, diagnostics, s_next)`` with
@@ -534,7 +592,9 @@ class SafeController:
         u, diag, s_next = self._policy_parts(X, T, G, S)
         fname = name or f"{self.filter.name}_policy"
         if self.state_names:
-            return ca.Function(fname, [X, T, G, S], [u, diag, s_next], ["x", "t", "g", "s"], ["u", "diagnostics", "s_next"])
+            return ca.Function(
+                fname, [X, T, G, S], [u, diag, s_next], ["x", "t", "g", "s"], ["u", "diagnostics", "s_next"]
+            )
         return ca.Function(fname, [X, T, G], [u, diag], ["x", "t", "g"], ["u", "diagnostics"])
 
     def describe(self) -> dict[str, Any]:
@@ -549,6 +609,15 @@ class SafeController:
 
     def __repr__(self) -> str:
         return f"SafeController({self.method!r}, blocks={[type(b).__name__ for b in self.blocks]})"
+
+
+def _program_name(*structure: Any) -> str:
+    """The filter's name (it names the generated C): a digest of the program's structure, so two
+    controllers with the same program share one compiled library (and its cache entry)."""
+    import hashlib
+
+    text = repr([repr(v) for v in structure])
+    return "safe_" + hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
 def _buffer(fn: ca.Function, ins: Sequence[np.ndarray], outs: Sequence[np.ndarray]) -> tuple[Any, Any]:

@@ -179,8 +179,6 @@ def _controller(
     safety: str | None = None,
     clf: str | None = None,
     online: bool = False,
-    noise_std: float = 0.0,
-    seed: int | None = None,
 ) -> SafeController:
     from gpsafe.systems.plants import PlantModels
 
@@ -207,9 +205,16 @@ def _controller(
         for on in ft_on:
             if on in names:
                 blocks.append(BiasMargin(du_max, on, psi_g_hat=psi_g_hat, form=fault_form))
+    learning = None
+    if online:
+        from gpsafe.control.online import OnlineResiduals
+
+        pairs = [(b.gp, barrier if b.on == "hocbf" else clf_obj) for b in blocks if isinstance(b, GPResidual)]
+        learning = OnlineResiduals(pairs)
     ctrl = SafeController(
         system,
         blocks,
+        learning=learning,
         reference=reference,
         cost=cost,
         goal=goal,
@@ -231,10 +236,6 @@ def _controller(
     ctrl.barrier = barrier
     ctrl.r = barrier.r
     ctrl.du_max = float(du_max)
-    if online:
-        from gpsafe.control.online import OnlineResiduals
-
-        ctrl.online = OnlineResiduals(ctrl, noise_std=noise_std, seed=seed)
     return ctrl
 
 
@@ -260,14 +261,20 @@ def _gp_rows(gp_h: Any, gp_V: Any, psi: float) -> Callable[[HOCBF, CLF | None], 
 
 
 def recipe(
-    name: str, chapter: str, description: str, defaults: dict[str, Any] | None = None, method: str | None = None
+    name: str,
+    chapter: str,
+    description: str,
+    defaults: dict[str, Any] | None = None,
+    method: str | None = None,
 ) -> Callable[[Callable[..., Any]], Any]:
     """Register a recipe under ``name`` with its defaults; the controller's ``method`` is ``name``
     (or ``method`` for a second name of the same thing)."""
     return register(name, chapter, description, defaults={**(defaults or {}), "method": method or name})
 
 
-@recipe("hocbf", "concept", "HOCBF filter on the nominal model (with a CLF row when V= is given)", defaults={})
+@recipe(
+    "hocbf", "concept", "HOCBF filter on the nominal model (with a CLF row when V= is given)", defaults={}
+)
 @recipe("ch6-nominal", "ch6", "Nominal HOCBF-QP (6.3), no learning", defaults=dict(_CH6))
 @recipe("clf-hocbf-qp", "ch4", "CLF-HOCBF-QP (4.4), nominal model only", defaults=dict(_CH4))
 def make_hocbf(system: Any, h: Any = None, *, method: str = "hocbf", **kw: Any) -> SafeController:
@@ -291,8 +298,15 @@ def _gp_hocbf(
     )
 
 
-@recipe("gp-hocbf", "concept", "HOCBF row with the residual GP's mean - psi std (any GP with predict)", defaults={"psi": 1.2})
-@recipe("gp-sk", "ch6", "GP-SK: one SE kernel GP of the residual on x (ref. [23])", defaults={**_CH6, "psi": 1.5})
+@recipe(
+    "gp-hocbf",
+    "concept",
+    "HOCBF row with the residual GP's mean - psi std (any GP with predict)",
+    defaults={"psi": 1.2},
+)
+@recipe(
+    "gp-sk", "ch6", "GP-SK: one SE kernel GP of the residual on x (ref. [23])", defaults={**_CH6, "psi": 1.5}
+)
 @recipe("gp-clf-hocbf-qp", "ch4", "GP-CLF-HOCBF-QP (4.14)", defaults={**_CH4, "psi": 1.2})
 @recipe(
     "gp-hocbf-ref38",
@@ -366,17 +380,38 @@ def _cone(
     return _controller(system, h, core, method=method, ft_on=("egp",), **kw)
 
 
-@recipe("compound-gp-cone", "concept", "compound-GP cone of the barrier residual (thesis or joint bound)", defaults=dict(_EGP))
+@recipe(
+    "compound-gp-cone",
+    "concept",
+    "compound-GP cone of the barrier residual (thesis or joint bound)",
+    defaults=dict(_EGP),
+)
 @recipe("egpbarrier", "ch6", "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound", defaults=dict(_EGP))
-@recipe("egpbarrier-socp", "ch6", "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound", dict(_EGP), "egpbarrier")
+@recipe(
+    "egpbarrier-socp",
+    "ch6",
+    "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound",
+    dict(_EGP),
+    "egpbarrier",
+)
 @recipe(
     "egpbarrier-joint",
     "ch6",
     "EGPBarrier-SOCP (6.19) with the exact joint-covariance cone psi ||Sigma^1/2 [1; u]||",
     defaults={**_EGP, "bound": "joint"},
 )
-@recipe("gp-adp-l", "ch6", "GP-ADP(L): affine-dot-product GP (ref. [38]), low psi", defaults={**_CH6, "bound": "joint", "psi": 0.1})
-@recipe("gp-adp-h", "ch6", "GP-ADP(H): affine-dot-product GP (ref. [38]), high psi", defaults={**_CH6, "bound": "joint", "psi": 0.6})
+@recipe(
+    "gp-adp-l",
+    "ch6",
+    "GP-ADP(L): affine-dot-product GP (ref. [38]), low psi",
+    defaults={**_CH6, "bound": "joint", "psi": 0.1},
+)
+@recipe(
+    "gp-adp-h",
+    "ch6",
+    "GP-ADP(H): affine-dot-product GP (ref. [38]), high psi",
+    defaults={**_CH6, "bound": "joint", "psi": 0.6},
+)
 def make_compound_gp_cone(
     system: Any,
     h: Any = None,
@@ -400,8 +435,19 @@ def make_compound_gp_cone(
     "compound-GP cone minus the bias-fault margin c(x) from the detection time on",
     defaults={**_EGP, **_FT6},
 )
-@recipe("ft-egpbarrier", "ch6", "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound", defaults={**_EGP, **_FT6})
-@recipe("ft-egpbarrier-socp", "ch6", "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound", {**_EGP, **_FT6}, "ft-egpbarrier")
+@recipe(
+    "ft-egpbarrier",
+    "ch6",
+    "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound",
+    defaults={**_EGP, **_FT6},
+)
+@recipe(
+    "ft-egpbarrier-socp",
+    "ch6",
+    "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound",
+    {**_EGP, **_FT6},
+    "ft-egpbarrier",
+)
 @recipe(
     "ft-egpbarrier-joint",
     "ch6",
@@ -434,16 +480,29 @@ def _robust(system: Any, h: Any, method: str, true_system: Any, intervals: Any, 
 
 
 @recipe("robust-hocbf", "concept", "the true constraint at every vertex of a parameter box", defaults={})
-@recipe("ch6-robust", "ch6", "Robust HOCBF: worst case over the uncertainty box (ref. [139])", defaults=dict(_CH6))
+@recipe(
+    "ch6-robust", "ch6", "Robust HOCBF: worst case over the uncertainty box (ref. [139])", defaults=dict(_CH6)
+)
 def make_robust_hocbf(
-    system: Any, h: Any = None, *, true_system: Any = None, intervals: Any = None, method: str = "robust-hocbf", **kw: Any
+    system: Any,
+    h: Any = None,
+    *,
+    true_system: Any = None,
+    intervals: Any = None,
+    method: str = "robust-hocbf",
+    **kw: Any,
 ) -> SafeController:
     """Robust HOCBF; pass ``true_system=`` and ``intervals=``."""
     kw["du_max"] = 0.0
     return _robust(system, h, method, true_system, intervals, **kw)
 
 
-@recipe("ft-robust-hocbf", "concept", "robust HOCBF minus the bias bound per vertex", defaults={"du_max": 1.0, "fault_time": None})
+@recipe(
+    "ft-robust-hocbf",
+    "concept",
+    "robust HOCBF minus the bias bound per vertex",
+    defaults={"du_max": 1.0, "fault_time": None},
+)
 @recipe(
     "ch6-ft-robust",
     "ch6",
@@ -451,7 +510,13 @@ def make_robust_hocbf(
     defaults={**_CH6, "du_max": 1.0, "fault_time": None},
 )
 def make_ft_robust_hocbf(
-    system: Any, h: Any = None, *, true_system: Any = None, intervals: Any = None, method: str = "ft-robust-hocbf", **kw: Any
+    system: Any,
+    h: Any = None,
+    *,
+    true_system: Any = None,
+    intervals: Any = None,
+    method: str = "ft-robust-hocbf",
+    **kw: Any,
 ) -> SafeController:
     """FT-Robust HOCBF; pass ``true_system=``, ``intervals=``, ``du_max=``, ``fault_time=``."""
     return _robust(system, h, method, true_system, intervals, **kw)

@@ -228,6 +228,7 @@ def _common(setup: PlantSetup, gps: dict[str, Any] | None = None) -> dict[str, A
         params=setup.models.objective_params,
         reference=setup.reference(gps),
         goal=setup.goal,
+        cone_diagnostics=True,  # Theorem 6.4.1 / Lemmas 6.4.2-6.4.3 next to each step (Fig. panels)
     )
 
 

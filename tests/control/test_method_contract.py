@@ -1,0 +1,228 @@
+"""The contract every registered method keeps: built by name on its plant, it runs in the Python loop
+and in the C++ episode with the same trajectory, reports valid statuses and the same diagnostics,
+and refuses a NaN state.  Adding a method = one line in ``CASES``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gpsafe.control import SafeController, Status, available, make
+from gpsafe.experiments import ch6
+from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
+from gpsafe.sim import simulate
+from gpsafe.sim.episode import run_native_episode
+from gpsafe.sim.native import NativePlant
+from gpsafe.systems import acc_ch4
+
+DT, T_FINAL = 0.05, 1.0
+
+
+def _robot_gps(rng):
+    X = rng.uniform(-3, 3, size=(30, 4))
+    U = rng.uniform(-1, 1, size=(30, 2))
+    y = 0.1 * X[:, 2] - 0.2 * X[:, 3] + 0.3 * U[:, 0] * X[:, 0] + 0.05 * rng.normal(size=30)
+    s = ch6.robot_setup()
+    return {
+        "compound": CompoundGP(**s.compound, noise_std=0.5).fit(X, U, y),
+        "sk": GaussianProcess(**s.sk, noise_std=0.5).fit(X, y),
+        "adp": AffineDotProductGP(**s.adp, noise_std=0.5).fit(X, U, y),
+    }
+
+
+def _acc_gps(rng):
+    X = rng.uniform([10, 0], [30, 150], size=(30, 2))
+    y = -(12 * X[:, 0] - 2) / 1650 + 1e-3 * rng.normal(size=30)
+    gp_h = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.02, noise_std=0.005).fit(X, y)
+    gp_V = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.5, noise_std=0.05).fit(X, 10 * y)
+    return {"h": gp_h, "V": gp_V}
+
+
+@pytest.fixture(scope="module")
+def plants():
+    rng = np.random.default_rng(0)
+    robot = ch6.robot_setup()
+    acc = ch6.acc_setup("nominal")
+    return {"robot": robot, "acc6": acc, "acc4": acc_ch4(), "gps": {**_robot_gps(rng), **_acc_gps(rng)}}
+
+
+def _robot(p, **kw):
+    s = p["robot"]
+    common = {"params": s.models.objective_params, "reference": s.reference(), "goal": s.goal}
+    return s.models, (s.models.nominal, s.h), {**common, **kw}
+
+
+def _acc4(p, **kw):
+    return p["acc4"], (p["acc4"],), kw
+
+
+def _acc6(p, **kw):
+    s = p["acc6"]
+    return (
+        s.models,
+        (s.models.nominal, s.h),
+        {"params": s.models.objective_params, "reference": s.reference(), **kw},
+    )
+
+
+def _clf(p, **kw):
+    s = p["acc6"]
+    P = s.models.nominal.params.as_dict()
+    ref = s.reference()
+    return (
+        s.models,
+        (s.models.nominal, s.clf),
+        {
+            "weight": P["m"] ** 2,
+            "u_nominal": ref.reference,
+            "params": s.models.objective_params,
+            **kw,
+        },
+    )
+
+
+def _egp(p):
+    s = p["robot"]
+    return {"gp": p["gps"]["compound"], "psi_f": s.psi_f, "psi_g": s.psi_g}
+
+
+def _vertices(p):
+    s = p["robot"]
+    return {"true_system": s.models.true, "intervals": s.intervals}
+
+
+def _ft(p, onset=0.5):
+    return {"du_max": p["robot"].du_max, "fault_time": onset}
+
+
+def _ch4gp(p):
+    return {"gp_h": p["gps"]["h"], "gp_V": p["gps"]["V"]}
+
+
+#: method name -> (plant models, positional args, keyword args) — one line per registered method
+CASES = {
+    "hocbf": lambda p: _robot(p),
+    "ch6-nominal": lambda p: _robot(p),
+    "clf-hocbf-qp": lambda p: _acc4(p),
+    "gp-hocbf": lambda p: _acc4(p, **_ch4gp(p)),
+    "gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p)),
+    "gp-hocbf-ref38": lambda p: _acc4(p, **_ch4gp(p)),
+    "ft-gp-hocbf": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5, fault_time_tol=1e-12),
+    "ft-gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5),
+    "gp-sk": lambda p: _robot(p, gp=p["gps"]["sk"], psi=1.9),
+    "compound-gp-cone": lambda p: _robot(p, **_egp(p)),
+    "egpbarrier": lambda p: _robot(p, **_egp(p)),
+    "egpbarrier-socp": lambda p: _robot(p, **_egp(p)),
+    "egpbarrier-joint": lambda p: _robot(p, **_egp(p)),
+    "gp-adp-l": lambda p: _robot(p, gp=p["gps"]["adp"], psi=0.85),
+    "gp-adp-h": lambda p: _robot(p, gp=p["gps"]["adp"], psi=1.7),
+    "ft-compound-gp-cone": lambda p: _robot(p, **_egp(p), **_ft(p)),
+    "ft-egpbarrier": lambda p: _robot(p, **_egp(p), **_ft(p)),
+    "ft-egpbarrier-socp": lambda p: _robot(p, **_egp(p), **_ft(p)),
+    "ft-egpbarrier-joint": lambda p: _robot(p, **_egp(p), **_ft(p)),
+    "robust-hocbf": lambda p: _robot(p, **_vertices(p)),
+    "ch6-robust": lambda p: _robot(p, **_vertices(p)),
+    "ft-robust-hocbf": lambda p: _robot(p, **_vertices(p), **_ft(p)),
+    "ch6-ft-robust": lambda p: _robot(p, **_vertices(p), **_ft(p)),
+    "clf-qp": lambda p: _clf(p),
+}
+
+
+def test_every_registered_method_has_a_contract_case():
+    assert set(available()) == set(CASES)
+
+
+def _no_retry(ctrl: SafeController) -> None:
+    """The compiled chain has no Ipopt retry: compare like with like."""
+    ctrl.filter.retry_with_reference = False
+    if isinstance(ctrl.reference, SafeController):
+        _no_retry(ctrl.reference)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_method_contract(plants, name):
+    models, args, kw = CASES[name](plants)
+    ctrl = make(name, *args, **kw)
+    assert isinstance(ctrl, SafeController) and ctrl.method in available()
+    _no_retry(ctrl)
+    x0 = models.x0
+    # Python loop
+    traj = simulate(NativePlant(models.true), ctrl, T_FINAL, DT, x0=x0, progress=False)
+    # the same controller, compiled, inside the C++ episode
+    names = ctrl.diagnostic_names
+    native = run_native_episode(
+        NativePlant(models.true), ctrl.policy(), T_FINAL, DT, x0, gps=ctrl.gps, diagnostic_names=names
+    )
+    np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-8)
+    codes = {s.code for s in Status}
+    status = native.diagnostics["status"]
+    assert set(np.unique(status)) <= codes, np.unique(status)
+    for key in names:  # every C++ diagnostic is a Python diagnostic with the same values
+        col = f"diag.{key}"
+        assert col in traj.columns, key
+        np.testing.assert_allclose(native.diagnostics[key], traj[col][:-1], rtol=1e-9, atol=1e-8, err_msg=key)
+    extra = {c[5:].split("[")[0] for c in traj.group("diag")} - {k.split("[")[0] for k in names}
+    assert extra <= {"solve_time", "thm641", "lemma642", "lemma643_zeta"}, extra
+    assert {"status", "feasible", "fallback", "margin", "u_ref"} <= {k.split("[")[0] for k in names}
+    # a NaN state: a clear error in Python, a NaN input (never a silent control) from the policy
+    bad = np.full(models.nominal.n, math.nan)
+    with pytest.raises(ValueError, match="non-finite"):
+        ctrl.step(0.0, bad)
+    u, _ = ctrl.policy()(bad, 0.0, ctrl.posterior_input(x0))[:2]
+    assert np.isnan(np.asarray(u)).all()
+
+
+def test_a_scikit_learn_gp_runs_in_python_and_is_refused_by_the_episode(plants):
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF
+
+    s = plants["robot"]
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-3, 3, size=(20, 4))
+    sk = GaussianProcessRegressor(RBF(1.5), alpha=0.25).fit(X, 0.1 * X[:, 2])
+    _, args, kw = _robot(plants, gp=sk, psi=1.9)
+    ctrl = make("gp-sk", *args, **kw)
+    out = ctrl.step(0.0, s.models.x0)
+    mean, std = sk.predict(s.models.x0[None], return_std=True)
+    assert out.diagnostics["hocbf.gp_mean"] == pytest.approx(mean[0])
+    assert out.diagnostics["hocbf.gp_std"] == pytest.approx(std[0])
+    with pytest.raises(TypeError, match="Python loop only"):
+        ctrl.policy()
+
+
+def test_online_learning_is_the_same_in_python_and_in_the_episode(plants):
+    """Chapter 4's online learning (4.9): the same learn Function adds the same points in the
+    Python loop (Learner hook) and in the C++ episode; none after the detection time."""
+    import copy
+
+    models = plants["acc4"]
+    runs = {}
+    for engine in ("python", "native"):
+        gp_h, gp_V = copy.deepcopy(plants["gps"]["h"]), copy.deepcopy(plants["gps"]["V"])
+        n0 = gp_h.n_train_
+        ctrl = make(
+            "ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, du_max=300.0, detection_time=0.5, online=True
+        )
+        _no_retry(ctrl)
+        if engine == "python":
+            traj = simulate(
+                NativePlant(models.true), ctrl, T_FINAL, DT, x0=models.x0, learner=ctrl, progress=False
+            )
+            x, u = traj.x, traj.u_cmd[:-1]
+            assert ctrl.online.added == 10 and ctrl.online.refused == 10  # [0, 0.5) learned, [0.5, 1) not
+        else:
+            res = run_native_episode(
+                NativePlant(models.true), t_final=T_FINAL, dt=DT, x0=models.x0, **ctrl.native_episode_args()
+            )
+            x, u = res.x, res.u_command
+            assert res.learned.sum(axis=0).tolist() == [10, 10]
+        assert gp_h.n_train_ == n0 + 10 and gp_V.n_train_ == n0 + 10
+        runs[engine] = (x, u, gp_h.X_train_[n0:].copy(), gp_h.y_train_[n0:].copy(), gp_V.y_train_[n0:].copy())
+    for a, b in zip(runs["python"], runs["native"], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+    # the points are the (4.9) measurements: near the true residual −ΔF_r/m at the midpoint
+    v, y = runs["native"][2][:, 0], runs["native"][3]
+    assert np.allclose(y, -(12 * v - 2) / 1650, atol=0.02)
