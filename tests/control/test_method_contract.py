@@ -226,3 +226,29 @@ def test_online_learning_is_the_same_in_python_and_in_the_episode(plants):
     # the points are the (4.9) measurements: near the true residual −ΔF_r/m at the midpoint
     v, y = runs["native"][2][:, 0], runs["native"][3]
     assert np.allclose(y, -(12 * v - 2) / 1650, atol=0.02)
+
+
+def test_a_controller_as_the_reference_runs_in_the_same_policy(plants):
+    """The ACC of Chapter 6: FT-EGPBarrier whose reference is the GP-CLF program (a second
+    SafeController with its own compound GP) — both programs and both GPs in ONE C++ policy."""
+    s = ch6.acc_setup("gp")
+    pm = s.models
+    rng = np.random.default_rng(5)
+    X = rng.uniform([15, 20], [30, 120], size=(30, 2))
+    U = rng.uniform(-3000, 3000, size=(30, 1))
+    y = -0.05 * X[:, 0] + 1e-4 * U[:, 0] + 0.01 * rng.normal(size=30)
+    gps = {
+        "compound": CompoundGP(**s.compound, noise_std=0.5).fit(X, U, y),
+        "clf": CompoundGP(**s.compound, noise_std=0.5).fit(X, U, 2 * y),
+    }
+    ctrl = ch6.build("ft-egpbarrier", s, gps, 0.5)
+    assert isinstance(ctrl.reference, SafeController) and ctrl.gps == [gps["compound"], gps["clf"]]
+    _no_retry(ctrl)
+    traj = simulate(NativePlant(pm.true), ctrl, T_FINAL, DT, x0=pm.x0, progress=False)
+    native = run_native_episode(
+        NativePlant(pm.true), t_final=T_FINAL, dt=DT, x0=pm.x0, **ctrl.native_episode_args()
+    )
+    np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-6)
+    np.testing.assert_allclose(native.diagnostics["u_ref"], traj["diag.u_ref"][:-1], rtol=1e-10, atol=1e-6)
+    assert np.ptp(native.diagnostics["u_ref"]) > 0  # the reference program is active

@@ -332,9 +332,9 @@ class SafeController:
             u, status = u_prog, st
         nan = ca.DM(math.nan)
         hyb = inside > 0
-        fallback = ca.if_else(
-            status == 0, 0.0, ca.if_else(status == 1, 1.0, ca.if_else(status == _HYBRID, 3.0, 2.0))
-        )
+        fallback = ca.SX(math.nan)  # the ``fallback`` code of each status (gpsafe.Status.fallback)
+        for code in reversed(Status):
+            fallback = ca.if_else(status == code.code, code.fallback, fallback)
         post_diag: list[tuple[str, Any]] = [
             ("status", status),
             ("feasible", ca.if_else(hyb, nan, ca.if_else(st == 0, 1.0, 0.0))),

@@ -85,6 +85,8 @@ class BrakingLaw:
             nv = ca.norm_2(v)
             umax = ca.DM(np.broadcast_to(self.u_max, (v.numel(),)).copy())
             return ca.if_else(nv > 0, -umax * v / ca.fmax(nv, 1e-300), ca.DM.zeros(v.numel()))
+        if x is None:
+            raise ValueError("the braking law needs the state: call solve(..., state=x)")
         xv = np.asarray(x, dtype=float).reshape(-1)
         v = xv[self.velocity]
         nv = float(np.linalg.norm(v))

@@ -55,7 +55,7 @@ from gpsafe.control.controller import SafeController
 from gpsafe.control.laws import BrakingLaw, QuadraticCost
 from gpsafe.control.registry import register
 
-__all__ = ["FORMS", "acc_cost", "class_k_form", "plant_options"]
+__all__ = ["FORMS", "acc_cost", "class_k_form", "compose", "plant_options", "recipe"]
 
 #: the thesis's class-K forms (4.23)–(4.25) by name (sign-preserving variants, see barriers.class_k)
 FORMS: dict[str, Callable[[float], ClassK]] = {"linear": linear, "quadratic": quadratic, "sqrt": sqrt}
@@ -145,7 +145,7 @@ def _fault_time(fault_time: Any, detection_time: Any, default: float) -> float:
 _UNSET: Any = object()
 
 
-def _controller(
+def compose(
     system: Any,
     h: Any,
     core: Callable[[HOCBF, CLF | None], list[Block]],
@@ -180,6 +180,11 @@ def _controller(
     clf: str | None = None,
     online: bool = False,
 ) -> SafeController:
+    """The common assembly of every recipe: the HOCBF of ``h`` (``alphas`` or ``form``/``gains``),
+    the CLF of ``V`` (a ``CLFRow`` unless ``core`` writes the CLF rows itself), the blocks
+    ``core(barrier, clf)``, a ``BiasMargin`` on each block named in ``ft_on`` when ``du_max > 0``,
+    the backup law, the cost and the options of :class:`~gpsafe.control.SafeController`.
+    ``system`` may be a :class:`~gpsafe.systems.PlantModels` (see :func:`plant_options`)."""
     from gpsafe.systems.plants import PlantModels
 
     if isinstance(system, PlantModels):
@@ -279,7 +284,7 @@ def recipe(
 @recipe("clf-hocbf-qp", "ch4", "CLF-HOCBF-QP (4.4), nominal model only", defaults=dict(_CH4))
 def make_hocbf(system: Any, h: Any = None, *, method: str = "hocbf", **kw: Any) -> SafeController:
     """Nominal HOCBF filter: ``a + b u ≥ 0`` (and the CLF row with ``V=``)."""
-    return _controller(system, h, _hocbf_blocks, method=method, **kw)
+    return compose(system, h, _hocbf_blocks, method=method, **kw)
 
 
 def _gp_hocbf(
@@ -293,7 +298,7 @@ def _gp_hocbf(
     if not ft:
         kw.pop("du_max", None)
         kw.pop("detection_time", None)
-    return _controller(
+    return compose(
         system, h, _gp_rows(gp_h, gp_V, psi), method=method, ft_on=("hocbf", "clf"), ft_default=math.inf, **kw
     )
 
@@ -377,7 +382,7 @@ def _cone(
 
     if not ft:
         kw["du_max"] = 0.0
-    return _controller(system, h, core, method=method, ft_on=("egp",), **kw)
+    return compose(system, h, core, method=method, ft_on=("egp",), **kw)
 
 
 @recipe(
@@ -476,7 +481,7 @@ def _robust(system: Any, h: Any, method: str, true_system: Any, intervals: Any, 
     def core(barrier: HOCBF, clf: CLF | None) -> list[Block]:
         return [RobustVertices(barrier, true_system, intervals or {})]
 
-    return _controller(system, h, core, method=method, ft_on=("vertex",), **kw)
+    return compose(system, h, core, method=method, ft_on=("vertex",), **kw)
 
 
 @recipe("robust-hocbf", "concept", "the true constraint at every vertex of a parameter box", defaults={})

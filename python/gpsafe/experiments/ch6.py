@@ -33,7 +33,7 @@ import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import make
-from gpsafe.control import SafeController
+from gpsafe.control import SafeController, Status
 from gpsafe.control.laws import Goal, linear_feedback
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
@@ -45,7 +45,7 @@ from gpsafe.learning.datasets import (
     measure_residuals,
     residuals_from_trajectory,
 )
-from gpsafe.sim import Trajectory, safety_monitors, simulate
+from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
 from gpsafe.systems import PlantModels, acc_ch6, robot_ch6
 
 TITLE = "Compound-kernel GP HOCBF (EGPBarrier) and fault-tolerant EGPBarrier (Figures 6.2–6.5)"
@@ -302,8 +302,9 @@ def collect_clf_data(
 
 
 def fit_gps(setup: PlantSetup, ds: ResidualDataset, clf_ds: ResidualDataset | None = None) -> dict[str, Any]:
-    """The three GPs with the SPEC hyperparameters (no optimisation); with ``clf_ds`` also the
-    compound GP of the CLF residual (same hyperparameters as the barrier's compound GP, (6.13))."""
+    """The three GPs with the hyperparameters printed in Section 6.5 (no optimisation; listed in
+    ``docs/chapter6.md``); with ``clf_ds`` also the compound GP of the CLF residual (same
+    hyperparameters as the barrier's compound GP, (6.13))."""
     gps = {
         "compound": CompoundGP(**setup.compound, noise_std=NOISE_STD).fit(ds.X, ds.U, ds.y),
         "sk": GaussianProcess(**setup.sk, noise_std=NOISE_STD).fit(ds.X, ds.y),
@@ -355,7 +356,7 @@ def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
         else math.nan,
         "infeasible_steps": float(np.sum(feas == 0.0)),
         "infeasible_before_2s": float(np.sum((feas == 0.0) & (t < 2.0))),
-        "hybrid_steps": float(np.sum(traj["diag.status"] == 4.0)),
+        "hybrid_steps": float(np.sum(traj["diag.status"] == Status.HYBRID.code)),
         "mean_margin": traj.mean_margin(hcol),
         "input_deviation": traj.input_deviation(),
     }
@@ -601,48 +602,37 @@ def claim_r64(run: ScenarioRun, egp: str = "ft-egpbarrier", cid: str = "R6.4") -
 # ------------------------------------------------------------------------------------ figures
 def figure(run: ScenarioRun, path: Path) -> Path:
     """Panels like the thesis figure: (a) states / path, (b) β_0, (c) β_1, (d) feasibility (6.21)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Circle
-
-    fig = Figure(figsize=(11, 7.5), layout="constrained")
-    FigureCanvasAgg(fig)
-    ax = fig.subplots(2, 2)
-    fig.suptitle(f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction")
-    for i, (method, tr) in enumerate(run.trajectories.items()):
-        lab, col = LABELS[method], f"C{i}"
-        if run.setup.key == "acc":
-            ax[0, 0].plot(tr.t, tr["x.v"], label=lab, color=col)
-        else:
-            ax[0, 0].plot(tr["x.x1"], tr["x.x2"], label=lab, color=col)
-        ax[0, 1].plot(tr.t, tr["diag.beta_0"], label=lab, color=col)
-        ax[1, 0].plot(tr.t, tr["diag.beta_1"], label=lab, color=col)
-        if "diag.lemma642" in tr:
-            ax[1, 1].plot(tr.t, tr["diag.lemma642"], label=lab, color=col)
-        bad = tr["diag.feasible"] == 0.0
-        if bad.any():
-            ax[1, 1].plot(tr.t[bad], np.zeros(bad.sum()), "x", color=col, label=f"{lab} infeasible")
-    if run.setup.key == "acc":
-        ax[0, 0].set(xlabel="t [s]", ylabel="v [m/s]", title="(a) speed")
-    else:
-        ax[0, 0].add_patch(Circle((-1.0, 1.0), 1.0, color="grey", alpha=0.4))
-        ax[0, 0].plot([0.0], [0.0], "k*", ms=12)
-        ax[0, 0].set(xlabel="x1", ylabel="x2", title="(a) position", aspect="equal")
-    ax[0, 1].set(xlabel="t [s]", ylabel="β0", title="(b) β0 = h")
-    ax[1, 0].set(xlabel="t [s]", ylabel="β1", title="(c) β1")
-    ax[1, 1].set(
-        xlabel="t [s]", ylabel="1 − b K̂⁻¹ bᵀ/ψ²", title="(d) Lemma 6.4.2 value (≤ 0: condition), infeasible ×"
+    trajs = {LABELS[method]: tr for method, tr in run.trajectories.items()}
+    fig, ax = plot.figure_grid(
+        2, 2, title=f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction", figsize=(11, 7.5)
     )
-    ax[1, 1].set_yscale("symlog")
-    for a in (ax[0, 1], ax[1, 0], ax[1, 1]):
-        a.axhline(0.0, color="k", lw=0.8)
-    ax[0, 1].set_yscale("symlog")
-    ax[1, 0].set_yscale("symlog")
-    ax[0, 0].legend(fontsize=7)
-    ax[1, 1].legend(fontsize=6)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
-    return path
+    if run.setup.key == "acc":
+        plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", title="(a) speed", legend=7)
+    else:
+        p = run.setup.models.objective_params.as_dict()
+        plot.draw_paths(
+            ax[0, 0],
+            trajs,
+            "x.x1",
+            "x.x2",
+            obstacles=[((p["cx"], p["cy"]), p["R"])],
+            targets=[(0.0, 0.0)],
+            title="(a) position",
+            legend=7,
+        )
+    plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="β0", title="(b) β0 = h")
+    plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel="β1", title="(c) β1")
+    plot.draw_levels(
+        ax[1, 1],
+        trajs,
+        "diag.lemma642",
+        ylabel="1 − b K̂⁻¹ bᵀ/ψ²",
+        title="(d) Lemma 6.4.2 value (≤ 0: condition), infeasible ×",
+        mark_infeasible=True,
+        legend=6,
+        required=False,
+    )
+    return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
 # ------------------------------------------------------------------------------------ run
@@ -690,8 +680,8 @@ def _choices(st: Settings, config: RunConfig, acc_reference: str = ACC_REFERENCE
         "Robust / FT-Robust: one row per vertex of the one-sided box mass ∈ [1650, 2250] kg, Δf ∈ [0, (2, 6, 18)] "
         "(ACC); Δx3 ∈ [0, 1.1], Δx4 ∈ [0, 18], Δm_i ∈ [0, (2.5, 2.3)] (robot) — a symmetric Δx4 ∈ ±18 is "
         "infeasible at x0; exact worst case since β̂_2 is monotone in each parameter",
-        "Fig. 6.3/6.5 compare Nominal, FT-EGPBarrier (both bounds) and FT-Robust (the thesis's text names "
-        "FT-Robust; the SPEC claims say Robust)",
+        "Fig. 6.3/6.5 compare Nominal, FT-EGPBarrier (both bounds) and FT-Robust (Section 6.6.1.2 "
+        "introduces the comparison with FT-Robust; the discussion of Figs. 6.3 and 6.5 calls it Robust)",
         "'safe' = min β0, β1 ≥ 0 on the logged levels and true h ≥ 0; 'conservative' = mean true h (time "
         "average), also ∫‖u − u_ref‖, mean speed (ACC), time to ‖(x1,x2)‖ ≤ 0.1 m for good (robot); a stall "
         "= final distance > 0.1 m with speed < 0.05 m/s",
