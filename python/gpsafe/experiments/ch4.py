@@ -3,10 +3,10 @@
 CARLA is replaced by our ACC plant (``gpsafe.systems.acc_ch4``: true rolling resistance
 ``F_r(v − 2)``), driven as the bundled FMU (default) or natively (CVODE).  Pipeline:
 
-1. **Data** (SPEC "Data collection"): for each class-K form, the nominal CLF-HOCBF-QP (4.4) runs on
-   the true plant from the thesis ``x0``; the measurements (4.9) of ``Δh^r`` and ``ΔV`` are taken at
-   the interval midpoints until a barrier level turns negative, with noise variance 0.05; the
-   datasets are saved with the run.
+1. **Data** (step (1) of ``docs/chapter4.md``, Experiments): for each class-K form, the nominal
+   CLF-HOCBF-QP (4.4) runs on the true plant from the thesis ``x0``; the measurements (4.9) of
+   ``Δh^r`` and ``ΔV`` are taken at the interval midpoints until a barrier level turns negative,
+   with noise variance 0.05; the datasets are saved with the run.
 2. **GPs**: one SE-ARD GP per residual and form, hyperparameters by maximum likelihood.
 3. **Fig. 4.3**: GP-CLF-HOCBF-QP (4.14) for the three forms, no fault.
 4. **Fig. 4.4**: FT-GP-CLF-HOCBF-QP (4.21) for the three forms under ``Δu_F = S |sin t|`` from
@@ -33,7 +33,7 @@ from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat,
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
 from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
-from gpsafe.sim import Trajectory, safety_monitors, simulate
+from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
 from gpsafe.systems.plants import PlantModels, acc_ch4
 
 __all__ = ["FORMS", "TITLE", "Settings", "collect_data", "fit_residual_gp", "run", "settings", "summarize"]
@@ -173,66 +173,34 @@ def _negatives(sm: dict[str, dict[str, float]], prefix: str) -> str:
 
 # ---------------------------------------------------------------------- figures
 def _plot_states(trajs: dict[str, Trajectory], models: PlantModels, title: str, path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """(v, d) with the leader speed, v_d and the safe distance; β0, β1 with the zero line (symlog)."""
     p = {**models.nominal.params.as_dict(), **models.objective_params.as_dict()}
-    fig, ax = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
-    for label, tr in trajs.items():
-        ax[0, 0].plot(tr.t, tr["x.v"], label=label)
-        ax[1, 0].plot(tr.t, tr["x.d"], label=label)
-        ax[0, 1].plot(tr.t, tr.diag("beta_0"), label=label)
-        ax[1, 1].plot(tr.t, tr.diag("beta_1"), label=label)
-    ax[0, 0].axhline(p["v0"], color="k", ls=":", lw=1, label="leader")
-    ax[0, 0].axhline(p["v_d"], color="gray", ls="--", lw=1, label="v_d")
-    ax[1, 0].axhline(p["D"], color="r", ls="--", lw=1, label="safe distance")
-    for a in (ax[0, 1], ax[1, 1]):
-        a.axhline(0.0, color="r", ls="--", lw=1)
-    ax[0, 0].set_ylabel("v [m/s]")
-    ax[1, 0].set_ylabel("d [m]")
-    ax[0, 1].set_ylabel("β0(x)")
-    ax[1, 1].set_ylabel("β1(x)")
-    ax[0, 1].set_yscale("symlog", linthresh=0.1)
-    ax[1, 1].set_yscale("symlog", linthresh=0.1)
-    for a in ax[1]:
-        a.set_xlabel("t [s]")
-    ax[0, 0].legend(fontsize=7)
-    ax[0, 1].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
-    plt.close(fig)
-    return path
+    fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 6.5), sharex=True)
+    leader = [plot.HLine(p["v0"], "leader", "k", ":", 1), plot.HLine(p["v_d"], "v_d", "gray", "--", 1)]
+    plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", xlabel=None, hlines=leader, legend=7)
+    safe = [plot.HLine(p["D"], "safe distance", "r", "--", 1)]
+    plot.draw_series(ax[1, 0], trajs, "x.d", ylabel="d [m]", hlines=safe)
+    plot.draw_levels(
+        ax[0, 1], trajs, "diag.beta_0", ylabel="β0(x)", xlabel=None, zero=_ZERO, linthresh=0.1, legend=7
+    )
+    plot.draw_levels(ax[1, 1], trajs, "diag.beta_1", ylabel="β1(x)", zero=_ZERO, linthresh=0.1)
+    return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
 def _plot_comparison(groups: dict[str, dict[str, Trajectory]], title: str, path: Path) -> Path:
-    import matplotlib
+    """β0, β1 (rows) of each group of runs (columns), zero line, symlog."""
+    fig = plot.plot_comparison(
+        groups,
+        {"diag.beta_0": "β0(x)", "diag.beta_1": "β1(x)"},
+        title=title,
+        figsize=(5.5 * len(groups), 6.5),
+        zero=_ZERO,
+        linthresh=0.1,
+    )
+    return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(2, len(groups), figsize=(5.5 * len(groups), 6.5), sharex=True, squeeze=False)
-    for j, (gname, trajs) in enumerate(groups.items()):
-        for label, tr in trajs.items():
-            ax[0, j].plot(tr.t, tr.diag("beta_0"), label=label)
-            ax[1, j].plot(tr.t, tr.diag("beta_1"), label=label)
-        for i in range(2):
-            ax[i, j].axhline(0.0, color="r", ls="--", lw=1)
-            ax[i, j].set_yscale("symlog", linthresh=0.1)
-        ax[0, j].set_title(gname)
-        ax[0, j].set_ylabel("β0(x)")
-        ax[1, j].set_ylabel("β1(x)")
-        ax[1, j].set_xlabel("t [s]")
-        ax[0, j].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110))
-    plt.close(fig)
-    return path
+_ZERO = plot.HLine(0.0, color="r", ls="--", lw=1)  # the zero line of the level panels
 
 
 # ---------------------------------------------------------------------- the experiments
@@ -564,7 +532,7 @@ def _choices(s: Settings, S: float, u_max: float, config: RunConfig, info: dict[
         "steps); sign-preserving quadratic (k s)|k s| and root sign(s)sqrt(k|s|) (= thesis forms for s ≥ 0)",
         f"CLF rate ξ(V) = {s.xi:g}·V (not printed); CLF slack free; H = diag(2/m², 2), F = [−2F_r/m², 0]",
         f"data: nominal filter of each form on the true plant, (4.9) at the midpoints with α_r cancelled "
-        f"(SPEC note), noise variance {s.noise_var:g} on both residuals, cut at the first negative level; "
+        f"(docs/methods.md, residual measurements), noise variance {s.noise_var:g} on both residuals, cut at the first negative level; "
         f"GP on x = [v, d], SE-ARD, ML hyperparameters, at most {s.max_points} points (even subsample), "
         f"{s.n_restarts} restarts",
         f"bias unit: one CARLA throttle unit = {s.bias_fraction:g}·u_max = {S:.1f} N (the thesis's unit is "

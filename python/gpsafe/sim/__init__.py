@@ -5,7 +5,8 @@
   C++ core);
 * :func:`simulate` — the loop with faults, noise, computation delay and learning;
 * :class:`Trajectory` — named columns, CSV/NPZ with metadata, metrics;
-* :mod:`gpsafe.sim.plot` — figures (imported on demand: ``from gpsafe.sim import plot``).
+* :mod:`gpsafe.sim.plot` — the one plotting module: figures of a trajectory and the building blocks of
+  the experiment figures (imported on demand: ``from gpsafe.sim import plot``).
 """
 
 from typing import Any

@@ -1,7 +1,9 @@
-"""Figures of a :class:`~gpsafe.sim.Trajectory`: the ones a control engineer looks at first.
+"""Figures of :class:`~gpsafe.sim.Trajectory` objects: the one plotting module of gpsafe.
 
-Every function returns a ``matplotlib.figure.Figure`` built without ``pyplot`` (so no GUI backend
-and no global state is touched; rendering is Agg); :func:`save_figure` writes PNG and PDF.
+Every function builds on a ``matplotlib.figure.Figure`` made without ``pyplot`` (so no GUI backend
+and no global state is touched; rendering is Agg); :func:`save_figure` writes PNG, PDF or SVG.
+
+One trajectory, one figure (what a control engineer looks at first):
 
 * :func:`plot_states` — states, with the reference (``x_ref`` diagnostics or a callable);
 * :func:`plot_barriers` — each ``β_i`` and each ``true.*`` monitor with the zero line, violations shaded;
@@ -9,22 +11,45 @@ and no global state is touched; rendering is Agg); :func:`save_figure` writes PN
 * :func:`plot_estimates` — estimates vs truth (by default ``theta_hat`` vs the true ``θ``);
 * :func:`plot_feasibility` — solver verdict, fallback, slack, solve time;
 * :func:`save_all` — all of the above that have data, to files.
+
+Several trajectories (``{label: Trajectory}``), the building blocks of the experiment figures. Each
+``draw_*`` function fills one axes; trajectory ``i`` of the mapping is drawn in colour ``C<i>`` in
+every panel, so the panels of one figure share their colours and one legend explains them all:
+
+* :func:`figure_grid` — an Agg figure with a grid of axes;
+* :func:`draw_series` — one column against time (states, diagnostics), reference lines;
+* :func:`draw_levels` — barrier levels with the zero line (symlog axis), infeasible steps marked;
+* :func:`draw_inputs` — applied inputs (held) with the input box;
+* :func:`draw_paths` — XY paths with obstacle discs and targets;
+* :func:`plot_comparison` — a grid of levels, one column of panels per group of trajectories.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
 
 from gpsafe.sim.trajectory import Trajectory
 
 __all__ = [
+    "ZERO",
+    "HLine",
+    "draw_inputs",
+    "draw_levels",
+    "draw_paths",
+    "draw_series",
+    "figure_grid",
     "plot_barriers",
+    "plot_comparison",
     "plot_estimates",
     "plot_feasibility",
     "plot_inputs",
@@ -32,6 +57,9 @@ __all__ = [
     "save_all",
     "save_figure",
 ]
+
+#: several trajectories by legend label (drawn in this order, trajectory i in colour ``C<i>``)
+Trajectories = Mapping[str, Trajectory]
 
 
 def _figure(
@@ -204,15 +232,25 @@ def plot_feasibility(
 def save_figure(
     fig: Figure, path: str | Path, formats: Sequence[str] = ("png", "pdf"), dpi: int = 150
 ) -> list[Path]:
-    """Write ``fig`` as ``path`` with each suffix in ``formats`` (the suffix of ``path`` is replaced)."""
+    """Write ``fig`` as ``path`` with each suffix in ``formats`` (the suffix of ``path`` is replaced).
+
+    Each file is written under ``<stem>.part.<fmt>`` and renamed, so an interrupted save never
+    leaves a truncated figure under the final name. Returns the paths written."""
     base = Path(path)
-    base.parent.mkdir(parents=True, exist_ok=True)
-    out = []
     for fmt in formats:
         if fmt not in ("png", "pdf", "svg"):
             raise ValueError(f"unsupported figure format {fmt!r}")
+    base.parent.mkdir(parents=True, exist_ok=True)
+    out = []
+    for fmt in formats:
         target = base.with_suffix(f".{fmt}")
-        fig.savefig(target, dpi=dpi)
+        tmp = target.with_name(f"{target.stem}.part.{fmt}")
+        try:
+            fig.savefig(tmp, dpi=dpi, format=fmt)
+            tmp.replace(target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
         out.append(target)
     return out
 
@@ -236,3 +274,241 @@ def save_all(
     for name, make in makers:
         written += save_figure(make(traj), directory / f"{prefix}{name}", formats)
     return written
+
+
+# ---------------------------------------------------------------------- several trajectories
+@dataclass(frozen=True)
+class HLine:
+    """A horizontal reference line: a leader speed, a safe distance, the zero level."""
+
+    value: float
+    label: str | None = None  # legend entry (None: not in the legend)
+    color: str = "k"
+    ls: str = "-"
+    lw: float = 0.8
+
+
+#: the zero line of :func:`draw_levels` (thin, black)
+ZERO = HLine(0.0)
+
+
+def figure_grid(
+    rows: int,
+    cols: int,
+    *,
+    title: str | None = None,
+    figsize: tuple[float, float] | None = None,
+    sharex: bool = False,
+) -> tuple[Figure, np.ndarray]:
+    """An Agg figure with a ``rows × cols`` grid of axes (always a 2-D array), constrained layout;
+    default size 5.5 × 3.25 in per panel."""
+    if rows < 1 or cols < 1:
+        raise ValueError(f"a grid needs at least one row and one column, got {rows} × {cols}")
+    fig = Figure(figsize=figsize or (5.5 * cols, 3.25 * rows), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, sharex=sharex, squeeze=False)
+    if title:
+        fig.suptitle(title)
+    return fig, axes
+
+
+def _color(i: int) -> str:
+    return f"C{i % 10}"
+
+
+def _hlines(ax: Axes, lines: Iterable[HLine]) -> None:
+    for h in lines:
+        kw: dict[str, Any] = {"color": h.color, "ls": h.ls, "lw": h.lw}
+        if h.label is not None:
+            kw["label"] = h.label
+        ax.axhline(h.value, **kw)
+
+
+def _finish(
+    ax: Axes, xlabel: str | None, ylabel: str | None, title: str | None, legend: float | None
+) -> None:
+    if xlabel is not None:
+        ax.set_xlabel(xlabel)
+    if ylabel is not None:
+        ax.set_ylabel(ylabel)
+    if title is not None:
+        ax.set_title(title)
+    if legend is not None:
+        ax.legend(fontsize=legend)
+
+
+def _check_column(trajs: Trajectories, column: str, required: bool) -> None:
+    if required:
+        missing = [label for label, tr in trajs.items() if column not in tr]
+        if missing:
+            raise KeyError(f"no column {column!r} in the trajectories {missing}")
+
+
+def draw_series(
+    ax: Axes,
+    trajs: Trajectories,
+    column: str,
+    *,
+    ylabel: str | None = None,
+    xlabel: str | None = "t [s]",
+    title: str | None = None,
+    hlines: Sequence[HLine] = (),
+    legend: float | None = None,
+    required: bool = True,
+) -> list[Line2D]:
+    """Column ``column`` against time, one line per trajectory (label = its key), then the reference
+    lines ``hlines``. ``legend``: font size of the axes' legend (None: no legend). With
+    ``required=False`` trajectories without the column are skipped (their colour stays reserved).
+    Returns the trajectories' lines."""
+    _check_column(trajs, column, required)
+    lines: list[Line2D] = []
+    for i, (label, tr) in enumerate(trajs.items()):
+        if column in tr:
+            lines += ax.plot(tr.t, tr[column], label=label, color=_color(i))
+    _hlines(ax, hlines)
+    _finish(ax, xlabel, ylabel, title, legend)
+    return lines
+
+
+def draw_levels(
+    ax: Axes,
+    trajs: Trajectories,
+    column: str,
+    *,
+    ylabel: str | None = None,
+    xlabel: str | None = "t [s]",
+    title: str | None = None,
+    zero: HLine = ZERO,
+    linthresh: float | None = None,
+    mark_infeasible: bool = False,
+    legend: float | None = None,
+    required: bool = True,
+) -> list[Line2D]:
+    """Barrier levels (or any signal whose sign is the point): :func:`draw_series` of ``column``, the
+    zero line ``zero`` and a symlog y axis (linear within ``±linthresh``; matplotlib's default when
+    None). ``mark_infeasible``: an × on the zero line at each step of a trajectory whose
+    ``diag.feasible`` is 0 (label ``"<label> infeasible"``). Returns the trajectories' lines."""
+    _check_column(trajs, column, required)
+    lines: list[Line2D] = []
+    for i, (label, tr) in enumerate(trajs.items()):
+        if column in tr:
+            lines += ax.plot(tr.t, tr[column], label=label, color=_color(i))
+        if mark_infeasible and "diag.feasible" in tr:
+            bad = tr["diag.feasible"] == 0.0
+            if bad.any():
+                ax.plot(
+                    tr.t[bad], np.zeros(int(bad.sum())), "x", color=_color(i), label=f"{label} infeasible"
+                )
+    if linthresh is None:
+        ax.set_yscale("symlog")
+    else:
+        ax.set_yscale("symlog", linthresh=linthresh)
+    _hlines(ax, [zero])
+    _finish(ax, xlabel, ylabel, title, legend)
+    return lines
+
+
+def draw_inputs(
+    ax: Axes,
+    trajs: Trajectories,
+    name: str,
+    *,
+    box: Any = None,
+    ylabel: str | None = None,
+    xlabel: str | None = "t [s]",
+    title: str | None = None,
+    legend: float | None = None,
+) -> list[Line2D]:
+    """Applied input ``u.<name>`` of every trajectory, held over each interval (steps), with the
+    input box as grey dash-dot lines: ``box = (lo, hi)``, default the ``u_bounds`` row of ``name`` in
+    the first trajectory's metadata (infinite bounds are not drawn). Returns the trajectories' lines."""
+    column = f"u.{name}"
+    _check_column(trajs, column, True)
+    lines: list[Line2D] = []
+    for i, (label, tr) in enumerate(trajs.items()):
+        lines += ax.step(tr.t, tr[column], where="post", label=label, color=_color(i))
+    if box is None and trajs:
+        first = next(iter(trajs.values()))
+        bounds = first.meta.get("u_bounds")
+        if bounds is not None:
+            rows = np.asarray(bounds, dtype=float).reshape(-1, 2)
+            box = rows[first.input_names.index(name)]
+    if box is not None:
+        _hlines(ax, [HLine(float(b), color="gray", ls="-.") for b in box if np.isfinite(b)])
+    _finish(ax, xlabel, ylabel if ylabel is not None else name, title, legend)
+    return lines
+
+
+def draw_paths(
+    ax: Axes,
+    trajs: Trajectories,
+    x: str = "x.x1",
+    y: str = "x.x2",
+    *,
+    obstacles: Sequence[tuple[tuple[float, float], float]] = (),
+    targets: Sequence[tuple[float, float]] = (),
+    xlabel: str | None = None,
+    ylabel: str | None = None,
+    title: str | None = None,
+    legend: float | None = None,
+) -> list[Line2D]:
+    """Paths in the plane: column ``y`` against column ``x`` for every trajectory, each obstacle
+    ``(centre, radius)`` as a grey disc, each target as a black star; equal axis scales. Axis labels
+    default to the state names. Returns the trajectories' lines."""
+    _check_column(trajs, x, True)
+    _check_column(trajs, y, True)
+    lines: list[Line2D] = []
+    for i, (label, tr) in enumerate(trajs.items()):
+        lines += ax.plot(tr[x], tr[y], label=label, color=_color(i))
+    for centre, radius in obstacles:
+        ax.add_patch(Circle(tuple(centre), radius, color="grey", alpha=0.4))
+    for tx, ty in targets:
+        ax.plot([tx], [ty], "k*", ms=12)
+    ax.set_aspect("equal")
+    _finish(
+        ax,
+        xlabel if xlabel is not None else x.split(".", 1)[-1],
+        ylabel if ylabel is not None else y.split(".", 1)[-1],
+        title,
+        legend,
+    )
+    return lines
+
+
+def plot_comparison(
+    groups: Mapping[str, Trajectories],
+    rows: Mapping[str, str],
+    *,
+    title: str | None = None,
+    figsize: tuple[float, float] | None = None,
+    zero: HLine = ZERO,
+    linthresh: float | None = None,
+    legend: float | None = 7,
+) -> Figure:
+    """A comparison grid of levels: one column of panels per group (titled by its key), one row per
+    column of ``rows`` (``{column: y label}``), each panel a :func:`draw_levels` of the group's
+    trajectories; time axes shared, the legend in the top row."""
+    if not groups or not rows:
+        raise ValueError("a comparison needs at least one group and one row")
+    fig, ax = figure_grid(
+        len(rows),
+        len(groups),
+        title=title,
+        figsize=figsize or (5.5 * len(groups), 3.25 * len(rows)),
+        sharex=True,
+    )
+    last = len(rows) - 1
+    for j, (gname, trajs) in enumerate(groups.items()):
+        for i, (column, ylabel) in enumerate(rows.items()):
+            draw_levels(
+                ax[i, j],
+                trajs,
+                column,
+                ylabel=ylabel,
+                xlabel="t [s]" if i == last else None,
+                title=gname if i == 0 else None,
+                zero=zero,
+                linthresh=linthresh,
+                legend=legend if i == 0 else None,
+            )
+    return fig
