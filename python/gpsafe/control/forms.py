@@ -104,7 +104,8 @@ def egp_cone(
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """(6.19), (6.30): ``ψ_g ‖diag(k̂) u‖ ≤ a + μ_f − ψ_fσ_f − c(x) + (b + b̂) u``.
 
-    ``k̂_i`` is already a standard deviation (SPEC.md, cone units); ``c_x`` from :func:`fault_margin`."""
+    ``k̂_i`` is already a standard deviation (the cone uses ``‖diag(σ_g) u‖``, see docs/chapter6.md);
+    ``c_x`` from :func:`fault_margin`."""
     b = _vec(b_x) + _vec(b_hat)
     k = np.broadcast_to(_vec(k_hat), b.shape)
     return float(a_x + mu_f - psi_f * sigma_f - c_x), b, psi_g * np.diag(k), np.zeros(b.size)

@@ -288,7 +288,15 @@ def _experiment(
         common["gains"] = s.gains[form]
         ctrl = make("gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form=form, **common)
         trajs[f"gp_{form}"] = runner.sim(ctrl, x0, name=f"gp_{form}", user={"form": form})
-        ctrl = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form=form, du_max=S, detection_time=onset, **common
+        ctrl = make(
+            "ft-gp-clf-hocbf-qp",
+            models,
+            gp_h=gp_h,
+            gp_V=gp_V,
+            form=form,
+            du_max=S,
+            detection_time=onset,
+            **common,
         )
         trajs[f"ft_{form}"] = runner.sim(
             ctrl, x0, _fault(s, S, onset), name=f"ft_{form}", user={"form": form, "bias_N": S}
@@ -300,7 +308,15 @@ def _experiment(
         trajs[f"base_{label}"] = runner.sim(
             base, x0, _fault(s, mult * S, onset), name=f"base_{label}", user={"bias_N": mult * S}
         )
-    ft = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form="linear", du_max=S, detection_time=onset, **common
+    ft = make(
+        "ft-gp-clf-hocbf-qp",
+        models,
+        gp_h=gp_h,
+        gp_V=gp_V,
+        form="linear",
+        du_max=S,
+        detection_time=onset,
+        **common,
     )
     trajs["ft_half"] = runner.sim(ft, x0, _fault(s, 0.5 * S, onset), name="ft_half", user={"bias_N": 0.5 * S})
     return trajs, {**info, "gps": gps}
@@ -344,7 +360,15 @@ def run(config: RunConfig) -> ChapterResult:
     # beyond the thesis: how large a bias the baseline tolerates
     gp_h, gp_V = gps["linear"]
     for mult in s.sweep:
-        base = make("gp-hocbf-ref38", models, gp_h=gp_h, gp_V=gp_V, form="linear", gains=s.gains["linear"], xi=s.xi, psi=s.psi
+        base = make(
+            "gp-hocbf-ref38",
+            models,
+            gp_h=gp_h,
+            gp_V=gp_V,
+            form="linear",
+            gains=s.gains["linear"],
+            xi=s.xi,
+            psi=s.psi,
         )
         trajs[f"base_x{mult:g}"] = runner.sim(
             base, models.x0, _fault(s, mult * S, s.t_F), name=f"base_x{mult:g}", user={"bias_N": mult * S}

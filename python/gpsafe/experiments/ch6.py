@@ -32,8 +32,7 @@ from typing import Any
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
-from gpsafe.control import make
-from gpsafe.control import SafeController, Status
+from gpsafe.control import SafeController, Status, make
 from gpsafe.control.laws import Goal, linear_feedback
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
