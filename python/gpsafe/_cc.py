@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from collections.abc import Sequence
@@ -58,24 +59,42 @@ def shared_library(source: str, stem: str = "model", flags: tuple[str, ...] = DE
     """Compile C ``source`` (text) into a cached shared library and return its path.
 
     The source is kept next to the library (same name, ``.c``) so it can be inspected or linked.
-    """
+    Both are written under a temporary name and renamed, so an interrupted or concurrent build
+    never leaves a truncated file under the final name; Ctrl-C (or a compiler killed by SIGINT)
+    raises ``KeyboardInterrupt``, never a compile error."""
     cc = compiler()
     key = hashlib.sha256("\0".join([source, cc, *flags]).encode()).hexdigest()[:24]
     target = cache_dir() / f"{stem}_{key}.so"
-    if target.exists():
-        return target
-    target.with_suffix(".c").write_text(source)
-    with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
-        src = Path(tmp) / f"{stem}.c"
-        src.write_text(source)
-        out = Path(tmp) / "lib.so"
-        proc = subprocess.run([cc, *flags, "-o", str(out), str(src), "-lm"], capture_output=True, text=True)
-        if proc.returncode == -2:  # the compiler got the terminal's Ctrl-C (SIGINT): not a compile error
-            raise KeyboardInterrupt(f"compiling {stem} interrupted")
-        if proc.returncode != 0:
-            raise RuntimeError(f"compiling {stem} failed ({cc}):\n{proc.stderr[-4000:]}")
-        os.replace(out, target)  # atomic: concurrent builders never see a half-written library
+    c_file = target.with_suffix(".c")
+    if not target.exists():
+        with tempfile.TemporaryDirectory(dir=cache_dir()) as tmp:
+            src = Path(tmp) / f"{stem}.c"
+            src.write_text(source, encoding="utf-8")
+            out = Path(tmp) / "lib.so"
+            cmd = [cc, *flags, "-o", str(out), str(src), "-lm"]
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            # the compiler got the terminal's Ctrl-C (it is in our process group): not a compile error
+            if proc.returncode == -signal.SIGINT:
+                raise KeyboardInterrupt(f"compiling {stem} interrupted")
+            if proc.returncode != 0:
+                raise RuntimeError(f"compiling {stem} failed ({cc}):\n{proc.stderr[-4000:]}")
+            os.replace(out, target)  # atomic: concurrent builders never see a half-written library
+            os.replace(src, c_file)
+    if not c_file.exists() or c_file.stat().st_size != len(source.encode("utf-8")):
+        _write_atomic(c_file, source)  # the library came from another builder (or an older version)
     return target
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 _EXTERNAL_SOURCES: dict[str, str] = {}

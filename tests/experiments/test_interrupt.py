@@ -81,17 +81,16 @@ def _files(root: Path) -> list[Path]:
     return sorted(p for p in root.rglob("*") if p.is_file())
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known intermittent defect (issue 11 follow-up): with a cold compile cache a SIGINT that "
-    "lands while ch6 builds its filters is sometimes not acted on (the run goes on compiling); "
-    "passes with a warm cache and in most cold runs",
-)
 def test_sigint_to_a_real_reproduce_run(tmp_path):
     """``gpsafe reproduce ch6`` (quick, CVODE plant) in a child process gets SIGINT once it has
-    written its first trajectory, i.e. in the middle of the next simulation."""
+    written its first trajectory, i.e. while it builds the filters of the next controller.
+
+    With a cold compile cache, as a first run has it. That SIGINT was often lost: it landed in a
+    Python helper CasADi's SWIG wrappers call while converting arguments, which clear any
+    exception (see tests/experiments/test_interrupt_swallowed.py); reproduce re-delivers it."""
     out = tmp_path / "out"
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg"}
+    cache = tmp_path / "cache"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MPLBACKEND": "Agg", "GPSAFE_CACHE_DIR": str(cache)}
     cmd = [sys.executable, "-X", "faulthandler", "-m", "gpsafe.cli", "reproduce", "ch6", "--out", str(out)]
     proc = subprocess.Popen(
         [*cmd, "--plant", "native", "--no-progress"],
@@ -110,8 +109,10 @@ def test_sigint_to_a_real_reproduce_run(tmp_path):
                 )
             time.sleep(0.05)
         proc.send_signal(signal.SIGINT)
+        t_signal = time.monotonic()
         try:
             stdout, stderr = proc.communicate(timeout=60)
+            stopped_after = time.monotonic() - t_signal
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGABRT)  # faulthandler prints where it hangs
             _, stderr = proc.communicate(timeout=30)
@@ -122,6 +123,7 @@ def test_sigint_to_a_real_reproduce_run(tmp_path):
             proc.kill()
             proc.wait()
     assert proc.returncode == 130, stderr
+    assert stopped_after < 10, stopped_after  # within seconds (about one on an idle machine)
     assert "interrupted during ch6" in stderr and "kept" in stderr, stderr
     assert "Traceback" not in stderr and "controller.step raised" not in stderr, stderr
     assert "claims hold" not in stdout  # it did not pretend to finish
