@@ -153,7 +153,7 @@ def test_method_contract(plants, name):
     # the same controller, compiled, inside the C++ episode
     names = ctrl.diagnostic_names
     native = run_native_episode(
-        NativePlant(models.true), ctrl.policy(), T_FINAL, DT, x0, gps=ctrl.gps, diagnostic_names=names
+        NativePlant(models.true), t_final=T_FINAL, dt=DT, x0=x0, **ctrl.native_episode_args()
     )
     np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
     np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-8)
@@ -171,7 +171,7 @@ def test_method_contract(plants, name):
     bad = np.full(models.nominal.n, math.nan)
     with pytest.raises(ValueError, match="non-finite"):
         ctrl.step(0.0, bad)
-    u, _ = ctrl.policy()(bad, 0.0, ctrl.posterior_input(x0))[:2]
+    u = ctrl.policy()(bad, 0.0, ctrl.posterior_input(x0), ctrl.episode_s0)[0]
     assert np.isnan(np.asarray(u)).all()
 
 

@@ -66,6 +66,7 @@ def test_acc_egpbarrier_episode_equals_python_loop(bound, v_d):
         t_final,
         dt,
         pm.x0,
+        s0=ctrl.episode_s0,
         gps=[gp],
         noise_std=0.01,
         seed=3,
@@ -135,6 +136,7 @@ def test_robot_egpbarrier_closed_loop_in_the_episode(bound, ft):
         t_final,
         dt,
         pm.x0,
+        s0=ctrl.episode_s0,
         gps=[gp],
         noise_std=0.001,
         seed=4,
@@ -170,9 +172,11 @@ def test_episode_policy_bad_inputs():
     with pytest.raises(ValueError, match="finite"):
         ctrl_nan.step(1.0, pm.x0)
     with pytest.raises(RuntimeError, match="non-finite input at step 20"):
-        run_native_episode(NativePlant(pm.true), ctrl_nan.policy(), 2.0, 0.05, pm.x0, gps=[gp])
+        run_native_episode(
+            NativePlant(pm.true), ctrl_nan.policy(), 2.0, 0.05, pm.x0, gps=[gp], s0=ctrl_nan.episode_s0
+        )
     with pytest.raises(ValueError, match="GP input"):  # the policy needs the GP posterior in g
-        run_native_episode(NativePlant(pm.true), ctrl.policy(), 1.0, 0.05, pm.x0)
+        run_native_episode(NativePlant(pm.true), ctrl.policy(), 1.0, 0.05, pm.x0, s0=ctrl.episode_s0)
     with pytest.raises(TypeError, match="CasADi symbols"):  # numeric-only reference
         make(
             "egpbarrier",
@@ -182,5 +186,5 @@ def test_episode_policy_bad_inputs():
             params=pm.objective_params,
             reference=lambda t, x: np.asarray(x, dtype=float)[:1],
         )
-    u, _ = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0))
+    u = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0), ctrl.episode_s0)[0]
     assert np.isfinite(float(u))

@@ -196,7 +196,7 @@ class SafeController:
         self.s0 = np.array(list(state0.values()), dtype=float)
         self.s = self.s0.copy()
         self.knob_names = ("fault_time", "fault_time_tol")
-        self.k = np.array([self.fault_time, self.fault_time_tol])
+        self.k = np.array([_finite_time(self.fault_time), self.fault_time_tol])
 
         # -- the program --------------------------------------------------------------------------
         slacks = []
@@ -432,7 +432,7 @@ class SafeController:
     def reset(self) -> None:
         """Start an episode: initial controller state; the detection time as configured."""
         self.s = self.s0.copy()
-        self.k[0] = self.fault_time
+        self.k[0] = _finite_time(self.fault_time)
         self.last = None
         if isinstance(self.reference, SafeController):
             self.reference.reset()
@@ -534,19 +534,19 @@ class SafeController:
         return self._bk
 
     # ------------------------------------------------------------------ one description, C++
-    def _policy_parts(self, X: ca.MX, T: ca.MX, G: ca.MX, S: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+    def _policy_parts(self, X: ca.MX, T: ca.MX, G: ca.MX, S: ca.MX, K: Any) -> tuple[ca.MX, ca.MX, ca.MX]:
         """``(u, diagnostics, s_next)`` as MX of the episode's inputs (``G``: :attr:`learners`)."""
         if not self.native:
             bad = [type(lr.gp).__name__ for lr in self.learners if not lr.native]
             raise TypeError(
                 f"learners {bad} have no C++ posterior: this controller runs in the Python loop only"
             )
-        K = ca.DM(self.k)
         if self.reference is None:
             R = ca.MX.zeros(self.m)
         elif isinstance(self.reference, SafeController):
             inner = self.reference
-            R = inner._policy_parts(X, T, _slice_g(G, self.learners, inner.learners), ca.MX(0, 1))[0]
+            G_in = _slice_g(G, self.learners, inner.learners)
+            R = inner._policy_parts(X, T, G_in, ca.MX(0, 1), ca.DM(inner.k))[0]
         else:
             R = self._ref_fn(X, T)
         p, bk, _, dpre = self._pre(X, T, G, S, K, R)
@@ -558,6 +558,18 @@ class SafeController:
         """The GPs to pass to :func:`~gpsafe.sim.episode.run_native_episode` (``gps=``), in order."""
         return [lr.gp for lr in self.learners]
 
+    @property
+    def episode_state_names(self) -> tuple[str, ...]:
+        """The policy's state: the controller state, then the run-time settings (``setting.*``:
+        the detection time and its tolerance) — in the state so one compiled policy serves every
+        fault time (a campaign over seeds compiles it once)."""
+        return self.state_names + tuple(f"setting.{k}" for k in self.knob_names)
+
+    @property
+    def episode_s0(self) -> np.ndarray:
+        """Initial policy state: the controller's initial state and the current settings."""
+        return np.concatenate([self.s0, self.k])
+
     def native_episode_args(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gpsafe.sim.episode.run_native_episode` for this controller
         (policy, GPs, diagnostic and state names, initial state, online learning)."""
@@ -565,13 +577,14 @@ class SafeController:
             "policy": self.policy(),
             "gps": self.gps,
             "diagnostic_names": self.diagnostic_names,
+            "s0": self.episode_s0,
+            "state_names": self.episode_state_names,
         }
-        if self.state_names:
-            out.update(s0=self.s0.copy(), state_names=self.state_names)
         if self._learn_fn is not None:
+            ns = len(self.state_names)
             X, T = ca.MX.sym("x", self.n), ca.MX.sym("t")
-            S, U = ca.MX.sym("s", len(self.state_names)), ca.MX.sym("u_prev", self.m)
-            flags, points = self._learn_fn(X, T, S, ca.DM(self.k), U)
+            S, U = ca.MX.sym("s", ns + len(self.knob_names)), ca.MX.sym("u_prev", self.m)
+            flags, points = self._learn_fn(X, T, S[:ns], S[ns:], U)
             out["learn"] = ca.Function(
                 f"{self.filter.name}_learn",
                 [X, T, S, U],
@@ -582,20 +595,24 @@ class SafeController:
         return out
 
     def policy(self, name: str | None = None) -> ca.Function:
-        """This controller as ONE CasADi Function for the C++ episode:
-        ``(x, t, g) -> (u, diagnostics)`` (``(x, t, g, s) -> (u, diagnostics, s_next)`` with
-        controller state), diagnostics in :attr:`diagnostic_names` order.  Parameters, GP data and
-        the detection time are read now: rebuild it after changing them."""
+        """This controller as ONE CasADi Function for the C++ episode,
+        ``(x, t, g, s) -> (u, diagnostics, s_next)``: diagnostics in :attr:`diagnostic_names`
+        order, ``s`` the :attr:`episode_state_names` (start from :attr:`episode_s0`).  Parameters
+        and GP hyperparameters are read now: rebuild it after changing them (GP data are read
+        by the episode at every step)."""
+        ns = len(self.state_names)
         X, T = ca.MX.sym("x", self.n), ca.MX.sym("t")
         G = ca.MX.sym("g", self.ctx.G)
-        S = ca.MX.sym("s", len(self.state_names))
-        u, diag, s_next = self._policy_parts(X, T, G, S)
+        S = ca.MX.sym("s", ns + len(self.knob_names))
+        u, diag, s_next = self._policy_parts(X, T, G, S[:ns], S[ns:])
         fname = name or f"{self.filter.name}_policy"
-        if self.state_names:
-            return ca.Function(
-                fname, [X, T, G, S], [u, diag, s_next], ["x", "t", "g", "s"], ["u", "diagnostics", "s_next"]
-            )
-        return ca.Function(fname, [X, T, G], [u, diag], ["x", "t", "g"], ["u", "diagnostics"])
+        return ca.Function(
+            fname,
+            [X, T, G, S],
+            [u, diag, ca.vertcat(s_next, S[ns:])],
+            ["x", "t", "g", "s"],
+            ["u", "diagnostics", "s_next"],
+        )
 
     def describe(self) -> dict[str, Any]:
         """Settings for the trajectory metadata."""
@@ -609,6 +626,12 @@ class SafeController:
 
     def __repr__(self) -> str:
         return f"SafeController({self.method!r}, blocks={[type(b).__name__ for b in self.blocks]})"
+
+
+def _finite_time(t: float) -> float:
+    """A detection time as a finite number (the episode state must be finite): ``±inf`` (never /
+    from the start) become ``±1e300``, which no simulated time reaches."""
+    return float(np.clip(t, -1e300, 1e300))
 
 
 def _program_name(*structure: Any) -> str:
