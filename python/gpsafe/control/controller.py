@@ -82,6 +82,9 @@ class SafeController:
         Online learning (:class:`~gpsafe.control.online.OnlineResiduals`): points added each
         interval, by :meth:`observe` in the Python loop (``simulate(..., learner=ctrl)``) and by
         the C++ episode (:meth:`native_episode_args`).
+
+    Threading: a controller holds its step buffers and filter, so it is one controller per thread
+    (a concurrent :meth:`step` gets the filter's ``RuntimeError``, never another thread's input).
     """
 
     def __init__(
@@ -174,7 +177,6 @@ class SafeController:
             for gp in b.gps():
                 if not any(lr.gp is gp for lr in learners):
                     learners.append(learner_of(gp))
-        self.own_learners = tuple(learners)
         if isinstance(reference, SafeController):
             for lr in reference.learners:
                 if not any(o.gp is lr.gp for o in learners):
@@ -212,7 +214,6 @@ class SafeController:
                 raise ValueError(f"H must be {nw}x{nw} (w = [u; delta]), got {cost.H.shape}")
         if backup is not None and not callable(backup):
             raise TypeError("backup must be callable: backup(x) -> u")
-        self._backup_val = np.zeros(self.m)
         self.filter = SafetyFilter(
             self.m,
             progs,
