@@ -123,8 +123,107 @@ def add_reproduce(sub: Any) -> None:
     p.set_defaults(func=_reproduce)
 
 
+def _option_value(text: str) -> Any:
+    import json
+
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def _key_values(items: Sequence[str], what: str, many: bool) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{what} needs KEY=VALUE, got {item!r}")
+        if many:  # a JSON list of values, or comma-separated values
+            parsed = _option_value(value)
+            out[key] = parsed if isinstance(parsed, list) else [_option_value(v) for v in value.split(",")]
+        else:
+            out[key] = _option_value(value)
+    return out
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from gpsafe.campaign import Campaign, run_campaign, write_report
+
+    methods: Any = None
+    if args.methods:
+        methods = list(args.methods)
+    seeds: Any = (
+        args.seeds if args.seed_start == 0 else list(range(args.seed_start, args.seed_start + args.seeds))
+    )
+    campaign = Campaign(
+        name=args.name,
+        scenarios=args.scenarios,
+        methods=methods,
+        seeds=seeds,
+        options=_key_values(args.set, "--set", False),
+        grid=_key_values(args.grid, "--grid", True),
+        rho=args.rho,
+    )
+    if args.report_only:
+        print(write_report(args.out, campaign))
+        return 0
+    say = None if args.no_progress else (lambda s: print(s, flush=True))
+    run = run_campaign(
+        campaign,
+        args.out,
+        scheduler=args.scheduler,
+        n_workers=args.workers,
+        sequential=args.sequential,
+        trajectory_fraction=args.trajectories,
+        progress=say,
+    )
+    print(
+        f"{run.out / 'report.md'}  ({run.ran} tasks run, {run.skipped} already done, {run.errors} errors, "
+        f"{run.seconds:.1f} s; run id {run.run_id})"
+    )
+    return 0
+
+
+def add_campaign(sub: Any) -> None:
+    """``gpsafe campaign OUT [--scenarios ...] [--methods ...] [--seeds N] [--rho R] [--set K=V]
+    [--grid K=V1,V2] [--workers N | --scheduler ADDRESS] [--sequential] [--trajectories F]``."""
+    p = sub.add_parser(
+        "campaign",
+        help="Monte-Carlo safety certificates: a grid of C++ episodes on Dask, streamed to Parquet",
+        description="Run (or resume) a campaign into OUT: rows/*.parquet, report.md, figures. "
+        "Rerunning the same command skips the finished tasks.",
+    )
+    p.add_argument("out", help="output folder (rows/, report.md, figures)")
+    p.add_argument("--name", default="campaign", help="campaign name (one per folder)")
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["acc", "acc-fault"],
+        help="acc, acc-fault, robot, robot-fault (default: acc acc-fault)",
+    )
+    p.add_argument(
+        "--methods", nargs="+", help="registry names (default: the Chapter 6 methods of each scenario)"
+    )
+    p.add_argument("--seeds", type=int, default=100, help="number of seeds (default 100)")
+    p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--rho", type=float, default=0.05, help="target violation probability (default 0.05)")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="fixed option (dt, t_final, ...)"
+    )
+    p.add_argument(
+        "--grid", action="append", default=[], metavar="KEY=V1,V2", help="option swept over values"
+    )
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
+    p.add_argument("--sequential", action="store_true", help="stop a cell once its interval decides")
+    p.add_argument("--trajectories", type=float, default=0.0, help="fraction of trajectories to save")
+    p.add_argument("--report-only", action="store_true", help="only rewrite report.md from the table")
+    p.add_argument("--no-progress", action="store_true", help="no line per finished group")
+    p.set_defaults(func=_campaign)
+
+
 #: subcommand registrars, in help order
-COMMANDS: list[Callable[[Any], None]] = [add_export_fmu, add_export_modelica, add_reproduce]
+COMMANDS: list[Callable[[Any], None]] = [add_export_fmu, add_export_modelica, add_reproduce, add_campaign]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,39 @@
+"""Monte-Carlo safety certificates: campaigns of C++ episodes on Dask, streamed to Parquet.
+
+A :class:`Campaign` is a grid of tasks (scenario × method × seed × open-choice values), each
+one episode pipeline — the seed's data collection, the GP fit, the closed loop in the C++ episode,
+the metrics — with a stable key (sha256 of its full spec). :func:`run_campaign` runs the tasks on
+a ``dask.distributed`` cluster (a LocalCluster sized to the machine by default, or ``client=`` /
+``scheduler=``), writes one row per task to a Parquet dataset as groups finish, resumes where a
+previous run stopped, and writes ``report.md`` with the per-cell certificates (empirical violation
+rate, 95 % Clopper–Pearson interval, verdict against ``rho``) and the figures.
+
+    from gpsafe.campaign import Campaign, run_campaign
+    run = run_campaign(Campaign("acc", ["acc", "acc-fault"], seeds=1000, rho=0.05), "out/acc")
+
+See ``docs/campaigns.md``.
+"""
+
+from gpsafe.campaign.certify import Certificate, certificates, verdict
+from gpsafe.campaign.engine import CampaignRun, local_cluster, run_campaign
+from gpsafe.campaign.report import campaign_table, write_report
+from gpsafe.campaign.spec import DEFAULT_OPTIONS, SCENARIOS, Campaign, Group, canonical_json, task_key
+from gpsafe.campaign.store import ResultStore
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "SCENARIOS",
+    "Campaign",
+    "CampaignRun",
+    "Certificate",
+    "Group",
+    "ResultStore",
+    "campaign_table",
+    "canonical_json",
+    "certificates",
+    "local_cluster",
+    "run_campaign",
+    "task_key",
+    "verdict",
+    "write_report",
+]

@@ -1,0 +1,99 @@
+"""Certificates: per cell (scenario × method × options), the empirical violation rate with its
+exact 95 % Clopper–Pearson interval, compared with the target violation probability ``rho``.
+
+Verdicts: **certified** (upper bound < ρ: the violation probability is below ρ at 95 %
+confidence), **refuted** (lower bound > ρ), **undecided** (the interval contains ρ: more seeds).
+
+The sequential mode of the engine stops a cell once it is decided (:func:`decided`). Looking at
+the interval after every seed is a form of optional stopping: the stopped cells' 95 % intervals
+are then not exact 95 % intervals any more (their coverage is lower); a certificate meant to be
+quoted should come from a fixed number of seeds, or use a smaller per-look level.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from gpsafe.experiments.report import clopper_pearson
+
+__all__ = ["Certificate", "certificates", "decided", "verdict"]
+
+CONFIDENCE = 0.95
+
+
+def verdict(k: int, n: int, rho: float, confidence: float = CONFIDENCE) -> str:
+    if n <= 0:
+        return "undecided"
+    lo, hi = clopper_pearson(k, n, confidence)
+    if hi < rho:
+        return "certified"
+    if lo > rho:
+        return "refuted"
+    return "undecided"
+
+
+def decided(n: int, k: int, rho: float, confidence: float = CONFIDENCE) -> bool:
+    """Whether ``k`` violations in ``n`` runs already decide the comparison with ``rho``."""
+    return verdict(k, n, rho, confidence) != "undecided"
+
+
+@dataclass
+class Certificate:
+    scenario: str
+    method: str
+    label: str
+    options: str
+    runs: int
+    violations: int
+    errors: int
+    rho: float
+    min_h_mean: float
+    min_h_min: float
+    time_to_target_median: float
+    reached: float  # fraction of runs that reached the target
+    mean_margin: float
+
+    @property
+    def rate(self) -> float:
+        return self.violations / self.runs if self.runs else math.nan
+
+    @property
+    def interval(self) -> tuple[float, float]:
+        return clopper_pearson(self.violations, self.runs, CONFIDENCE)
+
+    @property
+    def verdict(self) -> str:
+        return verdict(self.violations, self.runs, self.rho)
+
+
+def certificates(df: Any, rho: float) -> list[Certificate]:
+    """One :class:`Certificate` per (scenario, method, options) of a result table (pandas)."""
+    import numpy as np
+
+    out = []
+    if len(df) == 0:
+        return out
+    for (sc, method, opts), cell in df.groupby(["scenario", "method", "options"], sort=False):
+        ok = cell[cell["error"].isna()]
+        ttt = ok["time_to_target"].to_numpy(dtype=float)
+        reached = np.isfinite(ttt)
+        out.append(
+            Certificate(
+                scenario=sc,
+                method=method,
+                label=str(cell["label"].iloc[0]),
+                options=opts,
+                runs=len(ok),
+                violations=int(ok["violation"].astype(bool).sum()),
+                errors=len(cell) - len(ok),
+                rho=float(rho),
+                min_h_mean=float(ok["min_h_true"].mean()) if len(ok) else math.nan,
+                min_h_min=float(ok["min_h_true"].min()) if len(ok) else math.nan,
+                time_to_target_median=float(np.median(ttt[reached])) if reached.any() else math.nan,
+                reached=float(reached.mean()) if len(ok) else math.nan,
+                mean_margin=float(ok["mean_margin"].mean()) if len(ok) else math.nan,
+            )
+        )
+    return out

@@ -1,0 +1,173 @@
+"""``report.md`` and the figures of a campaign, from its whole result table."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpsafe.campaign.certify import CONFIDENCE, Certificate, certificates
+from gpsafe.campaign.spec import DEFAULT_OPTIONS, OPTION_HELP, Campaign
+from gpsafe.campaign.store import ResultStore
+
+__all__ = ["campaign_table", "figures", "write_report"]
+
+
+def campaign_table(out: str | Path, campaign: Campaign) -> Any:
+    """The rows of ``campaign``'s tasks in ``out`` (pandas; rows of other tasks in the folder ignored)."""
+    df = ResultStore(out).read()
+    keys = {t["key"] for t in campaign.tasks()}
+    return df[df["key"].isin(keys)].reset_index(drop=True)
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}g}"
+
+
+def _opts_label(opts: str) -> str:
+    d = json.loads(opts)
+    diff = {k: v for k, v in d.items() if DEFAULT_OPTIONS.get(k) != v}
+    return ", ".join(f"{k}={v}" for k, v in sorted(diff.items())) or "defaults"
+
+
+def figures(out: Path, certs: list[Certificate], df: Any, rho: float) -> list[Path]:
+    """Violation rate with its interval per method, min-h distribution, conservativeness."""
+    from gpsafe.sim import plot
+
+    if not certs:
+        return []
+    scenarios = list(dict.fromkeys(c.scenario for c in certs))
+    written: list[Path] = []
+    ns = len(scenarios)
+    fig, ax = plot.figure_grid(1, ns, title=f"Violation rate, {int(CONFIDENCE * 100)} % Clopper–Pearson")
+    for j, sc in enumerate(scenarios):
+        a = ax[0, j]
+        cs = [c for c in certs if c.scenario == sc]
+        labels = [
+            c.label + ("" if _opts_label(c.options) == "defaults" else f"\n{_opts_label(c.options)}")
+            for c in cs
+        ]
+        rate = np.array([c.rate for c in cs])
+        lo = np.array([c.interval[0] for c in cs])
+        hi = np.array([c.interval[1] for c in cs])
+        pos = np.arange(len(cs))
+        a.errorbar(pos, rate, yerr=[rate - lo, hi - rate], fmt="o", capsize=4)
+        a.axhline(rho, color="r", ls="--", lw=1, label=f"ρ = {rho:g}")
+        a.set_xticks(pos, labels, rotation=30, ha="right", fontsize=8)
+        a.set_ylim(-0.02, 1.02)
+        a.set_ylabel("P(violation)")
+        a.set_title(sc)
+        a.legend(fontsize=8)
+    written += plot.save_figure(fig, out / "violation_rate.png", formats=("png",), dpi=110)
+
+    fig, ax = plot.figure_grid(1, ns, title="Distribution of the minimum true h over seeds")
+    for j, sc in enumerate(scenarios):
+        a = ax[0, j]
+        cs = [c for c in certs if c.scenario == sc]
+        data = []
+        for c in cs:
+            sel = df[(df.scenario == sc) & (df.method == c.method) & (df.options == c.options)]
+            v = sel["min_h_true"].to_numpy(dtype=float)
+            data.append(v[np.isfinite(v)])
+        a.boxplot(data, tick_labels=[c.label for c in cs])
+        a.axhline(0.0, color="k", lw=0.8)
+        a.tick_params(axis="x", rotation=30, labelsize=8)
+        a.set_ylabel("min h(x) [true]")
+        a.set_title(sc)
+    written += plot.save_figure(fig, out / "min_h.png", formats=("png",), dpi=110)
+
+    fig, ax = plot.figure_grid(2, ns, title="Conservativeness: mean true h and time to target")
+    for j, sc in enumerate(scenarios):
+        cs = [c for c in certs if c.scenario == sc]
+        for i, (col, ylabel) in enumerate(
+            [("mean_margin", "mean h [true]"), ("time_to_target", "time to target [s]")]
+        ):
+            a = ax[i, j]
+            data = []
+            for c in cs:
+                sel = df[(df.scenario == sc) & (df.method == c.method) & (df.options == c.options)]
+                v = sel[col].to_numpy(dtype=float)
+                data.append(v[np.isfinite(v)])
+            a.boxplot(data, tick_labels=[c.label for c in cs])
+            a.tick_params(axis="x", rotation=30, labelsize=8)
+            a.set_ylabel(ylabel)
+            a.set_title(sc)
+    written += plot.save_figure(fig, out / "conservativeness.png", formats=("png",), dpi=110)
+    return written
+
+
+def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
+    """``report.md`` (and ``certificates.json``) in ``out`` from every row of the campaign there."""
+    from gpsafe.experiments.report import atomic_write
+
+    out = Path(out)
+    df = campaign_table(out, campaign)
+    order = {
+        (sc, m): i
+        for i, (sc, m) in enumerate((sc, m) for sc in campaign.scenarios for m in campaign.methods_for(sc))
+    }
+    certs = sorted(
+        certificates(df, campaign.rho), key=lambda c: (order.get((c.scenario, c.method), 1e9), c.options)
+    )
+    figs = figures(out, certs, df, campaign.rho)
+    total = len(campaign.tasks())
+    when = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    lines = [
+        f"# Campaign `{campaign.name}`: Monte-Carlo safety certificates",
+        "",
+        f"{when} · {len(df)}/{total} tasks in the table · target ρ = {campaign.rho:g} · "
+        f"{int(CONFIDENCE * 100)} % Clopper–Pearson intervals",
+        "",
+    ]
+    if run is not None:
+        lines += [
+            f"Last run `{run.run_id}`: {run.ran} tasks run, {run.skipped} already done, {run.errors} errors"
+            + (f", {run.stopped_early} not run (cell decided)" if run.stopped_early else "")
+            + f", {run.seconds:.1f} s on {run.workers} worker thread(s) ({run.scheduler}).",
+            "",
+        ]
+    if len(df) < total:
+        lines += [f"**Incomplete**: {total - len(df)} tasks have no row yet (rerun to resume).", ""]
+    lines += [
+        "A violation is true h < 0 at some control instant of the run (C++ episode, CVODE plant). "
+        "**certified**: the upper bound is below ρ; **refuted**: the lower bound is above ρ; "
+        "**undecided**: the interval contains ρ.",
+        "",
+        "| scenario | method | options | runs | violations | rate | 95 % interval | verdict vs ρ | "
+        "mean min h | worst min h | reached target | median time to target [s] | mean h | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in certs:
+        lo, hi = c.interval
+        lines.append(
+            f"| {c.scenario} | {c.label} | {_opts_label(c.options)} | {c.runs} | {c.violations} | "
+            f"{_fmt(c.rate)} | [{_fmt(lo)}, {_fmt(hi)}] | **{c.verdict}** | {_fmt(c.min_h_mean)} | "
+            f"{_fmt(c.min_h_min)} | {_fmt(c.reached)} | {_fmt(c.time_to_target_median)} | "
+            f"{_fmt(c.mean_margin)} | {c.errors} |"
+        )
+    lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs), ""]
+    lines += ["## Options", ""]
+    lines += [f"* `{k}` (default `{DEFAULT_OPTIONS[k]}`): {v}" for k, v in OPTION_HELP.items()]
+    lines += [
+        "",
+        "## What a seed varies",
+        "",
+        "Seed s: initial state and fault onset jittered with `numpy.random.default_rng([s, 6])` "
+        "(ACC x0 ± (0.5 m/s, 2 m), onset ± 0.5 s; robot position ± 0.1 m, onset ± 0.2 s), data noise "
+        "seed 1000 + s (variance 0.25). Data: the nominal filter on the true plant until a level turns "
+        "negative; GPs with the printed hyperparameters (see docs/chapter6.md). The fault starts at the "
+        "first control instant ≥ the onset (zero-order hold in the C++ episode); the FT methods detect "
+        "it at the onset.",
+        "",
+        'Table: `rows/*.parquet` (one file per finished group; `pyarrow.parquet.read_table("rows")`).',
+    ]
+    path = atomic_write(out / "report.md", lambda p: p.write_text("\n".join(lines) + "\n"))
+    payload = [
+        {**c.__dict__, "rate": c.rate, "interval": list(c.interval), "verdict": c.verdict} for c in certs
+    ]
+    atomic_write(out / "certificates.json", lambda p: p.write_text(json.dumps(payload, indent=2)))
+    return path

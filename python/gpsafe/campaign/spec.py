@@ -1,0 +1,237 @@
+"""What a campaign is: a grid of tasks, each with a stable key.
+
+A **task** is one closed-loop episode of one method on one scenario for one seed with one set of
+open-choice values (:data:`DEFAULT_OPTIONS`). Its spec is a JSON object; its **key** is the sha256
+of the canonical JSON (sorted keys, no spaces) of the full spec, package version included, so the
+same task always has the same key and a changed option or a new release is a new task.
+
+Tasks that share a plant, a seed and the options share their data collection and GP fit: they form
+one **group**, the unit of work a Dask worker runs (:func:`gpsafe.campaign.pipeline.run_group`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "OPTION_HELP",
+    "SCENARIOS",
+    "Campaign",
+    "Group",
+    "canonical_json",
+    "task_key",
+]
+
+#: scenario -> (plant, faulted, default methods); the Chapter 6 experiments (Figs 6.2–6.5)
+SCENARIOS: dict[str, tuple[str, bool]] = {
+    "acc": ("acc", False),
+    "acc-fault": ("acc", True),
+    "robot": ("robot", False),
+    "robot-fault": ("robot", True),
+}
+
+#: open choices of one task and their defaults (the Chapter 6 quick mode); ``None`` = the
+#: plant's own value (``t_final``: ACC 30 s, robot 20 s)
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "dt": 0.02,
+    "t_final": None,
+    "max_points": 300,
+    "alpha_gains": [1.0, 1.0],
+    "acc_reference": "gp",
+    "bias_scale": 1.0,
+}
+
+OPTION_HELP: dict[str, str] = {
+    "dt": "control period [s] (data sampled at the same period)",
+    "t_final": "horizon [s] (default: the plant's, ACC 30 s, robot 20 s)",
+    "max_points": "at most this many GP training points (uniform thinning)",
+    "alpha_gains": "linear class-K gains of alpha_1, alpha_2 (every method, and the residual target)",
+    "acc_reference": "ACC reference: 'gp' (GP-CLF, thesis) or 'nominal' (nominal CLF-QP)",
+    "bias_scale": "factor on the true fault bias (the controllers' bound du_max is unchanged)",
+}
+
+
+def canonical_json(obj: Any) -> str:
+    """Sorted keys, no whitespace, floats as Python writes them (round-trip exact); NaN refused."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def task_key(spec: Mapping[str, Any]) -> str:
+    """sha256 (hex) of the canonical JSON of a full task spec."""
+    return hashlib.sha256(canonical_json(dict(spec)).encode()).hexdigest()
+
+
+def _version() -> str:
+    from gpsafe import __version__
+
+    return __version__
+
+
+def _normalise_option(name: str, value: Any) -> Any:
+    if name not in DEFAULT_OPTIONS:
+        raise ValueError(f"unknown option {name!r}; known: {', '.join(DEFAULT_OPTIONS)}")
+    if value is None:
+        if name != "t_final":
+            raise ValueError(f"option {name} cannot be None")
+        return None
+    if name == "alpha_gains":
+        vals = [float(v) for v in (value if isinstance(value, (list, tuple)) else [value, value])]
+        if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
+            raise ValueError(f"alpha_gains must be two positive numbers, got {value!r}")
+        return vals
+    if name == "acc_reference":
+        if value not in ("gp", "nominal"):
+            raise ValueError(f"acc_reference must be 'gp' or 'nominal', got {value!r}")
+        return str(value)
+    if name == "max_points":
+        if isinstance(value, bool) or int(value) != value or int(value) < 2:
+            raise ValueError(f"max_points must be an integer >= 2, got {value!r}")
+        return int(value)
+    v = float(value)
+    if not math.isfinite(v) or (name in ("dt", "t_final") and v <= 0) or (name == "bias_scale" and v < 0):
+        raise ValueError(f"option {name} = {value!r} out of range")
+    return v
+
+
+@dataclass(frozen=True)
+class Group:
+    """Tasks sharing plant, seed and options: one data collection, one GP fit, several episodes."""
+
+    plant: str
+    seed: int
+    options: dict[str, Any]
+    tasks: tuple[dict[str, Any], ...]  # full task specs (each with its "key")
+
+    @property
+    def keys(self) -> list[str]:
+        return [t["key"] for t in self.tasks]
+
+    def only(self, keys: Iterable[str]) -> Group:
+        """The same group restricted to the tasks whose key is in ``keys``."""
+        keep = set(keys)
+        return Group(self.plant, self.seed, self.options, tuple(t for t in self.tasks if t["key"] in keep))
+
+
+@dataclass
+class Campaign:
+    """A grid: scenarios × methods × seeds × every combination of the ``grid`` option values.
+
+    ``methods``: one list for every scenario, or a dict scenario -> list; ``None`` = the Chapter 6
+    defaults (clean: every method of Fig. 6.2/6.4, faulted: those of Fig. 6.3/6.5).
+    ``seeds``: an int N (seeds 0..N-1) or explicit seeds. ``options``: fixed option values;
+    ``grid``: option -> list of values swept (each combination is a separate cell).
+    ``rho``: the violation probability to certify against (per method × scenario cell).
+    """
+
+    name: str = "campaign"
+    scenarios: Sequence[str] = ("acc", "acc-fault")
+    methods: Sequence[str] | Mapping[str, Sequence[str]] | None = None
+    seeds: int | Sequence[int] = 10
+    options: Mapping[str, Any] = field(default_factory=dict)
+    grid: Mapping[str, Sequence[Any]] = field(default_factory=dict)
+    rho: float = 0.05
+
+    def __post_init__(self) -> None:
+        self.scenarios = list(self.scenarios)
+        for sc in self.scenarios:
+            if sc not in SCENARIOS:
+                raise ValueError(f"unknown scenario {sc!r}; known: {', '.join(SCENARIOS)}")
+        if isinstance(self.seeds, int):
+            if self.seeds < 1:
+                raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+            self.seeds = list(range(self.seeds))
+        else:
+            self.seeds = [int(s) for s in self.seeds]
+            if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
+                raise ValueError("seeds must be distinct integers >= 0")
+        if not (0.0 < float(self.rho) < 1.0):
+            raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
+        self.rho = float(self.rho)
+        for k in list(self.options) + list(self.grid):
+            if k not in DEFAULT_OPTIONS:
+                raise ValueError(f"unknown option {k!r}; known: {', '.join(DEFAULT_OPTIONS)}")
+        for k, vals in self.grid.items():
+            if isinstance(vals, (str, bytes)) or not list(vals):
+                raise ValueError(f"grid option {k!r} needs a non-empty list of values")
+        self.option_sets()  # every value checked now, not on a worker
+        from gpsafe.experiments.ch6 import LABELS  # the methods a campaign can run
+
+        for sc in self.scenarios:
+            for m in self.methods_for(sc):
+                if m not in LABELS:
+                    raise ValueError(f"unknown method {m!r}; known: {', '.join(LABELS)}")
+
+    def methods_for(self, scenario: str) -> list[str]:
+        from gpsafe.experiments import ch6
+
+        if self.methods is None:
+            return list(ch6.FT_METHODS if SCENARIOS[scenario][1] else ch6.ALL_METHODS)
+        if isinstance(self.methods, Mapping):
+            return list(self.methods.get(scenario, []))
+        return list(self.methods)
+
+    def option_sets(self) -> list[dict[str, Any]]:
+        """Every combination of the grid values over the fixed options and the defaults."""
+        base = dict(DEFAULT_OPTIONS)
+        base.update({k: _normalise_option(k, v) for k, v in self.options.items()})
+        names = sorted(self.grid)
+        combos = itertools.product(*[list(self.grid[n]) for n in names]) if names else [()]
+        out = []
+        for combo in combos:
+            opts = dict(base)
+            opts.update({n: _normalise_option(n, v) for n, v in zip(names, combo, strict=True)})
+            out.append(opts)
+        return out
+
+    def tasks(self) -> list[dict[str, Any]]:
+        """Every task spec with its key, in a fixed order (options, seed, scenario, method)."""
+        return [t for g in self.groups() for t in g.tasks]
+
+    def groups(self) -> list[Group]:
+        """The tasks grouped by (options, seed, plant), seeds in order (the order of submission)."""
+        version = _version()
+        out = []
+        plants = list(dict.fromkeys(SCENARIOS[sc][0] for sc in self.scenarios))
+        for opts in self.option_sets():
+            for seed in self.seeds:
+                for plant in plants:
+                    tasks = []
+                    for sc in self.scenarios:
+                        if SCENARIOS[sc][0] != plant:
+                            continue
+                        for method in self.methods_for(sc):
+                            spec = {
+                                "scenario": sc,
+                                "plant": plant,
+                                "method": method,
+                                "seed": int(seed),
+                                "options": dict(opts),
+                                "version": version,
+                            }
+                            tasks.append({**spec, "key": task_key(spec)})
+                    if tasks:
+                        out.append(Group(plant, int(seed), dict(opts), tuple(tasks)))
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "scenarios": list(self.scenarios),
+            "methods": {sc: self.methods_for(sc) for sc in self.scenarios},
+            "seeds": list(self.seeds) if len(self.seeds) <= 20 else f"{len(self.seeds)} seeds",
+            "options": dict(self.options),
+            "grid": {k: list(v) for k, v in self.grid.items()},
+            "rho": self.rho,
+        }
+
+
+def cell_of(task: Mapping[str, Any]) -> tuple[str, str, str]:
+    """The certificate cell of a task: (scenario, method, options as canonical JSON)."""
+    return (task["scenario"], task["method"], canonical_json(task["options"]))

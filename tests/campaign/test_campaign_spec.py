@@ -1,0 +1,85 @@
+"""Task specs, keys, grids and certificates (no episodes)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from gpsafe.campaign import DEFAULT_OPTIONS, Campaign, canonical_json, task_key, verdict
+from gpsafe.campaign.certify import decided
+from gpsafe.experiments.report import clopper_pearson
+
+
+def test_key_is_sha256_of_the_canonical_full_spec():
+    c = Campaign("k", ["acc"], ["egpbarrier"], seeds=[3], options={"t_final": 8.0})
+    (task,) = c.tasks()
+    spec = {k: v for k, v in task.items() if k != "key"}
+    assert spec["version"]  # the package version is part of the spec
+    assert spec["options"] == {**DEFAULT_OPTIONS, "t_final": 8.0}
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+    assert task["key"] == hashlib.sha256(text.encode()).hexdigest() == task_key(spec)
+    # stable: same campaign, same keys; dict order does not matter
+    again = Campaign("other name", ["acc"], ["egpbarrier"], seeds=[3], options={"t_final": 8})
+    assert again.tasks()[0]["key"] == task["key"]
+    assert canonical_json({"b": 1, "a": [1.5]}) == '{"a":[1.5],"b":1}'
+    # any change of the spec is a new task
+    for other in (
+        Campaign("k", ["acc"], ["egpbarrier"], seeds=[4], options={"t_final": 8.0}),
+        Campaign("k", ["acc"], ["egpbarrier-joint"], seeds=[3], options={"t_final": 8.0}),
+        Campaign("k", ["acc"], ["egpbarrier"], seeds=[3], options={"t_final": 8.0, "alpha_gains": [1, 2]}),
+    ):
+        assert other.tasks()[0]["key"] != task["key"]
+
+
+def test_grid_and_groups():
+    c = Campaign(
+        "g",
+        ["acc", "acc-fault", "robot"],
+        {"acc": ["ch6-nominal", "egpbarrier"], "acc-fault": ["ft-egpbarrier"], "robot": ["gp-sk"]},
+        seeds=3,
+        grid={"alpha_gains": [[1, 1], [2, 2]]},
+    )
+    tasks = c.tasks()
+    assert len(tasks) == 2 * 3 * (2 + 1 + 1)
+    assert len({t["key"] for t in tasks}) == len(tasks)
+    groups = c.groups()
+    assert len(groups) == 2 * 3 * 2  # options × seeds × plants
+    for g in groups:  # one data collection per (options, seed, plant)
+        assert {t["plant"] for t in g.tasks} == {g.plant}
+        assert {t["seed"] for t in g.tasks} == {g.seed}
+    assert [g.seed for g in groups[:6]] == [0, 0, 1, 1, 2, 2]  # seeds in order
+    default = Campaign("d", ["acc", "acc-fault"], seeds=1)
+    assert {t["method"] for t in default.tasks() if t["scenario"] == "acc-fault"} == {
+        "ch6-nominal",
+        "ft-egpbarrier",
+        "ft-egpbarrier-joint",
+        "ch6-ft-robust",
+    }
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(scenarios=["mars"]),
+        dict(methods=["no-such-method"]),
+        dict(options={"dt": -1}),
+        dict(options={"colour": 1}),
+        dict(grid={"alpha_gains": []}),
+        dict(seeds=0),
+        dict(rho=1.5),
+    ],
+)
+def test_bad_campaigns_are_refused(kw):
+    with pytest.raises(ValueError):
+        Campaign("bad", **kw)
+
+
+def test_verdicts_use_clopper_pearson():
+    rho = 0.05
+    assert clopper_pearson(0, 72)[1] < rho < clopper_pearson(0, 71)[1]  # 1 - 0.025 ** (1 / n)
+    assert verdict(0, 72, rho) == "certified" and decided(72, 0, rho)
+    assert verdict(0, 71, rho) == "undecided" and not decided(71, 0, rho)
+    assert verdict(5, 20, rho) == "refuted"
+    assert verdict(0, 0, rho) == "undecided"
