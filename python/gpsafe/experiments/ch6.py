@@ -779,10 +779,30 @@ def run(config: RunConfig, acc_reference: str = ACC_REFERENCE) -> ChapterResult:
         for method, p in r.paths.items():
             result.trajectories[f"{key}/{method}"] = p
     if config.seeds > 0:
-        result.seed_stats = seed_study(config, st, setups)
+        result.seed_stats = _seed_stats(config, st, setups)
     if config.progress:
         print(f"[ch6] done in {time.perf_counter() - t0:.0f} s")
     return result
+
+
+#: the campaign engine (the layer above the experiments, loaded by name when ``--seeds`` asks for it)
+SEED_ENGINE = "gpsafe.campaign.reproduce"
+
+
+def _seed_stats(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> list[SeedStat]:
+    """``--seeds N``: with ``--plant native`` on the campaign engine (C++ episodes on a Dask
+    LocalCluster, rows streamed to ``<out>/ch6/campaign``, resumable) when dask and pyarrow are
+    installed; otherwise (FMU plant, or no campaign extra) the sequential :func:`seed_study`."""
+    if config.plant == "native":
+        import importlib
+
+        try:
+            engine = importlib.import_module(SEED_ENGINE)
+        except ImportError:
+            engine = None
+        if engine is not None:
+            return engine.seed_stats(config, st, setups)
+    return seed_study(config, st, setups)
 
 
 def seed_study(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> list[SeedStat]:
