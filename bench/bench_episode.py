@@ -14,8 +14,11 @@ All three are checked to produce the same trajectory (to integration tolerance) 
 per-step cost is printed, with ratios. The scipy + cvxpy loop runs a shorter horizon at 1 kHz to
 keep the benchmark short (its per-step cost does not depend on the horizon).
 
-A second table compares EGPBarrier-SOCP (6.19) with a fitted CompoundGP (GP posterior from the C++
-GP core, SafetyFilter.symbolic inside the compiled policy) in the C++ episode and the Python loop.
+A second table compares EGPBarrier-SOCP (6.19) (``make("egpbarrier", ...)``) with a fitted CompoundGP
+(GP posterior from the C++ GP core, SafetyFilter.symbolic inside the compiled policy) in the C++ episode
+and the Python loop, the latter with and without the cone feasibility diagnostics (Theorem 6.4.1 /
+Lemmas 6.4.2-6.4.3 evaluated in every Python step; the Chapter 6 class did this by default before
+the issue-12 rewrite, the recipe does not).
 
     python bench/bench_episode.py [--t-final 20]
 """
@@ -142,8 +145,9 @@ def run(t_final: float, rates: list[float]) -> None:
 
 def run_egpbarrier(t_final: float, dt: float = 0.01) -> None:
     """EGPBarrier-SOCP (6.19) on the ACC, thesis bound, fitted CompoundGP: the C++ episode with the
-    policy of ``EGPBarrier.episode_policy()`` vs ``simulate`` with the same controller."""
-    from gpsafe.control.chapter6 import EGPBarrier
+    controller's ``policy()`` vs ``simulate`` with the same controller (with and without the cone
+    diagnostics in the Python step; the compiled policy never has them)."""
+    from gpsafe.control import make
     from gpsafe.learning import CompoundGP
 
     pm = plants.acc_ch6()
@@ -153,34 +157,42 @@ def run_egpbarrier(t_final: float, dt: float = 0.01) -> None:
     y = -0.05 * X[:, 0] + 1e-4 * U[:, 0] + 0.01 * rng.normal(size=30)
     gp = CompoundGP(n_inputs=1, f_length_scale=5.0, g_length_scale=5.0, g_signal_std=1e-3).fit(X, U, y)
     mass = pm.nominal.param_defaults[0]
-    ctrl = EGPBarrier(
-        pm.nominal,
-        pm.safety["distance"],
-        (1.0, 2.0),
-        gp=gp,
-        params=pm.objective_params,
-        reference=lambda t, x: 0.5 * mass * (30.0 - x[0]),
-    )
-    ctrl.filter.retry_with_reference = False  # no Ipopt in the episode either
-    policy = ctrl.episode_policy()
+    ctrls = {
+        diag: make(
+            "egpbarrier",
+            pm.nominal,
+            pm.safety["distance"],
+            alphas=(1.0, 2.0),
+            gp=gp,
+            params=pm.objective_params,
+            reference=lambda t, x: 0.5 * mass * (30.0 - x[0]),
+            cone_diagnostics=diag,
+        )
+        for diag in (True, False)
+    }
+    for c in ctrls.values():
+        c.filter.retry_with_reference = False  # no Ipopt in the episode either
+    episode = ctrls[False].native_episode_args()  # policy, gps, diagnostic names, s0 (settings)
     steps = round(t_final / dt)
     plant = NativePlant(pm.true)
-    run_native_episode(plant, policy, 1.0, dt, pm.x0, gps=[gp])  # compile + warm caches
+    run_native_episode(plant, t_final=1.0, dt=dt, x0=pm.x0, **episode)  # compile + warm caches
     native = min(
-        (run_native_episode(plant, policy, t_final, dt, pm.x0, gps=[gp]) for _ in range(3)),
+        (run_native_episode(plant, t_final=t_final, dt=dt, x0=pm.x0, **episode) for _ in range(3)),
         key=lambda r: r.seconds,
     )
-    t0 = time.perf_counter()
-    traj = simulate(NativePlant(pm.true), ctrl, t_final, dt, x0=pm.x0, progress=False)
-    py_seconds = time.perf_counter() - t0
-    assert np.max(np.abs(traj.x - native.x)) < 1e-8, "Python loop and C++ episode disagree"
-    c_us, py_us = native.seconds / steps * 1e6, py_seconds / steps * 1e6
+    c_us = native.seconds / steps * 1e6
     print("| rate | implementation | horizon s | µs per step | × slower than C++ episode |")
     print("|---|---|---|---|---|")
     print(f"| {1 / dt:g} Hz | EGPBarrier-SOCP (C++ episode) | {t_final:g} | {c_us:.1f} | 1.0 |")
-    print(
-        f"| {1 / dt:g} Hz | EGPBarrier-SOCP (Python loop) | {t_final:g} | {py_us:.1f} | {py_us / c_us:.1f} |"
-    )
+    for diag, ctrl in ctrls.items():
+        t0 = time.perf_counter()
+        traj = simulate(NativePlant(pm.true), ctrl, t_final, dt, x0=pm.x0, progress=False)
+        py_us = (time.perf_counter() - t0) / steps * 1e6
+        assert np.max(np.abs(traj.x - native.x)) < 1e-8, "Python loop and C++ episode disagree"
+        label = "Python loop" + (", cone diagnostics" if diag else "")
+        print(
+            f"| {1 / dt:g} Hz | EGPBarrier-SOCP ({label}) | {t_final:g} | {py_us:.1f} | {py_us / c_us:.1f} |"
+        )
 
 
 def main() -> None:

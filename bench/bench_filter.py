@@ -4,7 +4,10 @@ and CasADi+Ipopt on the same random QPs (one CBF row + box, m = 2) and SOCPs (on
 Per-call wall time from Python (median, p95, p99, max — including any recovery) and the ratio to
 this filter; ``max|Δu|`` is the largest difference to this filter's answer over the instances; the
 recovery rate is the share of calls whose fast answer did not verify.  A last section replays the
-filter programs of a Chapter 6 robot closed loop (EGPBarrier, joint bound, FT).  Run:
+filter programs of a Chapter 6 robot closed loop (``make("ft-egpbarrier-joint", ...)``: EGPBarrier,
+joint bound, FT), twice: with the cone feasibility diagnostics in every solve (``cone_diagnostics=True``,
+what the Chapter 6 class did by default before the issue-12 rewrite) and without them (the recipe's
+default).  Run:
 ``python bench/bench_filter.py`` (``--quick`` for a smoke run).
 """
 
@@ -185,10 +188,11 @@ def bench(kind: str, n: int, repeat: int, slow_n: int) -> list[tuple]:
     return rows
 
 
-def robot_steps(quick: bool) -> tuple[np.ndarray, float, int]:
+def robot_steps(quick: bool, cone_diagnostics: bool = True) -> tuple[np.ndarray, float, int]:
     """Filter programs of a Chapter 6 robot closed loop (EGPBarrier, joint bound, FT at 1.01 s),
-    replayed through the same filter: per-call times and the recovery rate."""
-    from gpsafe.control.chapter6 import EGPBarrier, Goal, linear_feedback
+    replayed through the same filter: per-call times and the recovery rate.  ``cone_diagnostics``:
+    the filter evaluates Theorem 6.4.1 / Lemmas 6.4.2-6.4.3 in every solve."""
+    from gpsafe.control import Goal, linear_feedback, make
     from gpsafe.learning import CompoundGP
     from gpsafe.sim import simulate
     from gpsafe.sim.native import NativePlant
@@ -202,12 +206,12 @@ def robot_steps(quick: bool) -> tuple[np.ndarray, float, int]:
     gp = CompoundGP(n_inputs=2, f_length_scale=1.5, f_signal_std=0.5, g_length_scale=0.7, g_signal_std=1.3)
     gp.fit(X, U, y)
     K = 20.0 * np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
-    ctrl = EGPBarrier(
+    ctrl = make(
+        "ft-egpbarrier-joint",
         pm.nominal,
         pm.safety["obstacle"],
-        (1.0, 1.0),
+        alphas=(1.0, 1.0),
         gp=gp,
-        bound="joint",
         psi_f=1.9,
         psi_g=0.85,
         params=pm.objective_params,
@@ -215,6 +219,7 @@ def robot_steps(quick: bool) -> tuple[np.ndarray, float, int]:
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
         du_max=0.2,
         fault_time=1.01,
+        cone_diagnostics=cone_diagnostics,
     )
     F = ctrl.filter
     F.retry_with_reference = False
@@ -266,12 +271,17 @@ def main() -> None:
         print(
             f"speed-up vs fastest cvxpy: {cvx / rows[0][1]:.0f}×; median target met: {rows[0][1] <= target}"
         )
-    t, rec, steps = robot_steps(args.quick)
-    q = np.percentile(t, [50, 95, 99])
-    print(f"\nRobot closed loop (EGPBarrier joint + FT, {steps} steps replayed ×5), target recovery <= 0.5 %")
-    print("| median [us] | p95 [us] | p99 [us] | max [us] | recovery |")
-    print("|-------------|----------|----------|----------|----------|")
-    print(f"| {q[0]:11.1f} | {q[1]:8.1f} | {q[2]:8.1f} | {t.max():8.1f} | {rec:8.2%} |")
+    for diag in (True, False):
+        t, rec, steps = robot_steps(args.quick, cone_diagnostics=diag)
+        q = np.percentile(t, [50, 95, 99])
+        what = "with" if diag else "without"
+        print(
+            f"\nRobot closed loop (EGPBarrier joint + FT, {steps} steps replayed ×5, {what} cone diagnostics), "
+            "target recovery <= 0.5 %"
+        )
+        print("| median [us] | p95 [us] | p99 [us] | max [us] | recovery |")
+        print("|-------------|----------|----------|----------|----------|")
+        print(f"| {q[0]:11.1f} | {q[1]:8.1f} | {q[2]:8.1f} | {t.max():8.1f} | {rec:8.2%} |")
 
 
 if __name__ == "__main__":
