@@ -58,7 +58,7 @@ def local_cluster(n_workers: int | None = None) -> Any:
         n_workers=int(n or 1),
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address=":0",  # any free port (several clusters on one machine)
         silence_logs=logging.ERROR,
     )
 
