@@ -30,6 +30,11 @@ DEFAULT_FLAGS = (
     "-Wl,-Bsymbolic",
 )
 
+#: CasADi-generated code (filter programs, episode policies): long straight-line functions that
+#: compile twice as fast at -O1 and run about as fast; the loops that need -O2 (the conic
+#: interior-point solver) ask for it with ``#pragma GCC optimize`` in their own source.
+GENERATED_FLAGS = tuple("-O1" if f == "-O2" else f for f in DEFAULT_FLAGS)
+
 
 class CompilerNotFoundError(RuntimeError):
     """No C compiler on PATH (install gcc, e.g. ``apt-get install gcc``, or set ``CC``)."""
@@ -116,4 +121,4 @@ def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
         gen.generate(tmp + os.sep)
         source = (Path(tmp) / "gen.c").read_text()
     extra = [src for sym, src in _EXTERNAL_SOURCES.items() if f"{sym}(" in source]
-    return shared_library(source + "".join(extra), stem=stem)
+    return shared_library(source + "".join(extra), stem=stem, flags=GENERATED_FLAGS)

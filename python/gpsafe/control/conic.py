@@ -130,7 +130,12 @@ def conic_solver(
     key = hashlib.sha256(repr((n, n_linear, cones, max_iter, tol)).encode()).hexdigest()[:12]
     name = f"gpsafe_ipm_{key}"
     if name not in _INSTANCES:
-        _INSTANCES[name] = ipm_core_source() + _wrapper(name, n, n_linear, cones, max_iter, tol)
+        # -O2 for the solver's loops even inside generated code compiled at -O1 (gpsafe._cc)
+        _INSTANCES[name] = (
+            '\n#pragma GCC optimize ("O2")\n'
+            + ipm_core_source()
+            + _wrapper(name, n, n_linear, cones, max_iter, tol)
+        )
         _cc.register_external_source(name, _INSTANCES[name])
     so = _cc.shared_library(_INSTANCES[name], stem=name)
     return ca.external(name, str(so))
