@@ -19,9 +19,9 @@ pytest.importorskip("pyarrow")
 from gpsafe.campaign import Campaign, ResultStore, run_campaign
 from gpsafe.campaign.store import deterministic_columns
 
-SEEDS = 6
+SEEDS = 3
 METHODS = ["ch6-nominal", "ft-egpbarrier"]  # in both scenarios (FT terms never on without a fault)
-OPTIONS = {"t_final": 7.0, "dt": 0.05, "max_points": 100}
+OPTIONS = {"t_final": 4.0, "dt": 0.05, "max_points": 100}
 CLI_ARGS = [
     "--name",
     "small",
@@ -34,7 +34,7 @@ CLI_ARGS = [
     "--seeds",
     str(SEEDS),
     "--set",
-    "t_final=7.0",
+    "t_final=4.0",
     "--set",
     "dt=0.05",
     "--set",

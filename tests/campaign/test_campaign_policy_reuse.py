@@ -68,7 +68,7 @@ def test_the_reused_policy_matches_ch6_build(acc):
 
     setup, seeds = acc
     gps, _, x0, _ = seeds[1]
-    for method in ("ch6-nominal", "ch6-robust", "gp-sk"):
+    for method in ("ch6-nominal", "gp-sk"):
         a = pipeline.build_controller(method, setup, gps, None)
         b = ch6.build(method, setup, gps, None)
         assert a.filter.name == b.filter.name

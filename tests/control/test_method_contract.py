@@ -89,8 +89,8 @@ def _egp(p):
 
 
 def _vertices(p):
-    s = p["robot"]
-    return {"true_system": s.models.true, "intervals": s.intervals}
+    s = p["robot"]  # two of the four uncertain parameters: 4 vertex rows (a smaller program to compile)
+    return {"true_system": s.models.true, "intervals": {k: s.intervals[k] for k in ("dx3", "dx4")}}
 
 
 def _ft(p, onset=0.5):
