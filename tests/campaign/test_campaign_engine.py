@@ -13,9 +13,6 @@ import time
 import numpy as np
 import pytest
 
-pytest.importorskip("dask.distributed")
-pytest.importorskip("pyarrow")
-
 from gpsafe.campaign import Campaign, ResultStore, run_campaign
 from gpsafe.campaign.store import deterministic_columns
 

@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
-
-pytest.importorskip("dask.distributed")
-
 from gpsafe.experiments import ch6
 from gpsafe.experiments.report import RunConfig
 

@@ -82,7 +82,7 @@ class Block:
         return []
 
     def write(self, ctx: StepContext) -> dict[str, dict[str, Any]]:
-        raise NotImplementedError
+        raise NotImplementedError  # the hook every constraint block defines (see the class doc)
 
     def describe(self) -> dict[str, Any]:
         return {"block": type(self).__name__, "name": self.name}
@@ -94,7 +94,7 @@ class Modifier(Block):
     on: str = ""
 
     def modify(self, ctx: StepContext, name: str, data: dict[str, Any]) -> dict[str, Any]:
-        raise NotImplementedError
+        raise NotImplementedError  # the hook every modifier defines (see the class doc)
 
 
 def _barrier_row(ctx: StepContext, barrier: HOCBF) -> dict[str, Any]:
