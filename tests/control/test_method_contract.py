@@ -1,23 +1,31 @@
-"""The contract every registered method keeps: built by name on its plant, it runs in the Python loop
-and in the C++ episode with the same trajectory, reports valid statuses and the same diagnostics,
-and refuses a NaN state.  Adding a method = one line in ``CASES``."""
+"""The contract every registered method keeps (:func:`method_contract.check_contract`): built by name
+on its plant, it runs in the Python loop and in the C++ episode with the same trajectory, reports
+valid statuses and the same diagnostics, and refuses a NaN state. This file holds the cases of the
+concepts and of Chapters 4 and 6; adding a method = one line in ``CASES`` (or in its chapter's
+contract file, see ``method_contract.CONTRACT_FILES``)."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
+from method_contract import (
+    CONTRACT_FILES,
+    DT,
+    T_FINAL,
+    chapters_of,
+    check_contract,
+    methods_of,
+    missing_contract_files,
+    no_retry,
+)
 
-from gpsafe.control import SafeController, Status, available, make
+from gpsafe.control import SafeController, available, make
 from gpsafe.experiments import ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.sim import simulate
 from gpsafe.sim.episode import run_native_episode
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch4
-
-DT, T_FINAL = 0.05, 1.0
 
 
 def _robot_gps(rng):
@@ -131,48 +139,18 @@ CASES = {
 
 
 def test_every_registered_method_has_a_contract_case():
-    assert set(available()) == set(CASES)
+    assert set(CASES) == methods_of(chapters_of("test_method_contract.py"))
 
 
-def _no_retry(ctrl: SafeController) -> None:
-    """The compiled chain has no Ipopt retry: compare like with like."""
-    ctrl.filter.retry_with_reference = False
-    if isinstance(ctrl.reference, SafeController):
-        _no_retry(ctrl.reference)
+def test_every_registry_chapter_has_a_contract_file():
+    assert {info.chapter for info in available().values()} <= set(CONTRACT_FILES)
+    assert missing_contract_files() == []
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_method_contract(plants, name):
     models, args, kw = CASES[name](plants)
-    ctrl = make(name, *args, **kw)
-    assert isinstance(ctrl, SafeController) and ctrl.method in available()
-    _no_retry(ctrl)
-    x0 = models.x0
-    # Python loop
-    traj = simulate(NativePlant(models.true), ctrl, T_FINAL, DT, x0=x0, progress=False)
-    # the same controller, compiled, inside the C++ episode
-    names = ctrl.diagnostic_names
-    native = run_native_episode(
-        NativePlant(models.true), t_final=T_FINAL, dt=DT, x0=x0, **ctrl.native_episode_args()
-    )
-    np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
-    np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-8)
-    codes = {s.code for s in Status}
-    status = native.diagnostics["status"]
-    assert set(np.unique(status)) <= codes, np.unique(status)
-    for key in names:  # every C++ diagnostic is a Python diagnostic with the same values
-        col = f"diag.{key}"
-        assert col in traj.columns, key
-        np.testing.assert_allclose(native.diagnostics[key], traj[col][:-1], rtol=1e-9, atol=1e-8, err_msg=key)
-    extra = {c[5:].split("[")[0] for c in traj.group("diag")} - {k.split("[")[0] for k in names}
-    assert extra <= {"solve_time", "thm641", "lemma642", "lemma643_zeta"}, extra
-    assert {"status", "feasible", "fallback", "margin", "u_ref"} <= {k.split("[")[0] for k in names}
-    # a NaN state: a clear error in Python, a NaN input (never a silent control) from the policy
-    bad = np.full(models.nominal.n, math.nan)
-    with pytest.raises(ValueError, match="non-finite"):
-        ctrl.step(0.0, bad)
-    u = ctrl.policy()(bad, 0.0, ctrl.posterior_input(x0), ctrl.episode_s0)[0]
-    assert np.isnan(np.asarray(u)).all()
+    check_contract(name, models, args, kw)
 
 
 def test_a_scikit_learn_gp_runs_in_python_and_is_refused_by_the_episode(plants):
@@ -206,7 +184,7 @@ def test_online_learning_is_the_same_in_python_and_in_the_episode(plants):
         ctrl = make(
             "ft-gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, du_max=300.0, detection_time=0.5, online=True
         )
-        _no_retry(ctrl)
+        no_retry(ctrl)
         if engine == "python":
             traj = simulate(
                 NativePlant(models.true), ctrl, T_FINAL, DT, x0=models.x0, learner=ctrl, progress=False
@@ -243,7 +221,7 @@ def test_a_controller_as_the_reference_runs_in_the_same_policy(plants):
     }
     ctrl = ch6.build("ft-egpbarrier", s, gps, 0.5)
     assert isinstance(ctrl.reference, SafeController) and ctrl.gps == [gps["compound"], gps["clf"]]
-    _no_retry(ctrl)
+    no_retry(ctrl)
     traj = simulate(NativePlant(pm.true), ctrl, T_FINAL, DT, x0=pm.x0, progress=False)
     native = run_native_episode(
         NativePlant(pm.true), t_final=T_FINAL, dt=DT, x0=pm.x0, **ctrl.native_episode_args()

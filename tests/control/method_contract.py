@@ -1,0 +1,99 @@
+"""The contract check every registered method passes (shared by the per-chapter contract files).
+
+A chapter's contract file (``test_method_contract.py`` for the concepts and Chapters 4 and 6,
+``test_chapter<N>_contract.py`` for the others) holds one case per method of its chapter and calls
+:func:`check_contract` on each; :data:`CONTRACT_FILES` says which file covers which registry
+chapter, so a method registered under a chapter without a contract file fails the registry check.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gpsafe.control import SafeController, Status, available, make
+from gpsafe.sim import simulate
+from gpsafe.sim.episode import run_native_episode
+from gpsafe.sim.native import NativePlant
+
+DT, T_FINAL = 0.05, 1.0
+
+#: registry chapter -> the test file holding the contract cases of its methods
+CONTRACT_FILES = {
+    "concept": "test_method_contract.py",
+    "ch4": "test_method_contract.py",
+    "ch6": "test_method_contract.py",
+}
+
+#: Python-step-only diagnostics (the C++ policy does not compute them)
+PYTHON_ONLY_DIAGNOSTICS = {"solve_time", "thm641", "lemma642", "lemma643_zeta"}
+
+
+def methods_of(chapters: set[str] | frozenset[str]) -> set[str]:
+    """The registered method names whose registry chapter is in ``chapters``."""
+    return {n for n, info in available().items() if info.chapter in chapters}
+
+
+def chapters_of(filename: str) -> set[str]:
+    """The registry chapters whose contract cases ``filename`` holds."""
+    return {c for c, f in CONTRACT_FILES.items() if f == filename}
+
+
+def no_retry(ctrl: SafeController) -> None:
+    """The compiled chain has no Ipopt retry: compare like with like."""
+    ctrl.filter.retry_with_reference = False
+    if isinstance(ctrl.reference, SafeController):
+        no_retry(ctrl.reference)
+
+
+def check_contract(
+    name: str,
+    models: Any,
+    args: tuple[Any, ...],
+    kw: dict[str, Any],
+    t_final: float = T_FINAL,
+    dt: float = DT,
+    x0: Any = None,
+) -> SafeController:
+    """Build ``name`` by registry name; the Python loop and the C++ episode of the same controller
+    give the same trajectory and diagnostics, statuses are valid, a NaN state is refused."""
+    ctrl = make(name, *args, **kw)
+    assert isinstance(ctrl, SafeController) and ctrl.method in available()
+    no_retry(ctrl)
+    x0 = models.x0 if x0 is None else np.asarray(x0, dtype=float)
+    # Python loop
+    traj = simulate(NativePlant(models.true), ctrl, t_final, dt, x0=x0, progress=False)
+    # the same controller, compiled, inside the C++ episode
+    names = ctrl.diagnostic_names
+    native = run_native_episode(
+        NativePlant(models.true), t_final=t_final, dt=dt, x0=x0, **ctrl.native_episode_args()
+    )
+    np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
+    np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-8)
+    codes = {s.code for s in Status}
+    status = native.diagnostics["status"]
+    assert set(np.unique(status)) <= codes, np.unique(status)
+    for key in names:  # every C++ diagnostic is a Python diagnostic with the same values
+        col = f"diag.{key}"
+        assert col in traj.columns, key
+        np.testing.assert_allclose(native.diagnostics[key], traj[col][:-1], rtol=1e-9, atol=1e-8, err_msg=key)
+    extra = {c[5:].split("[")[0] for c in traj.group("diag")} - {k.split("[")[0] for k in names}
+    assert extra <= PYTHON_ONLY_DIAGNOSTICS, extra
+    assert {"status", "feasible", "fallback", "margin", "u_ref"} <= {k.split("[")[0] for k in names}
+    # a NaN state: a clear error in Python, a NaN input (never a silent control) from the policy
+    bad = np.full(models.nominal.n, math.nan)
+    with pytest.raises(ValueError, match="non-finite"):
+        ctrl.step(0.0, bad)
+    u = ctrl.policy()(bad, 0.0, ctrl.posterior_input(x0), ctrl.episode_s0)[0]
+    assert np.isnan(np.asarray(u)).all()
+    return ctrl
+
+
+def missing_contract_files() -> list[str]:
+    """The contract files named in :data:`CONTRACT_FILES` that are missing (for the registry check)."""
+    here = Path(__file__).parent
+    return sorted(f for f in set(CONTRACT_FILES.values()) if not (here / f).is_file())
