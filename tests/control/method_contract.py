@@ -26,6 +26,7 @@ DT, T_FINAL = 0.05, 1.0
 CONTRACT_FILES = {
     "concept": "test_method_contract.py",
     "ch4": "test_method_contract.py",
+    "ch5": "test_chapter5_contract.py",
     "ch6": "test_method_contract.py",
 }
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 #: modules that register methods when imported
-METHOD_MODULES = ("gpsafe.control.recipes",)
+METHOD_MODULES = ("gpsafe.control.recipes", "gpsafe.control.gain_fault")
 
 
 @dataclass(frozen=True)
