@@ -420,7 +420,7 @@ class GainVertices(Block):
 
 # ------------------------------------------------------------------------------------ recipes
 #: the thesis settings of Section 5.5: ACC (5.25) for the CBF names, robot (5.26) for the HOCBF names
-ACC_GAIN = {"theta_bounds": (0.4, 1.0), "eta": 3.0, "kappa": 3.0, "psi": 0.5}
+ACC_GAIN = {"theta_bounds": (0.4, 1.0), "eta": 3.0, "kappa": 3.0, "psi": 0.5, "alphas": (1.0,)}
 ROBOT_GAIN = {"theta_bounds": (0.35, 1.0), "eta": 10.0, "kappa": 1.0, "psi": 0.1}
 THETA0 = {"cbf": {"h": 0.9, "l": 0.5}, "hocbf": {"h": (0.9, 0.8), "l": (0.5, 0.4)}}
 
@@ -635,14 +635,17 @@ make_robust_gp_hocbf = recipe(
 )(_robust_recipe("hocbf"))
 
 
-@recipe("cbf", "ch5", "CBF filter on the nominal model (relative degree 1; ref. [21])", defaults={})
+@recipe("cbf", "ch5", "CBF filter on the nominal model (relative degree 1; ref. [21])", {"alphas": (1.0,)})
 def make_cbf(system: Any, h: Any = None, *, method: str = "cbf", **kw: Any) -> SafeController:
     """The nominal CBF (the ``hocbf`` concept with a relative-degree-1 check)."""
     return _relative_degree_one(make_hocbf(system, h, method=method, **kw), method)
 
 
 @recipe(
-    "gp-cbf", "ch5", "GP-CBF: the CBF row with the residual GP's mean - psi std (ref. [34])", {"psi": 0.5}
+    "gp-cbf",
+    "ch5",
+    "GP-CBF: the CBF row with the residual GP's mean - psi std (ref. [34])",
+    {"psi": 0.5, "alphas": (1.0,)},
 )
 def make_gp_cbf(system: Any, h: Any = None, *, method: str = "gp-cbf", **kw: Any) -> SafeController:
     """The learned CBF without estimation (the ``gp-hocbf`` concept with a relative-degree-1 check)."""
