@@ -8,6 +8,7 @@ chapter, so a method registered under a chapter without a contract file fails th
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ DT, T_FINAL = 0.05, 1.0
 #: registry chapter -> the test file holding the contract cases of its methods
 CONTRACT_FILES = {
     "concept": "test_method_contract.py",
+    "ch3": "test_chapter3_contract.py",
     "ch4": "test_method_contract.py",
     "ch5": "test_chapter5_contract.py",
     "ch6": "test_method_contract.py",
@@ -66,14 +68,34 @@ def check_contract(
     assert isinstance(ctrl, SafeController) and ctrl.method in available()
     no_retry(ctrl)
     x0 = models.x0 if x0 is None else np.asarray(x0, dtype=float)
+    # a controller that learns online (ctrl.online) learns in both engines, each on its own copy
+    # of the GPs as they are now: the Python loop through the Learner hook, the episode by `learn`
+    online = ctrl.online is not None
+    native_gps = [copy.deepcopy(gp) for gp in ctrl.gps] if online else None
+    n0 = [gp.n_train_ for gp in ctrl.gps] if online else []
     # Python loop
-    traj = simulate(NativePlant(models.true), ctrl, t_final, dt, x0=x0, progress=False)
+    traj = simulate(
+        NativePlant(models.true), ctrl, t_final, dt, x0=x0, progress=False, learner=ctrl if online else None
+    )
     # the same controller, compiled, inside the C++ episode
     names = ctrl.diagnostic_names
-    native = run_native_episode(
-        NativePlant(models.true), t_final=t_final, dt=dt, x0=x0, **ctrl.native_episode_args()
-    )
+    args = ctrl.native_episode_args()
+    if online:
+        args["gps"] = native_gps
+    native = run_native_episode(NativePlant(models.true), t_final=t_final, dt=dt, x0=x0, **args)
     np.testing.assert_allclose(native.x, traj.x, rtol=1e-10, atol=1e-8)
+    if online:  # the same points (the Python hook also observes the last interval: at most one more)
+        for gp_py, gp_c, k in zip(ctrl.gps, native_gps, n0, strict=True):
+            added = gp_c.n_train_ - k
+            assert 0 <= gp_py.n_train_ - k - added <= 1
+            if added == 0:
+                continue
+            np.testing.assert_allclose(
+                gp_c.X_train_[k:], gp_py.X_train_[k : k + added], rtol=1e-10, atol=1e-10
+            )
+            np.testing.assert_allclose(
+                gp_c.y_train_[k:], gp_py.y_train_[k : k + added], rtol=1e-10, atol=1e-10
+            )
     np.testing.assert_allclose(native.u_command, traj.u_cmd[:-1], rtol=1e-10, atol=1e-8)
     codes = {s.code for s in Status}
     status = native.diagnostics["status"]

@@ -54,7 +54,11 @@ class SafeController:
         The nominal :class:`~gpsafe.systems.ControlAffineSystem` (what the controller knows);
         its input box must be finite.
     blocks:
-        Constraint blocks and modifiers (:mod:`gpsafe.control.blocks`).
+        Constraint blocks and modifiers (:mod:`gpsafe.control.blocks`). At most one may be a *law
+        block* (a ``law(ctx) -> (u, diagnostics)`` method, e.g. the Chapter 3 tracking laws of
+        :mod:`gpsafe.control.adaptive_tracking`): its law, a function of the whole context
+        (state, time, posteriors, controller state), is the reference, and a law block may stand
+        alone (the program is then the input box: ``u = sat(law)``).
     reference:
         ``reference(t, x) -> u_ref`` in generic arithmetic (numbers and CasADi symbols), another
         :class:`SafeController` (e.g. the CLF-QP reference of Chapter 6), or ``None`` (``u_ref = 0``).
@@ -135,8 +139,17 @@ class SafeController:
         self.constraints = [b for b in self.blocks if not isinstance(b, Modifier)]
         self.modifiers = [b for b in self.blocks if isinstance(b, Modifier)]
         names = [c.name for b in self.constraints for c in b.constraints()]
-        if not names:
-            raise ValueError("a safe controller needs at least one constraint block")
+        laws = [b for b in self.blocks if callable(getattr(b, "law", None))]
+        if len(laws) > 1:
+            raise ValueError(f"one law block per controller, got {[b.name for b in laws]}")
+        #: the block whose ``law(ctx)`` is the reference (a tracking law of its context), or None
+        self.law = laws[0] if laws else None
+        if not names and self.law is None:
+            raise ValueError("a safe controller needs at least one constraint block (or a law block)")
+        if self.law is not None and (reference is not None or cost is not None):
+            raise ValueError(
+                "a controller with a law block takes no reference or cost: the law is its reference"
+            )
         for mod in self.modifiers:
             if not any(b.name == mod.on for b in self.constraints):
                 raise ValueError(f"modifier {mod.name!r} acts on unknown block {mod.on!r}")
@@ -271,8 +284,18 @@ class SafeController:
                 vals[f"{cname}.M"] = d["M"] * ca.repmat(s.T, d["M"].shape[0], 1)
                 vals[f"{cname}.c"] = d["c"]
             diag.update(d.get("diag", {}))
+        # a law block's law(ctx) -> (u, diagnostics), of x, t, g, s, replaces the reference input r
+        u_ref = r
+        if self.law is not None:
+            u_law, law_diag = self.law.law(ctx)
+            u_ref = ca.vec(ca.SX(u_law))
+            if u_ref.numel() != m:
+                raise ValueError(
+                    f"the law of block {self.law.name!r} gives {u_ref.numel()} inputs, expected {m}"
+                )
+            diag.update(law_diag)
         if self.cost is None:
-            vals["u_ref"] = r / s
+            vals["u_ref"] = u_ref / s
         else:
             T = self.terms
             zsym = ca.vertcat(self.system.x, T.params.symbols) if T is not None else self.system.x
@@ -302,7 +325,7 @@ class SafeController:
             for i in range(beta.numel()):
                 pre_diag.append((f"beta_{i}" if single else f"{bar.name}.beta_{i}", beta[i]))
         if self.cost is None:
-            uref_diag = ca.fmin(ca.fmax(r, ca.DM(self.lb)), ca.DM(self.ub))
+            uref_diag = ca.fmin(ca.fmax(u_ref, ca.DM(self.lb)), ca.DM(self.ub))
         else:
             Hu = self.cost.H[:m, :m]
             uref_diag = -ca.mtimes(ca.DM(np.linalg.inv(Hu)), Fx[:m])
@@ -340,7 +363,8 @@ class SafeController:
             ("status", status),
             ("feasible", ca.if_else(hyb, nan, ca.if_else(st == 0, 1.0, 0.0))),
             ("fallback", fallback),
-            ("margin", ca.if_else(hyb, nan, ca.mmin(mg[: self.n_hard]))),
+            # without hard constraints (a law block alone) the margin is the input box's
+            ("margin", ca.if_else(hyb, nan, ca.mmin(mg[: self.n_hard] if self.n_hard else mg))),
         ]
         for i, nm in enumerate(F.margin_names[: self.n_hard]):
             post_diag.append((f"margin_{nm}", ca.if_else(hyb, nan, mg[i])))

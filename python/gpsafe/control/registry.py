@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 #: modules that register methods when imported
-METHOD_MODULES = ("gpsafe.control.recipes", "gpsafe.control.gain_fault")
+METHOD_MODULES = ("gpsafe.control.recipes", "gpsafe.control.gain_fault", "gpsafe.control.adaptive_tracking")
 
 
 @dataclass(frozen=True)
