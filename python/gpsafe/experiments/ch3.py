@@ -1,0 +1,546 @@
+"""Chapter 3 reproduction: Figures 3.4–3.6 and claims R3.1–R3.4 on the pendulum (3.30).
+
+Pipeline:
+
+1. **Data** (Section 3.5.2.1): the PD law ``u = −k_P ω1 − k_D ω2`` (``k_P = 7``, ``k_D = 5``,
+   tracking ``z_d = sin t``, no fault) runs on the true plant from random starts (uniform on
+   ``[−5, 5]²``); every 0.1 s one measurement of ``f`` — the finite difference of ``z2`` over the
+   next control interval minus ``g u``, at the interval midpoint — plus ``N(0, 0.1²)`` noise.  Main
+   dataset: 3 starts × 4 s = 120 points; Fig. 3.6(c,d): (starts, time) = (2, 6), (3, 4), (4, 3),
+   (6, 2) s, 120 points each.  Saved with the run.
+2. **GPs**: SE kernel ``σ_f = 1``, ``l = 1``, ``σ_n = 0.1`` (printed; kept fixed).
+3. **Fig. 3.4**: GP-AFTC (3.8) for ``ᾱ ∈ {0.01, 0.1, 0.5, 1}`` s under the bias ``0.5 cos t`` on
+   ``[1, 7.5)`` s and ``0.3 cos t`` on ``[7.5, 15)`` s.
+4. **Fig. 3.5**: ET-DDAFTC (3.21) from an empty dataset, same delays and fault; data counts.
+5. **Fig. 3.6**: (a,b) GP-AFTC, ET-DDAFTC, NN-FTAFTC [65], ET-DDC [29] at ``ᾱ = 0.01`` s;
+   (c,d) GP-AFTC on the four offline datasets vs ET-DDAFTC.
+
+Every claim's verdict is computed from the trajectories of this run (saved with the run id).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpsafe.control import make
+from gpsafe.control.adaptive_tracking import DesiredTrajectory, care_upsilon, empty_gp, lipschitz_pendulum
+from gpsafe.experiments.common import true_plant
+from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
+from gpsafe.faults import ActuatorFault
+from gpsafe.learning import GaussianProcess
+from gpsafe.protocols import ControlOutput
+from gpsafe.sim import Trajectory, plot, simulate
+from gpsafe.systems.plants import PlantModels, pendulum
+
+__all__ = ["DATASETS", "TITLE", "PDCollector", "Settings", "collect_data", "run", "settings"]
+
+TITLE = "GP-based adaptive FTC with delayed predictions and event-triggered learning (Figs 3.4–3.6)"
+#: (initialisations, collection time [s]) of the offline datasets of Fig. 3.6(c,d); #2 is the main one
+DATASETS = ((2, 6.0), (3, 4.0), (4, 3.0), (6, 2.0))
+PRINTED_COUNTS = {0.01: 15, 0.1: 8, 0.5: 6, 1.0: 5}  # Section 3.5.2.2
+LABELS = {
+    "gp-aftc": "GP-AFTC",
+    "et-ddaftc": "ET-DDAFTC",
+    "nn-ftaftc": "NN-FTAFTC [65]",
+    "et-ddc": "ET-DDC [29]",
+}
+
+
+@dataclass
+class Settings:
+    """Every number of the Chapter 3 experiments (recorded with the runs)."""
+
+    dt: float  # s, control period (the laws are sampled; the thesis integrates in continuous time)
+    t_final: float = 15.0  # s (the fault schedule ends at 15 s)
+    delays: tuple[float, ...] = (0.01, 0.1, 0.5, 1.0)  # ᾱ (printed)
+    kP: float = 7.0  # PD collection law (printed)
+    kD: float = 5.0
+    sample: float = 0.1  # s between measurements (printed)
+    noise_std: float = 0.1  # σ_n (printed)
+    gp: dict[str, float] = field(
+        default_factory=lambda: {"length_scale": 1.0, "signal_std": 1.0, "noise_std": 0.1}
+    )
+    k1: float = 6.0  # adaptive law (printed)
+    h1: float = 2.0
+    k0: float = 1.0  # k̂(0) (not printed: chosen)
+    h0: float = 0.1  # ĥ(0) (not printed: chosen)
+    beta: float = 2.0  # β̄ (printed)
+    Z_tilde: float = 5.0  # bound on ‖ż‖ used in (3.25) (not printed: chosen; the measured sup is reported)
+    Zd_tilde: float = 1.0  # ‖ż_d*‖ = ‖[cos t, −sin t]‖ = 1
+    settle: float = 10.0  # s: the "ultimate" error is measured on [settle, t_final]
+    tolerance: float = 0.2  # seeds: a run "fails to track" when max ‖ω‖ on [settle, t_final] exceeds it
+    u_max: float = 100.0  # N m, input box of the law controllers (never active in these runs)
+
+
+def settings(config: RunConfig) -> Settings:
+    """Quick mode: control period 0.01 s; full mode: 0.005 s (both represent every delay)."""
+    return Settings(dt=0.01 if config.quick else 0.005)
+
+
+def bias_fault() -> list[ActuatorFault]:
+    """``Δh = 0.5 cos t`` on ``[1, 7.5)`` s and ``0.3 cos t`` on ``[7.5, 15)`` s (Section 3.5.1)."""
+
+    def b1(t: float) -> float:
+        return 0.5 * math.cos(t)
+
+    def b2(t: float) -> float:
+        return 0.3 * math.cos(t)
+
+    return [
+        ActuatorFault(1.0, bias=b1, end=7.5, name="0.5 cos t"),
+        ActuatorFault(7.5, bias=b2, end=15.0, name="0.3 cos t"),
+    ]
+
+
+class PDCollector:
+    """The data-collection law ``u = −k_P ω1 − k_D ω2`` with ``ω = z − [z_d, ż_d]``."""
+
+    def __init__(self, kP: float, kD: float, desired: DesiredTrajectory | None = None) -> None:
+        self.kP, self.kD = float(kP), float(kD)
+        self.desired = desired or DesiredTrajectory()
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, t: float, x: np.ndarray) -> ControlOutput:
+        zd = self.desired.values(np.array([t]), 1)[0]
+        w = np.asarray(x, dtype=float) - zd[:2]
+        return ControlOutput(np.array([-self.kP * w[0] - self.kD * w[1]]), {})
+
+
+def measurements(
+    traj: Trajectory, models: PlantModels, sample: float, std: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``sample`` seconds: ``y = (z2(t+Δt) − z2(t))/Δt − g u`` at the midpoint + noise."""
+    t, x, u = traj.t, traj.x, traj.u[:, 0]
+    g = 1.0 / (models.nominal.params.as_dict()["m"] * models.nominal.params.as_dict()["l"] ** 2)
+    every = max(1, round(sample / (t[1] - t[0])))
+    idx = np.arange(0, len(t) - 1, every)
+    mid = 0.5 * (x[idx] + x[idx + 1])
+    y = (x[idx + 1, 1] - x[idx, 1]) / (t[idx + 1] - t[idx]) - g * u[idx]
+    return mid, y + std * rng.normal(size=y.size)
+
+
+def collect_data(
+    models: PlantModels, plant: Any, s: Settings, starts: int, duration: float, seed: int
+) -> tuple[np.ndarray, np.ndarray, list[Trajectory]]:
+    """``starts`` PD runs of ``duration`` s from uniform random starts on ``[−5, 5]²`` (no fault)."""
+    rng = np.random.default_rng(seed)
+    X, Y, trajs = [], [], []
+    for _ in range(starts):
+        x0 = rng.uniform(-5.0, 5.0, size=2)
+        tr = simulate(
+            plant,
+            PDCollector(s.kP, s.kD),
+            duration,
+            s.dt,
+            x0=x0,
+            progress=False,
+            config={"role": "data collection"},
+        )
+        xm, ym = measurements(tr, models, s.sample, s.noise_std, rng)
+        X.append(xm)
+        Y.append(ym)
+        trajs.append(tr)
+    return np.vstack(X), np.concatenate(Y), trajs
+
+
+def fit_gp(X: np.ndarray, y: np.ndarray, s: Settings) -> GaussianProcess:
+    return GaussianProcess(**s.gp).fit(X, y, optimize=False)
+
+
+def _metrics(traj: Trajectory, s: Settings) -> dict[str, float]:
+    t = traj.t[:-1]
+    e = traj["diag.track.e_norm"][:-1]
+    late = t >= s.settle - 1e-9
+    zdot = np.diff(traj.x, axis=0) / np.diff(traj.t)[:, None]
+    out = {
+        "e_max": float(e.max()),
+        "e_ult": float(e[late].max()),
+        "e_mean_late": float(e[late].mean()),
+        "e_mean": float(e.mean()),
+        "e_final": float(e[-1]),
+        "zdot_sup": float(np.linalg.norm(zdot, axis=1).max()),
+    }
+    if "diag.aftc.events" in traj.columns:
+        fired = traj["diag.aftc.fired"][:-1] > 0.5
+        out["events"] = int(fired.sum())
+        out["last_event_t"] = float(t[np.flatnonzero(fired)[-1] - 1]) if fired.any() else math.nan
+    return out
+
+
+class _Runner:
+    def __init__(self, models: PlantModels, plant: Any, s: Settings, config: RunConfig, outdir: Path) -> None:
+        self.models, self.plant, self.s, self.config, self.outdir = models, plant, s, config, outdir
+
+    def run(self, method: str, name: str, save: bool = True, **kw: Any) -> Trajectory:
+        s = self.s
+        common = {"k1": s.k1, "h1": s.h1, "k0": s.k0, "h0": s.h0, "beta": s.beta}
+        opts = {"nn-ftaftc": {}, "et-ddc": {"beta": s.beta}}.get(method, common)
+        ctrl = make(method, self.models, u_max=s.u_max, **opts, **kw)
+        ctrl.filter.retry_with_reference = False
+        traj = simulate(
+            self.plant,
+            ctrl,
+            s.t_final,
+            s.dt,
+            x0=self.models.x0,
+            faults=bias_fault(),
+            learner=ctrl if ctrl.online is not None else None,
+            progress=False,
+            config={"run_id": self.config.run_id, "experiment": name, "method": method},
+        )
+        traj.meta["run_id"] = self.config.run_id
+        traj.meta["experiment"] = name
+        if save:
+            traj.save(self.outdir / "traj" / f"{name}.npz")
+        return traj
+
+
+def _online_kw(s: Settings, alpha: float) -> dict[str, Any]:
+    return {
+        "gp": empty_gp(2, **{k: s.gp[k] for k in ("length_scale", "signal_std", "noise_std")}),
+        "alpha": alpha,
+    }
+
+
+def _experiment(
+    runner: _Runner, s: Settings, seed: int, save: bool
+) -> tuple[dict[str, Trajectory], dict[str, Any]]:
+    """One pass: the datasets, Figs 3.4–3.6 runs. Returns trajectories and data info."""
+    models, plant = runner.models, runner.plant
+    data: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    collect: dict[str, Trajectory] = {}
+    for k, (starts, duration) in enumerate(DATASETS, start=1):
+        X, y, trs = collect_data(models, plant, s, starts, duration, seed=1000 * seed + k)
+        data[k] = (X, y)
+        for j, tr in enumerate(trs):
+            collect[f"collect_d{k}_{j}"] = tr
+        if save:
+            atomic_write(
+                runner.outdir / "data" / f"offline_dataset{k}.npz", lambda p, X=X, y=y: np.savez(p, X=X, y=y)
+            )
+    trajs: dict[str, Trajectory] = {}
+    main_gp = fit_gp(*data[2], s)
+    L_f = lipschitz_pendulum()
+    for a in s.delays:
+        trajs[f"gp_aftc_a{a:g}"] = runner.run("gp-aftc", f"gp_aftc_a{a:g}", save, gp=main_gp, alpha=a)
+        tr = runner.run(
+            "et-ddaftc",
+            f"et_ddaftc_a{a:g}",
+            save,
+            L_f=L_f,
+            Z_tilde=s.Z_tilde,
+            Zd_tilde=s.Zd_tilde,
+            **_online_kw(s, a),
+        )
+        trajs[f"et_ddaftc_a{a:g}"] = tr
+    a0 = s.delays[0]
+    trajs["nn_ftaftc"] = runner.run("nn-ftaftc", "nn_ftaftc", save)
+    trajs["et_ddc"] = runner.run("et-ddc", "et_ddc", save, **_online_kw(s, a0))
+    for k in range(1, len(DATASETS) + 1):
+        if k == 2:
+            trajs[f"offline_d{k}"] = trajs[f"gp_aftc_a{a0:g}"]
+            continue
+        trajs[f"offline_d{k}"] = runner.run(
+            "gp-aftc", f"offline_d{k}", save, gp=fit_gp(*data[k], s), alpha=a0
+        )
+    info = {"n_points": {k: len(v[1]) for k, v in data.items()}, "collect": collect, "data": data}
+    return trajs, info
+
+
+def theorem_bound(alpha: float, Z: float, Q: np.ndarray, L_f: float) -> float:
+    """``ω̄`` of Theorem 3.3.1, ``4 λmax(Υ) L_f Z̃ ᾱ / λmin(Q)``, or NaN where ``ᾱ ≥ 1/L_f``
+    (the theorem does not apply: vacuous)."""
+    if alpha * L_f >= 1.0:
+        return math.nan
+    Y = care_upsilon(Q)
+    return 4 * np.linalg.eigvalsh(Y).max() * L_f * Z * alpha / np.linalg.eigvalsh(Q).min()
+
+
+def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
+    L_f = lipschitz_pendulum()
+    Q = 5 * np.eye(2)
+    ds = s.delays
+    ult = [sm[f"gp_aftc_a{a:g}"]["e_ult"] for a in ds]
+    e0 = float(np.linalg.norm(pendulum().x0 - np.array([0.0, 1.0])))
+    measured1: dict[str, Any] = {"‖ω(0)‖": e0, "1/L_f [s]": 1 / L_f}
+    for a, u in zip(ds, ult, strict=True):
+        Z = sm[f"gp_aftc_a{a:g}"]["zdot_sup"]
+        bound = theorem_bound(a, Z, Q, L_f)
+        measured1[f"ᾱ={a:g}: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s"] = u
+        measured1[f"ᾱ={a:g}: Theorem 3.3.1 bound (Z̃ = measured sup‖ż‖ = {Z:.3g})"] = (
+            "vacuous (ᾱ ≥ 1/L_f)" if math.isnan(bound) else bound
+        )
+    tracks = ult[0] < 0.1 * e0
+    grows = all(b >= a * (1 - 1e-3) for a, b in itertools.pairwise(ult))
+    r31 = Claim(
+        "R3.1",
+        "3.4",
+        "GP-AFTC tracks; the error bound grows with the delay ᾱ",
+        measured1,
+        tracks and grows,
+        ("tracks at ᾱ = 0.01 (ultimate error < 10 % of ‖ω(0)‖)" if tracks else "does not track at ᾱ = 0.01")
+        + ("; ultimate error non-decreasing in ᾱ" if grows else "; ultimate error NOT monotone in ᾱ")
+        + "; the theorem's bound is vacuous for ᾱ ≥ 1/L_f",
+    )
+    counts = [sm[f"et_ddaftc_a{a:g}"]["events"] for a in ds]
+    measured2: dict[str, Any] = {}
+    for a, c in zip(ds, counts, strict=True):
+        measured2[f"ᾱ={a:g}: points collected (printed {PRINTED_COUNTS.get(a, '—')})"] = c
+        measured2[f"ᾱ={a:g}: last event [s]"] = sm[f"et_ddaftc_a{a:g}"]["last_event_t"]
+        measured2[f"ᾱ={a:g}: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s"] = sm[f"et_ddaftc_a{a:g}"]["e_ult"]
+    decreasing = all(b <= a for a, b in itertools.pairwise(counts))
+    fewer = max(counts) < 120
+    r32 = Claim(
+        "R3.2",
+        "3.5",
+        "ET-DDAFTC collects about 15/8/6/5 points for ᾱ = 0.01/0.1/0.5/1 s (fewer than the 120 offline)",
+        measured2,
+        decreasing and fewer,
+        f"counts {counts} vs printed {[PRINTED_COUNTS.get(a) for a in ds]}: "
+        + ("non-increasing in ᾱ" if decreasing else "NOT non-increasing in ᾱ")
+        + (", all below 120" if fewer else ", not all below 120"),
+    )
+    a0 = ds[0]
+    keys = {
+        "gp-aftc": f"gp_aftc_a{a0:g}",
+        "et-ddaftc": f"et_ddaftc_a{a0:g}",
+        "nn-ftaftc": "nn_ftaftc",
+        "et-ddc": "et_ddc",
+    }
+    late = {m: sm[k]["e_mean_late"] for m, k in keys.items()}
+    measured3: dict[str, Any] = {
+        f"{LABELS[m]}: mean ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s": v for m, v in late.items()
+    }
+    measured3.update({f"{LABELS[m]}: max ‖ω‖ over the run": sm[k]["e_max"] for m, k in keys.items()})
+    gp_worst = max(late["gp-aftc"], late["et-ddaftc"])
+    base_best = min(late["nn-ftaftc"], late["et-ddc"])
+    r33 = Claim(
+        "R3.3",
+        "3.6(a,b)",
+        "GP methods (GP-AFTC, ET-DDAFTC) end with smaller error than NN-FTAFTC and ET-DDC",
+        measured3,
+        gp_worst < base_best,
+        f"worst GP method {gp_worst:.3g} vs best baseline {base_best:.3g} (late mean ‖ω‖, ᾱ = {a0:g} s)",
+    )
+    off = {k: sm[f"offline_d{k}"] for k in range(1, len(DATASETS) + 1)}
+    online = sm[f"et_ddaftc_a{a0:g}"]
+    measured4: dict[str, Any] = {
+        f"offline dataset {k} ({n}×{d:g} s): mean ‖ω‖ over the run": off[k]["e_mean"]
+        for k, (n, d) in enumerate(DATASETS, 1)
+    }
+    measured4["online (ET-DDAFTC): mean ‖ω‖ over the run"] = online["e_mean"]
+    for k in off:
+        measured4[f"offline dataset {k}: mean ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s"] = off[k]["e_mean_late"]
+    measured4[f"online: mean ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s"] = online["e_mean_late"]
+    worst = max(off, key=lambda k: off[k]["e_mean"])
+    measured4["worst offline dataset"] = worst
+    r34 = Claim(
+        "R3.4",
+        "3.6(c,d)",
+        "offline dataset 4 (6 starts × 2 s) tracks worst of the four; online collection keeps a smaller error than offline",
+        measured4,
+        worst == 4 and online["e_mean"] < min(v["e_mean"] for v in off.values()),
+        f"worst offline: dataset {worst}; online mean ‖ω‖ {online['e_mean']:.3g} vs best offline {min(v['e_mean'] for v in off.values()):.3g}",
+    )
+    return [r31, r32, r33, r34]
+
+
+# ---------------------------------------------------------------------- figures
+def _panel(ax: Any, trajs: dict[str, Trajectory], column: str, ylabel: str, log: bool = False) -> None:
+    for label, tr in trajs.items():
+        ax.plot(tr.t[:-1], tr[column][:-1], lw=1, label=label)
+    ax.set_ylabel(ylabel)
+    if log:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+
+
+def _states(ax: Any, trajs: dict[str, Trajectory]) -> None:
+    t = next(iter(trajs.values())).t
+    zd = DesiredTrajectory().values(t, 1)
+    ax.plot(t, zd[:, 0], "k--", lw=1, label="z_d")
+    ax.plot(t, zd[:, 1], "k:", lw=1, label="ż_d")
+    for label, tr in trajs.items():
+        ax.plot(tr.t, tr.x[:, 0], lw=1, label=f"z1 {label}")
+    ax.set_ylabel("z1 (and desired)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+
+
+def _fig(path: Path, title: str, panels: list[Any]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels)), sharex=True)
+    for ax, draw in zip(np.atleast_1d(axes), panels, strict=True):
+        draw(ax)
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out = plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
+    plt.close(fig)
+    return out
+
+
+def _figures(trajs: dict[str, Trajectory], s: Settings, outdir: Path) -> list[Path]:
+    ds, a0 = s.delays, s.delays[0]
+    off = {f"ᾱ={a:g} s": trajs[f"gp_aftc_a{a:g}"] for a in ds}
+    on = {f"ᾱ={a:g} s": trajs[f"et_ddaftc_a{a:g}"] for a in ds}
+
+    def gains(group: dict[str, Trajectory]) -> Any:
+        def draw(ax: Any) -> None:
+            for label, tr in group.items():
+                ax.plot(tr.t[:-1], tr["diag.aftc.k_hat"][:-1], lw=1, label=f"k̂ {label}")
+                ax.plot(tr.t[:-1], tr["diag.aftc.h_hat"][:-1], lw=1, ls="--", label=f"ĥ {label}")
+            ax.set_ylabel("adaptive gains")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6, ncol=2)
+
+        return draw
+
+    def counts(ax: Any) -> None:
+        for label, tr in on.items():
+            fired = tr["diag.aftc.fired"][:-1] > 0.5
+            ax.step(
+                tr.t[:-1], np.cumsum(fired), where="post", lw=1, label=f"{label}: {int(fired.sum())} points"
+            )
+        ax.set_ylabel("points collected")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+    comp = {LABELS["gp-aftc"]: trajs[f"gp_aftc_a{a0:g}"], LABELS["et-ddaftc"]: trajs[f"et_ddaftc_a{a0:g}"]}
+    comp.update({LABELS["nn-ftaftc"]: trajs["nn_ftaftc"], LABELS["et-ddc"]: trajs["et_ddc"]})
+    offon = {
+        f"offline dataset {k} ({n}×{d:g} s)": trajs[f"offline_d{k}"] for k, (n, d) in enumerate(DATASETS, 1)
+    }
+    offon["online (ET-DDAFTC)"] = trajs[f"et_ddaftc_a{a0:g}"]
+    e = "diag.track.e_norm"
+    return [
+        _fig(
+            outdir / "fig3_4_gp_aftc.png",
+            "Fig. 3.4 — GP-AFTC (3.8): (a) ‖ω‖, (b) states, (c) k̂, ĥ per delay ᾱ",
+            [lambda ax: _panel(ax, off, e, "‖ω‖", log=True), lambda ax: _states(ax, off), gains(off)],
+        ),
+        _fig(
+            outdir / "fig3_5_et_ddaftc.png",
+            "Fig. 3.5 — ET-DDAFTC (3.21): (a) ‖ω‖, (b) states, (c) k̂, ĥ, (d) data collected per delay",
+            [lambda ax: _panel(ax, on, e, "‖ω‖", log=True), lambda ax: _states(ax, on), gains(on), counts],
+        ),
+        _fig(
+            outdir / "fig3_6_comparison.png",
+            f"Fig. 3.6 — (a,b) methods at ᾱ = {a0:g} s; (c,d) offline datasets vs online collection",
+            [
+                lambda ax: _panel(ax, comp, e, "(a) ‖ω‖", log=True),
+                lambda ax: _states(ax, comp),
+                lambda ax: _panel(ax, offon, e, "(c) ‖ω‖", log=True),
+                lambda ax: _states(ax, offon),
+            ],
+        ),
+    ]
+
+
+def _data_figure(info: dict[str, Any], outdir: Path) -> Path:
+    def draw(ax: Any) -> None:
+        for k, (X, _) in info["data"].items():
+            n, d = DATASETS[k - 1]
+            ax.plot(X[:, 0], X[:, 1], ".", ms=3, label=f"dataset {k} ({n}×{d:g} s, {len(X)} points)")
+        zd = DesiredTrajectory().values(np.linspace(0, 2 * np.pi, 200), 1)
+        ax.plot(zd[:, 0], zd[:, 1], "k--", lw=1, label="desired (z_d, ż_d)")
+        ax.set_xlabel("z1")
+        ax.set_ylabel("z2")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+
+    return _fig(
+        outdir / "fig3_data_offline.png", "Offline datasets (PD law, random starts in [−5, 5]²)", [draw]
+    )
+
+
+# ---------------------------------------------------------------------- run
+def run(config: RunConfig) -> ChapterResult:
+    """Run the Chapter 3 experiments (see module doc) and return the claims with their numbers."""
+    t_start = time.perf_counter()
+    s = settings(config)
+    models = pendulum()
+    outdir = Path(config.outdir) / "ch3"
+    outdir.mkdir(parents=True, exist_ok=True)
+    plant = true_plant(models.true, config, units={"angle": "rad", "rate": "rad/s", "torque": "N.m"})
+    runner = _Runner(models, plant, s, config, outdir)
+    trajs, info = _experiment(runner, s, seed=0, save=True)
+    sm = {name: _metrics(tr, s) for name, tr in trajs.items()}
+    paths = {name: outdir / "traj" / f"{tr.meta['experiment']}.npz" for name, tr in trajs.items()}
+    figures = [*_figures(trajs, s, outdir), _data_figure(info, outdir)]
+    claims = _claims(sm, s)
+    seed_stats = _seeds(runner, s, config) if config.seeds else []
+    choices = _choices(s, config, info, sm)
+    choices.append(f"wall time of this chapter: {time.perf_counter() - t_start:.1f} s")
+    return ChapterResult("ch3", TITLE, claims, figures, paths, choices, seed_stats)
+
+
+def _seeds(runner: _Runner, s: Settings, config: RunConfig) -> list[SeedStat]:
+    """Repeat the pipeline over seeds (new random starts and noise); a run counts as a failure to
+    track when max ‖ω‖ on [settle, t_final] exceeds ``tolerance``."""
+    fails: dict[tuple[str, str], list[int]] = {}
+    for i in range(1, config.seeds + 1):
+        trajs, _ = _experiment(runner, s, seed=i, save=False)
+        for name, tr in trajs.items():
+            if name.startswith("offline_d2"):
+                continue
+            method = name.rsplit("_a", 1)[0] if "_a" in name else name
+            scenario = name[len(method) + 1 :] or "ᾱ = 0.01 s"
+            fails.setdefault((method, scenario), []).append(int(_metrics(tr, s)["e_ult"] > s.tolerance))
+    return [
+        SeedStat(
+            m, f"{sc} (failure: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s > {s.tolerance:g})", len(v), sum(v)
+        )
+        for (m, sc), v in sorted(fails.items())
+    ]
+
+
+def _choices(
+    s: Settings, config: RunConfig, info: dict[str, Any], sm: dict[str, dict[str, float]]
+) -> list[str]:
+    Y = care_upsilon(5 * np.eye(2))
+    L_f = lipschitz_pendulum()
+    eta = np.linalg.eigvalsh(Y).max() / 5.0
+    return [
+        "true plant: the pendulum (3.30) as "
+        + ("the bundled FMU (fmpy, Model Exchange)" if config.plant == "fmu" else "the native CVODE plant")
+        + "; the controllers know g = 1/(m l²) and learn f",
+        f"control period {s.dt:g} s (the thesis integrates the laws in continuous time; at 0.05 s the "
+        "sampled adaptive law with k1 = 6 goes unstable, since k̂ grows to ~10–20 and k̂·(ΥB)_2·Δt must stay below 2); "
+        "the adaptive laws (3.6) are integrated by explicit Euler with the error held over each interval",
+        f"k̂(0) = {s.k0:g}, ĥ(0) = {s.h0:g} (not printed); δ(t) = exp(−0.3 t); Q = 5 I, Υ = {np.round(Y, 5).tolist()}",
+        "delayed predictions (Fig. 3.2): the next evaluation starts when the previous one finishes; "
+        "before the first one finishes the GP term is 0; α(t) = ᾱ constant",
+        "the robust term −β̄σ is implemented as printed (a fixed-sign bias); the sign-aware form is "
+        "the option robust='sign'",
+        f"GP: SE kernel σ_f = {s.gp['signal_std']:g}, l = {s.gp['length_scale']:g}, σ_n = {s.gp['noise_std']:g} "
+        "kept fixed (printed as initial values; ET-DDAFTC starts with no data, so no likelihood fit is possible there)",
+        f"offline data: PD k_P = {s.kP:g}, k_D = {s.kD:g} tracking z_d = sin t, uniform starts on [−5, 5]², one "
+        f"measurement every {s.sample:g} s: finite difference of z2 over one control interval at its "
+        f"midpoint minus g u, + N(0, {s.noise_std:g}²); points per dataset {info['n_points']}",
+        f"ET-DDAFTC: L_f = sqrt((g/l)² + (b/(m l²))²) = {L_f:.4g} (1/L_f = {1 / L_f:.3g} s), "
+        f"Z̃ = {s.Z_tilde:g}, Z̃_d* = {s.Zd_tilde:g}, η = λmax(Υ)/λmin(Q) = {eta:.4g}; with these ω̄ "
+        "exceeds ‖ω‖ throughout, so (3.25) is the ratio test σ ≥ σ̄/(2η) and L_f, Z̃ drop out",
+        "online points: measured over the control interval after the event with the COMMANDED input "
+        "(the fault is unknown, so it enters the data); no measurement noise added online",
+        "NN-FTAFTC [65]: c = (2, 2), l = (1, 1), γ = 0.8, a = 1, r_θ = 2, σ_θ = 0.1, θ̂(0) = 0, 81 RBF "
+        "centres on a 3⁴ grid of Z = [z1, z2, z_d, ż_d] ∈ [−4, 4]² × [−1, 1]², width 2 (not printed)",
+        "ET-DDC [29]: k_c = 2, λ = 1, β̄ = 2, trigger β̄σ ≥ k_c|r|, delayed predictions ᾱ = 0.01 s, no fault compensation",
+        f"ultimate error = max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s; Theorem 3.3.1's bound evaluated with Z̃ = "
+        "the measured sup ‖ż‖ of each run, reported vacuous where ᾱ ≥ 1/L_f",
+        f"settings: {asdict(s)}",
+    ]
