@@ -17,20 +17,35 @@ Pipeline per plant (ACC (5.25), robot (5.26)):
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
 from gpsafe.control.laws import Goal, linear_feedback
+from gpsafe.experiments.common import thin, true_plant
+from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
+from gpsafe.faults import ActuatorFault
+from gpsafe.learning import GaussianProcess
+from gpsafe.learning.datasets import (
+    ResidualDataset,
+    ResidualTarget,
+    measure_residuals,
+    residuals_from_trajectory,
+)
+from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
 from gpsafe.systems import PlantModels, acc_ch5, robot_ch5
 
 TITLE = "Adaptive fault-tolerant GP-CBF/HOCBF under actuator gain faults (Figures 5.2–5.3)"
 
 NOISE_STD = math.sqrt(0.5)  # noise variance 0.5 (Section 5.5.1; the robot uses "the same")
 GP_HYPER = {"length_scale": 1.0, "signal_std": math.sqrt(2.0)}  # l = 1, σ_f² = 2
+P_IGNORED = 1e8  # the length scale of a GP input the residual does not depend on (effectively ∞)
 
 LABELS = {
     "cbf": "CBF",
@@ -48,6 +63,20 @@ LABELS = {
 }
 ACC_METHODS = ["cbf", "gp-cbf", "ft-cbf", "robust-gp-cbf", "haft-gp-cbf", "laft-gp-cbf"]
 ROBOT_METHODS = ["hocbf", "gp-hocbf", "ft-hocbf", "robust-gp-hocbf", "haft-gp-hocbf", "laft-gp-hocbf"]
+#: the options SPEC asks for beside the printed methods: the estimator on ``f + μ`` (``-mu``: μ a GP
+#: of the drift learned from the collection data) and the cone intersected with the θ bounds (``-bounds``)
+VARIANTS = {
+    f"{hl}aft-gp-{kind}-{opt}": (f"{hl}aft-gp-{kind}", opt)
+    for hl in ("h", "l")
+    for kind in ("cbf", "hocbf")
+    for opt in ("mu", "bounds")
+}
+LABELS.update(
+    {
+        k: LABELS[base] + (" (f+μ)" if opt == "mu" else " (θ-bounds cone)")
+        for k, (base, opt) in VARIANTS.items()
+    }
+)
 
 
 @dataclass
@@ -67,6 +96,8 @@ class PlantSetup:
     methods: list[str]
     reference: Callable[[Any, Any], Any]
     goal: Goal | None = None
+    drift_states: tuple[int, ...] = ()
+    gp_length_scale: Any = 1.0
     x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_tol: float = 0.1
 
@@ -83,9 +114,17 @@ class PlantSetup:
 ACC_GAIN, ROBOT_GAINS = 1.0, (1.0, 1.0)
 
 
-def acc_setup(gain: float = ACC_GAIN) -> PlantSetup:
-    """ACC (5.25): ``u_ref = F_r(v)`` (the force that holds the speed), ``θ = 0.7`` from 6 s."""
-    pm = acc_ch5()
+#: ACC drift scenarios: the printed ``Δf`` (more drag than the nominal model: the true car is safer),
+#: and the same magnitudes with the sign flipped (less drag: the uncertainty pushes toward the boundary)
+ACC_DRIFTS = {"printed": {}, "push": {"df0": -0.6, "df1": -3.0, "df2": -2.0}}
+
+
+def acc_setup(gain: float = ACC_GAIN, drift: str = "printed") -> PlantSetup:
+    """ACC (5.25): ``u_ref = F_r(v)`` (the force that holds the speed), ``θ = 0.7`` from 6 s;
+    ``drift`` one of :data:`ACC_DRIFTS`."""
+    if drift not in ACC_DRIFTS:
+        raise ValueError(f"drift must be one of {sorted(ACC_DRIFTS)}, got {drift!r}")
+    pm = acc_ch5(**ACC_DRIFTS[drift])
     P = pm.nominal.params.as_dict()
 
     def drag(t: Any, x: Any) -> Any:  # generic arithmetic: also the compiled policy's reference
@@ -93,7 +132,7 @@ def acc_setup(gain: float = ACC_GAIN) -> PlantSetup:
         return P["f0"] + P["f1"] * v + P["f2"] * v * v
 
     return PlantSetup(
-        key="acc",
+        key="acc" if drift == "printed" else f"acc-{drift}",
         models=pm,
         t_final=20.0,
         gains=(float(gain),),
@@ -103,8 +142,12 @@ def acc_setup(gain: float = ACC_GAIN) -> PlantSetup:
         theta_bounds=(0.4, 1.0),
         eta=3.0,
         kappa=3.0,
-        methods=list(ACC_METHODS),
+        methods=[*ACC_METHODS, "haft-gp-cbf-mu", "laft-gp-cbf-mu", "laft-gp-cbf-bounds"],
         reference=drag,
+        drift_states=(1,),
+        # the GP ignores the position p (it enters neither f, h nor Δf; a GP on p would forget what
+        # it learned as soon as the car drives past the collected positions): l = (∞, 1, 1)
+        gp_length_scale=[P_IGNORED, 1.0, 1.0],
         x0_jitter=np.array([0.0, 1.0, 5.0]),
     )
 
@@ -126,9 +169,10 @@ def robot_setup(gains: tuple[float, float] = ROBOT_GAINS) -> PlantSetup:
         theta_bounds=(0.35, 1.0),
         eta=10.0,
         kappa=1.0,
-        methods=list(ROBOT_METHODS),
+        methods=[*ROBOT_METHODS, "haft-gp-hocbf-mu", "laft-gp-hocbf-mu", "laft-gp-hocbf-bounds"],
         reference=linear_feedback(K),
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
+        drift_states=(2, 3),
         x0_jitter=np.array([0.1, 0.1, 0.0, 0.0]),
     )
 
@@ -144,7 +188,8 @@ def common_options(setup: PlantSetup) -> dict[str, Any]:
 
 
 def method_options(method: str, setup: PlantSetup, gp: Any, fault_time: float | None) -> dict[str, Any]:
-    """The method-specific options (GP, ψ, gain bounds, estimator gains, detection time)."""
+    """The method-specific options (GP, ψ, gain bounds, estimator gains, detection time) of a
+    registered method."""
     kw: dict[str, Any] = {}
     if method not in ("cbf", "hocbf"):
         kw.update(gp=gp, psi=setup.psi)
@@ -157,8 +202,525 @@ def method_options(method: str, setup: PlantSetup, gp: Any, fault_time: float | 
     return kw
 
 
-def build(method: str, setup: PlantSetup, gp: Any, fault_time: float | None, **extra: Any) -> SafeController:
-    """One controller by registry name with this plant's settings."""
+def build(key: str, setup: PlantSetup, gps: dict[str, Any], fault_time: float | None) -> SafeController:
+    """One controller by registry name (or a :data:`VARIANTS` key) with this plant's settings;
+    ``gps``: ``{"h": residual GP, "drift": {state index: GP}}``."""
     pm = setup.models
-    kw = {**common_options(setup), **method_options(method, setup, gp, fault_time), **extra}
+    method, opt = VARIANTS.get(key, (key, None))
+    kw = {**common_options(setup), **method_options(method, setup, gps.get("h"), fault_time)}
+    if opt == "mu":
+        kw["drift"] = gps["drift"]
+    elif opt == "bounds":
+        kw["bound"] = "bounds"
     return make(method, pm.nominal, setup.h, **kw)
+
+
+# ------------------------------------------------------------------------------------ pieces
+@dataclass
+class Settings:
+    """Mode-dependent settings (quick vs full), recorded in ``choices``."""
+
+    dt: float
+    max_points: int
+    sweep: tuple[float, ...]  # class-K gains of the sweep besides the main one (ACC_GAIN, ROBOT_GAINS)
+
+
+def settings(config: RunConfig) -> Settings:
+    if config.quick:
+        return Settings(0.05, 200, (0.5, 2.0))
+    return Settings(0.01, 800, (0.25, 0.5, 2.0, 4.0))
+
+
+def _barrier(setup: PlantSetup) -> HOCBF:
+    pm = setup.models
+    return HOCBF(pm.nominal, setup.h, setup.gains, params=pm.objective_params, name="safe")
+
+
+def collect_data(
+    setup: PlantSetup, plant: Any, st: Settings, seed: int, x0: np.ndarray, run_id: str, path: Path | None
+) -> tuple[ResidualDataset, dict[int, ResidualDataset]]:
+    """The nominal filter on the true plant (no fault) until a level turns negative (or the horizon);
+    the residual measurements (5.5)/(5.8) at the interval midpoints, noise variance 0.5; and, on
+    the same samples, the drift residual of each state the uncertainty enters (for the ``f + μ``
+    estimator, independent noise of the same variance)."""
+    method = setup.nominal_method
+    traj = simulate(
+        plant,
+        build(method, setup, {}, None),
+        setup.t_final,
+        st.dt,
+        x0=x0,
+        progress=False,
+        config={"run_id": run_id, "scenario": f"{setup.key}-data", "method": method},
+    )
+    ds = residuals_from_trajectory(
+        traj, ResidualTarget(_barrier(setup)), NOISE_STD, seed, stop_at_violation=True
+    )
+    n = int(ds.meta["n_samples"])  # intervals before thinning
+    rng = np.random.default_rng([seed, 5])
+    drift = {}
+    for i in setup.drift_states:
+        target = StateTarget(setup.models.nominal, i)
+        d = measure_residuals(traj.x[: n + 1], traj.u[:n], np.diff(traj.t[: n + 1]), target, NOISE_STD, rng)
+        drift[i] = thin(d, st.max_points)
+    ds = thin(ds, st.max_points)
+    ds.meta.update(run_id=run_id, plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
+    if path is not None:
+        atomic_write(path, ds.save)
+        for i, d in drift.items():
+            atomic_write(path.with_name(f"{path.stem}_drift_x{i}.npz"), d.save)
+    return ds, drift
+
+
+class StateTarget:
+    """State ``x_i`` as the "level" of :func:`~gpsafe.learning.datasets.measure_residuals`: its
+    measurement is the drift residual ``Δf_i`` = finite difference − nominal ``(f + g u)_i``."""
+
+    def __init__(self, system: Any, index: int) -> None:
+        self.name, self.index = f"drift_x{index}", index
+        self._rhs = system.function("rhs")
+        self._p = system.params.vector()
+
+    def level(self, X: np.ndarray) -> np.ndarray:
+        return np.atleast_2d(X)[:, self.index]
+
+    def rate(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        U = np.asarray(U, dtype=float).reshape(len(X), -1)
+        return np.asarray(self._rhs.map(len(X))(X.T, U.T, self._p))[self.index]
+
+
+def fit_gps(setup: PlantSetup, ds: ResidualDataset, drift: dict[int, ResidualDataset]) -> dict[str, Any]:
+    """The barrier-residual GP and the drift GPs, all with the printed hyperparameters (not optimised)."""
+    ls = setup.gp_length_scale
+    return {"h": fit_gp(ds, ls), "drift": {i: fit_gp(d, ls) for i, d in drift.items()}}
+
+
+def fit_gp(ds: ResidualDataset, length_scale: Any = 1.0) -> GaussianProcess:
+    """A residual GP with the printed hyperparameters (not optimised)."""
+    hyper = {**GP_HYPER, "length_scale": length_scale}
+    return GaussianProcess(**hyper, noise_std=NOISE_STD).fit(ds.X, ds.y)
+
+
+def run_metrics(traj: Trajectory, setup: PlantSetup) -> dict[str, float]:
+    """The numbers behind the claims, from one trajectory (also used by the tests on reloaded files)."""
+    t = traj.t
+    r = len(setup.gains)
+    levels = np.column_stack([traj[f"diag.beta_{i}"] for i in range(r)])
+    hcol = traj.group("true")[0]
+    out: dict[str, float] = {
+        "min_beta0": float(np.nanmin(levels[:, 0])),
+        "min_beta": float(np.nanmin(levels)),
+        "min_h_true": float(np.nanmin(traj[hcol])),
+        "violation_time": traj.violation(hcol).first_time,
+        "infeasible_steps": float(np.sum(traj["diag.feasible"] == 0.0)),
+        "mean_margin": traj.mean_margin(hcol),
+        "input_deviation": traj.input_deviation(),
+    }
+    if r > 1:
+        out["min_beta1"] = float(np.nanmin(levels[:, 1]))
+    m = setup.theta.size
+    cols = ["diag.aft.theta_hat"] if m == 1 else [f"diag.aft.theta_hat[{i}]" for i in range(m)]
+    if cols[0] in traj.columns:
+        final = np.array([traj[c][-2] for c in cols])
+        out["theta_error_final"] = float(np.linalg.norm(final - setup.theta))
+        for i, v in enumerate(final):
+            out[f"theta_hat_final{'' if m == 1 else i + 1}"] = float(v)
+    if setup.key.startswith("acc"):
+        out["mean_speed"] = float(np.trapezoid(traj["x.v"], t) / (t[-1] - t[0]))
+        out["max_speed_after_fault"] = float(np.max(traj["x.v"][t >= setup.fault_onset]))
+    else:
+        dist = np.hypot(traj["x.x1"], traj["x.x2"])
+        out["final_distance"] = float(dist[-1])
+        out["time_to_target"] = traj.time_to_target(
+            [0.0, 0.0], setup.target_tol, states=["x1", "x2"], stay=True
+        )
+        out["stalled"] = float(
+            dist[-1] > setup.target_tol and np.hypot(traj["x.x3"][-1], traj["x.x4"][-1]) < 0.05
+        )
+    return out
+
+
+@dataclass
+class ScenarioRun:
+    scenario: str
+    figure: str
+    setup: PlantSetup
+    trajectories: dict[str, Trajectory]
+    paths: dict[str, Path]
+    metrics: dict[str, dict[str, float]]
+
+
+def run_scenario(
+    scenario: str,
+    figure: str,
+    setup: PlantSetup,
+    gps: dict[str, Any],
+    plant: Any,
+    st: Settings,
+    config: RunConfig,
+    x0: np.ndarray,
+    onset: float,
+    outdir: Path | None,
+    extra_meta: dict[str, Any] | None = None,
+) -> ScenarioRun:
+    """Every method of the plant under the gain fault ``Θ`` from ``onset`` (detection = onset)."""
+    fault = ActuatorFault(onset, gain=setup.theta, name=f"gain@{onset:g}")
+    trajs, paths, mets = {}, {}, {}
+    for method in setup.methods:
+        path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
+        traj = simulate(
+            plant,
+            build(method, setup, gps, onset),
+            setup.t_final,
+            st.dt,
+            x0=x0,
+            faults=fault,
+            monitors=safety_monitors(setup.models),
+            progress=False,
+            path=path,
+            config={
+                "run_id": config.run_id,
+                "scenario": scenario,
+                "method": method,
+                "alpha_gains": list(setup.gains),
+                **(extra_meta or {}),
+            },
+        )
+        trajs[method], mets[method] = traj, run_metrics(traj, setup)
+        if path is not None:
+            paths[method] = path
+    return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
+
+
+# ------------------------------------------------------------------------------------ claims
+def _h0(setup: PlantSetup) -> float:
+    """``|h(x0)|``, the scale of the safety tolerance ("touches within tolerance" = within 1e-6 of it)."""
+    import casadi as ca
+
+    pm = setup.models
+    p = ca.vertcat(pm.nominal.p, pm.objective_params.symbols)
+    fn = ca.Function("h", [pm.nominal.x, p], [setup.h])
+    return abs(float(fn(pm.x0, np.concatenate([pm.nominal.params.vector(), pm.objective_params.vector()]))))
+
+
+def _safe(m: dict[str, float], tol: float) -> bool:
+    return m["min_beta"] >= -tol and m["min_h_true"] >= -tol
+
+
+def _reached(m: dict[str, float]) -> bool:
+    return math.isfinite(m["time_to_target"])
+
+
+def _pick(mets: dict[str, dict[str, float]], keys: list[str], methods: list[str]) -> dict[str, float]:
+    return {f"{LABELS[m]}: {k}": mets[m][k] for m in methods if m in mets for k in keys if k in mets[m]}
+
+
+def _converged(m: dict[str, float], setup: PlantSetup, theta0: Any) -> bool:
+    """The final estimate within 10 % of the initial error of the true gain."""
+    e0 = float(np.linalg.norm(np.asarray(theta0, dtype=float) - setup.theta))
+    return m["theta_error_final"] <= 0.1 * e0
+
+
+def _theta0(method: str) -> Any:
+    from gpsafe.control import available
+
+    return available()[VARIANTS.get(method, (method, None))[0]].defaults["theta0"]
+
+
+def claim_r51(run: ScenarioRun, cid: str = "R5.1", note: str = "") -> Claim:
+    """Fig. 5.2: CBF, GP-CBF, FT-CBF violate; H/L-AFT-GP-CBF safe; H less conservative than
+    Robust; ``θ̂ → 0.7``."""
+    M, setup = run.metrics, run.setup
+    tol = _h0(setup) * 1e-6
+    why = []
+    unsafe_ok = [m for m in ("cbf", "gp-cbf", "ft-cbf") if _safe(M[m], tol)]
+    if unsafe_ok:
+        why.append("did not violate: " + ", ".join(LABELS[m] for m in unsafe_ok))
+    unsafe_aft = [m for m in ("haft-gp-cbf", "laft-gp-cbf") if not _safe(M[m], tol)]
+    if unsafe_aft:
+        why.append("violated: " + ", ".join(LABELS[m] for m in unsafe_aft))
+    less = M["haft-gp-cbf"]["mean_margin"] < M["robust-gp-cbf"]["mean_margin"]
+    if not less:
+        why.append("HAFT-GP-CBF not less conservative than Robust GP-CBF (mean h)")
+    conv = {m: _converged(M[m], setup, _theta0(m)) for m in ("haft-gp-cbf", "laft-gp-cbf")}
+    if not all(conv.values()):
+        why.append(
+            "θ̂ did not converge to 0.7: "
+            + ", ".join(
+                f"{LABELS[m]} ends at {M[m]['theta_hat_final']:.3g}" for m, ok in conv.items() if not ok
+            )
+        )
+    keys = [
+        "min_h_true",
+        "violation_time",
+        "mean_margin",
+        "input_deviation",
+        "infeasible_steps",
+        "theta_hat_final",
+    ]
+    measured = {
+        **_pick(M, keys, list(M)),
+        "HAFT less conservative than Robust (mean h)": less,
+        "safety tolerance": tol,
+    }
+    ok = not unsafe_ok and not unsafe_aft and less and all(conv.values())
+    claim = "CBF, GP-CBF, FT-CBF violate; H/L-AFT-GP-CBF safe; H less conservative than Robust; θ̂ → 0.7"
+    return Claim(cid, "5.2", claim + note, measured, bool(ok), "; ".join(why) or "reproduced")
+
+
+def claim_r52(run: ScenarioRun, cid: str = "R5.2", note: str = "") -> Claim:
+    """Fig. 5.3: only H/L-AFT-GP-HOCBF reach the target safely; ``Θ̂ → (0.7, 0.6)`` from both starts."""
+    M, setup = run.metrics, run.setup
+    tol = _h0(setup) * 1e-6
+    good = {m: _safe(M[m], tol) and _reached(M[m]) for m in ROBOT_METHODS}
+    why = []
+    aft = ("haft-gp-hocbf", "laft-gp-hocbf")
+    for m in aft:
+        if not good[m]:
+            state = "unsafe" if not _safe(M[m], tol) else ("stalled" if M[m]["stalled"] else "did not reach")
+            why.append(f"{LABELS[m]} {state} (final distance {M[m]['final_distance']:.3g} m)")
+    others = [m for m in ROBOT_METHODS if m not in aft and good[m]]
+    if others:
+        why.append("also reached safely: " + ", ".join(LABELS[m] for m in others))
+    conv = {m: _converged(M[m], setup, _theta0(m)) for m in aft}
+    if not all(conv.values()):
+        why.append(
+            "Θ̂ did not converge to (0.7, 0.6): "
+            + ", ".join(
+                f"{LABELS[m]} ends at ({M[m]['theta_hat_final1']:.3g}, {M[m]['theta_hat_final2']:.3g})"
+                for m, ok in conv.items()
+                if not ok
+            )
+        )
+    keys = [
+        "min_h_true",
+        "min_beta1",
+        "time_to_target",
+        "final_distance",
+        "stalled",
+        "mean_margin",
+        "infeasible_steps",
+        "theta_hat_final1",
+        "theta_hat_final2",
+    ]
+    ok = all(good[m] for m in aft) and not others and all(conv.values())
+    claim = "only H/L-AFT-GP-HOCBF reach the target safely; Θ̂ → (0.7, 0.6) from both starts"
+    return Claim(
+        cid,
+        "5.3",
+        claim + note,
+        {**_pick(M, keys, list(M)), "safety tolerance": tol},
+        bool(ok),
+        "; ".join(why) or "reproduced",
+    )
+
+
+# ------------------------------------------------------------------------------------ figures
+def figure(run: ScenarioRun, path: Path) -> Path:
+    """Panels like the thesis figure: ACC (a) speed (b) h (c) input (d) θ̂; robot (a) path (b) β0
+    (c) β1 (d) u1 (e) u2 (f) Θ̂."""
+    trajs = {LABELS[m]: tr for m, tr in run.trajectories.items()}
+    est = {
+        k: tr
+        for k, tr in trajs.items()
+        if "diag.aft.theta_hat" in tr.columns or "diag.aft.theta_hat[0]" in tr.columns
+    }
+    title = f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction"
+    if run.setup.key.startswith("acc"):
+        fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 7.5))
+        v0 = run.setup.models.nominal.params.as_dict()["v0"]
+        plot.draw_series(
+            ax[0, 0],
+            trajs,
+            "x.v",
+            ylabel="v [m/s]",
+            title="(a) speed",
+            hlines=[plot.HLine(v0, "v0", ls=":")],
+            legend=6,
+        )
+        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="h", title="(b) h(x)")
+        plot.draw_inputs(ax[1, 0], trajs, "force", ylabel="u [N]", title="(c) input")
+        plot.draw_series(
+            ax[1, 1],
+            est,
+            "diag.aft.theta_hat",
+            ylabel="θ̂",
+            title="(d) gain estimate",
+            hlines=[plot.HLine(0.7, "θ", ls=":")],
+            legend=6,
+        )
+    else:
+        fig, ax = plot.figure_grid(3, 2, title=title, figsize=(11, 10.5))
+        p = run.setup.models.objective_params.as_dict()
+        plot.draw_paths(
+            ax[0, 0],
+            trajs,
+            obstacles=[((p["cx"], p["cy"]), p["R"])],
+            targets=[(0.0, 0.0)],
+            title="(a) path",
+            legend=6,
+        )
+        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="β0", title="(b) β0 = h")
+        plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel="β1", title="(c) β1")
+        plot.draw_inputs(ax[1, 1], trajs, "u1", title="(d) u1")
+        plot.draw_inputs(ax[2, 0], trajs, "u2", title="(e) u2")
+        for i, th in enumerate(run.setup.theta):
+            plot.draw_series(
+                ax[2, 1],
+                est,
+                f"diag.aft.theta_hat[{i}]",
+                ylabel="θ̂1, θ̂2",
+                title="(f) gain estimates",
+                hlines=[plot.HLine(float(th), ls=":")],
+                legend=6 if i == 0 else None,
+            )
+    return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
+
+
+# ------------------------------------------------------------------------------------ run
+def _choices(st: Settings, config: RunConfig) -> list[str]:
+    mode = "quick" if config.quick else "full"
+    return [
+        f"mode {mode}: control period dt = {st.dt} s (data sampled at the same dt), at most {st.max_points} "
+        "training points (uniform thinning); thesis horizons not printed: 20 s for both plants",
+        f"class-K functions (not printed): α(h) = {ACC_GAIN} h (ACC, r = 1), α1 = α2 = {ROBOT_GAINS[0]} s (robot), "
+        "identical for every method; sweep over k ∈ "
+        + ", ".join(f"{g:g}" for g in st.sweep)
+        + " in the rows R5.x-k…",
+        "estimator (5.15)-(5.16): update on Θ̂ (the thesis writes Θ̃'), Θ̂ projected on the known bounds, Q = ∫ωᵀω "
+        "(m × m), started at the detection time (= the fault onset) with x̂ = x, ω = 0, ϑ = e = 0, Q = 0; integrated "
+        "over each control interval by 4 RK4 substeps with the previous command held and x interpolated linearly",
+        "v_max = sqrt(φ) · ‖max(Θ̂(0) − θ_min, θ_max − Θ̂(0))‖ (Lemma 5.4.1 from the detection time); before the "
+        "detection time every method uses the nominal gain (Θ = I, no cone)",
+        "FT-CBF / FT-HOCBF (ref. [134], laws not printed): the same estimator and cone without the GP, from the high "
+        "initial estimate; Robust GP-CBF/HOCBF: the GP row at every vertex of the gain box, from the start",
+        "ACC: u_ref = F_r(v) (nominal drag), min ‖u − u_ref‖² (no clipping needed: F_r is inside the box); the GP "
+        "of the barrier residual on (v, z) — an infinite length scale on p, which enters neither f, h nor Δf; "
+        "robot: u_ref = −K x, K = [[1,0,1,0],[0,1,0,1]] (printed transposed), hybrid law sat(−K x) within 0.2 m",
+        "ACC drift: the printed Δf = (0.6, 3, 2) adds drag, so the true car is safer than the nominal one (the "
+        "claim 'CBF violates' cannot hold); R5.1p repeats the experiment with the sign flipped (Δf = −(0.6, 3, 2): "
+        "the uncertainty pushes toward the boundary)",
+        "variants beside the printed methods: '(f+μ)' = the estimator on f + μ(x) with a GP of the drift of each "
+        "uncertain state (same data and hyperparameters), '(θ-bounds cone)' = the cone intersected with the θ bounds",
+        "data: nominal filter on the true plant (no fault) until a level < 0 (or the horizon), measurements "
+        "(5.5)/(5.8) at the interval midpoints (α_r cancels), noise variance 0.5 (both plants: 'the same "
+        "measurement parameters'); SE kernel l = 1, σ_f² = 2, not optimised",
+        "'safe' = every logged level and the true h ≥ −1e-6·|h(x0)|; 'conservative' = mean true h (time average); "
+        "'θ̂ → θ' = final ‖Θ̂ − Θ‖ within 10 % of the initial error; 'reaches' = within 0.1 m of the target and "
+        "stays; a stall = final distance > 0.1 m with speed < 0.05 m/s",
+        "seeds: data noise seed, x0 jitter U(±1 m/s, ±5 m) on (v, z) (ACC) / U(±0.1 m) on the position (robot), "
+        "fault onset jitter U(±0.5 s) (ACC) / U(±0.2 s) (robot); a violation = true h < 0 at some step",
+    ]
+
+
+def _pipeline(
+    setup: PlantSetup,
+    st: Settings,
+    config: RunConfig,
+    plant: Any,
+    seed: int,
+    x0: np.ndarray,
+    onset: float,
+    outdir: Path | None,
+    figure_id: str,
+    methods: list[str] | None = None,
+) -> tuple[ScenarioRun, ResidualDataset]:
+    data_path = None if outdir is None else outdir.parent / "data" / f"{setup.key}.npz"
+    ds, drift = collect_data(setup, plant, st, seed, x0, config.run_id, data_path)
+    gps = fit_gps(setup, ds, drift)
+    if methods is not None:
+        setup = _with_methods(setup, methods)
+    meta = {"seed": seed, "n_train": len(ds), "data_t_end": ds.meta.get("t_end")}
+    run = run_scenario(setup.key, figure_id, setup, gps, plant, st, config, x0, onset, outdir, meta)
+    return run, ds
+
+
+def _with_methods(setup: PlantSetup, methods: list[str]) -> PlantSetup:
+    from dataclasses import replace
+
+    return replace(setup, methods=list(methods))
+
+
+def _setups(gain: float | None = None) -> list[tuple[PlantSetup, str]]:
+    acc_gain = ACC_GAIN if gain is None else gain
+    robot_gains = ROBOT_GAINS if gain is None else (gain, gain)
+    return [
+        (acc_setup(acc_gain), "5.2"),
+        (acc_setup(acc_gain, "push"), "5.2"),
+        (robot_setup(robot_gains), "5.3"),
+    ]
+
+
+def _claims(runs: dict[str, ScenarioRun], suffix: str = "", note: str = "") -> list[Claim]:
+    return [
+        claim_r51(runs["acc"], "R5.1" + suffix, note),
+        claim_r51(
+            runs["acc-push"], "R5.1p" + suffix, " [drift sign flipped: pushes toward the boundary]" + note
+        ),
+        claim_r52(runs["robot"], "R5.2" + suffix, note),
+    ]
+
+
+def run(config: RunConfig) -> ChapterResult:
+    """Run the Chapter 5 experiments (see module doc) and return the claims, figures and files."""
+    st = settings(config)
+    out = Path(config.outdir) / "ch5"
+    traj_dir = out / "trajectories"
+    t0 = time.perf_counter()
+    result = ChapterResult("ch5", TITLE, [], choices=_choices(st, config))
+    runs: dict[str, ScenarioRun] = {}
+    for setup, fig in _setups():
+        plant = true_plant(setup.models.true, config)
+        r, ds = _pipeline(
+            setup, st, config, plant, 0, setup.models.x0.copy(), setup.fault_onset, traj_dir, fig
+        )
+        runs[setup.key] = r
+        result.choices.append(
+            f"{setup.key} data: {len(ds)} points, collection ended at t = {ds.meta.get('t_end'):.3g} s "
+            f"({'a level turned negative' if ds.meta.get('stopped_at_violation') else 'horizon reached, no level negative'})"
+        )
+        if config.progress:
+            print(f"[ch5] {setup.key}: {len(ds)} data points, {time.perf_counter() - t0:.0f} s")
+    result.claims = _claims(runs)
+    names = {"acc": "fig5_2_acc", "acc-push": "fig5_2_acc_push", "robot": "fig5_3_robot"}
+    for key, r in runs.items():
+        result.figures.append(figure(r, out / f"{names[key]}.png"))
+        for method, p in r.paths.items():
+            result.trajectories[f"{key}/{method}"] = p
+    # the class-K gain sweep: the printed methods only, no files kept
+    for gain in st.sweep:
+        sweep_runs = {}
+        for setup, fig in _setups(gain):
+            plant = true_plant(setup.models.true, config)
+            methods = ACC_METHODS if setup.key.startswith("acc") else ROBOT_METHODS
+            sweep_runs[setup.key] = _pipeline(
+                setup, st, config, plant, 0, setup.models.x0.copy(), setup.fault_onset, None, fig, methods
+            )[0]
+        result.claims += _claims(sweep_runs, f"-k{gain:g}", f" (class-K gain k = {gain:g})")
+        if config.progress:
+            print(f"[ch5] sweep k = {gain:g} done, {time.perf_counter() - t0:.0f} s")
+    if config.seeds > 0:
+        result.seed_stats = seed_study(config, st)
+    if config.progress:
+        print(f"[ch5] done in {time.perf_counter() - t0:.0f} s")
+    return result
+
+
+def seed_study(config: RunConfig, st: Settings) -> list[SeedStat]:
+    """Repeat the pipeline over ``config.seeds`` seeds (fresh data noise, jittered x0 and fault onset);
+    count true-h violations per method (the Python loop on the chosen plant)."""
+    counts: dict[tuple[str, str], list[int]] = {}
+    jit_onset = {"acc": 0.5, "acc-push": 0.5, "robot": 0.2}
+    for setup, fig in _setups():
+        plant = true_plant(setup.models.true, config)
+        for s in range(1, config.seeds + 1):
+            rng = np.random.default_rng([s, 5])
+            x0 = setup.models.x0 + rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+            onset = setup.fault_onset + rng.uniform(-1, 1) * jit_onset[setup.key]
+            r, _ = _pipeline(setup, st, config, plant, 1000 + s, x0, onset, None, fig)
+            for method, m in r.metrics.items():
+                c = counts.setdefault((r.scenario, method), [0, 0])
+                c[0] += 1
+                c[1] += int(m["min_h_true"] < 0)
+    return [SeedStat(LABELS[m], sc, n, v, None) for (sc, m), (n, v) in counts.items()]

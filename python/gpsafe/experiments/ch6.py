@@ -34,6 +34,7 @@ import numpy as np
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import SafeController, Status, make
 from gpsafe.control.laws import Goal, linear_feedback
+from gpsafe.experiments.common import thin as _thin
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
@@ -229,13 +230,6 @@ def _common(setup: PlantSetup, gps: dict[str, Any] | None = None) -> dict[str, A
         goal=setup.goal,
         cone_diagnostics=True,  # Theorem 6.4.1 / Lemmas 6.4.2-6.4.3 next to each step (Fig. panels)
     )
-
-
-def _thin(ds: ResidualDataset, max_points: int) -> ResidualDataset:
-    if len(ds) <= max_points:
-        return ds
-    keep = np.unique(np.linspace(0, len(ds) - 1, max_points).round().astype(int))
-    return ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
 
 
 def collect_data(

@@ -1,11 +1,14 @@
-"""Pieces every chapter's experiments share: the true plant (bundled FMU or native CVODE)."""
+"""Pieces every chapter's experiments share: the true plant (bundled FMU or native CVODE), dataset thinning."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gpsafe.experiments.report import RunConfig
+from gpsafe.learning.datasets import ResidualDataset
 from gpsafe.systems import ControlAffineSystem
 
 
@@ -24,3 +27,11 @@ def true_plant(system: ControlAffineSystem, config: RunConfig, units: dict[str, 
     if not path.exists():
         export_fmu(system, path, units=units)
     return FMUPlant(path, inputs=list(system.input_names), states=list(system.state_names), mode="ME")
+
+
+def thin(ds: ResidualDataset, max_points: int) -> ResidualDataset:
+    """At most ``max_points`` samples of ``ds``, uniformly spread over the collected interval."""
+    if len(ds) <= max_points:
+        return ds
+    keep = np.unique(np.linspace(0, len(ds) - 1, max_points).round().astype(int))
+    return ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
