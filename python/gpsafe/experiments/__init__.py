@@ -19,7 +19,12 @@ from pathlib import Path
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, clopper_pearson, write_report
 
 #: chapter name -> module; a chapter is "available" when its module imports
-CHAPTERS = {"ch4": "gpsafe.experiments.ch4", "ch5": "gpsafe.experiments.ch5", "ch6": "gpsafe.experiments.ch6"}
+CHAPTERS = {
+    "ch3": "gpsafe.experiments.ch3",
+    "ch4": "gpsafe.experiments.ch4",
+    "ch5": "gpsafe.experiments.ch5",
+    "ch6": "gpsafe.experiments.ch6",
+}
 
 __all__ = [
     "CHAPTERS",
