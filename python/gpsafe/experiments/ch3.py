@@ -173,6 +173,13 @@ def _metrics(traj: Trajectory, s: Settings) -> dict[str, float]:
         fired = traj["diag.aftc.fired"][:-1] > 0.5
         out["events"] = int(fired.sum())
         out["last_event_t"] = float(t[np.flatnonzero(fired)[-1] - 1]) if fired.any() else math.nan
+    if "diag.aftc.omega_bar" in traj.columns:  # > 0: (3.25) is the ratio test σ ≥ σ̄/(2η)
+        out["omega_bar_margin"] = float(np.min(traj["diag.aftc.omega_bar"][:-1] - e))
+    out["delay_age_max"] = (
+        float(np.nanmax(traj["diag.aftc.delay_age"][:-1]))
+        if "diag.aftc.delay_age" in traj.columns
+        else math.nan
+    )
     return out
 
 
@@ -533,8 +540,11 @@ def _choices(
         f"measurement every {s.sample:g} s: finite difference of z2 over one control interval at its "
         f"midpoint minus g u, + N(0, {s.noise_std:g}²); points per dataset {info['n_points']}",
         f"ET-DDAFTC: L_f = sqrt((g/l)² + (b/(m l²))²) = {L_f:.4g} (1/L_f = {1 / L_f:.3g} s), "
-        f"Z̃ = {s.Z_tilde:g}, Z̃_d* = {s.Zd_tilde:g}, η = λmax(Υ)/λmin(Q) = {eta:.4g}; with these ω̄ "
-        "exceeds ‖ω‖ throughout, so (3.25) is the ratio test σ ≥ σ̄/(2η) and L_f, Z̃ drop out",
+        f"Z̃ = {s.Z_tilde:g}, Z̃_d* = {s.Zd_tilde:g}, η = λmax(Υ)/λmin(Q) = {eta:.4g}; min(ω̄ − ‖ω‖) per delay "
+        + str({a: round(sm[f"et_ddaftc_a{a:g}"]["omega_bar_margin"], 3) for a in s.delays})
+        + " — where it is ≥ 0, (3.25) is the ratio test σ ≥ σ̄/(2η) and L_f, Z̃ drop out",
+        "largest age of the held prediction per delay (Fig. 3.2: below 2ᾱ) "
+        + str({a: round(sm[f"gp_aftc_a{a:g}"]["delay_age_max"], 4) for a in s.delays}),
         "online points: measured over the control interval after the event with the COMMANDED input "
         "(the fault is unknown, so it enters the data); no measurement noise added online",
         "NN-FTAFTC [65]: c = (2, 2), l = (1, 1), γ = 0.8, a = 1, r_θ = 2, σ_θ = 0.1, θ̂(0) = 0, 81 RBF "
