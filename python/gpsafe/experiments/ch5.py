@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from gpsafe.learning.datasets import (
     residuals_from_trajectory,
 )
 from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
-from gpsafe.systems import PlantModels, acc_ch5, robot_ch5
+from gpsafe.systems import ControlAffineSystem, PlantModels, acc_ch5, robot_ch5
 
 TITLE = "Adaptive fault-tolerant GP-CBF/HOCBF under actuator gain faults (Figures 5.2–5.3)"
 
@@ -125,6 +125,8 @@ def acc_setup(gain: float = ACC_GAIN, drift: str = "printed") -> PlantSetup:
     if drift not in ACC_DRIFTS:
         raise ValueError(f"drift must be one of {sorted(ACC_DRIFTS)}, got {drift!r}")
     pm = acc_ch5(**ACC_DRIFTS[drift])
+    if drift != "printed":  # its own name: the exported FMU of the true plant is cached by name
+        pm = replace(pm, true=_renamed(pm.true, f"{pm.true.name}_{drift}"))
     P = pm.nominal.params.as_dict()
 
     def drag(t: Any, x: Any) -> Any:  # generic arithmetic: also the compiled policy's reference
@@ -149,6 +151,21 @@ def acc_setup(gain: float = ACC_GAIN, drift: str = "printed") -> PlantSetup:
         # it learned as soon as the car drives past the collected positions): l = (∞, 1, 1)
         gp_length_scale=[P_IGNORED, 1.0, 1.0],
         x0_jitter=np.array([0.0, 1.0, 5.0]),
+    )
+
+
+def _renamed(system: ControlAffineSystem, name: str) -> ControlAffineSystem:
+    return ControlAffineSystem(
+        system.x,
+        system.u,
+        system.f,
+        system.g,
+        system.params,
+        u_bounds=system.u_bounds,
+        state_names=system.state_names,
+        input_names=system.input_names,
+        name=name,
+        x_region=system.x_region,
     )
 
 
@@ -223,12 +240,13 @@ class Settings:
     dt: float
     max_points: int
     sweep: tuple[float, ...]  # class-K gains of the sweep besides the main one (ACC_GAIN, ROBOT_GAINS)
+    sweep_scenarios: tuple[str, ...]  # the scenarios the sweep repeats
 
 
 def settings(config: RunConfig) -> Settings:
-    if config.quick:
-        return Settings(0.05, 200, (0.5, 2.0))
-    return Settings(0.01, 800, (0.25, 0.5, 2.0, 4.0))
+    if config.quick:  # the printed-drift ACC never activates a barrier: swept in full mode only
+        return Settings(0.05, 200, (0.5,), ("acc-push", "robot"))
+    return Settings(0.01, 800, (0.25, 0.5, 2.0, 4.0), ("acc", "acc-push", "robot"))
 
 
 def _barrier(setup: PlantSetup) -> HOCBF:
@@ -587,7 +605,9 @@ def _choices(st: Settings, config: RunConfig) -> list[str]:
         f"class-K functions (not printed): α(h) = {ACC_GAIN} h (ACC, r = 1), α1 = α2 = {ROBOT_GAINS[0]} s (robot), "
         "identical for every method; sweep over k ∈ "
         + ", ".join(f"{g:g}" for g in st.sweep)
-        + " in the rows R5.x-k…",
+        + " in the rows R5.x-k… (scenarios "
+        + ", ".join(st.sweep_scenarios)
+        + ")",
         "estimator (5.15)-(5.16): update on Θ̂ (the thesis writes Θ̃'), Θ̂ projected on the known bounds, Q = ∫ωᵀω "
         "(m × m), started at the detection time (= the fault onset) with x̂ = x, ω = 0, ϑ = e = 0, Q = 0; integrated "
         "over each control interval by 4 RK4 substeps with the previous command held and x interpolated linearly",
@@ -637,8 +657,6 @@ def _pipeline(
 
 
 def _with_methods(setup: PlantSetup, methods: list[str]) -> PlantSetup:
-    from dataclasses import replace
-
     return replace(setup, methods=list(methods))
 
 
@@ -653,18 +671,23 @@ def _setups(gain: float | None = None) -> list[tuple[PlantSetup, str]]:
 
 
 def _claims(runs: dict[str, ScenarioRun], suffix: str = "", note: str = "") -> list[Claim]:
-    return [
-        claim_r51(runs["acc"], "R5.1" + suffix, note),
-        claim_r51(
-            runs["acc-push"], "R5.1p" + suffix, " [drift sign flipped: pushes toward the boundary]" + note
-        ),
-        claim_r52(runs["robot"], "R5.2" + suffix, note),
-    ]
+    """The claim rows of the scenarios in ``runs`` (R5.1 printed ACC, R5.1p pushing drift, R5.2 robot)."""
+    push = " [drift sign flipped: pushes toward the boundary]"
+    rows = {
+        "acc": lambda r: claim_r51(r, "R5.1" + suffix, note),
+        "acc-push": lambda r: claim_r51(r, "R5.1p" + suffix, push + note),
+        "robot": lambda r: claim_r52(r, "R5.2" + suffix, note),
+    }
+    return [row(runs[key]) for key, row in rows.items() if key in runs]
 
 
-def run(config: RunConfig) -> ChapterResult:
-    """Run the Chapter 5 experiments (see module doc) and return the claims, figures and files."""
+def run(config: RunConfig, sweep: Sequence[float] | None = None) -> ChapterResult:
+    """Run the Chapter 5 experiments (see module doc) and return the claims, figures and files;
+    ``sweep``: the class-K gains of the sweep rows (default: the mode's, :func:`settings`), on the
+    mode's ``sweep_scenarios``."""
     st = settings(config)
+    if sweep is not None:
+        st.sweep = tuple(float(g) for g in sweep)
     out = Path(config.outdir) / "ch5"
     traj_dir = out / "trajectories"
     t0 = time.perf_counter()
@@ -692,6 +715,8 @@ def run(config: RunConfig) -> ChapterResult:
     for gain in st.sweep:
         sweep_runs = {}
         for setup, fig in _setups(gain):
+            if setup.key not in st.sweep_scenarios:
+                continue
             plant = true_plant(setup.models.true, config)
             methods = ACC_METHODS if setup.key.startswith("acc") else ROBOT_METHODS
             sweep_runs[setup.key] = _pipeline(

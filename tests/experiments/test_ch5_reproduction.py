@@ -1,0 +1,115 @@
+"""Quick-mode Chapter 5 reproduction: the claims come from the runs just made (recomputed from the saved
+trajectories), the sweep rows exist with their own numbers, and what the runs show about the methods
+holds (the estimator starts at the detection time, the AFT cone covers the Lemma 5.4.1 bound)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gpsafe.experiments import RunConfig, ch5, write_report
+from gpsafe.sim import Trajectory
+
+SWEEP = (2.0,)  # another gain than the mode's sweep (0.5): the rows follow the gains asked for
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    config = RunConfig(outdir=tmp_path_factory.mktemp("ch5"), quick=True, plant="native", progress=False)
+    return config, ch5.run(config, sweep=SWEEP)
+
+
+def _setup(scenario):
+    return {"acc": ch5.acc_setup(), "acc-push": ch5.acc_setup(drift="push"), "robot": ch5.robot_setup()}[
+        scenario
+    ]
+
+
+def test_report_numbers_come_from_the_saved_runs(quick_run):
+    config, res = quick_run
+    assert res.chapter == "ch5" and len(res.trajectories) == 3 * 9
+    metrics: dict[str, dict[str, dict[str, float]]] = {}
+    for key, path in res.trajectories.items():
+        traj = Trajectory.load(path)
+        user = traj.meta["config"]["user"]
+        assert user["run_id"] == config.run_id, key
+        scenario, method = key.split("/")
+        assert (user["scenario"], user["method"]) == (scenario, method)
+        metrics.setdefault(scenario, {})[method] = ch5.run_metrics(traj, _setup(scenario))
+    claims = {c.id: c for c in res.claims}
+    # quick mode sweeps the scenarios where a barrier activates (the printed-drift ACC: full mode)
+    assert set(claims) == {"R5.1", "R5.1p", "R5.2", "R5.1p-k2", "R5.2-k2"}
+    label_to_method = {v: k for k, v in ch5.LABELS.items()}
+    scen = {"R5.1": "acc", "R5.1p": "acc-push", "R5.2": "robot"}
+    checked = 0
+    for cid in scen:
+        c = claims[cid]
+        for key, value in c.measured.items():
+            if ": " not in key:
+                continue
+            label, metric = key.split(": ")
+            recomputed = metrics[scen[cid]][label_to_method[label]][metric]
+            if isinstance(value, float) and math.isnan(value):
+                assert math.isnan(recomputed), (cid, key)
+            else:
+                assert recomputed == pytest.approx(value, rel=1e-12, abs=1e-12), (cid, key)
+            checked += 1
+    assert checked > 100
+    # the verdicts follow from the recomputed numbers (same claim functions, reloaded data)
+    for cid, fn in (("R5.1", ch5.claim_r51), ("R5.1p", ch5.claim_r51), ("R5.2", ch5.claim_r52)):
+        s = scen[cid]
+        again = fn(ch5.ScenarioRun(s, claims[cid].figure, _setup(s), {}, {}, metrics[s]), cid)
+        assert (again.holds, again.comment) == (claims[cid].holds, claims[cid].comment)
+    # the sweep rows carry their own measurements (another class-K gain, another run)
+    for cid in ("R5.1p", "R5.2"):
+        assert claims[f"{cid}-k2"].measured != claims[cid].measured
+        assert "k = 2" in claims[f"{cid}-k2"].claim
+    report = write_report([res], config, {})
+    text = report.read_text()
+    assert all(f"| {cid} |" in text or f"[{cid}]" in text for cid in claims)
+    assert "class-K functions" in text and "α(h) = 1.0 h" in text
+
+
+def test_the_estimator_starts_at_the_detection_time_and_its_bound_covers_the_estimate(quick_run):
+    _, res = quick_run
+    for scenario in ("acc", "robot"):
+        setup = _setup(scenario)
+        for method in (
+            ("haft-gp-cbf", "laft-gp-cbf") if scenario == "acc" else ("haft-gp-hocbf", "laft-gp-hocbf")
+        ):
+            traj = Trajectory.load(res.trajectories[f"{scenario}/{method}"])
+            t = traj.t[:-1]
+            m = setup.theta.size
+            cols = ["diag.aft.theta_hat"] if m == 1 else [f"diag.aft.theta_hat[{i}]" for i in range(m)]
+            th = np.column_stack([traj[c][:-1] for c in cols])
+            before = t < setup.fault_onset
+            assert np.all(th[before] == th[0]) and np.all(traj["diag.aft.active"][:-1][before] == 0)
+            assert np.all(traj["diag.aft.active"][:-1][~before] == 1)
+            lo, hi = setup.theta_bounds
+            assert ((th >= lo) & (th <= hi)).all()
+            # v_max is non-increasing from detection (Q grows) and starts at the largest error the bounds allow
+            v = traj["diag.aft.v_max"][:-1][~before]
+            assert np.all(np.diff(v) <= 1e-12 * v[0])
+            e0 = np.linalg.norm(np.maximum(th[0] - lo, hi - th[0]))
+            assert v[0] == pytest.approx(e0, rel=1e-12)
+
+
+def test_figures_and_data_are_written(quick_run):
+    config, res = quick_run
+    names = sorted(p.name for p in res.figures)
+    assert names == ["fig5_2_acc.png", "fig5_2_acc_push.png", "fig5_3_robot.png"]
+    assert all(p.stat().st_size > 10_000 for p in res.figures)
+    data = sorted(p.name for p in (config.outdir / "ch5" / "data").glob("*.npz"))
+    assert "acc.npz" in data and "robot.npz" in data and "robot_drift_x3.npz" in data
+    assert any("data:" in c and "points" in c for c in res.choices)
+
+
+def test_the_printed_acc_drift_makes_the_car_safer(quick_run):
+    """SPEC's note: with the printed Δf no level of the nominal CBF turns negative (the claim "CBF
+    violates" needs the pushing drift), and with the sign flipped it does."""
+    _, res = quick_run
+    claims = {c.id: c for c in res.claims}
+    assert claims["R5.1"].measured["CBF: min_h_true"] > 0
+    assert claims["R5.1p"].measured["CBF: min_h_true"] < 0
