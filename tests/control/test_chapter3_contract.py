@@ -209,3 +209,52 @@ def test_et_ddaftc_timeline(pm):
     f = -9.8 * np.sin(gp.X_train_[:, 0]) - 1.0 * gp.X_train_[:, 1]
     scale = np.abs(f).max()
     assert np.abs(gp.y_train_ - f).max() <= 0.05 * scale  # finite-difference error, relative
+
+
+# ---------------------------------------------------------------------- the law, recomputed
+def test_gp_aftc_law_and_adaptive_laws_recomputed(pm, offline_gp):
+    """From a run: u = g⁻¹(û1 + û2) with û1 of (3.5) from the logged k̂, ĥ, s and δ(t) = e^{−0.3t};
+    s = ωᵀΥB from the states; k̂, ĥ integrate (3.6) by explicit Euler with the error held."""
+    dt = 0.01
+    ctrl = make("gp-aftc", pm, gp=offline_gp, alpha=0.03, k0=1.5, h0=0.2)
+    tr = simulate(NativePlant(pm.true), ctrl, 1.0, dt, x0=pm.x0, progress=False)
+    t, x, u = tr.t[:-1], tr.x[:-1], tr.u_cmd[:-1, 0]
+    Y = care_upsilon(5 * np.eye(2))
+    w = x - np.stack([np.sin(t), np.cos(t)], axis=1)
+    s = w @ Y[:, 1]
+    np.testing.assert_allclose(tr["diag.track.s"][:-1], s, rtol=1e-12, atol=1e-12)
+    k, h = tr["diag.aftc.k_hat"][:-1], tr["diag.aftc.h_hat"][:-1]
+    assert k[0] == 1.5 and h[0] == 0.2
+    np.testing.assert_allclose(np.diff(k), dt * 6.0 * s[:-1] ** 2, rtol=1e-9)
+    np.testing.assert_allclose(np.diff(h), dt * 2.0 * np.abs(s[:-1]), rtol=1e-9)
+    u1 = -k * s - h**2 * s / (h * np.abs(s) + np.exp(-0.3 * t))
+    np.testing.assert_allclose(tr["diag.aftc.u1"][:-1], u1, rtol=1e-10)
+    m, sd = tr["diag.aftc.gp_mean_held"][:-1], tr["diag.aftc.gp_std_held"][:-1]
+    np.testing.assert_allclose(tr["diag.aftc.u2"][:-1], -m - 2.0 * sd, rtol=1e-12, atol=1e-12)
+    scale = np.abs(u).max()
+    np.testing.assert_allclose(u, 0.1 * (u1 - m - 2.0 * sd), rtol=0, atol=1e-9 * scale)  # g = 1/(m l²) = 10
+    # the held prediction is the GP's output at the state where its evaluation started
+    starts = np.flatnonzero(tr["diag.aftc.eval_start"][:-1] > 0.5)
+    assert np.allclose(np.diff(t[starts]), 0.03, atol=1e-9)
+    j = starts[2]  # evaluation started at t_j, used from t_j + 0.03 until the next finishes
+    mu, sdv = offline_gp.predict(x[j].reshape(1, -1), return_std=True)
+    assert m[j + 3] == pytest.approx(mu[0], rel=1e-12) and sd[j + 3] == pytest.approx(sdv[0], rel=1e-9)
+
+
+def test_bad_inputs_are_refused(pm, offline_gp):
+    from gpsafe.systems import acc_ch4
+
+    with pytest.raises(ValueError, match="canonical"):
+        make("gp-aftc", acc_ch4(), gp=offline_gp)
+    with pytest.raises(ValueError, match="robust"):
+        make("gp-aftc", pm, gp=offline_gp, robust="both")
+    with pytest.raises(TypeError, match="L_f"):
+        make("et-ddaftc", pm, gp=empty_gp(2))  # (3.25) needs the Lipschitz constant
+    with pytest.raises(ValueError, match="k1"):
+        make("gp-aftc", pm, gp=offline_gp, k1=-1.0)
+    with pytest.raises(ValueError, match="n = 2"):
+        from gpsafe.control.adaptive_tracking import NNFiniteTimeLaw
+        from gpsafe.systems.control_affine import ControlAffineSystem
+
+        z, v = ca.SX.sym("z", 3), ca.SX.sym("u")
+        NNFiniteTimeLaw(ControlAffineSystem(z, v, ca.vertcat(z[1], z[2], 0), ca.vertcat(0, 0, 1)))

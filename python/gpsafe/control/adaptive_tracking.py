@@ -392,6 +392,11 @@ def _last_row(system: Any, z: Any) -> tuple[ca.SX, ca.SX]:
     return f_n, g_n
 
 
+def _solve_input(v: Any, f_n: Any, g_n: Any) -> ca.SX:
+    """``u = (v − f_n)/g_n``; NaN (never a silent saturated input) where ``g_n = 0``."""
+    return ca.if_else(g_n != 0, (v - f_n) / ca.if_else(g_n != 0, g_n, 1.0), math.nan)
+
+
 class AdaptiveGains:
     """Adaptive parameters ``θ̂' = rate`` integrated with the rate held over each control interval
     (explicit Euler on the sampled error): at a step, ``θ̂(t) = θ̂(t⁻) + (t − t⁻) rate(t⁻)``."""
@@ -578,7 +583,7 @@ class TrackingLaw(_LawBlock):
         ]
         u2 = -m_held - robust
         diag.update({f"{p}.u1": u1, f"{p}.u2": u2})
-        u = (u1 + u2 - f_n) / g_n
+        u = _solve_input(u1 + u2, f_n, g_n)
         if self.events is not None:
             sigma_now = fresh[1]
             sb = self.events.sigma_bar(ctx.x, slots, N)
@@ -706,7 +711,7 @@ class NNFiniteTimeLaw(_LawBlock):
         theta = self.gains.values(ctx)["theta"]
         a2 = 2 * self.a**2
         v = -e1 - self.c2 * e2 - self.l2 * sig(e2) - e2 * theta * SS / a2
-        u = (v - f_n) / g_n
+        u = _solve_input(v, f_n, g_n)
         rate = self.r_theta * e2**2 * SS / a2 - self.sigma_theta * theta
         nxt = self.gains.next(ctx, {"theta": theta}, {"theta": rate})
         w = ctx.x - zd[:2]

@@ -505,15 +505,24 @@ def _seeds(runner: _Runner, s: Settings, config: RunConfig) -> list[SeedStat]:
         for name, tr in trajs.items():
             if name.startswith("offline_d2"):
                 continue
-            method = name.rsplit("_a", 1)[0] if "_a" in name else name
-            scenario = name[len(method) + 1 :] or "ᾱ = 0.01 s"
-            fails.setdefault((method, scenario), []).append(int(_metrics(tr, s)["e_ult"] > s.tolerance))
+            fails.setdefault(_label(name, s), []).append(int(_metrics(tr, s)["e_ult"] > s.tolerance))
     return [
         SeedStat(
             m, f"{sc} (failure: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s > {s.tolerance:g})", len(v), sum(v)
         )
         for (m, sc), v in sorted(fails.items())
     ]
+
+
+def _label(name: str, s: Settings) -> tuple[str, str]:
+    """``(registered method, scenario)`` of a run name of :func:`_experiment`."""
+    a0 = f"ᾱ = {s.delays[0]:g} s"
+    if name.startswith("offline_d"):
+        return "gp-aftc", f"offline dataset {name[-1]}, {a0}"
+    if name in ("nn_ftaftc", "et_ddc"):
+        return name.replace("_", "-"), a0 if name == "et_ddc" else "no GP"
+    method, _, alpha = name.rpartition("_a")
+    return method.replace("_", "-"), f"ᾱ = {alpha} s"
 
 
 def _choices(
