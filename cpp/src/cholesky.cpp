@@ -6,6 +6,77 @@
 
 namespace gpsafe {
 
+namespace {
+
+// Forward substitution L X = B for P right-hand sides (column-major, leading dimension ldb),
+// W columns of L at a time: the W unknowns of a block are solved, then every row below is
+// updated for all P right-hand sides from one read of the W columns of L.
+template <int P, int W>
+void forward_substitution(const double* L, Eigen::Index ld, int n, double* B, Eigen::Index ldb) {
+  double* b[P];
+  for (int p = 0; p < P; ++p) b[p] = B + p * ldb;
+  int c = 0;
+  for (; c + W <= n; c += W) {
+    const double* l[W];
+    for (int k = 0; k < W; ++k) l[k] = L + (c + k) * ld;
+    double x[P][W];
+    for (int p = 0; p < P; ++p)
+      for (int k = 0; k < W; ++k) {
+        const double v = b[p][c + k] / l[k][c + k];
+        b[p][c + k] = v;
+        x[p][k] = v;
+        for (int i = c + k + 1; i < c + W; ++i) b[p][i] -= l[k][i] * v;
+      }
+      // the right-hand sides never overlap L or each other: no loop-carried dependence (vectorise)
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC ivdep
+#endif
+    for (int i = c + W; i < n; ++i) {
+      double li[W];
+      for (int k = 0; k < W; ++k) li[k] = l[k][i];
+      for (int p = 0; p < P; ++p) {
+        double acc = 0.0;
+        for (int k = 0; k < W; ++k) acc += li[k] * x[p][k];
+        b[p][i] -= acc;
+      }
+    }
+  }
+  for (; c < n; ++c) {
+    const double* l0 = L + c * ld;
+    for (int p = 0; p < P; ++p) {
+      const double v = b[p][c] / l0[c];
+      b[p][c] = v;
+      for (int i = c + 1; i < n; ++i) b[p][i] -= l0[i] * v;
+    }
+  }
+}
+
+}  // namespace
+
+void IncrementalCholesky::solve_lower_columns(Eigen::Ref<Eigen::MatrixXd> B) const {
+  if (B.rows() != n_)
+    throw std::invalid_argument("IncrementalCholesky::solve_lower_columns: B has the wrong row count");
+  const double* L = buf_.data();
+  const Eigen::Index ld = buf_.rows(), ldb = B.outerStride();
+  constexpr int W = 8;
+  Eigen::Index p = 0;
+  // groups of up to 4 right-hand sides per pass (beyond that the accumulators spill)
+  for (; p + 4 <= B.cols(); p += 4) forward_substitution<4, W>(L, ld, n_, B.data() + p * ldb, ldb);
+  switch (B.cols() - p) {
+    case 3:
+      forward_substitution<3, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      break;
+    case 2:
+      forward_substitution<2, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      break;
+    case 1:
+      forward_substitution<1, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      break;
+    default:
+      break;
+  }
+}
+
 void IncrementalCholesky::reserve(int n) {
   if (n <= buf_.rows()) return;
   const int cap = std::max<int>(n, std::max<int>(16, 2 * static_cast<int>(buf_.rows())));

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "gpsafe/interrupt.hpp"
+#include "gpsafe/subnormals.hpp"
 
 namespace gpsafe {
 
@@ -74,6 +75,7 @@ Eigen::VectorXd StructuredGP::log_params() const {
 }
 
 void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta) {
+  const FlushSubnormals fp_mode;
   require(theta.size() == n_params(), "StructuredGP: expected " + std::to_string(n_params()) + " log-parameters, got " +
                                           std::to_string(theta.size()));
   require(theta.allFinite(), "StructuredGP: log-parameters must be finite");
@@ -272,6 +274,7 @@ const Eigen::VectorXd& StructuredGP::alpha() const {
 
 void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<const RowMatrixXd>& W,
                        const Eigen::Ref<const Eigen::VectorXd>& y) {
+  const FlushSubnormals fp_mode;
   const int n = static_cast<int>(X.rows());
   require(X.cols() == dim(), "fit: X has " + std::to_string(X.cols()) + " columns, expected " + std::to_string(dim()));
   require(y.size() == n, "fit: X has " + std::to_string(n) + " rows but y has " + std::to_string(y.size()));
@@ -308,6 +311,7 @@ void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<
 
 void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                        double y) {
+  const FlushSubnormals fp_mode;
   check_point(x, w, "add");
   require(std::isfinite(y), "add: y must be finite");
   const auto lease = write_lease("add");
@@ -346,6 +350,7 @@ void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::
 }
 
 void StructuredGP::remove(int i) {
+  const FlushSubnormals fp_mode;
   if (i < 0 || i >= n_)
     throw std::out_of_range("remove: index " + std::to_string(i) + " out of range for " + std::to_string(n_) +
                             " training points");
@@ -363,6 +368,7 @@ void StructuredGP::remove(int i) {
 }
 
 void StructuredGP::refactor() {
+  const FlushSubnormals fp_mode;
   const auto lease = write_lease("refactor");
   StructuredGP backup = *this;  // a failure (or Ctrl-C) leaves the factor and its jitter as they were
   try {
@@ -381,6 +387,7 @@ void StructuredGP::refactor() {
 
 void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq,
                            Eigen::VectorXd& mean, Eigen::VectorXd* var, Eigen::MatrixXd* cov) const {
+  const FlushSubnormals fp_mode;
   const auto lease = guard_.shared("StructuredGP.predict");
   const int M = static_cast<int>(Xq.rows());
   require(Xq.cols() == dim(),
@@ -399,14 +406,9 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
   require_finite(mean.allFinite(), "predict: the posterior mean is not finite (weights x kernel overflow)");
   if (!var && !cov) return;
   // Ks becomes V = L^{-1} K(X, Xq). Eigen's blocked matrix solve is slow for a few columns, so
-  // those are solved one vector at a time.
-  if (n_ > 0 && M <= 4) {
-    Eigen::VectorXd v(n_);
-    for (int j = 0; j < M; ++j) {
-      v = Ks.col(j);
-      chol_.solve_lower_in_place(v);
-      Ks.col(j) = v;
-    }
+  // those are solved in one pass over L.
+  if (n_ > 0 && M <= 8) {
+    chol_.solve_lower_columns(Ks);
   } else if (n_ > 0) {
     chol_.solve_lower_in_place(Ks);
   }
@@ -437,6 +439,7 @@ void StructuredGP::predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen:
 
 void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                                double& mean, double& var) const {
+  const FlushSubnormals fp_mode;
   check_point(x, w, "predict");
   const auto lease = guard_.shared("StructuredGP.predict_one");
   const Eigen::VectorXd ones = Eigen::VectorXd::Ones(n_parts());
@@ -450,13 +453,14 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
   cross_sum(x, ww, scratch_);
   mean = scratch_.dot(alpha());
   require_finite(std::isfinite(mean), "predict: the posterior mean is not finite (weights x kernel overflow)");
-  chol_.solve_lower_in_place(scratch_);
+  chol_.solve_lower_columns(scratch_);
   const double prior = prior_var_sum(ww);
   var = posterior_variance(prior, prior - scratch_.squaredNorm(), "predict");
 }
 
 void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
                                    Eigen::MatrixXd& cov) const {
+  const FlushSubnormals fp_mode;
   const auto lease = guard_.shared("StructuredGP.parts_posterior");
   const int P = n_parts();
   require(x.size() == dim(),
@@ -474,7 +478,7 @@ void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, E
   }
   mean = C.transpose() * alpha();
   require_finite(mean.allFinite(), "posterior: the posterior mean is not finite");
-  chol_.solve_lower_in_place(C);
+  chol_.solve_lower_columns(C);
   cov.noalias() -= C.transpose() * C;
   for (int p = 0; p < P; ++p) cov(p, p) = posterior_variance(parts_[p].variance(), cov(p, p), "posterior");
   require_finite(cov.allFinite(), "posterior: the posterior covariance is not finite");
@@ -487,6 +491,7 @@ double StructuredGP::log_marginal_likelihood() const {
 }
 
 Eigen::VectorXd StructuredGP::lml_gradient() const {
+  const FlushSubnormals fp_mode;
   const auto lease = guard_.shared("StructuredGP.lml_gradient");
   Eigen::VectorXd grad = Eigen::VectorXd::Zero(n_params());
   if (n_ == 0) return grad;

@@ -66,8 +66,11 @@ Eigen::MatrixXd SEKernel::scale(const Eigen::Ref<const RowMatrixXd>& X) const {
 
 void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const Eigen::Ref<const Eigen::VectorXd>& qs,
                             Eigen::Ref<Eigen::VectorXd> out) const {
+  // The squared distances first, then exp on a plain array: Eigen vectorises that exp (it does
+  // not through the partial reduction, which falls back to one scalar libm exp per point).
   const double sf2 = variance();
-  out = (sf2 * (-0.5 * (Xs.colwise() - qs).colwise().squaredNorm().array()).exp()).matrix().transpose();
+  out = (Xs.colwise() - qs).colwise().squaredNorm().transpose();
+  out = sf2 * (-0.5 * out.array()).exp();
 }
 
 Eigen::MatrixXd SEKernel::matrix(const Eigen::Ref<const RowMatrixXd>& A, const Eigen::Ref<const RowMatrixXd>& B) const {

@@ -94,3 +94,29 @@ TEST_CASE("factor refuses a matrix that is not positive definite, append a zero 
   CHECK_FALSE(c.append(cross, 1.0, 1e-12));  // [[1,1],[1,1]] is singular
   CHECK(c.size() == 1);
 }
+
+TEST_CASE("the one-pass solve of a few columns equals the solve of each column, for any size") {
+  // sizes around the 8-column blocks and 1..9 right-hand sides (groups of 4 and the remainders)
+  for (int n : {1, 5, 8, 9, 16, 23, 64}) {
+    const Eigen::MatrixXd A = random_spd(n, 100 + n);
+    IncrementalCholesky c;
+    REQUIRE(c.factor(A));
+    // capacity larger than the factor (appends): the solve must read L with its real stride
+    REQUIRE(c.append(Eigen::VectorXd::Zero(n), 1.0, 0.0));
+    c.remove(n);
+    for (int P = 1; P <= 9; ++P) {
+      Eigen::MatrixXd B = gpsafe_test::random_matrix(n, P, 7 * n + P);
+      // leading zero rows (the solve starts below them), different per column; P = 5 all zero
+      for (int q = 0; q < P; ++q) B.col(q).head(std::min(n, (q * 5 + n / 3) % (n + 1))).setZero();
+      if (P == 5) B.setZero();
+      Eigen::MatrixXd X = B;
+      c.solve_lower_columns(X);
+      const Eigen::MatrixXd ref = scratch_factor(A).triangularView<Eigen::Lower>().solve(B);
+      CHECK((X - ref).cwiseAbs().maxCoeff() <= 1e-12 * (1.0 + ref.cwiseAbs().maxCoeff()));
+    }
+  }
+  IncrementalCholesky c;
+  REQUIRE(c.factor(random_spd(4, 3)));
+  Eigen::MatrixXd wrong(5, 2);
+  CHECK_THROWS_AS(c.solve_lower_columns(wrong), std::invalid_argument);
+}

@@ -4,6 +4,9 @@
 #include <stdexcept>
 #include <thread>
 #include <vector>
+#if defined(__SSE2__)
+#include <xmmintrin.h>
+#endif
 
 #include "gpsafe/gp.hpp"
 #include "test_util.hpp"
@@ -47,6 +50,13 @@ void check_same_model(const StructuredGP& a, const StructuredGP& b, const RowMat
   CHECK(std::abs(a.log_marginal_likelihood() - b.log_marginal_likelihood()) < 1e-10);
 }
 
+// (K + sn^2 I)^-1 of a plain GP on X, computed densely (the textbook reference).
+Eigen::MatrixXd noisy_gram_inverse(const StructuredGP& gp, const RowMatrixXd& X) {
+  Eigen::MatrixXd K = gp.parts()[0].matrix(X, X);
+  K.diagonal().array() += gp.noise_std() * gp.noise_std();
+  return K.inverse();
+}
+
 }  // namespace
 
 TEST_CASE("posterior and likelihood match a dense textbook computation") {
@@ -56,9 +66,7 @@ TEST_CASE("posterior and likelihood match a dense textbook computation") {
   StructuredGP gp = plain_gp(d);
   gp.fit(X, RowMatrixXd(), y);
   const auto& k = gp.parts()[0];
-  Eigen::MatrixXd K = k.matrix(X, X);
-  K.diagonal().array() += 0.04;
-  const Eigen::MatrixXd Kinv = K.inverse();
+  const Eigen::MatrixXd Kinv = noisy_gram_inverse(gp, X);
   const RowMatrixXd Xq = gpsafe_test::random_matrix(5, d, 23);
   const Eigen::MatrixXd Ks = k.matrix(X, Xq);
   const Eigen::VectorXd mean_ref = Ks.transpose() * Kinv * y;
@@ -69,7 +77,7 @@ TEST_CASE("posterior and likelihood match a dense textbook computation") {
   CHECK((mean - mean_ref).cwiseAbs().maxCoeff() < 1e-10);
   CHECK((cov - cov_ref).cwiseAbs().maxCoeff() < 1e-10);
   CHECK((var - cov_ref.diagonal()).cwiseAbs().maxCoeff() < 1e-10);
-  const double lml_ref = -0.5 * y.dot(Kinv * y) - 0.5 * std::log(K.determinant()) - 0.5 * n * kLog2Pi;
+  const double lml_ref = -0.5 * y.dot(Kinv * y) - 0.5 * std::log(1.0 / Kinv.determinant()) - 0.5 * n * kLog2Pi;
   CHECK(gp.log_marginal_likelihood() == doctest::Approx(lml_ref).epsilon(1e-12));
   double m1, v1;
   gp.predict_one(Xq.row(2).transpose(), Eigen::VectorXd(), m1, v1);
@@ -301,4 +309,41 @@ TEST_CASE("mutators refuse while another thread reads the GP") {
   CHECK(gp.size() == 6);
   gp.add(Eigen::Vector2d(0.5, 0.5), Eigen::VectorXd(), 1.0);  // free again
   CHECK(gp.size() == 7);
+}
+
+TEST_CASE("far-apart data (kernel values in the subnormal range): the dense posterior, the caller's FP mode kept") {
+  // Points spread so that many kernel values underflow below 2.2e-308 (the posterior runs with
+  // subnormals flushed to zero): mean and variance equal the textbook computation, done here with
+  // IEEE gradual underflow, and the caller's MXCSR is the same after the call (and after a throw).
+  const int n = 60, d = 2;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 91, 40.0);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(n, 92);
+  StructuredGP gp = plain_gp(d);
+  gp.fit(X, RowMatrixXd(), y);
+  const auto& k = gp.parts()[0];
+  const Eigen::MatrixXd Kinv = noisy_gram_inverse(gp, X);
+  const Eigen::VectorXd xq = X.row(7).transpose() + Eigen::VectorXd::Constant(d, 0.3);
+  const Eigen::VectorXd c = k.matrix(X, xq.transpose()).col(0);
+  REQUIRE(((c.array() > 0.0) && (c.array() < 2.3e-308)).count() + (c.array() == 0.0).count() > n / 2);
+#if defined(__SSE2__)
+  const unsigned before = _mm_getcsr();
+#endif
+  Eigen::VectorXd mean;
+  Eigen::MatrixXd cov;
+  gp.parts_posterior(xq, mean, cov);
+  CHECK(std::abs(mean[0] - c.dot(Kinv * y)) < 1e-12);
+  CHECK(std::abs(cov(0, 0) - (k.variance() - c.dot(Kinv * c))) < 1e-12);
+  double m1, v1;
+  gp.predict_one(xq, Eigen::VectorXd::Ones(1), m1, v1);
+  CHECK(m1 == doctest::Approx(mean[0]).epsilon(1e-14));
+  CHECK(v1 == doctest::Approx(cov(0, 0)).epsilon(1e-14));
+#if defined(__SSE2__)
+  CHECK(_mm_getcsr() == before);
+  Eigen::VectorXd bad = Eigen::VectorXd::Constant(d, std::nan(""));
+  CHECK_THROWS_AS(gp.parts_posterior(bad, mean, cov), std::invalid_argument);
+  CHECK(_mm_getcsr() == before);
+  // gradual underflow is still on in the caller
+  volatile double tiny = 1e-300;
+  CHECK(tiny * 1e-10 > 0.0);
+#endif
 }

@@ -39,6 +39,11 @@ class IncrementalCholesky {
   void solve_upper_in_place(Eigen::MatrixBase<Derived>& b) const {
     L().transpose().triangularView<Eigen::Upper>().solveInPlace(b);
   }
+  // Solve L X = B in place for a few right-hand sides (the columns of B) in ONE pass over L:
+  // the cost of a GP posterior at one point is this solve, and reading L once for all the parts
+  // of a compound GP (instead of once per part, or Eigen's blocked solve, slow for few columns)
+  // is what makes it cheaper. Same arithmetic as a column-oriented forward substitution.
+  void solve_lower_columns(Eigen::Ref<Eigen::MatrixXd> B) const;
   double log_det() const { return 2.0 * L().diagonal().array().log().sum(); }
 
  private:
