@@ -28,7 +28,7 @@ import numpy as np
 from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
 from gpsafe.control.laws import Goal, linear_feedback
-from gpsafe.experiments.common import thin, true_plant
+from gpsafe.experiments.common import ScenarioRun, pick, reached, thin, true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
@@ -359,16 +359,6 @@ def run_metrics(traj: Trajectory, setup: PlantSetup) -> dict[str, float]:
     return out
 
 
-@dataclass
-class ScenarioRun:
-    scenario: str
-    figure: str
-    setup: PlantSetup
-    trajectories: dict[str, Trajectory]
-    paths: dict[str, Path]
-    metrics: dict[str, dict[str, float]]
-
-
 def run_scenario(
     scenario: str,
     figure: str,
@@ -426,12 +416,8 @@ def _safe(m: dict[str, float], tol: float) -> bool:
     return m["min_beta"] >= -tol and m["min_h_true"] >= -tol
 
 
-def _reached(m: dict[str, float]) -> bool:
-    return math.isfinite(m["time_to_target"])
-
-
 def _pick(mets: dict[str, dict[str, float]], keys: list[str], methods: list[str]) -> dict[str, float]:
-    return {f"{LABELS[m]}: {k}": mets[m][k] for m in methods if m in mets for k in keys if k in mets[m]}
+    return pick(mets, keys, methods, LABELS)
 
 
 def _converged(m: dict[str, float], setup: PlantSetup, theta0: Any) -> bool:
@@ -491,7 +477,7 @@ def claim_r52(run: ScenarioRun, cid: str = "R5.2", note: str = "") -> Claim:
     """Fig. 5.3: only H/L-AFT-GP-HOCBF reach the target safely; ``Θ̂ → (0.7, 0.6)`` from both starts."""
     M, setup = run.metrics, run.setup
     tol = _h0(setup) * 1e-6
-    good = {m: _safe(M[m], tol) and _reached(M[m]) for m in ROBOT_METHODS}
+    good = {m: _safe(M[m], tol) and reached(M[m]) for m in ROBOT_METHODS}
     why = []
     aft = ("haft-gp-hocbf", "laft-gp-hocbf")
     for m in aft:

@@ -34,8 +34,9 @@ import numpy as np
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import SafeController, Status, make
 from gpsafe.control.laws import Goal, linear_feedback
+from gpsafe.experiments.common import ScenarioRun, pick, true_plant
+from gpsafe.experiments.common import reached as _reached
 from gpsafe.experiments.common import thin as _thin
-from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
@@ -367,16 +368,6 @@ def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
     return out
 
 
-@dataclass
-class ScenarioRun:
-    scenario: str
-    figure: str
-    setup: PlantSetup
-    trajectories: dict[str, Trajectory]
-    paths: dict[str, Path]
-    metrics: dict[str, dict[str, float]]
-
-
 def run_scenario(
     scenario: str,
     figure: str,
@@ -429,17 +420,8 @@ def _safe(m: dict[str, float]) -> bool:
     return m["min_beta"] >= 0.0 and m["min_h_true"] >= 0.0
 
 
-def _reached(m: dict[str, float]) -> bool:
-    return math.isfinite(m["time_to_target"])
-
-
 def _pick(mets: dict[str, dict[str, float]], keys: list[str], methods: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for meth in methods:
-        if meth in mets:
-            for k in keys:
-                out[f"{LABELS[meth]}: {k}"] = mets[meth][k]
-    return out
+    return pick(mets, keys, methods, LABELS)
 
 
 def claim_r61(run: ScenarioRun, egp: str = "egpbarrier", cid: str = "R6.1") -> Claim:

@@ -1,7 +1,10 @@
-"""Pieces every chapter's experiments share: the true plant (bundled FMU or native CVODE), dataset thinning."""
+"""Pieces every chapter's experiments share: the true plant (bundled FMU or native CVODE), dataset
+thinning, the runs of one scenario and the helpers the claims are written with."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,3 +38,27 @@ def thin(ds: ResidualDataset, max_points: int) -> ResidualDataset:
         return ds
     keep = np.unique(np.linspace(0, len(ds) - 1, max_points).round().astype(int))
     return ResidualDataset(ds.X[keep], ds.U[keep], ds.y[keep], {**ds.meta, "thinned_to": int(keep.size)})
+
+
+@dataclass
+class ScenarioRun:
+    """Every method of one scenario: trajectories, their files and the metrics behind the claims."""
+
+    scenario: str
+    figure: str
+    setup: Any
+    trajectories: dict[str, Any]
+    paths: dict[str, Path]
+    metrics: dict[str, dict[str, float]]
+
+
+def reached(m: dict[str, float]) -> bool:
+    """The run reached its target (a finite ``time_to_target``)."""
+    return math.isfinite(m["time_to_target"])
+
+
+def pick(
+    mets: dict[str, dict[str, float]], keys: list[str], methods: list[str], labels: dict[str, str]
+) -> dict[str, float]:
+    """The measured numbers of a claim: ``"<label>: <metric>"`` for each method present and metric it has."""
+    return {f"{labels[m]}: {k}": mets[m][k] for m in methods if m in mets for k in keys if k in mets[m]}
