@@ -69,6 +69,25 @@ def test_mean_margin_and_input_deviation_by_hand():
     assert tr.input_deviation(u_ref=np.zeros(1)) == pytest.approx(4.0)
 
 
+def test_u_ref_is_held_over_rows_without_a_computation():
+    """Rows where no computation was issued (NaN u_ref, e.g. under a computation delay) hold the
+    last u_ref above them, per input; leading NaN rows stay NaN (and make the integral refuse)."""
+    from gpsafe.sim.trajectory import _forward_fill
+
+    a = np.array([[np.nan, 1.0], [2.0, np.nan], [np.nan, np.nan], [5.0, 6.0]])
+    out = _forward_fill(a)
+    np.testing.assert_array_equal(out[1:], [[2.0, 1.0], [2.0, 1.0], [5.0, 6.0]])
+    assert np.isnan(out[0, 0]) and out[0, 1] == 1.0
+    np.testing.assert_array_equal(_forward_fill(np.array([1.0, np.nan, 3.0])), [1.0, 1.0, 3.0])
+    tr = Trajectory(
+        {"t": [0, 1, 2, 3], "u_cmd.f": [1.0, 2.0, 0.0, 0.0], "diag.u_ref": [0.0, np.nan, 1.0, 1.0]}
+    )
+    assert tr.input_deviation() == pytest.approx(1.0 + 2.0 + 1.0)  # the NaN row holds u_ref = 0
+    tr0 = Trajectory({"t": [0, 1, 2], "u_cmd.f": [1.0, 2.0, 0.0], "diag.u_ref": [np.nan, 0.0, 0.0]})
+    with pytest.raises(ValueError, match="NaN"):
+        tr0.input_deviation()
+
+
 def test_feasibility_counts_by_hand():
     tr = _hand()
     assert tr.infeasible_steps() == 2

@@ -502,11 +502,13 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray, str, int, str | None]:
 
 def _forward_fill(a: np.ndarray) -> np.ndarray:
     """Replace NaN rows by the last finite row above them (leading NaN rows stay NaN)."""
-    out = a.copy()
-    for k in range(1, out.shape[0]):
-        bad = np.isnan(out[k])
-        out[k, bad] = out[k - 1, bad]
-    return out
+    a = np.asarray(a)
+    if a.ndim == 1:
+        return _forward_fill(a[:, None])[:, 0]
+    rows = np.arange(a.shape[0])[:, None]
+    last = np.where(np.isnan(a), 0, rows)  # per entry: the row of the last finite value at or above
+    np.maximum.accumulate(last, axis=0, out=last)
+    return a[last, np.arange(a.shape[1])]
 
 
 def _trapezoid(v: np.ndarray, t: np.ndarray) -> float:
