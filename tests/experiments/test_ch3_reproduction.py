@@ -108,3 +108,25 @@ def test_offline_datasets_measure_f(quick):
         res = y - f
         assert 0.05 < np.std(res) < 0.2  # the printed noise σ_n = 0.1, not a model error
         assert abs(np.mean(res)) < 0.05
+
+
+def test_sweep_claim_rechecks_r31(tmp_path):
+    """The full mode's R3.1-sweep row (short runs here): one verdict per initial-gain pair, from
+    ultimate errors that match a direct run."""
+    from gpsafe.sim.native import NativePlant
+
+    s = ch3.Settings(
+        dt=0.01, t_final=2.0, settle=1.0, delays=(0.01, 0.5), sweep_initial=((0.5, 0.1), (2.0, 1.0))
+    )
+    pm = ch3.pendulum()
+    config = RunConfig(tmp_path, plant="native", progress=False)
+    runner = ch3._Runner(pm, NativePlant(pm.true), s, config, tmp_path)
+    X, y, _ = ch3.collect_data(pm, runner.plant, s, 3, 4.0, seed=2)
+    gp = ch3.fit_gp(X, y, s)
+    claim = ch3._sweep_claim(runner, s, gp)
+    assert claim.id == "R3.1-sweep"
+    tr = runner.run("gp-aftc", "direct", False, gp=gp, alpha=0.5, k0=2.0, h0=1.0)
+    ult = claim.measured["k̂(0)=2, ĥ(0)=1: ultimate error per ᾱ [0.01, 0.5]"]
+    assert ult[1] == pytest.approx(_ult(tr, s), abs=5e-5)  # rounded to 4 digits in the report
+    verdicts = [claim.measured[f"k̂(0)={k:g}, ĥ(0)={h:g}: R3.1 holds"] for k, h in s.sweep_initial]
+    assert claim.holds == all(verdicts)

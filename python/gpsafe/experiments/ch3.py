@@ -77,11 +77,15 @@ class Settings:
     settle: float = 10.0  # s: the "ultimate" error is measured on [settle, t_final]
     tolerance: float = 0.2  # seeds: a run "fails to track" when max ‖ω‖ on [settle, t_final] exceeds it
     u_max: float = 100.0  # N m, input box of the law controllers (never active in these runs)
+    #: (k̂(0), ĥ(0)) pairs beyond the main one for which R3.1 is re-checked (the values are not printed)
+    sweep_initial: tuple[tuple[float, float], ...] = ()
 
 
 def settings(config: RunConfig) -> Settings:
     """Quick mode: control period 0.01 s; full mode: 0.005 s (both represent every delay)."""
-    return Settings(dt=0.01 if config.quick else 0.005)
+    if config.quick:
+        return Settings(dt=0.01)
+    return Settings(dt=0.005, sweep_initial=((0.5, 0.1), (2.0, 0.1), (1.0, 1.0)))
 
 
 def bias_fault() -> list[ActuatorFault]:
@@ -173,6 +177,9 @@ def _metrics(traj: Trajectory, s: Settings) -> dict[str, float]:
         fired = traj["diag.aftc.fired"][:-1] > 0.5
         out["events"] = int(fired.sum())
         out["last_event_t"] = float(t[np.flatnonzero(fired)[-1] - 1]) if fired.any() else math.nan
+    if "diag.aftc.k_hat" in traj.columns:
+        out["k_final"] = float(traj["diag.aftc.k_hat"][-2])
+        out["h_final"] = float(traj["diag.aftc.h_hat"][-2])
     if "diag.aftc.omega_bar" in traj.columns:  # > 0: (3.25) is the ratio test σ ≥ σ̄/(2η)
         out["omega_bar_margin"] = float(np.min(traj["diag.aftc.omega_bar"][:-1] - e))
     out["delay_age_max"] = (
@@ -191,7 +198,7 @@ class _Runner:
         s = self.s
         common = {"k1": s.k1, "h1": s.h1, "k0": s.k0, "h0": s.h0, "beta": s.beta}
         opts = {"nn-ftaftc": {}, "et-ddc": {"beta": s.beta}}.get(method, common)
-        ctrl = make(method, self.models, u_max=s.u_max, **opts, **kw)
+        ctrl = make(method, self.models, u_max=s.u_max, **{**opts, **kw})
         ctrl.filter.retry_with_reference = False
         traj = simulate(
             self.plant,
@@ -259,7 +266,12 @@ def _experiment(
         trajs[f"offline_d{k}"] = runner.run(
             "gp-aftc", f"offline_d{k}", save, gp=fit_gp(*data[k], s), alpha=a0
         )
-    info = {"n_points": {k: len(v[1]) for k, v in data.items()}, "collect": collect, "data": data}
+    info = {
+        "n_points": {k: len(v[1]) for k, v in data.items()},
+        "collect": collect,
+        "data": data,
+        "gp": main_gp,
+    }
     return trajs, info
 
 
@@ -270,6 +282,38 @@ def theorem_bound(alpha: float, Z: float, Q: np.ndarray, L_f: float) -> float:
         return math.nan
     Y = care_upsilon(Q)
     return 4 * np.linalg.eigvalsh(Y).max() * L_f * Z * alpha / np.linalg.eigvalsh(Q).min()
+
+
+def _r31(ult: list[float], e0: float) -> tuple[bool, bool]:
+    """R3.1's two tests: tracks at the smallest delay (ultimate error < 10 % of ‖ω(0)‖), and the
+    ultimate error is non-decreasing in ᾱ (to 0.1 % of its value)."""
+    return ult[0] < 0.1 * e0, all(b >= a * (1 - 1e-3) for a, b in itertools.pairwise(ult))
+
+
+def _sweep_claim(runner: _Runner, s: Settings, gp: Any) -> Claim:
+    """R3.1 re-checked for other initial adaptive gains (not printed): the verdict across the sweep."""
+    e0 = float(np.linalg.norm(pendulum().x0 - np.array([0.0, 1.0])))
+    measured: dict[str, Any] = {}
+    verdicts = []
+    for k0, h0 in s.sweep_initial:
+        ult = []
+        for a in s.delays:
+            tr = runner.run("gp-aftc", f"sweep_k{k0:g}_h{h0:g}_a{a:g}", False, gp=gp, alpha=a, k0=k0, h0=h0)
+            ult.append(_metrics(tr, s)["e_ult"])
+        ok = all(_r31(ult, e0))
+        verdicts.append(ok)
+        measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: ultimate error per ᾱ {list(s.delays)}"] = [
+            round(u, 4) for u in ult
+        ]
+        measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: R3.1 holds"] = ok
+    return Claim(
+        "R3.1-sweep",
+        "3.4",
+        "R3.1 across the unprinted initial gains k̂(0), ĥ(0)",
+        measured,
+        all(verdicts),
+        f"R3.1 holds for {sum(verdicts)} of {len(verdicts)} other initial-gain pairs",
+    )
 
 
 def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
@@ -286,8 +330,15 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         measured1[f"ᾱ={a:g}: Theorem 3.3.1 bound (Z̃ = measured sup‖ż‖ = {Z:.3g})"] = (
             "vacuous (ᾱ ≥ 1/L_f)" if math.isnan(bound) else bound
         )
-    tracks = ult[0] < 0.1 * e0
-    grows = all(b >= a * (1 - 1e-3) for a, b in itertools.pairwise(ult))
+    for a in ds:
+        m = sm[f"gp_aftc_a{a:g}"]
+        measured1[f"ᾱ={a:g}: final k̂, ĥ"] = f"{m['k_final']:.4g}, {m['h_final']:.4g}"
+    tracks, grows = _r31(ult, e0)
+    gains_grow = all(
+        sm[f"gp_aftc_a{b:g}"][k] >= sm[f"gp_aftc_a{a:g}"][k]
+        for a, b in itertools.pairwise(ds)
+        for k in ("k_final", "h_final")
+    )
     r31 = Claim(
         "R3.1",
         "3.4",
@@ -296,7 +347,12 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         tracks and grows,
         ("tracks at ᾱ = 0.01 (ultimate error < 10 % of ‖ω(0)‖)" if tracks else "does not track at ᾱ = 0.01")
         + ("; ultimate error non-decreasing in ᾱ" if grows else "; ultimate error NOT monotone in ᾱ")
-        + "; the theorem's bound is vacuous for ᾱ ≥ 1/L_f",
+        + "; the theorem's bound is vacuous for ᾱ ≥ 1/L_f"
+        + (
+            "; final k̂, ĥ increase with ᾱ (Fig. 3.4(c))"
+            if gains_grow
+            else "; final k̂, ĥ do NOT both increase with ᾱ"
+        ),
     )
     counts = [sm[f"et_ddaftc_a{a:g}"]["events"] for a in ds]
     measured2: dict[str, Any] = {}
@@ -314,7 +370,8 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         decreasing and fewer,
         f"counts {counts} vs printed {[PRINTED_COUNTS.get(a) for a in ds]}: "
         + ("non-increasing in ᾱ" if decreasing else "NOT non-increasing in ᾱ")
-        + (", all below 120" if fewer else ", not all below 120"),
+        + (", all below 120" if fewer else ", not all below 120")
+        + f"; last event at {max(sm[f'et_ddaftc_a{a:g}']['last_event_t'] for a in ds):.2f} s (thesis: mainly before 12 s)",
     )
     a0 = ds[0]
     keys = {
@@ -490,6 +547,8 @@ def run(config: RunConfig) -> ChapterResult:
     paths = {name: outdir / "traj" / f"{tr.meta['experiment']}.npz" for name, tr in trajs.items()}
     figures = [*_figures(trajs, s, outdir), _data_figure(info, outdir)]
     claims = _claims(sm, s)
+    if s.sweep_initial:
+        claims.insert(1, _sweep_claim(runner, s, info["gp"]))
     seed_stats = _seeds(runner, s, config) if config.seeds else []
     choices = _choices(s, config, info, sm)
     choices.append(f"wall time of this chapter: {time.perf_counter() - t_start:.1f} s")
