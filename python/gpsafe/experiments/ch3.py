@@ -365,10 +365,12 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
     r32 = Claim(
         "R3.2",
         "3.5",
-        "ET-DDAFTC collects about 15/8/6/5 points for ᾱ = 0.01/0.1/0.5/1 s (fewer than the 120 offline)",
+        "ET-DDAFTC collects few points — fewer than the 120 offline, fewer for a larger ᾱ (printed: 15/8/6/5 "
+        "for ᾱ = 0.01/0.1/0.5/1 s)",
         measured2,
         decreasing and fewer,
-        f"counts {counts} vs printed {[PRINTED_COUNTS.get(a) for a in ds]}: "
+        f"counts {counts} vs printed {[PRINTED_COUNTS.get(a) for a in ds]} "
+        f"(ratio {[round(c / PRINTED_COUNTS[a], 2) for a, c in zip(ds, counts, strict=True) if a in PRINTED_COUNTS]}): "
         + ("non-increasing in ᾱ" if decreasing else "NOT non-increasing in ᾱ")
         + (", all below 120" if fewer else ", not all below 120")
         + f"; last event at {max(sm[f'et_ddaftc_a{a:g}']['last_event_t'] for a in ds):.2f} s (thesis: mainly before 12 s)",
