@@ -801,7 +801,12 @@ def make_et_ddaftc(
     method: str = "et-ddaftc",
     **kw: Any,
 ) -> SafeController:
-    """ET-DDAFTC (3.21): ``û2 = −m`` on delayed predictions; online points by (3.22)/(3.25)."""
+    """ET-DDAFTC (3.21): ``û2 = −m`` on delayed predictions; online points by (3.22)/(3.25).
+
+    The points are added by the Learner hook: run it with ``simulate(..., learner=ctrl)`` (or in the
+    C++ episode, whose ``native_episode_args()`` carry the ``learn`` Function).  Without the hook
+    the GP gets no points while the controller state counts them (``σ̄`` then assumes data the GP
+    does not have)."""
     sysn = _nominal(system)
     block = TrackingLaw(_with_box(sysn, u_max), gp, feedback="adaptive", trigger="et-ddaftc", L_f=L_f, **kw)
     return _controller(sysn, block, method, u_max, solver, learning=block.learning())
