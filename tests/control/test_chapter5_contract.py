@@ -33,6 +33,8 @@ def _case(plant: str, name: str):
     def build(p):
         setup, gp = p[plant]
         opts = {**ch5.common_options(setup), **ch5.method_options(name, setup, gp, DETECT)}
+        if "eta" in opts:  # one RK4 substep: the same code path, a smaller program to compile
+            opts["substeps"] = 1
         return setup.models, (setup.models.nominal, setup.h), opts
 
     return build

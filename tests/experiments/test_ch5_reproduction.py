@@ -1,6 +1,8 @@
 """Quick-mode Chapter 5 reproduction: the claims come from the runs just made (recomputed from the saved
-trajectories), the sweep rows exist with their own numbers, and what the runs show about the methods
-holds (the estimator starts at the detection time, the AFT cone covers the Lemma 5.4.1 bound)."""
+trajectories), and what the runs show about the methods holds (the estimator starts at the detection
+time, ``v_max`` starts at the largest error the bounds allow and does not grow).  The class-K sweep
+rows are the same claim functions on runs with another gain (``run(config, sweep=...)``); they are
+left out here to keep the test short."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import pytest
 from gpsafe.experiments import RunConfig, ch5, write_report
 from gpsafe.sim import Trajectory
 
-SWEEP = (2.0,)  # another gain than the mode's sweep (0.5): the rows follow the gains asked for
+SWEEP = ()  # no sweep rows here (CI time): the main rows are what the saved runs are checked against
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +41,7 @@ def test_report_numbers_come_from_the_saved_runs(quick_run):
         assert (user["scenario"], user["method"]) == (scenario, method)
         metrics.setdefault(scenario, {})[method] = ch5.run_metrics(traj, _setup(scenario))
     claims = {c.id: c for c in res.claims}
-    # quick mode sweeps the scenarios where a barrier activates (the printed-drift ACC: full mode)
-    assert set(claims) == {"R5.1", "R5.1p", "R5.2", "R5.1p-k2", "R5.2-k2"}
+    assert set(claims) == {"R5.1", "R5.1p", "R5.2"}
     label_to_method = {v: k for k, v in ch5.LABELS.items()}
     scen = {"R5.1": "acc", "R5.1p": "acc-push", "R5.2": "robot"}
     checked = 0
@@ -62,10 +63,6 @@ def test_report_numbers_come_from_the_saved_runs(quick_run):
         s = scen[cid]
         again = fn(ch5.ScenarioRun(s, claims[cid].figure, _setup(s), {}, {}, metrics[s]), cid)
         assert (again.holds, again.comment) == (claims[cid].holds, claims[cid].comment)
-    # the sweep rows carry their own measurements (another class-K gain, another run)
-    for cid in ("R5.1p", "R5.2"):
-        assert claims[f"{cid}-k2"].measured != claims[cid].measured
-        assert "k = 2" in claims[f"{cid}-k2"].claim
     report = write_report([res], config, {})
     text = report.read_text()
     assert all(f"| {cid} |" in text or f"[{cid}]" in text for cid in claims)

@@ -387,7 +387,7 @@ class GainVertices(Block):
     the ``2^m`` vertices ``Θ_v`` of the gain box (exact: the row is linear in ``θ``), from the
     detection time on; before it the nominal row (every vertex at ``Θ = I``)."""
 
-    def __init__(self, barrier: HOCBF, theta_bounds: Any, name: str = "gain") -> None:
+    def __init__(self, barrier: HOCBF, theta_bounds: Any, name: str = "vertex") -> None:
         if not isinstance(barrier, HOCBF):
             raise TypeError(f"barrier must be an HOCBF, got {type(barrier).__name__}")
         self.barrier, self.name = barrier, name
@@ -602,7 +602,7 @@ def _robust_recipe(kind: str) -> Any:
         _no_bias(kw, method)
 
         def core(barrier: HOCBF, clf: CLF | None) -> list[Block]:
-            return [GainVertices(barrier, theta_bounds), GPResidual(gp, psi, "gain")]
+            return [GainVertices(barrier, theta_bounds), GPResidual(gp, psi, "vertex")]
 
         ctrl = compose(
             system, h, core, method=method, settings={"psi": psi, "theta_bounds": theta_bounds}, **kw
