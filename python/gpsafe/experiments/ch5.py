@@ -525,11 +525,6 @@ def figure(run: ScenarioRun, path: Path) -> Path:
     """Panels like the thesis figure: ACC (a) speed (b) h (c) input (d) θ̂; robot (a) path (b) β0
     (c) β1 (d) u1 (e) u2 (f) Θ̂."""
     trajs = {LABELS[m]: tr for m, tr in run.trajectories.items()}
-    est = {
-        k: tr
-        for k, tr in trajs.items()
-        if "diag.aft.theta_hat" in tr.columns or "diag.aft.theta_hat[0]" in tr.columns
-    }
     title = f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction"
     if run.setup.key.startswith("acc"):
         fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 7.5))
@@ -547,12 +542,13 @@ def figure(run: ScenarioRun, path: Path) -> Path:
         plot.draw_inputs(ax[1, 0], trajs, "force", ylabel="u [N]", title="(c) input")
         plot.draw_series(
             ax[1, 1],
-            est,
+            trajs,
             "diag.aft.theta_hat",
             ylabel="θ̂",
             title="(d) gain estimate",
             hlines=[plot.HLine(0.7, "θ", ls=":")],
             legend=6,
+            required=False,  # the methods without an estimator keep their colours
         )
     else:
         fig, ax = plot.figure_grid(3, 2, title=title, figsize=(11, 10.5))
@@ -572,12 +568,13 @@ def figure(run: ScenarioRun, path: Path) -> Path:
         for i, th in enumerate(run.setup.theta):
             plot.draw_series(
                 ax[2, 1],
-                est,
+                trajs,
                 f"diag.aft.theta_hat[{i}]",
                 ylabel="θ̂1, θ̂2",
                 title="(f) gain estimates",
                 hlines=[plot.HLine(float(th), ls=":")],
                 legend=6 if i == 0 else None,
+                required=False,
             )
     return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
