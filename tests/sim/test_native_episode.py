@@ -109,3 +109,21 @@ def test_native_episode_reports_a_bad_policy_step():
         run_native_episode(NativePlant(pm.true), _acc_policy(pm, 6), 1.0, 0.05, pm.x0)
     with pytest.raises(ValueError, match="dt"):
         run_native_episode(NativePlant(pm.true), bad, 1.0, 0.0, pm.x0)
+
+
+def test_a_policy_is_compiled_once_per_process_and_versions_are_looked_up_once():
+    """Seed studies and campaigns run one policy many times: the second compile_function of the same
+    CasADi Function is the loaded library itself; another Function (same graph) is compiled on its
+    own (its library comes from the disk cache); the metadata versions are a fresh copy each time."""
+    from gpsafe.sim import episode
+    from gpsafe.sim.simulate import package_versions
+
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("memo_probe", [x], [2 * x])
+    first = episode.compile_function(fn)
+    assert episode.compile_function(fn) is first
+    other = episode.compile_function(ca.Function("memo_probe", [x], [2 * x]))
+    assert other is not first and other.n_in == first.n_in == 1
+    v = package_versions()
+    v["gpsafe"] = "changed"
+    assert package_versions()["gpsafe"] != "changed"

@@ -140,7 +140,7 @@ class _Policy:
     """A built controller compiled for the C++ episode, reusable with other GPs and fault times."""
 
     ctrl: Any
-    compiled: Any
+    function: ca.Function  # the (x, t, g, s) policy; compiled once per process (compile_function)
     roles: tuple[str, ...]  # the gps-dict name of each GP of ctrl.gps, in order
     s0: np.ndarray
     fault_index: int
@@ -162,7 +162,6 @@ class _Policy:
 
 def compile_policy(ctrl: Any, gps: Mapping[str, Any]) -> _Policy:
     """Compile ``ctrl`` (built on the GPs ``gps``) for reuse with other GPs of the same roles."""
-    from gpsafe.sim.episode import compile_function
 
     role_of = {id(gp): name for name, gp in gps.items()}
     try:
@@ -175,7 +174,7 @@ def compile_policy(ctrl: Any, gps: Mapping[str, Any]) -> _Policy:
     names = tuple(args["state_names"])
     return _Policy(
         ctrl=ctrl,
-        compiled=compile_function(args["policy"]),
+        function=_compiled(args["policy"]),
         roles=roles,
         s0=np.asarray(args["s0"], dtype=float).copy(),
         fault_index=names.index("setting.fault_time"),
@@ -213,13 +212,19 @@ def fault_function(setup: ch6.PlantSetup, onset: float, dt: float, scale: float 
     return ca.Function(name, [t, u], [ca.if_else(t >= t_on, u + float(scale) * bias, u)], ["t", "u"], ["u_F"])
 
 
-def _compiled_fault(setup: ch6.PlantSetup, onset: float, dt: float, scale: float) -> Any:
+def _compiled(fn: ca.Function) -> ca.Function:
+    """``fn``, compiled now (the episode then finds it in the process cache of compile_function)."""
     from gpsafe.sim.episode import compile_function
 
+    compile_function(fn)
+    return fn
+
+
+def _compiled_fault(setup: ch6.PlantSetup, onset: float, dt: float, scale: float) -> ca.Function:
     k_on = max(0, math.ceil(onset / dt - 1e-9))
     key = (setup.key, k_on, round(dt, 12), float(scale))
     if key not in _FAULTS:
-        _FAULTS[key] = compile_function(fault_function(setup, onset, dt, scale))
+        _FAULTS[key] = _compiled(fault_function(setup, onset, dt, scale))
     return _FAULTS[key]
 
 
@@ -231,43 +236,23 @@ def run_episode(
     t_final: float,
     dt: float,
     fault_time: float | None,
-    fault: Any = None,
+    fault: ca.Function | None = None,
 ) -> Any:
-    """One C++ episode of a compiled policy (no codegen, no compile): the
-    :class:`~gpsafe.sim.episode.EpisodeResult` ``run_native_episode`` would give."""
-    from gpsafe import _core
-    from gpsafe.sim.episode import EpisodeResult
+    """One C++ episode of a compiled policy (no code generation, no compile: both are cached per
+    process): :func:`~gpsafe.sim.episode.run_native_episode` with the seed's GPs and fault time."""
+    from gpsafe.sim.episode import run_native_episode
 
-    plant = _native_plant(setup)
-    gp_list = pol.gps_for(gps)
-    steps = round(t_final / dt)
-    s0 = pol.state0(fault_time)
-    log = _core.run_episode(
-        plant.native,
-        pol.compiled,
-        fault,
-        [gp.native for gp in gp_list],
+    return run_native_episode(
+        _native_plant(setup),
+        pol.function,
+        t_final,
+        dt,
         np.asarray(x0, dtype=float).reshape(-1),
-        0.0,
-        float(dt),
-        steps,
-        np.zeros((0, 0)),
-        s0,
-        None,
-    )
-    return EpisodeResult(
-        t=log.t,
-        x=log.x,
-        x_measured=log.x_measured,
-        u_command=log.u_command,
-        u_applied=log.u_applied,
-        diagnostics={k: log.diagnostics[:, i] for i, k in enumerate(pol.diagnostic_names)},
-        seconds=log.seconds,
-        state_names=plant.state_names,
-        input_names=plant.input_names,
-        controller_state=log.controller_state,
-        controller_state_names=pol.state_names,
-        meta={"t_final": t_final, "dt": dt, "x0": np.asarray(x0, dtype=float).tolist(), "noise_std": None},
+        fault=fault,
+        gps=pol.gps_for(gps),
+        diagnostic_names=pol.diagnostic_names,
+        s0=pol.state0(fault_time),
+        state_names=pol.state_names,
     )
 
 

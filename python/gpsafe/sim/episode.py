@@ -34,6 +34,7 @@ raise too. Ctrl-C stops an episode run from the main thread within 64 steps (``K
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -89,11 +90,29 @@ class EpisodeResult:
         return Trajectory(cols, {**self.meta, "engine": "native", "wall_time": self.seconds})
 
 
+#: compiled functions of this process by the identity of their CasADi Function (which the entry
+#: keeps alive, so an id is never reused while cached); least recently used dropped first
+_COMPILED: OrderedDict[int, tuple[ca.Function, _core.CompiledFunction]] = OrderedDict()
+_COMPILED_MAX = 64
+
+
 def compile_function(fn: ca.Function) -> _core.CompiledFunction:
-    """Generate C for ``fn`` (with everything it calls), compile it once and load it."""
+    """Generate C for ``fn`` (with everything it calls), compile it once and load it.
+
+    The library is cached on disk (:mod:`gpsafe._cc`) and the loaded function per process, so
+    running the same policy again (seed studies, campaigns) costs neither code generation nor a load."""
+    hit = _COMPILED.get(id(fn))
+    if hit is not None and hit[0] is fn:
+        _COMPILED.move_to_end(id(fn))
+        return hit[1]
     name = "gpsafe_fn"
-    wrapped = ca.Function(name, fn.mx_in(), fn.call(fn.mx_in()), fn.name_in(), fn.name_out())
-    return _core.CompiledFunction(str(_cc.casadi_library([wrapped], stem=fn.name())), name)
+    args = fn.mx_in()  # one set of symbols (an SX function gives new ones at every call)
+    wrapped = ca.Function(name, args, fn.call(args), fn.name_in(), fn.name_out())
+    compiled = _core.CompiledFunction(str(_cc.casadi_library([wrapped], stem=fn.name())), name)
+    _COMPILED[id(fn)] = (fn, compiled)
+    while len(_COMPILED) > _COMPILED_MAX:
+        _COMPILED.popitem(last=False)
+    return compiled
 
 
 def _native_gp(gp: object) -> _core.StructuredGP:

@@ -22,6 +22,7 @@ is given the partial trajectory is saved too, with ``meta['status']`` saying wha
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 import platform
 import sys
@@ -83,6 +84,12 @@ def _raise_if_interrupt(exc: BaseException) -> None:
 
 def package_versions() -> dict[str, str]:
     """Versions of Python, the platform and the packages a run depends on (for metadata)."""
+    return dict(_package_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _package_versions() -> dict[str, str]:
+    # looked up once per process: the metadata scans cost milliseconds, and every episode records them
     from importlib import metadata
 
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
