@@ -77,7 +77,7 @@ def test_estimate_converges_under_persistent_excitation(acc_exact):
     t = traj.t[:-1]
     err = np.abs(th - 0.7)
     assert err[t > 15.0].max() < 0.01 * 0.2  # 1 % of the initial error 0.2
-    assert np.all(np.diff(err[t >= T_F]) <= 1e-9)  # ‖Θ̃‖ non-increasing (Lemma 5.4.1)
+    assert np.all(np.diff(err[t >= T_F]) <= 1e-9 * 0.2)  # ‖Θ̃‖ non-increasing (Lemma 5.4.1)
 
 
 def test_error_follows_the_closed_form_and_the_lemma_bound(acc_exact):
