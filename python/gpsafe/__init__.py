@@ -6,3 +6,19 @@ terms account for actuator gain loss and bias. Heavy numerics live in :mod:`gpsa
 """
 
 __version__ = "0.1.0"
+
+#: the short path, importable from the top level (loaded on first use: ``import gpsafe`` stays light)
+_LAZY = {
+    "safety_filter": "gpsafe.control.quick",
+    "Barrier": "gpsafe.control.quick",
+    "BarrierFilter": "gpsafe.control.quick",
+    "ControlAffineSystem": "gpsafe.systems",
+}
+
+
+def __getattr__(name: str) -> object:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'gpsafe' has no attribute {name!r}")

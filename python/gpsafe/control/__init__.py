@@ -5,7 +5,9 @@
   residual, compound-GP cone, bias-fault margin, robust vertices);
 * :class:`SafeController` — blocks + reference + cost + goal, compiled once: ``step`` in Python,
   ``policy()`` for the C++ episode;
-* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.recipes`).
+* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.recipes`);
+* :func:`safety_filter` — the short path: a model and ``h(x)`` (one or several) → ``u = safe(x, u_ref)``
+  (:mod:`~gpsafe.control.quick`).
 """
 
 from gpsafe.control.blocks import (
@@ -36,6 +38,7 @@ from gpsafe.control.filter import (
     Tolerances,
 )
 from gpsafe.control.laws import BrakingLaw, Goal, QuadraticCost, linear_feedback
+from gpsafe.control.quick import Barrier, BarrierFilter, safety_filter
 from gpsafe.control.registry import MethodInfo, available, make, register
 from gpsafe.status import Status
 
@@ -45,6 +48,8 @@ __all__ = [
     "RELAXED",
     "SOLVERS",
     "SOLVER_ERROR",
+    "Barrier",
+    "BarrierFilter",
     "BiasMargin",
     "Block",
     "BrakingLaw",
@@ -73,4 +78,5 @@ __all__ = [
     "linear_feedback",
     "make",
     "register",
+    "safety_filter",
 ]

@@ -505,19 +505,30 @@ class SafeController:
             raise ValueError(f"the reference returned {r} at t = {t:g}; expected {self.m} finite values")
         return r
 
-    def step(self, t: float, x: Any) -> ControlOutput:
-        """One control step (see the module doc); ``ValueError`` for a non-finite state."""
+    def step(self, t: float, x: Any, u_ref: Any = None) -> ControlOutput:
+        """One control step (see the module doc); ``ValueError`` for a non-finite state.
+
+        ``u_ref`` (``m`` finite values) replaces the ``reference`` for this step (tracking cost
+        only: with a cost or a law block the reference is not an input)."""
         xv = np.asarray(x, dtype=float).reshape(-1)
         if xv.size != self.n:
             raise ValueError(f"state must have {self.n} entries, got {xv.size}")
         if not np.isfinite(xv).all() or not math.isfinite(t):
             raise ValueError(f"non-finite state or time (t = {t!r}, x = {xv}): no input computed")
+        if u_ref is not None:
+            if self.cost is not None or self.law is not None:
+                raise ValueError(
+                    "u_ref is not an input of this controller (its cost or law is the reference)"
+                )
+            rv = np.asarray(u_ref, dtype=float).reshape(-1)
+            if rv.size != self.m or not np.isfinite(rv).all():
+                raise ValueError(f"u_ref must be {self.m} finite values, got {u_ref!r}")
         self._xin[:] = xv
         self._tin[0] = t
         self._gin[:] = self.posterior_input(xv)
         self._sin[:] = self.s
         self._kin[:] = self.k
-        self._rin[:] = self.reference_value(t, xv)
+        self._rin[:] = self.reference_value(t, xv) if u_ref is None else rv
         self._pre_go()
         F = self.filter
         if self._inside[0] > 0:

@@ -1,0 +1,318 @@
+"""The short path: a model and safety functions ``h(x)`` → a filter called as ``u = safe(x, u_ref)``.
+
+:func:`safety_filter` composes the blocks of :mod:`gpsafe.control.blocks` for one or several
+barriers (each its own relative degree, class-K functions and GP) into one
+:class:`~gpsafe.control.SafeController` and wraps it in a :class:`BarrierFilter`::
+
+    safe = safety_filter(system, {"wall": h1, "obstacle": h2}, method="gp-hocbf", gp={...})
+    u = safe(x, u_ref)            # and safe(x, u_ref, t=t) when time matters (fault detection)
+
+The variants are chosen by name (:data:`METHODS`): the nominal HOCBF, the GP-residual rows, the
+compound-GP cone, the robust vertices, each with a fault-tolerant ``ft-`` form (the bias margin
+``‖b‖ Δu_F^max`` from the detection time on).  The controller stays available as
+:attr:`BarrierFilter.controller` (``simulate``, the C++ episode, diagnostics); the low-level path
+(blocks, :func:`~gpsafe.control.make`) is unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from gpsafe.barriers import CLF, HOCBF
+from gpsafe.control.blocks import (
+    BiasMargin,
+    Block,
+    CLFRow,
+    CompoundGPCone,
+    GPResidual,
+    HOCBFRow,
+    RobustVertices,
+)
+from gpsafe.control.controller import SafeController
+from gpsafe.protocols import ControlOutput
+from gpsafe.status import Status
+
+__all__ = ["METHODS", "Barrier", "BarrierFilter", "safety_filter"]
+
+#: method name -> (what the constraint of each barrier is, fault tolerant)
+METHODS: dict[str, tuple[str, bool]] = {
+    "hocbf": ("nominal", False),
+    "ft-hocbf": ("nominal", True),
+    "gp-hocbf": ("residual", False),
+    "ft-gp-hocbf": ("residual", True),
+    "compound-gp-cone": ("cone", False),
+    "ft-compound-gp-cone": ("cone", True),
+    "robust-hocbf": ("robust", False),
+    "ft-robust-hocbf": ("robust", True),
+}
+
+
+@dataclass
+class Barrier:
+    """One safety function with its own options (overriding :func:`safety_filter`'s for this one).
+
+    ``h`` is an SX of the system state (and parameters) or a callable ``x -> SX``; ``alphas`` the
+    class-K functions (one for all levels or one per level, default linear gain 1); ``gp`` the
+    fitted GP of this barrier's residual (``gp-hocbf``: any regressor with ``predict``; cones: a
+    :class:`~gpsafe.learning.CompoundGP`); ``relative_degree`` overrides the detected one."""
+
+    h: Any
+    alphas: Any = None
+    gp: Any = None
+    relative_degree: int | None = None
+
+
+def _as_barriers(h: Any) -> dict[str, Barrier]:
+    if isinstance(h, Mapping):
+        items = list(h.items())
+    elif isinstance(h, (list, tuple)):
+        items = [(f"h{i}" if len(h) > 1 else "h", v) for i, v in enumerate(h)]
+    else:
+        items = [("h", h)]
+    if not items:
+        raise ValueError("give at least one safety function h")
+    out: dict[str, Barrier] = {}
+    for name, spec in items:
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ValueError(f"barrier names must be identifiers, got {name!r}")
+        if spec is None:
+            raise ValueError(f"barrier {name!r}: h is None")
+        out[name] = spec if isinstance(spec, Barrier) else Barrier(spec)
+    return out
+
+
+def _per_barrier(value: Any, names: Sequence[str], what: str) -> dict[str, Any]:
+    """``value`` for each barrier: a mapping by name (every name known) or one value for all."""
+    if isinstance(value, Mapping):
+        unknown = set(value) - set(names)
+        if unknown:
+            raise KeyError(f"{what} for unknown barrier(s) {sorted(unknown)}; barriers: {list(names)}")
+        return {n: value.get(n) for n in names}
+    return dict.fromkeys(names, value)
+
+
+def safety_filter(
+    system: Any,
+    h: Any,
+    method: str = "hocbf",
+    *,
+    alphas: Any = None,
+    gp: Any = None,
+    psi: float = 1.2,
+    psi_f: float = 1.5,
+    psi_g: float = 0.1,
+    bound: str = "thesis",
+    du_max: float | None = None,
+    fault_time: float | None = -math.inf,
+    true_system: Any = None,
+    intervals: Mapping[str, tuple[float, float]] | None = None,
+    V: Any = None,
+    xi: Any = 1.0,
+    reference: Callable[[Any, Any], Any] | None = None,
+    backup: Callable[[Any], Any] | None = None,
+    params: Any = None,
+    solver: str = "ipm",
+    name: str = "safe",
+) -> BarrierFilter:
+    """A safety filter keeping every ``h(x) ≥ 0``: ``u = safe(x, u_ref)`` is the input closest to
+    ``u_ref`` inside the input box that satisfies each barrier's constraint.
+
+    Parameters
+    ----------
+    system:
+        The (nominal) :class:`~gpsafe.systems.ControlAffineSystem`, with finite input bounds.
+    h:
+        A safety function (SX of ``system.x`` or a callable ``x -> SX``), a list of them, or a
+        mapping ``name -> h`` (or ``name ->`` :class:`Barrier` for per-barrier options). The
+        relative degree of each is detected.
+    method:
+        One of :data:`METHODS`: ``hocbf``, ``gp-hocbf`` (``a + μ − ψσ`` of the residual GP),
+        ``compound-gp-cone`` (a :class:`~gpsafe.learning.CompoundGP` cone, ``bound="thesis"`` or
+        ``"joint"``), ``robust-hocbf`` (``true_system=``, ``intervals=``), and their ``ft-``
+        forms (``du_max=`` the bias bound ``Δu_F^max``, ``fault_time=`` the detection time:
+        ``-inf`` from the start, ``None`` only after :meth:`BarrierFilter.detect`).
+    alphas, gp:
+        Class-K functions and the residual GP: one for all barriers or a mapping by barrier name.
+    V, xi:
+        Optional CLF ``V(x)`` (with rate ``ξ``): a soft row that makes the filter also converge.
+    reference:
+        ``reference(t, x) -> u_ref`` in generic arithmetic, used when ``u_ref`` is not passed (and
+        by the compiled C++ episode policy); ``None``: ``u_ref = 0``.
+    backup:
+        Law ``backup(x) -> u`` used when the program is infeasible; ``None``: the least-violation
+        relaxation (status ``relaxed``).
+    """
+    if method not in METHODS:
+        import difflib
+
+        close = difflib.get_close_matches(method, list(METHODS), n=2)
+        hint = f"; did you mean {' or '.join(close)}?" if close else ""
+        raise KeyError(f"unknown method {method!r}{hint} (known: {', '.join(METHODS)})")
+    kind, ft = METHODS[method]
+    specs = _as_barriers(h)
+    names = list(specs)
+    alpha_of = _per_barrier(alphas, names, "alphas")
+    gp_of = _per_barrier(gp, names, "gp")
+    if ft:
+        if du_max is None:
+            raise ValueError(f"{method} needs du_max= (the bound of the actuator bias, Δu_F^max)")
+        if isinstance(du_max, bool) or not (isinstance(du_max, (int, float)) and math.isfinite(du_max)):
+            raise ValueError(f"du_max must be a finite number >= 0, got {du_max!r}")
+        if du_max < 0:
+            raise ValueError(f"du_max must be a finite number >= 0, got {du_max!r}")
+    elif du_max:
+        raise ValueError(f"{method} has no fault terms; use ft-{method} for du_max")
+    if kind != "robust" and (true_system is not None or intervals is not None):
+        raise ValueError(f"true_system/intervals are options of robust-hocbf, not of {method}")
+
+    blocks: list[Block] = []
+    barriers: dict[str, HOCBF] = {}
+    for bname, spec in specs.items():
+        al = spec.alphas if spec.alphas is not None else alpha_of[bname]
+        bar = HOCBF(system, spec.h, al, relative_degree=spec.relative_degree, params=params, name=bname)
+        barriers[bname] = bar
+        g = spec.gp if spec.gp is not None else gp_of[bname]
+        if kind in ("residual", "cone") and g is None:
+            raise ValueError(f"{method} needs a fitted GP for barrier {bname!r} (gp= or Barrier(gp=...))")
+        if kind in ("nominal", "robust") and g is not None:
+            raise ValueError(
+                f"{method} uses no GP; got one for barrier {bname!r} (did you mean gp-{method}?)"
+            )
+        if kind == "nominal":
+            blocks.append(HOCBFRow(bar))
+            on = bname
+        elif kind == "residual":
+            blocks += [HOCBFRow(bar), GPResidual(g, psi, bname)]
+            on = bname
+        elif kind == "cone":
+            on = f"{bname}_cone"
+            blocks.append(CompoundGPCone(bar, g, bound=bound, psi_f=psi_f, psi_g=psi_g, name=on))
+        else:
+            if true_system is None or not intervals:
+                raise ValueError(f"{method} needs true_system= and intervals={{parameter: (low, high)}}")
+            on = f"{bname}_vertex"
+            blocks.append(RobustVertices(bar, true_system, intervals, name=on))
+        if ft:
+            blocks.append(BiasMargin(float(du_max), on))  # type: ignore[arg-type]
+    if V is not None:
+        blocks.append(CLFRow(CLF(system, V, xi, params=params, name="clf")))
+    ctrl = SafeController(
+        system,
+        blocks,
+        reference=reference,
+        backup=backup,
+        fault_time=fault_time if ft else None,
+        params=params,
+        solver=solver,
+        name=name,
+        method=method,
+        settings={"barriers": {n: b.r for n, b in barriers.items()}, "du_max": du_max or 0.0},
+    )
+    return BarrierFilter(ctrl, barriers, params)
+
+
+class BarrierFilter:
+    """``u = safe(x, u_ref, t=0.0)``: a composed safety filter with the call of a function.
+
+    Also a :class:`~gpsafe.protocols.Controller` (``step(t, x)`` with the ``reference``) for
+    :func:`~gpsafe.sim.simulate`.  After a call, :attr:`last` holds the step's diagnostics and
+    :meth:`info` the summary (status, intervention, barrier values)."""
+
+    def __init__(self, controller: SafeController, barriers: Mapping[str, HOCBF], params: Any = None) -> None:
+        self.controller = controller
+        self.barriers = dict(barriers)
+        self.m, self.n = controller.m, controller.n
+        self.last: ControlOutput | None = None
+        self._u_ref = np.zeros(self.m)
+        x = controller.system.x
+        pset = controller.terms.params  # system parameters, then the barriers' own
+        hs = ca.vertcat(*[b.h for b in self.barriers.values()])
+        self._h = ca.Function("h", [x, pset.symbols], [hs])
+        self._p = controller.terms.z[controller.terms.n_x :].copy()
+
+    # -- the short call -------------------------------------------------------------------------
+    def __call__(self, x: Any, u_ref: Any = None, t: float = 0.0) -> np.ndarray:
+        """The safe input at state ``x`` closest to ``u_ref`` (default: the ``reference``, else 0)."""
+        out = self.controller.step(t, x, u_ref=u_ref)
+        self._record(out, u_ref, t, x)
+        return out.u
+
+    def step(self, t: float, x: Any) -> ControlOutput:
+        """Controller protocol: one step with the ``reference`` (or ``u_ref = 0``)."""
+        out = self.controller.step(t, x)
+        self._record(out, None, t, x)
+        return out
+
+    def _record(self, out: ControlOutput, u_ref: Any, t: float, x: Any) -> None:
+        self.last = out
+        self._u_ref = (
+            self.controller.reference_value(t, np.asarray(x, dtype=float).reshape(-1))
+            if u_ref is None
+            else np.asarray(u_ref, dtype=float).reshape(-1)
+        ).copy()
+
+    def reset(self) -> None:
+        """Start an episode (controller state, detection time as configured)."""
+        self.controller.reset()
+        self.last = None
+
+    def detect(self, t: float) -> None:
+        """Report a fault detection at ``t``: the ``ft-`` margins apply from then on."""
+        self.controller.detect(t)
+
+    def observe(self, t: float, x: np.ndarray, u_applied: np.ndarray, x_next: np.ndarray, dt: float) -> None:
+        """Learner hook, passed to the controller (online learning, when it has some)."""
+        self.controller.observe(t, x, u_applied, x_next, dt)
+
+    # -- what happened --------------------------------------------------------------------------
+    def h(self, x: Any) -> dict[str, float]:
+        """Every barrier's ``h(x)`` by name (≥ 0 is safe)."""
+        xv = np.asarray(x, dtype=float).reshape(-1)
+        if xv.size != self.n:
+            raise ValueError(f"state must have {self.n} entries, got {xv.size}")
+        vals = np.asarray(self._h(xv, self._p), dtype=float).ravel()
+        return dict(zip(self.barriers, vals.tolist(), strict=True))
+
+    @property
+    def status(self) -> Status | None:
+        """The filter status of the last call (``None`` before the first)."""
+        if self.last is None:
+            return None
+        return Status.from_code(float(self.last.diagnostics["status"]))
+
+    def info(self) -> dict[str, Any]:
+        """Summary of the last call: ``status``, ``u``, ``u_ref``, ``intervention`` (‖u − u_ref‖),
+        ``intervened`` (the filter changed the input beyond the solver's accuracy) and ``margin``
+        (the smallest constraint margin); empty before the first call."""
+        if self.last is None:
+            return {}
+        d = self.last.diagnostics
+        u = np.asarray(self.last.u, dtype=float)
+        gap = float(np.linalg.norm(u - self._u_ref))
+        tol = 1e-6 * float(np.max(self.controller.scale))
+        return {
+            "status": str(self.status),
+            "u": u.copy(),
+            "u_ref": self._u_ref.copy(),
+            "intervention": gap,
+            "intervened": bool(gap > tol),
+            "margin": float(d.get("margin", math.nan)),
+        }
+
+    # -- the same filter elsewhere --------------------------------------------------------------
+    def native_episode_args(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`~gpsafe.sim.episode.run_native_episode` (the C++ episode)."""
+        return self.controller.native_episode_args()
+
+    def describe(self) -> dict[str, Any]:
+        return self.controller.describe()
+
+    def __repr__(self) -> str:
+        rd = ", ".join(f"{n} (r={b.r})" for n, b in self.barriers.items())
+        return f"BarrierFilter({self.controller.method!r}, barriers: {rd})"
