@@ -1,0 +1,43 @@
+"""Every example in ``examples/`` runs in its quick settings, in-process, and shows what it claims."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def load(name: str):
+    """Import ``examples/<name>.py`` as a module (examples are scripts, not a package)."""
+    spec = importlib.util.spec_from_file_location(f"gpsafe_example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return load("robot_scene").main(quick=True, out=tmp_path_factory.mktemp("scene"))
+
+
+def test_robot_scene_several_barriers_one_program(scene):
+    learned = scene["filters"]["gp-hocbf"]
+    assert {n: b.r for n, b in learned.barriers.items()} == {
+        "disc0": 2,
+        "disc1": 2,
+        "wall": 2,
+        "ceiling": 2,
+        "speed": 1,
+    }
+    assert len(learned.controller.filter.rows) == 5
+    assert len(learned.controller.gps) == 5  # one GP per barrier
+    # the nominal model misses the push towards the ceiling: pressed against it the robot crosses it
+    assert scene["min_h"]["hocbf"]["ceiling"] < -0.1
+    # with the GP of each barrier's residual, every barrier holds
+    assert min(scene["min_h"]["gp-hocbf"].values()) >= 0.0
+    assert all(p.stat().st_size > 10_000 for p in scene["figures"])
