@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["COMMANDS", "PLANTS", "build_parser", "main", "plant_model"]
+__all__ = ["COMMANDS", "PLANTS", "build_parser", "main", "plant_model", "user_model"]
 
 #: bundled plants: name -> (factory, units by variable name)
 PLANTS: dict[str, tuple[str, dict[str, str]]] = {
@@ -41,9 +41,70 @@ def plant_model(name: str, which: str = "true") -> tuple[Any, Any, dict[str, str
     return system, pm.x0, dict(units)
 
 
+def user_model(spec: str, which: str | None = None) -> tuple[Any, Any, dict[str, str]]:
+    """``(system, x0, units)`` of ``--model package.module:factory`` (or ``path/to/file.py:factory``):
+    ``factory()`` returns a :class:`~gpsafe.systems.ControlAffineSystem` or a
+    :class:`~gpsafe.systems.PlantModels` (``which`` picks its true or nominal model)."""
+    import importlib
+    import importlib.util
+    import os
+    from pathlib import Path
+
+    from gpsafe.systems import ControlAffineSystem, PlantModels
+
+    target, sep, attr = spec.rpartition(":")
+    if not sep or not target or not attr.isidentifier():
+        raise SystemExit(f"--model needs package.module:factory (or file.py:factory), got {spec!r}")
+    try:
+        if target.endswith(".py"):
+            path = Path(target)
+            if not path.is_file():
+                raise SystemExit(f"--model: no file {target!r}")
+            module_spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(module_spec)  # type: ignore[arg-type]
+            module_spec.loader.exec_module(module)  # type: ignore[union-attr]
+        else:
+            if os.getcwd() not in sys.path and "" not in sys.path:
+                sys.path.insert(0, os.getcwd())  # modules next to the user, as `python -m` finds them
+            module = importlib.import_module(target)
+    except ImportError as exc:
+        raise SystemExit(f"--model: cannot import {target!r}: {exc}") from exc
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise SystemExit(f"--model: {target!r} has no callable {attr!r}")
+    made = factory()
+    if isinstance(made, PlantModels):
+        system = made.true if which in (None, "true") else made.nominal
+        return system, made.x0, {}
+    if isinstance(made, ControlAffineSystem):
+        if which == "nominal":
+            raise SystemExit(f"--model: {spec} returns one model (a ControlAffineSystem): drop --nominal")
+        return made, None, {}
+    raise SystemExit(
+        f"--model: {spec}() must return a ControlAffineSystem or a PlantModels, got {type(made).__name__}"
+    )
+
+
+def _model_and_out(args: argparse.Namespace) -> tuple[Any, Any, dict[str, str], str]:
+    """The model to export and the output file, from ``NAME OUT`` or ``--model SPEC OUT``."""
+    if args.model is not None:
+        if args.out is not None:
+            raise SystemExit(f"with --model give only the output file, got {args.name!r} and {args.out!r}")
+        return (*user_model(args.model, args.which), args.name)
+    if args.out is None:
+        raise SystemExit("give a bundled plant and the output file (or --model package.module:factory OUT)")
+    return (*plant_model(args.name, args.which or "true"), args.out)
+
+
 def _add_model_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("name", help=f"bundled plant: {', '.join(PLANTS)}")
-    p.add_argument("out", help="output file")
+    p.add_argument("name", help=f"bundled plant: {', '.join(PLANTS)} (with --model: the output file)")
+    p.add_argument("out", nargs="?", help="output file")
+    p.add_argument(
+        "--model",
+        metavar="MODULE:FACTORY",
+        help="your own model: factory() returns a ControlAffineSystem or PlantModels "
+        "(package.module:factory, importable from here, or path/to/file.py:factory)",
+    )
     grp = p.add_mutually_exclusive_group()
     grp.add_argument(
         "--true", dest="which", action="store_const", const="true", help="the true plant (default)"
@@ -51,7 +112,7 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     grp.add_argument(
         "--nominal", dest="which", action="store_const", const="nominal", help="the nominal model"
     )
-    p.set_defaults(which="true")
+    p.set_defaults(which=None)
     p.add_argument(
         "--fault",
         choices=("none", "parameters", "inputs"),
@@ -63,8 +124,8 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
 def _export_fmu(args: argparse.Namespace) -> int:
     from gpsafe.fmu import export_fmu
 
-    system, x0, units = plant_model(args.name, args.which)
-    path = export_fmu(system, args.out, x0=x0, fault=args.fault, units=units, cs_max_step=args.cs_max_step)
+    system, x0, units, out = _model_and_out(args)
+    path = export_fmu(system, out, x0=x0, fault=args.fault, units=units, cs_max_step=args.cs_max_step)
     print(path)
     return 0
 
@@ -72,14 +133,15 @@ def _export_fmu(args: argparse.Namespace) -> int:
 def _export_modelica(args: argparse.Namespace) -> int:
     from gpsafe.fmu import export_modelica
 
-    system, x0, units = plant_model(args.name, args.which)
-    print(export_modelica(system, args.out, x0=x0, fault=args.fault, units=units))
+    system, x0, units, out = _model_and_out(args)
+    print(export_modelica(system, out, x0=x0, fault=args.fault, units=units))
     return 0
 
 
 def add_export_fmu(sub: Any) -> None:
-    """``gpsafe export-fmu NAME OUT.fmu [--true|--nominal] [--fault ...] [--cs-max-step H]``."""
-    p = sub.add_parser("export-fmu", help="export a bundled plant as an FMI 2.0 FMU (ME + CS)")
+    """``gpsafe export-fmu NAME OUT.fmu | --model MODULE:FACTORY OUT.fmu [--true|--nominal] [--fault ...]
+    [--cs-max-step H]``."""
+    p = sub.add_parser("export-fmu", help="export a bundled plant or your model as an FMI 2.0 FMU (ME + CS)")
     _add_model_options(p)
     p.add_argument(
         "--cs-max-step", type=float, default=1e-3, help="largest RK4 sub-step in Co-Simulation [s]"
@@ -88,8 +150,10 @@ def add_export_fmu(sub: Any) -> None:
 
 
 def add_export_modelica(sub: Any) -> None:
-    """``gpsafe export-modelica NAME OUT.mo [--true|--nominal] [--fault ...]``."""
-    p = sub.add_parser("export-modelica", help="export a bundled plant as a self-contained Modelica model")
+    """``gpsafe export-modelica NAME OUT.mo | --model MODULE:FACTORY OUT.mo [--true|--nominal] [--fault ...]``."""
+    p = sub.add_parser(
+        "export-modelica", help="export a bundled plant or your model as a self-contained Modelica model"
+    )
     _add_model_options(p)
     p.set_defaults(func=_export_modelica)
 
