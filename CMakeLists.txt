@@ -39,6 +39,29 @@ if(SKBUILD OR GPSAFE_BUILD_PYTHON)
   target_link_libraries(_core PRIVATE gpsafe_core)
   install(TARGETS _core LIBRARY DESTINATION gpsafe)
   install(FILES fmus/fmi2_wrapper.c DESTINATION gpsafe/fmu/c)  # FMU export works from an installed wheel
+  # provenance: the source commit and dirty flag of this build (gpsafe.provenance reads them)
+  find_package(Git QUIET)
+  set(GPSAFE_COMMIT "unknown")
+  set(GPSAFE_DIRTY "None")
+  if(GIT_FOUND)
+    execute_process(COMMAND ${GIT_EXECUTABLE} rev-parse HEAD WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
+                    OUTPUT_VARIABLE _commit OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _rc ERROR_QUIET)
+    if(_rc EQUAL 0 AND _commit)
+      set(GPSAFE_COMMIT "${_commit}")
+      execute_process(COMMAND ${GIT_EXECUTABLE} status --porcelain --untracked-files=no
+                      WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR} OUTPUT_VARIABLE _status ERROR_QUIET)
+      if(_status)
+        set(GPSAFE_DIRTY "True")
+      else()
+        set(GPSAFE_DIRTY "False")
+      endif()
+    endif()
+  endif()
+  string(TIMESTAMP GPSAFE_BUILD_TIME "%Y-%m-%dT%H:%M:%SZ" UTC)
+  file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/_build_info.py
+       "\"\"\"Written by CMake when the package was built (see gpsafe.provenance).\"\"\"\n\n"
+       "COMMIT = \"${GPSAFE_COMMIT}\"\nDIRTY = ${GPSAFE_DIRTY}\nBUILT = \"${GPSAFE_BUILD_TIME}\"\n")
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/_build_info.py DESTINATION gpsafe)
 endif()
 
 if(GPSAFE_BUILD_TESTS)

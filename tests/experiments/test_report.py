@@ -55,3 +55,88 @@ def test_run_config_validation(tmp_path):
     with pytest.raises(ValueError, match="seeds"):
         RunConfig(outdir=tmp_path, seeds=-1)
     assert RunConfig(outdir=tmp_path).run_id != RunConfig(outdir=tmp_path).run_id
+
+
+def test_level_outcome_is_scale_aware():
+    from gpsafe.experiments.report import LEVEL_RTOL, level_outcome
+
+    assert level_outcome([3.0, 0.5, 1e-9]) == "positive"
+    # a metre-scale level parked on the boundary: −0.5 µm is a touch, −0.5 mm a violation
+    assert level_outcome([20.0, 5.0, -0.5e-6]) == "touches"
+    assert level_outcome([20.0, 5.0, -0.5e-3]) == "negative"
+    # the same relative depth on a level of scale 1e-3 is negative beyond the tolerance
+    assert level_outcome([1e-3, -0.5e-6]) == "negative"
+    assert level_outcome([np.nan, 1.0, -LEVEL_RTOL]) == "touches"  # NaN rows ignored; the bound is inclusive
+    assert level_outcome([0.0, 2.0]) == "touches"
+    with pytest.raises(ValueError):
+        level_outcome([np.nan])
+
+
+def test_verdicts_touches_depends_and_the_other_modes_column(tmp_path):
+    from gpsafe.experiments.report import ChoiceSweep
+
+    sweep = ChoiceSweep("bias unit", ["0.025", "0.1"], ["holds", "does not hold"], used="0.1")
+    shown = ChoiceSweep("other baseline", ["0.1"], ["holds"], used="0.1", counts=False)
+    claims = [
+        Claim("R9.1", "9.1", "levels stay positive", {}, True, touches=True),
+        Claim(
+            "R9.2",
+            "9.2",
+            "baseline goes negative",
+            {},
+            False,
+            sweeps=[sweep],
+            open_choices=["bias unit", "gain"],
+        ),
+        Claim("R9.3", "9.3", "compared only", {}, True, sweeps=[shown]),
+    ]
+    assert [c.verdict for c in claims] == ["touches", "does not hold", "holds"]
+    assert [c.depends for c in claims] == [False, True, False]
+    quick = RunConfig(outdir=tmp_path / "quick", quick=True)
+    text = write_report([ChapterResult("ch9", "T", claims)], quick, {}).read_text()
+    assert "| **touches within tolerance** |" in text
+    assert "**depends** (this run: does not hold)" in text
+    assert "bias unit: 0.025 holds, 0.1 (run) does not hold<br>not swept: gain" in text
+    assert "mode (last run" not in text  # no other mode's verdicts yet
+    assert json.loads((tmp_path / "quick" / "verdicts.quick.json").read_text())["verdicts"] == {
+        "R9.1": "touches",
+        "R9.2": "depends (run: does not hold)",
+        "R9.3": "holds",
+    }
+    # the full report (in the parent folder, as `gpsafe reproduce --full` writes them) shows the quick ones
+    full = RunConfig(outdir=tmp_path, quick=False)
+    claims_full = [Claim("R9.1", "9.1", "levels stay positive", {}, False), claims[1], claims[2]]
+    text = write_report([ChapterResult("ch9", "T", claims_full)], full, {}).read_text()
+    assert f"| quick mode (last run `{quick.run_id[:8]}`) |" in text
+    assert "| [R9.1](#r91) | 9.1 | levels stay positive | **does not hold** | — | touches |" in text
+    # and a later quick report shows the full verdicts
+    text = write_report([ChapterResult("ch9", "T", claims)], quick, {}).read_text()
+    assert f"| full mode (last run `{full.run_id[:8]}`) |" in text and "| does not hold |" in text
+
+
+def test_provenance_is_the_packages_not_the_working_directorys(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+    import types
+    from pathlib import Path
+
+    import gpsafe
+    from gpsafe.provenance import describe, provenance
+
+    monkeypatch.chdir(tmp_path)  # not a git checkout
+    pkg = Path(gpsafe.__file__).resolve().parent
+    here = subprocess.run(["git", "-C", str(pkg), "rev-parse", "HEAD"], capture_output=True, text=True)
+    p = provenance()
+    assert p["source_dir"] == str(pkg)
+    assert p["source_commit"] == (here.stdout.strip() if here.returncode == 0 else None)
+    fake = types.ModuleType("gpsafe._build_info")
+    fake.COMMIT, fake.DIRTY, fake.BUILT = "0123456789abcdef0123", False, "2026-01-01T00:00:00Z"
+    monkeypatch.setitem(sys.modules, "gpsafe._build_info", fake)
+    p = provenance()
+    assert (p["build_commit"], p["build_dirty"]) == ("0123456789abcdef0123", False)
+    assert describe(p).startswith("commit `0123456789ab` (clean, recorded at build 2026-01-01T00:00:00Z)")
+    monkeypatch.setitem(sys.modules, "gpsafe._build_info", None)  # no build record: import fails
+    p = provenance()
+    assert p["build_commit"] == "unknown" and describe(p).startswith("build commit unknown")
+    text = write_report([], RunConfig(outdir=tmp_path), {}).read_text()
+    assert "Provenance: " + describe() in text

@@ -13,7 +13,6 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
-import subprocess
 import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -49,6 +48,7 @@ class RunConfig:
     plant: str = "fmu"  # "fmu" (the bundled FMU of the true plant) or "native" (CVODE)
     seeds: int = 0  # > 0: repeat each experiment over this many seeds
     progress: bool = True
+    sweeps: bool = True  # run the open-choice sweeps of the claims (off: the main settings only)
     run_id: str = field(default_factory=lambda: uuid.uuid4().hex)
 
     def __post_init__(self) -> None:
@@ -59,9 +59,80 @@ class RunConfig:
             raise ValueError(f"seeds must be >= 0, got {self.seeds}")
 
 
+#: relative tolerance of level claims ("β stays positive"): a level counts as touching zero, not
+#: violating, when ``min β ≥ −LEVEL_RTOL · max |β|`` over the run (scale-aware: a sampled loop that
+#: parks on the boundary reads ``h ≈ −1e-6 m`` where ``h`` spans tens of metres)
+LEVEL_RTOL = 1e-6
+
+#: outcomes of one level (:func:`level_outcome`) and of a claim
+POSITIVE, TOUCHES, NEGATIVE = "positive", "touches", "negative"
+
+
+def level_outcome(values: Any, rtol: float = LEVEL_RTOL) -> str:
+    """``"positive"`` (min > 0), ``"touches"`` (min ≥ −rtol · max|value|) or ``"negative"`` for the
+    logged values of one level along a run (NaN entries ignored)."""
+    import numpy as np
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        raise ValueError("no finite level values")
+    lo = float(v.min())
+    if lo > 0:
+        return POSITIVE
+    return TOUCHES if lo >= -rtol * float(np.abs(v).max()) else NEGATIVE
+
+
+def combine_outcomes(outcomes: Sequence[str]) -> str:
+    """The worst of several level outcomes (negative < touches < positive)."""
+    order = {NEGATIVE: 0, TOUCHES: 1, POSITIVE: 2}
+    return min(outcomes, key=order.__getitem__)
+
+
+@dataclass
+class ChoiceSweep:
+    """The verdict of one claim across the values of one open choice (the others at the run's value).
+
+    ``verdicts[i]`` is ``"holds"``, ``"touches"``, ``"does not hold"`` or ``"undecided"`` for
+    ``values[i]``; ``used`` is the value of the main run; ``where`` says how the sweep ran."""
+
+    choice: str
+    values: list[str]
+    verdicts: list[str]
+    used: str = ""
+    where: str = ""
+    note: str = ""
+    counts: bool = True  # False: shown for comparison (another method), not an open choice of the claim
+
+    @property
+    def depends(self) -> bool:
+        return len(set(self.verdicts)) > 1
+
+    def summary(self) -> str:
+        """``"bias unit: 0.025 holds, 0.05 does not hold, ..."`` (the main run's value marked)."""
+        cells = [
+            f"{v}{' (run)' if v == self.used else ''} {d}"
+            for v, d in zip(self.values, self.verdicts, strict=True)
+        ]
+        return f"{self.choice}: " + ", ".join(cells)
+
+
+def verdict_word(holds: bool | None, touches: bool = False) -> str:
+    """The verdict of a claim in words (the values of :attr:`ChoiceSweep.verdicts`)."""
+    if holds is None:
+        return "undecided"
+    if holds and touches:
+        return "touches"
+    return "holds" if holds else "does not hold"
+
+
 @dataclass
 class Claim:
-    """One row of the reproduction table."""
+    """One row of the reproduction table.
+
+    ``touches``: the claim holds only within the numerical tolerance of level claims
+    (:data:`LEVEL_RTOL`; ``holds`` is then True); ``sweeps``: the verdict across each open choice;
+    ``open_choices``: every unprinted quantity the verdict depends on, swept or not."""
 
     id: str  # e.g. "R4.1"
     figure: str  # thesis figure, e.g. "4.3"
@@ -69,6 +140,18 @@ class Claim:
     measured: dict[str, Any]  # the numbers behind the verdict
     holds: bool | None  # None: could not be decided (say why in comment)
     comment: str = ""
+    touches: bool = False
+    sweeps: list[ChoiceSweep] = field(default_factory=list)
+    open_choices: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        return verdict_word(self.holds, self.touches)
+
+    @property
+    def depends(self) -> bool:
+        """Some swept value of an open choice gives another verdict than the main run's."""
+        return any(set(s.verdicts) - {self.verdict} for s in self.sweeps if s.counts)
 
 
 @dataclass
@@ -115,16 +198,6 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     return lo, hi
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def _fmt(v: Any) -> str:
     if isinstance(v, bool):
         return "yes" if v else "no"
@@ -133,8 +206,40 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _verdict(h: bool | None) -> str:
-    return {True: "**holds**", False: "**does not hold**", None: "undecided"}[h]
+def _verdict(c: Claim) -> str:
+    word = {"touches": "touches within tolerance", "undecided": "undecided"}.get(c.verdict, c.verdict)
+    text = word if c.verdict == "undecided" else f"**{word}**"
+    if c.depends:
+        text = f"**depends** (this run: {word})"
+    return text
+
+
+def _mode(config: RunConfig) -> str:
+    return "quick" if config.quick else "full"
+
+
+def _verdict_files(out: Path, mode: str) -> list[Path]:
+    """Where the last verdicts of ``mode`` may be: next to this report, in ``<out>/<mode>/`` (the
+    quick pass of ``--full``) or one folder up (a report written in ``<out>/quick/``)."""
+    name = f"verdicts.{mode}.json"
+    return [out / name, out / mode / name, out.parent / name]
+
+
+def other_mode_verdicts(config: RunConfig) -> tuple[str, dict[str, Any]] | None:
+    """``(mode, {"run_id", "when", "verdicts": {claim id: verdict}})`` of the other mode's last
+    report found from ``config.outdir`` (None if none)."""
+    other = "full" if config.quick else "quick"
+    for path in _verdict_files(Path(config.outdir), other):
+        if path.is_file():
+            try:
+                return other, json.loads(path.read_text())
+            except (OSError, ValueError):
+                continue
+    return None
+
+
+def _claim_verdict_word(c: Claim) -> str:
+    return f"depends (run: {c.verdict})" if c.depends else c.verdict
 
 
 def write_report(
@@ -148,6 +253,8 @@ def write_report(
     ``interrupted`` (a description of where the run was stopped) writes ``report.interrupted.md``
     / ``.json`` instead, for the chapters that finished, so a complete report of an earlier run is
     never replaced by a partial one."""
+    from gpsafe.provenance import provenance
+
     out = config.outdir
     out.mkdir(parents=True, exist_ok=True)
     when = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
@@ -161,34 +268,58 @@ def write_report(
             "",
         ]
     )
+    from gpsafe.provenance import describe
+
+    other = other_mode_verdicts(config)
     lines = [
         "# gpsafe reproduction report" + ("" if interrupted is None else " (interrupted)"),
         "",
         *banner,
-        f"run id `{config.run_id}` · {when} · commit `{_git_commit()}` · mode "
-        f"{'quick' if config.quick else 'full'} · plant {config.plant}"
+        f"run id `{config.run_id}` · {when} · mode {_mode(config)} · plant {config.plant}"
         + (f" · {config.seeds} seeds" if config.seeds else ""),
+        "",
+        "Provenance: " + describe(),
         "",
         "Versions: " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())),
         "",
         "Every number below was measured by this run; the trajectories it saved carry the same run id.",
+        f'Level claims ("β stays positive") use a scale-aware tolerance: a level whose minimum is in '
+        f"[−{LEVEL_RTOL:g}·max|β|, 0] over the run **touches within tolerance** (the sampled loop parks on "
+        "the boundary); below that it is negative. The strict minima are in the measured numbers. A verdict "
+        "that changes with an open choice reads **depends**; the sweep column gives the verdict per value.",
         "",
         "## Claims",
         "",
-        "| id | figure | claim | verdict |",
-        "|---|---|---|---|",
+    ]
+    other_head = f" | {other[0]} mode (last run `{str(other[1].get('run_id', '?'))[:8]}`)" if other else ""
+    lines += [
+        "| id | figure | claim | verdict | open choices: verdict across each sweep" + other_head + " |",
+        "|---|---|---|---|---" + ("|---" if other else "") + "|",
     ]
     for res in results:
         for c in res.claims:
-            verdict = _verdict(c.holds) + (f" — {c.comment}" if c.comment else "")
-            lines.append(
-                f"| [{c.id}](#{c.id.lower().replace('.', '')}) | {c.figure} | {c.claim} | {verdict} |"
-            )
+            verdict = _verdict(c) + (f" — {c.comment}" if c.comment else "")
+            sweeps = "<br>".join(s.summary() for s in c.sweeps) or "—"
+            unswept = [o for o in c.open_choices if not any(o.startswith(s.choice) for s in c.sweeps)]
+            if unswept:
+                sweeps += "<br>not swept: " + "; ".join(unswept)
+            row = f"| [{c.id}](#{c.id.lower().replace('.', '')}) | {c.figure} | {c.claim} | {verdict} | {sweeps}"
+            if other:
+                row += " | " + str(other[1].get("verdicts", {}).get(c.id, "—"))
+            lines.append(row + " |")
     lines += ["", "## Measured numbers behind each verdict"]
     for res in results:
         for c in res.claims:
             lines += ["", f"### {c.id}", "", "| quantity | value |", "|---|---|"]
             lines += [f"| {k} | {_fmt(v)} |" for k, v in c.measured.items()]
+            for sw in c.sweeps:
+                lines += [
+                    "",
+                    f"Sweep of {sw.choice} ({sw.where}; this run: {sw.used})"
+                    + (f": {sw.note}" if sw.note else ""),
+                ]
+                lines += ["", "| value | verdict |", "|---|---|"]
+                lines += [f"| {v} | {d} |" for v, d in zip(sw.values, sw.verdicts, strict=True)]
     for res in results:
         lines += ["", f"## {res.chapter}: {res.title}", ""]
         if res.choices:
@@ -216,10 +347,11 @@ def write_report(
         "status": "complete" if interrupted is None else f"interrupted {interrupted}",
         "config": {**asdict(config), "outdir": str(config.outdir)},
         "versions": dict(versions),
+        "provenance": provenance(),
         "chapters": [
             {
                 "chapter": r.chapter,
-                "claims": [asdict(c) for c in r.claims],
+                "claims": [{**asdict(c), "verdict": c.verdict, "depends": c.depends} for c in r.claims],
                 "trajectories": {k: str(v) for k, v in r.trajectories.items()},
                 "seed_stats": [{**asdict(s), "rate": s.rate, "interval": s.interval} for s in r.seed_stats],
             }
@@ -228,4 +360,15 @@ def write_report(
     }
     text = json.dumps(payload, indent=2, default=str)
     atomic_write(out / f"{stem}.json", lambda p: p.write_text(text))
+    if interrupted is None:  # the verdicts the other mode's report shows next to its own (merged by claim)
+        vpath = out / f"verdicts.{_mode(config)}.json"
+        try:
+            record = json.loads(vpath.read_text()) if vpath.is_file() else {}
+        except (OSError, ValueError):
+            record = {}
+        verdicts = dict(record.get("verdicts", {}))
+        verdicts.update({c.id: _claim_verdict_word(c) for r in results for c in r.claims})
+        record = {"run_id": config.run_id, "when": when, "verdicts": verdicts}
+        body = json.dumps(record, indent=2)
+        atomic_write(vpath, lambda p: p.write_text(body))
     return path
