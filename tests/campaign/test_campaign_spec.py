@@ -83,3 +83,25 @@ def test_verdicts_use_clopper_pearson():
     assert verdict(0, 71, rho) == "undecided" and not decided(71, 0, rho)
     assert verdict(5, 20, rho) == "refuted"
     assert verdict(0, 0, rho) == "undecided"
+
+
+def test_added_options_keep_the_keys_of_earlier_tasks():
+    """u_ref_clip / seed_jitter (issue 16) at their defaults are not in the spec, so a task of an
+    earlier campaign keeps its key; another value is a new task; bad values are refused."""
+    from gpsafe.campaign.spec import ADDED_OPTIONS
+
+    base = Campaign("k", ["robot"], ["egpbarrier"], seeds=[0])
+    (task,) = base.tasks()
+    assert not set(ADDED_OPTIONS) & set(task["options"])
+    same = Campaign(
+        "k", ["robot"], ["egpbarrier"], seeds=[0], options={"u_ref_clip": False, "seed_jitter": 1}
+    )
+    assert same.tasks()[0]["key"] == task["key"]
+    grid = Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], grid={"u_ref_clip": [False, True]})
+    keys = [t["key"] for t in grid.tasks()]
+    assert keys[0] == task["key"] and keys[1] != task["key"]
+    assert grid.tasks()[1]["options"]["u_ref_clip"] is True
+    with pytest.raises(ValueError, match="u_ref_clip"):
+        Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"u_ref_clip": 1})
+    with pytest.raises(ValueError, match="seed_jitter"):
+        Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"seed_jitter": -1.0})

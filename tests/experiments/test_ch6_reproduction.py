@@ -22,7 +22,9 @@ PROPOSED = {
 
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory):
-    config = RunConfig(outdir=tmp_path_factory.mktemp("ch6"), quick=True, plant="native", progress=False)
+    config = RunConfig(
+        outdir=tmp_path_factory.mktemp("ch6"), quick=True, plant="native", progress=False, sweeps=False
+    )  # the open-choice sweeps: test_ch6_open_choices.py
     return config, ch6.run(config)
 
 

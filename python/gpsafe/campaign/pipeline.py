@@ -61,9 +61,10 @@ def clear_caches() -> None:
 
 def setup_for(plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
     ref = str(options.get("acc_reference", "gp")) if plant == "acc" else "-"
-    key = (plant, ref)
+    clip = bool(options.get("u_ref_clip", False)) and plant == "robot"  # the ACC reference is a CLF-QP
+    key = (plant, ref, clip)
     if key not in _SETUPS:
-        _SETUPS[key] = ch6.acc_setup(ref) if plant == "acc" else ch6.robot_setup()
+        _SETUPS[key] = ch6.acc_setup(ref) if plant == "acc" else ch6.robot_setup(clip_reference=clip)
     return _SETUPS[key]
 
 
@@ -75,11 +76,12 @@ def _native_plant(setup: ch6.PlantSetup) -> Any:
     return _PLANTS[setup.key]
 
 
-def seed_variation(setup: ch6.PlantSetup, seed: int) -> tuple[np.ndarray, float, int]:
-    """``(x0, fault onset, data noise seed)`` of ``seed`` (see the module doc)."""
+def seed_variation(setup: ch6.PlantSetup, seed: int, jitter: float = 1.0) -> tuple[np.ndarray, float, int]:
+    """``(x0, fault onset, data noise seed)`` of ``seed`` (see the module doc); ``jitter`` scales
+    the x0 and onset jitter (option ``seed_jitter``; 0: the thesis x0 and onset)."""
     rng = np.random.default_rng([int(seed), 6])
-    x0 = setup.models.x0 + rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
-    onset = setup.fault_onset + rng.uniform(-1, 1) * ONSET_JITTER[setup.key]
+    x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER[setup.key]
     return np.asarray(x0, dtype=float), float(onset), 1000 + int(seed)
 
 
@@ -184,7 +186,7 @@ def compile_policy(ctrl: Any, gps: Mapping[str, Any]) -> _Policy:
 
 
 def _policy(method: str, setup: ch6.PlantSetup, gps: Mapping[str, Any], alphas: Sequence[float]) -> _Policy:
-    key = (setup.key, setup.reference_mode, method, tuple(float(a) for a in alphas))
+    key = (setup.key, setup.reference_mode, setup.clip_reference, method, tuple(float(a) for a in alphas))
     pol = _POLICIES.get(key)
     if pol is None:
         ctrl = build_controller(method, setup, gps, None, alphas)
@@ -282,7 +284,7 @@ def collect(
     alphas = options["alpha_gains"]
     dt = float(options["dt"])
     t_final = float(options["t_final"] or setup.t_final)
-    x0, onset, data_seed = seed_variation(setup, seed)
+    x0, onset, data_seed = seed_variation(setup, seed, float(options.get("seed_jitter", 1.0)))
     pol = _policy("collect", setup, {}, alphas)
     traj = run_episode(setup, pol, {}, x0, t_final, dt, None).to_trajectory()
     ds = residuals_from_trajectory(

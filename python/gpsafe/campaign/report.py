@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from gpsafe.campaign.certify import CONFIDENCE, Certificate, certificates
-from gpsafe.campaign.spec import DEFAULT_OPTIONS, OPTION_HELP, Campaign
+from gpsafe.campaign.spec import ALL_DEFAULTS, OPTION_HELP, Campaign
 from gpsafe.campaign.store import ResultStore
 
 __all__ = ["campaign_table", "figures", "write_report"]
@@ -30,7 +30,7 @@ def _fmt(v: float, digits: int = 3) -> str:
 
 def _opts_label(opts: str) -> str:
     d = json.loads(opts)
-    diff = {k: v for k, v in d.items() if DEFAULT_OPTIONS.get(k) != v}
+    diff = {k: v for k, v in d.items() if ALL_DEFAULTS.get(k) != v}
     return ", ".join(f"{k}={v}" for k, v in sorted(diff.items())) or "defaults"
 
 
@@ -151,7 +151,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         )
     lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs), ""]
     lines += ["## Options", ""]
-    lines += [f"* `{k}` (default `{DEFAULT_OPTIONS[k]}`): {v}" for k, v in OPTION_HELP.items()]
+    lines += [f"* `{k}` (default `{ALL_DEFAULTS[k]}`): {v}" for k, v in OPTION_HELP.items()]
     lines += [
         "",
         "## What a seed varies",

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
+    "ADDED_OPTIONS",
+    "ALL_DEFAULTS",
     "DEFAULT_OPTIONS",
     "OPTION_HELP",
     "SCENARIOS",
@@ -48,6 +50,14 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "bias_scale": 1.0,
 }
 
+#: options added after the first campaigns (issue 16): valid everywhere, but left out of a task's
+#: spec — and so of its key — while at their default, so the tasks of earlier campaigns keep their keys
+ADDED_OPTIONS: dict[str, Any] = {
+    "u_ref_clip": False,
+    "seed_jitter": 1.0,
+}
+ALL_DEFAULTS: dict[str, Any] = {**DEFAULT_OPTIONS, **ADDED_OPTIONS}
+
 OPTION_HELP: dict[str, str] = {
     "dt": "control period [s] (data sampled at the same period)",
     "t_final": "horizon [s] (default: the plant's, ACC 30 s, robot 20 s)",
@@ -55,6 +65,8 @@ OPTION_HELP: dict[str, str] = {
     "alpha_gains": "linear class-K gains of alpha_1, alpha_2 (every method, and the residual target)",
     "acc_reference": "ACC reference: 'gp' (GP-CLF, thesis) or 'nominal' (nominal CLF-QP)",
     "bias_scale": "factor on the true fault bias (the controllers' bound du_max is unchanged)",
+    "u_ref_clip": "robot: u_ref = -K x clipped to the input box before the program (false: as (6.19a) reads)",
+    "seed_jitter": "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
 }
 
 
@@ -75,8 +87,8 @@ def _version() -> str:
 
 
 def _normalise_option(name: str, value: Any) -> Any:
-    if name not in DEFAULT_OPTIONS:
-        raise ValueError(f"unknown option {name!r}; known: {', '.join(DEFAULT_OPTIONS)}")
+    if name not in ALL_DEFAULTS:
+        raise ValueError(f"unknown option {name!r}; known: {', '.join(ALL_DEFAULTS)}")
     if value is None:
         if name != "t_final":
             raise ValueError(f"option {name} cannot be None")
@@ -90,12 +102,20 @@ def _normalise_option(name: str, value: Any) -> Any:
         if value not in ("gp", "nominal"):
             raise ValueError(f"acc_reference must be 'gp' or 'nominal', got {value!r}")
         return str(value)
+    if name == "u_ref_clip":
+        if not isinstance(value, bool):
+            raise ValueError(f"u_ref_clip must be true or false, got {value!r}")
+        return value
     if name == "max_points":
         if isinstance(value, bool) or int(value) != value or int(value) < 2:
             raise ValueError(f"max_points must be an integer >= 2, got {value!r}")
         return int(value)
     v = float(value)
-    if not math.isfinite(v) or (name in ("dt", "t_final") and v <= 0) or (name == "bias_scale" and v < 0):
+    if (
+        not math.isfinite(v)
+        or (name in ("dt", "t_final") and v <= 0)
+        or (name in ("bias_scale", "seed_jitter") and v < 0)
+    ):
         raise ValueError(f"option {name} = {value!r} out of range")
     return v
 
@@ -155,8 +175,8 @@ class Campaign:
             raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
         self.rho = float(self.rho)
         for k in list(self.options) + list(self.grid):
-            if k not in DEFAULT_OPTIONS:
-                raise ValueError(f"unknown option {k!r}; known: {', '.join(DEFAULT_OPTIONS)}")
+            if k not in ALL_DEFAULTS:
+                raise ValueError(f"unknown option {k!r}; known: {', '.join(ALL_DEFAULTS)}")
         for k, vals in self.grid.items():
             if isinstance(vals, (str, bytes)) or not list(vals):
                 raise ValueError(f"grid option {k!r} needs a non-empty list of values")
@@ -187,6 +207,9 @@ class Campaign:
         for combo in combos:
             opts = dict(base)
             opts.update({n: _normalise_option(n, v) for n, v in zip(names, combo, strict=True)})
+            for k, default in ADDED_OPTIONS.items():  # at its default an added option is not in the key
+                if k in opts and opts[k] == default:
+                    del opts[k]
             out.append(opts)
         return out
 

@@ -18,21 +18,30 @@ __all__ = ["BrakingLaw", "Goal", "QuadraticCost", "linear_feedback"]
 Reference = Callable[[Any, Any], Any]
 
 
-def linear_feedback(K: Any, x_desired: Any = None) -> Reference:
-    """``u_ref(t, x) = −K (x − x_d)`` (the robot's reference of (6.34))."""
+def linear_feedback(K: Any, x_desired: Any = None, u_bounds: Any = None) -> Reference:
+    """``u_ref(t, x) = −K (x − x_d)`` (the robot's reference of (6.34)); with ``u_bounds`` (an
+    ``(m, 2)`` box ``[lo, hi]`` per input) clipped to the box first — an open choice of (6.19a):
+    the literal reading passes ``−K x`` to ``min ‖u − u_ref‖²`` as is."""
     Km = np.atleast_2d(np.asarray(K, dtype=float))
     xd = np.zeros(Km.shape[1]) if x_desired is None else np.asarray(x_desired, dtype=float).reshape(-1)
     if xd.size != Km.shape[1]:
         raise ValueError(f"x_desired needs {Km.shape[1]} entries, got {xd.size}")
     if not (np.isfinite(Km).all() and np.isfinite(xd).all()):
         raise ValueError("K and x_desired must be finite")
+    box = None
+    if u_bounds is not None:
+        box = np.asarray(u_bounds, dtype=float).reshape(Km.shape[0], 2)
+        if np.isnan(box).any() or (box[:, 0] > box[:, 1]).any():
+            raise ValueError(f"u_bounds must be rows [lo, hi] with lo <= hi, got {box.tolist()}")
 
     def reference(t: Any, x: Any) -> Any:
         if isinstance(x, (ca.SX, ca.MX)):
-            return -ca.mtimes(ca.DM(Km), x - ca.DM(xd))
-        return -Km @ (np.asarray(x, dtype=float) - xd)
+            u = -ca.mtimes(ca.DM(Km), x - ca.DM(xd))
+            return u if box is None else ca.fmin(ca.fmax(u, ca.DM(box[:, 0])), ca.DM(box[:, 1]))
+        u = -Km @ (np.asarray(x, dtype=float) - xd)
+        return u if box is None else np.clip(u, box[:, 0], box[:, 1])
 
-    reference.__name__ = "linear_feedback"
+    reference.__name__ = "linear_feedback" if box is None else "linear_feedback_clipped"
     return reference
 
 

@@ -102,6 +102,7 @@ class PlantSetup:
     reference_mode: str = "nominal"
     x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_tol: float = 0.1
+    clip_reference: bool = False  # u_ref clipped to the input box before the program (open choice)
 
     @property
     def h(self) -> Any:
@@ -169,10 +170,14 @@ def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
     )
 
 
-def robot_setup() -> PlantSetup:
-    """Mobile robot (6.34)/(6.35) with the thesis's settings; hybrid law within 0.2 m of the target."""
+def robot_setup(clip_reference: bool = False) -> PlantSetup:
+    """Mobile robot (6.34)/(6.35) with the thesis's settings; hybrid law within 0.2 m of the target.
+
+    ``clip_reference``: ``u_ref = sat(−K x)`` (clipped to the input box) instead of the literal
+    ``−K x`` of (6.19a) — not printed, and it moves the robot verdicts (R6.3/R6.4 sweep both)."""
     pm = robot_ch6()
     K = 20.0 * np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
+    box = pm.nominal.u_bounds if clip_reference else None
     return PlantSetup(
         key="robot",
         models=pm,
@@ -190,9 +195,10 @@ def robot_setup() -> PlantSetup:
         fault_onset=1.0,
         fault_bias=lambda t: np.array([0.2 * np.cos(t), 0.2 * np.sin(t)]),
         du_max=0.2,
-        reference=lambda gps=None: linear_feedback(K),
+        reference=lambda gps=None: linear_feedback(K, u_bounds=box),
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
         x0_jitter=np.array([0.1, 0.1, 0.0, 0.0]),
+        clip_reference=clip_reference,
     )
 
 
@@ -642,7 +648,9 @@ def _choices(st: Settings, config: RunConfig, acc_reference: str = ACC_REFERENCE
         f"class-K functions α1(s) = {ALPHA_GAINS[0]} s, α2(s) = {ALPHA_GAINS[1]} s (linear; not printed) for "
         "every method and both plants",
         _acc_reference_choice(acc_reference),
-        "robot reference u_ref = −K x with K = 20·[[1,0,1,0],[0,1,0,1]]; hybrid law u = sat(−K x) inside "
+        "robot reference u_ref = −K x with K = 20·[[1,0,1,0],[0,1,0,1]], passed to min ‖u − u_ref‖² as is "
+        "(the literal (6.19a); robot_setup(clip_reference=True) clips it to the input box first — an open "
+        "choice, swept on the campaign engine: R6.3/R6.4 rows); hybrid law u = sat(−K x) inside "
         "‖(x1, x2)‖ ≤ 0.2 m for every robot method",
         "u_ref logged for ∫‖u − u_ref‖ is the reference projected on the input box",
         "data: nominal filter on the true plant (no fault) until β0 or β1 < 0 (or the horizon), measurements "
@@ -729,16 +737,9 @@ def run(config: RunConfig, acc_reference: str = ACC_REFERENCE) -> ChapterResult:
         datasets[setup.key] = ds
         if config.progress:
             print(f"[ch6] {setup.key}: {len(ds)} data points, {time.perf_counter() - t0:.0f} s")
-    result.claims = [
-        claim_r61(runs["acc"]),
-        claim_r61(runs["acc"], "egpbarrier-joint", "R6.1j"),
-        claim_r62(runs["acc-fault"]),
-        claim_r62(runs["acc-fault"], "ft-egpbarrier-joint", "R6.2j"),
-        claim_r63(runs["robot"]),
-        claim_r63(runs["robot"], "egpbarrier-joint", "R6.3j"),
-        claim_r64(runs["robot-fault"]),
-        claim_r64(runs["robot-fault"], "ft-egpbarrier-joint", "R6.4j"),
-    ]
+    result.claims = claims_of(runs)
+    if config.sweeps:
+        _open_choice_sweeps(config, st, result)
     for key, ds in datasets.items():
         result.choices.append(
             f"{key} data: {len(ds)} points, collection ended at t = {ds.meta.get('t_end'):.3g} s "
@@ -759,6 +760,99 @@ def run(config: RunConfig, acc_reference: str = ACC_REFERENCE) -> ChapterResult:
     if config.progress:
         print(f"[ch6] done in {time.perf_counter() - t0:.0f} s")
     return result
+
+
+#: (claim id, claim function, scenario, the EGPBarrier variant it is about)
+CLAIMS: tuple[tuple[str, Callable[..., Claim], str, str], ...] = (
+    ("R6.1", claim_r61, "acc", "egpbarrier"),
+    ("R6.1j", claim_r61, "acc", "egpbarrier-joint"),
+    ("R6.2", claim_r62, "acc-fault", "ft-egpbarrier"),
+    ("R6.2j", claim_r62, "acc-fault", "ft-egpbarrier-joint"),
+    ("R6.3", claim_r63, "robot", "egpbarrier"),
+    ("R6.3j", claim_r63, "robot", "egpbarrier-joint"),
+    ("R6.4", claim_r64, "robot-fault", "ft-egpbarrier"),
+    ("R6.4j", claim_r64, "robot-fault", "ft-egpbarrier-joint"),
+)
+#: the methods a claim function needs besides its EGPBarrier variant
+_NEEDS = {
+    claim_r61: (),
+    claim_r62: ("ch6-ft-robust", "ch6-nominal"),
+    claim_r63: (),
+    claim_r64: ("ch6-ft-robust", "ch6-nominal"),
+}
+
+#: every unprinted quantity each claim's verdict may depend on (swept ones get a sweep row)
+OPEN_CHOICES = {
+    "R6.1": [
+        "class-K gains α1, α2",
+        "ACC reference (GP-CLF / nominal CLF)",
+        "CLF rate ξ",
+        "control period dt",
+    ],
+    "R6.2": [
+        "class-K gains α1, α2",
+        "ACC reference (GP-CLF / nominal CLF)",
+        "CLF rate ξ",
+        "detection time (= onset)",
+    ],
+    "R6.3": [
+        "u_ref clipped to the input box",
+        "class-K gains α1, α2",
+        "hybrid-law radius 0.2 m",
+        "control period dt",
+    ],
+    "R6.4": [
+        "u_ref clipped to the input box",
+        "class-K gains α1, α2",
+        "detection time (= onset)",
+        "control period dt",
+    ],
+}
+
+
+def claims_of(runs: dict[str, ScenarioRun]) -> list[Claim]:
+    """Every claim of :data:`CLAIMS` whose scenario and methods are in ``runs`` (the main run, or one
+    point of an open-choice sweep), with its open choices."""
+    out = []
+    for cid, fn, sc, egp in CLAIMS:
+        run = runs.get(sc)
+        if run is None or egp not in run.metrics or any(m not in run.metrics for m in _NEEDS[fn]):
+            continue
+        claim = fn(run, egp, cid)
+        claim.open_choices = list(OPEN_CHOICES[cid.rstrip("j")])
+        out.append(claim)
+    return out
+
+
+#: the open-choice sweeps (campaign engine), loaded by name like the seed engine
+CHOICE_ENGINE = "gpsafe.campaign.choices"
+
+
+def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) -> None:
+    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.choices.plan`, on the
+    campaign engine (needs the campaign extra: dask, pyarrow; otherwise recorded as not run)."""
+    import importlib
+
+    try:
+        engine = importlib.import_module(CHOICE_ENGINE)
+    except ImportError as exc:
+        result.choices.append(f"open-choice sweeps not run: the campaign engine is unavailable ({exc})")
+        return
+    methods = (
+        engine.QUICK_METHODS
+        if config.quick
+        else {"acc": ALL_METHODS, "robot": ALL_METHODS, "acc-fault": FT_METHODS, "robot-fault": FT_METHODS}
+    )
+    sweeps = engine.sweep_claims(
+        Path(config.outdir) / "ch6" / "open_choices",
+        engine.plan(config.quick),
+        methods,
+        {"dt": st.dt, "max_points": st.max_points},
+        claims_of,
+        progress=print if config.progress else None,
+    )
+    for c in result.claims:
+        c.sweeps += sweeps.get(c.id, [])
 
 
 #: the campaign engine (the layer above the experiments, loaded by name when ``--seeds`` asks for it)

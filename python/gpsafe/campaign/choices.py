@@ -1,0 +1,176 @@
+"""The open choices of the Chapter 6 claims, swept on the campaign engine (issue 16).
+
+An **open choice** is a quantity the thesis does not print (or prints ambiguously) on which a claim's
+verdict may depend: the robot's reference clipping ``u_ref = sat(−K x)`` vs the literal ``−K x``
+of (6.19a), the class-K gains, the ACC reference. Each is swept one at a time, the others at the
+main run's value: for each value one small campaign (both scenarios of the plant, seed 0 without
+jitter — the thesis's ``x0`` and fault onset, data noise seed 1000 — and the mode's ``dt`` and
+training-point cap) runs as C++ episodes on the native plant, every trajectory is saved, and the
+claim functions of :mod:`gpsafe.experiments.ch6` are applied to the metrics recomputed from those
+files. The campaign folder is resumable: rerunning reuses the finished tasks.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from gpsafe.campaign.engine import run_campaign
+from gpsafe.campaign.report import campaign_table
+from gpsafe.campaign.spec import Campaign
+from gpsafe.experiments import ch6
+from gpsafe.experiments.common import ScenarioRun
+from gpsafe.experiments.report import ChoiceSweep, Claim
+
+__all__ = ["OptionSweep", "plan", "run_option", "runs_from_table", "sweep_claims"]
+
+#: the methods of the quick sweeps (every method the claims R6.1–R6.4 name, no joint variants)
+QUICK_METHODS = {
+    "acc": ["ch6-nominal", "egpbarrier", "ch6-robust", "gp-sk", "gp-adp-l", "gp-adp-h"],
+    "robot": ["ch6-nominal", "egpbarrier", "gp-sk", "gp-adp-l", "gp-adp-h"],
+    "acc-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"],
+    "robot-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"],
+}
+
+
+@dataclass(frozen=True)
+class OptionSweep:
+    """One open choice: a campaign option, its values, its label and the main run's value."""
+
+    option: str
+    values: tuple[Any, ...]
+    label: str
+    used: Any
+    plants: tuple[str, ...]
+
+
+def plan(quick: bool) -> list[OptionSweep]:
+    """Quick mode: the reference clipping (robot). Full mode also the class-K gains (both plants)
+    and the ACC reference."""
+    out = [OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",))]
+    if not quick:
+        gains = ([0.5, 0.5], [1.0, 1.0], [2.0, 2.0])
+        out += [
+            OptionSweep("alpha_gains", gains, "class-K gains α1, α2", [1.0, 1.0], ("acc", "robot")),
+            OptionSweep(
+                "acc_reference", ("gp", "nominal"), "ACC reference (GP-CLF / nominal CLF)", "gp", ("acc",)
+            ),
+        ]
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, list):
+        return "/".join(f"{x:g}" for x in v)
+    return str(v)
+
+
+def runs_from_table(df: Any, plant: str) -> dict[str, ScenarioRun]:
+    """The :class:`ScenarioRun` of each scenario of ``plant`` in a campaign table, with the metrics
+    recomputed from the saved trajectories (a task without a trajectory or with an error is left out)."""
+    from gpsafe.sim import Trajectory
+
+    runs: dict[str, ScenarioRun] = {}
+    for sc in (plant, f"{plant}-fault"):
+        mets, paths = {}, {}
+        for _, row in df[df["scenario"] == sc].iterrows():
+            if row["error"] is not None and row["error"] == row["error"]:
+                continue
+            if not row["trajectory"]:
+                continue
+            mets[row["method"]] = ch6.run_metrics(Trajectory.load(row["trajectory"]), plant)
+            paths[row["method"]] = Path(row["trajectory"])
+        runs[sc] = ScenarioRun(sc, "", None, {}, paths, mets)
+    return runs
+
+
+def run_option(
+    out: Path,
+    plant: str,
+    option: str,
+    value: Any,
+    methods: Mapping[str, Sequence[str]],
+    options: Mapping[str, Any],
+    client: Any = None,
+) -> tuple[Campaign, Any]:
+    """One value of one open choice: the campaign of ``plant``'s two scenarios, run (or resumed) in
+    ``out`` with every trajectory saved (on ``client``; default :func:`local_client`); returns the
+    campaign and its table."""
+    scen = [sc for sc in (plant, f"{plant}-fault") if methods.get(sc)]
+    c = Campaign(
+        f"open-choice-{option}",
+        scen,
+        {sc: list(methods[sc]) for sc in scen},
+        seeds=[0],
+        options={**options, "seed_jitter": 0.0, option: value},
+    )
+    if client is None:
+        with local_client() as own:
+            run_campaign(c, out, client=own, trajectory_fraction=1.0, report=False)
+    else:
+        run_campaign(c, out, client=client, trajectory_fraction=1.0, report=False)
+    return c, campaign_table(out, c)
+
+
+def local_client() -> Any:
+    """One in-process worker thread: a sweep is a few groups; a process cluster costs more to start."""
+    from dask.distributed import Client
+
+    return Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None)
+
+
+def sweep_claims(
+    out: Path,
+    sweeps: Sequence[OptionSweep],
+    methods: Mapping[str, Sequence[str]],
+    options: Mapping[str, Any],
+    claims_of: Callable[[dict[str, ScenarioRun]], list[Claim]],
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, list[ChoiceSweep]]:
+    """claim id -> one :class:`ChoiceSweep` per open choice that touches its plant."""
+    result: dict[str, list[ChoiceSweep]] = {}
+    with local_client() as client:
+        for sw in sweeps:
+            _sweep(out, sw, methods, options, claims_of, progress, client, result)
+    return result
+
+
+def _sweep(
+    out: Path,
+    sw: OptionSweep,
+    methods: Mapping[str, Sequence[str]],
+    options: Mapping[str, Any],
+    claims_of: Callable[[dict[str, ScenarioRun]], list[Claim]],
+    progress: Callable[[str], None] | None,
+    client: Any,
+    result: dict[str, list[ChoiceSweep]],
+) -> None:
+    """The sweep of one open choice over its plants: a ChoiceSweep per claim into ``result``."""
+    for plant in sw.plants:
+        verdicts: dict[str, list[str]] = {}
+        notes: dict[str, list[str]] = {}
+        for v in sw.values:
+            _, df = run_option(out, plant, sw.option, v, methods, options, client)
+            if progress:
+                progress(f"[ch6] open choice {sw.option} = {json.dumps(v)} ({plant}): {len(df)} runs")
+            for claim in claims_of(runs_from_table(df, plant)):
+                verdicts.setdefault(claim.id, []).append(claim.verdict)
+                notes.setdefault(claim.id, []).append(f"{_fmt(v)}: {claim.comment}")
+        for cid, vs in verdicts.items():
+            if len(vs) != len(sw.values):
+                continue  # the claim could not be evaluated for some value (failed task)
+            result.setdefault(cid, []).append(
+                ChoiceSweep(
+                    sw.label,
+                    [_fmt(v) for v in sw.values],
+                    vs,
+                    used=_fmt(sw.used),
+                    where=f"campaign engine, C++ episodes, seed 0 without jitter, {out}",
+                    note=" | ".join(notes[cid]),
+                )
+            )

@@ -1,0 +1,69 @@
+"""Chapter 6 open choices: the u_ref clipping option and its sweep on the campaign engine, whose
+verdicts are recomputed here from the saved trajectories (short horizon: the mechanism, not the
+thesis numbers — those are in the quick/full reports)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gpsafe.experiments import ch6
+from gpsafe.sim import Trajectory
+
+pytest.importorskip("dask.distributed")
+pytest.importorskip("pyarrow")
+
+
+def test_clipped_reference_is_the_literal_one_projected_on_the_box():
+    lit, clip = ch6.robot_setup(), ch6.robot_setup(clip_reference=True)
+    assert not lit.clip_reference and clip.clip_reference
+    box = clip.models.nominal.u_bounds
+    x0 = clip.models.x0
+    u_lit = lit.reference()(0.0, x0)
+    u_clip = clip.reference()(0.0, x0)
+    assert np.abs(u_lit).max() > box[:, 1].max()  # −K x0 leaves the box: the choice matters at x0
+    assert np.array_equal(u_clip, np.clip(u_lit, box[:, 0], box[:, 1]))
+    x = ca.SX.sym("x", 4)  # the compiled policy's expression clips the same way
+    f = ca.Function("r", [x], [clip.reference()(0.0, x)])
+    assert np.allclose(np.asarray(f(x0)).ravel(), u_clip)
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    from gpsafe.campaign import choices
+
+    out = tmp_path_factory.mktemp("open_choices")
+    plan = [
+        choices.OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",))
+    ]
+    methods = {"robot": ["ch6-nominal", "egpbarrier"]}
+    options = {"dt": 0.05, "max_points": 60, "t_final": 4.0}
+    return out, methods, options, choices.sweep_claims(out, plan, methods, options, ch6.claims_of)
+
+
+def test_sweep_verdicts_come_from_the_saved_runs(sweep):
+    from gpsafe.campaign import choices
+
+    out, methods, options, res = sweep
+    assert set(res) == {"R6.3"}  # only the clean robot scenario ran
+    (sw,) = res["R6.3"]
+    assert sw.values == ["no", "yes"] and sw.used == "no" and len(sw.verdicts) == 2
+    trajs = {}
+    for value, verdict, note in zip((False, True), sw.verdicts, sw.note.split(" | "), strict=True):
+        _, df = choices.run_option(
+            out, "robot", "u_ref_clip", value, methods, options
+        )  # resumed: no new runs
+        assert len(df) == 2 and df["error"].isna().all()
+        mets = {}
+        for _, row in df.iterrows():
+            tr = Trajectory.load(row["trajectory"])
+            assert tr.meta["task"]["options"].get("u_ref_clip", False) is value
+            assert tr.t[-1] == pytest.approx(4.0)
+            mets[row["method"]] = ch6.run_metrics(tr, "robot")
+            trajs[(value, row["method"])] = tr
+        claim = ch6.claim_r63(ch6.ScenarioRun("robot", "6.4", None, {}, {}, mets))
+        assert claim.verdict == verdict and note == f"{'yes' if value else 'no'}: {claim.comment}"
+    # the option changed the runs (same data seed, same x0)
+    a, b = trajs[(False, "ch6-nominal")], trajs[(True, "ch6-nominal")]
+    assert np.array_equal(a.x[0], b.x[0]) and not np.allclose(a.x, b.x)
