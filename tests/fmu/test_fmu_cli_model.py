@@ -59,6 +59,22 @@ def test_export_fmu_of_a_user_factory_simulates_exactly(user_module, tmp_path, c
             x = plant.advance([1.0], 0.1)
     # level(t) = 2 + (1 - 2) e^{-0.5 t} under a constant inflow of 1, at t = 1
     assert x[0] == pytest.approx(2.0 - math.exp(-0.5), rel=1e-8)
+    _fmu_backed_gym_env(fmu)
+
+
+def _fmu_backed_gym_env(fmu):
+    """The same FMU behind a Gymnasium environment (gpsafe.envs.PlantEnv) passes Gymnasium's checker."""
+    pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    from gpsafe.envs import PlantEnv
+
+    with FMUPlant(fmu, inputs=["inflow"], states=["level"]) as plant:
+        env = PlantEnv(plant, (0.0, 1.0), [1.0], 0.1, max_steps=10, obs_bounds=(-10.0, 10.0))
+        check_env(env, skip_render_check=True, skip_close_check=True)
+        env.reset(seed=0)
+        obs, *_ = env.step([1.0])
+        assert obs[0] == pytest.approx(2.0 - math.exp(-0.05), rel=1e-8)
 
 
 def test_export_modelica_and_file_form(user_module, tmp_path):
