@@ -30,18 +30,30 @@ void python_interrupt_hook() {
   if (PyErr_CheckSignals() != 0) throw py::error_already_set();
 }
 
+gpsafe::BudgetPolicy budget_policy_of(const std::string& name) {
+  if (name == "oldest") return gpsafe::BudgetPolicy::Oldest;
+  if (name == "nearest") return gpsafe::BudgetPolicy::Nearest;
+  throw std::invalid_argument("budget policy must be 'oldest' or 'nearest', got '" + name + "'");
+}
+
+std::string budget_policy_name(gpsafe::BudgetPolicy p) {
+  return p == gpsafe::BudgetPolicy::Oldest ? "oldest" : "nearest";
+}
+
 py::tuple gp_state(const StructuredGP& gp) {
   const auto& j = gp.jitter_policy();
   return py::make_tuple(gp.parts(), gp.noise_std(), gp.weighted(),
-                        py::make_tuple(j.first, j.factor, j.max, j.min_pivot_rel), gp.X(), gp.W(), gp.y());
+                        py::make_tuple(j.first, j.factor, j.max, j.min_pivot_rel), gp.X(), gp.W(), gp.y(), gp.budget(),
+                        budget_policy_name(gp.budget_policy()));
 }
 
 StructuredGP gp_from_state(const py::tuple& t) {
-  if (t.size() != 7) throw std::runtime_error("StructuredGP: bad pickle state");
+  if (t.size() != 7 && t.size() != 9) throw std::runtime_error("StructuredGP: bad pickle state");
   const auto jt = t[3].cast<py::tuple>();
   gpsafe::JitterPolicy jp{jt[0].cast<double>(), jt[1].cast<double>(), jt[2].cast<double>(), jt[3].cast<double>()};
   StructuredGP gp(t[0].cast<std::vector<SEKernel>>(), t[1].cast<double>(), t[2].cast<bool>(), jp);
   gp.fit(t[4].cast<RowMatrixXd>(), t[5].cast<RowMatrixXd>(), t[6].cast<Eigen::VectorXd>());
+  if (t.size() == 9) gp.set_budget(t[7].cast<int>(), budget_policy_of(t[8].cast<std::string>()));
   return gp;
 }
 
@@ -116,6 +128,21 @@ PYBIND11_MODULE(_core, m) {
       .def("add", &StructuredGP::add, py::arg("x"), py::arg("w"), py::arg("y"))
       .def("remove", &StructuredGP::remove, py::arg("i"))
       .def("refactor", &StructuredGP::refactor)
+      .def(
+          "set_budget",
+          [](StructuredGP& gp, int budget, const std::string& policy) {
+            gp.set_budget(budget, budget_policy_of(policy));
+          },
+          py::arg("budget"), py::arg("policy") = "oldest",
+          "At most `budget` points (0: unbounded); an add at the budget first drops the 'oldest' point or "
+          "the stored point most correlated with the new one ('nearest'). O(budget^2) per add.")
+      .def_property_readonly("budget", &StructuredGP::budget)
+      .def_property_readonly("budget_policy",
+                             [](const StructuredGP& gp) { return budget_policy_name(gp.budget_policy()); })
+      .def_property_readonly("evicted", &StructuredGP::evicted)
+      .def_property_readonly("capacity", &StructuredGP::capacity)
+      .def("reserve", &StructuredGP::reserve_points, py::arg("n"),
+           "Storage for n points: adds up to n never reallocate.")
       .def(
           "predict",
           [](const StructuredGP& gp, const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<const RowMatrixXd>& W,

@@ -1,5 +1,6 @@
 #include "gpsafe/gp.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <sstream>
@@ -101,7 +102,14 @@ void StructuredGP::set_log_params(const Eigen::Ref<const Eigen::VectorXd>& theta
   }
 }
 
+void StructuredGP::reserve_points(int n) {
+  require(n >= 0, "reserve: the number of points must be >= 0");
+  const auto lease = write_lease("reserve");
+  reserve(n);
+}
+
 void StructuredGP::reserve(int n) {
+  chol_.reserve(n);
   if (n <= X_.rows()) return;
   const int cap = std::max<int>(n, std::max<int>(16, 2 * static_cast<int>(X_.rows())));
   const int P = n_parts(), d = dim();
@@ -287,8 +295,12 @@ void StructuredGP::fit(const Eigen::Ref<const RowMatrixXd>& X, const Eigen::Ref<
   const auto lease = write_lease("fit");
   StructuredGP backup = *this;
   try {
+    require(budget_ == 0 || n <= budget_, "fit: " + std::to_string(n) + " points exceed the budget of " +
+                                              std::to_string(budget_) + " (set_budget(0) first)");
     n_ = 0;
-    reserve(n);
+    // headroom for online adds: the first adds after a fit do not reallocate (with a budget,
+    // its whole storage is reserved by set_budget)
+    reserve(budget_ > 0 ? budget_ : n + std::min(256, std::max(16, n / 8)));
     n_ = n;
     X_.topRows(n) = X;
     if (weighted_)
@@ -315,6 +327,14 @@ void StructuredGP::add(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::
   check_point(x, w, "add");
   require(std::isfinite(y), "add: y must be finite");
   const auto lease = write_lease("add");
+  if (budget_ > 0 && n_ >= budget_) {
+    Eigen::VectorXd cross(n_);
+    const Eigen::VectorXd wn = weighted_ ? Eigen::VectorXd(w) : Eigen::VectorXd::Ones(n_parts());
+    cross_sum(x, wn, cross);
+    require_finite(cross.allFinite(), "add: the kernel entries of the new point are not finite");
+    remove_at(eviction_index(cross, prior_var_sum(wn)));
+    ++evicted_;
+  }
   reserve(n_ + 1);
   const int n = n_;
   X_.row(n) = x.transpose();
@@ -355,6 +375,10 @@ void StructuredGP::remove(int i) {
     throw std::out_of_range("remove: index " + std::to_string(i) + " out of range for " + std::to_string(n_) +
                             " training points");
   const auto lease = write_lease("remove");
+  remove_at(i);
+}
+
+void StructuredGP::remove_at(int i) {
   const int tail = n_ - i - 1;
   if (tail > 0) {
     X_.middleRows(i, tail) = X_.middleRows(i + 1, tail).eval();
@@ -365,6 +389,34 @@ void StructuredGP::remove(int i) {
   chol_.remove(i);
   --n_;
   update_weights();
+}
+
+void StructuredGP::set_budget(int budget, BudgetPolicy policy) {
+  require(budget >= 0, "set_budget: the budget must be >= 0 (0: unbounded)");
+  require(policy == BudgetPolicy::Oldest || policy == BudgetPolicy::Nearest, "set_budget: unknown policy");
+  const auto lease = write_lease("set_budget");
+  require(budget == 0 || budget >= n_, "set_budget: the GP holds " + std::to_string(n_) + " points, more than " +
+                                           std::to_string(budget) + "; remove points or fit fewer first");
+  if (budget > 0) reserve(budget);
+  budget_ = budget;
+  budget_policy_ = policy;
+}
+
+int StructuredGP::eviction_index(const Eigen::Ref<const Eigen::VectorXd>& cross, double new_prior) const {
+  if (budget_policy_ == BudgetPolicy::Oldest || n_ <= 1) return 0;  // points are kept in insertion order
+  // Nearest: the largest correlation k(x_i, x) / sqrt(k(x_i, x_i) k(x, x)) (ties: the oldest)
+  int best = 0;
+  double best_rho = -1.0;
+  for (int i = 0; i < n_; ++i) {
+    const double prior_i = prior_var_sum(W_.row(i).transpose());
+    const double denom = std::sqrt(prior_i * new_prior);
+    const double rho = denom > 0.0 ? std::abs(cross[i]) / denom : 0.0;
+    if (rho > best_rho) {
+      best_rho = rho;
+      best = i;
+    }
+  }
+  return best;
 }
 
 void StructuredGP::refactor() {

@@ -347,3 +347,87 @@ TEST_CASE("far-apart data (kernel values in the subnormal range): the dense post
   CHECK(tiny * 1e-10 > 0.0);
 #endif
 }
+
+TEST_CASE("a budget keeps at most B points: oldest drops the first, the model equals a fit on what is kept") {
+  const int d = 2, B = 12, stream = 30;
+  const RowMatrixXd X = gpsafe_test::random_matrix(stream, d, 201);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(stream, 202);
+  StructuredGP gp = plain_gp(d);
+  gp.fit(X.topRows(B), RowMatrixXd(), y.head(B));
+  CHECK(gp.capacity() >= B + 16);  // headroom: the first adds after a fit do not reallocate
+  gp.set_budget(B, gpsafe::BudgetPolicy::Oldest);
+  const Eigen::VectorXd one = Eigen::VectorXd::Ones(1);
+  for (int k = B; k < stream; ++k) gp.add(X.row(k).transpose(), one, y[k]);
+  CHECK(gp.size() == B);
+  CHECK(gp.evicted() == stream - B);
+  CHECK((gp.X() - X.bottomRows(B)).cwiseAbs().maxCoeff() == 0.0);
+  StructuredGP ref = plain_gp(d);
+  ref.fit(X.bottomRows(B), RowMatrixXd(), y.tail(B));
+  check_same_model(gp, ref, gpsafe_test::random_matrix(4, d, 203), RowMatrixXd());
+  // refused: a budget below the size, a fit beyond the budget; 0 = unbounded again
+  CHECK_THROWS_AS(gp.set_budget(B - 1, gpsafe::BudgetPolicy::Oldest), std::invalid_argument);
+  CHECK_THROWS_AS(gp.fit(X, RowMatrixXd(), y), std::invalid_argument);
+  CHECK(gp.size() == B);  // the refused fit left the model as it was
+  gp.set_budget(0, gpsafe::BudgetPolicy::Oldest);
+  gp.add(X.row(0).transpose(), one, y[0]);
+  CHECK(gp.size() == B + 1);
+}
+
+TEST_CASE("budget policy nearest drops the stored point most correlated with the new one") {
+  const int d = 2, B = 8;
+  RowMatrixXd X = gpsafe_test::random_matrix(B, d, 211, 3.0);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(B + 1, 212);
+  std::vector<SEKernel> parts;
+  parts.emplace_back(Eigen::VectorXd::Constant(d, 0.7), 1.1);
+  parts.emplace_back(Eigen::VectorXd::Constant(d, 0.9), 0.4);
+  StructuredGP gp(parts, 0.1, true);
+  RowMatrixXd W = affine_weights(gpsafe_test::random_matrix(B, 1, 213));
+  gp.fit(X, W, y.head(B));
+  gp.set_budget(B, gpsafe::BudgetPolicy::Nearest);
+  const int j = 5;  // the new point sits next to stored point j
+  const Eigen::VectorXd xn = X.row(j).transpose() + Eigen::VectorXd::Constant(d, 1e-3);
+  Eigen::VectorXd wn(2);
+  wn << 1.0, W(j, 1);
+  gp.add(xn, wn, y[B]);
+  CHECK(gp.size() == B);
+  RowMatrixXd Xk(B, d), Wk(B, 2);
+  Eigen::VectorXd yk(B);
+  for (int i = 0, r = 0; i < B; ++i) {
+    if (i == j) continue;
+    Xk.row(r) = X.row(i);
+    Wk.row(r) = W.row(i);
+    yk[r++] = y[i];
+  }
+  Xk.row(B - 1) = xn.transpose();
+  Wk.row(B - 1) = wn.transpose();
+  yk[B - 1] = y[B];
+  CHECK((gp.X() - Xk).cwiseAbs().maxCoeff() == 0.0);
+  StructuredGP ref(parts, 0.1, true);
+  ref.fit(Xk, Wk, yk);
+  check_same_model(gp, ref, gpsafe_test::random_matrix(3, d, 214),
+                   affine_weights(gpsafe_test::random_matrix(3, 1, 215)));
+}
+
+TEST_CASE("a long stream under a budget: bounded size and storage, the posterior stays the exact one of the kept set") {
+  const int d = 2, B = 40, stream = 1500;
+  const RowMatrixXd X = gpsafe_test::random_matrix(stream, d, 221);
+  const Eigen::VectorXd y = gpsafe_test::random_vector(stream, 222);
+  StructuredGP gp = plain_gp(d);
+  gp.fit(X.topRows(4), RowMatrixXd(), y.head(4));
+  gp.set_budget(B, gpsafe::BudgetPolicy::Nearest);
+  const int cap = gp.capacity();
+  const Eigen::VectorXd one = Eigen::VectorXd::Ones(1);
+  for (int k = 4; k < stream; ++k) gp.add(X.row(k).transpose(), one, y[k]);
+  CHECK(gp.size() == B);
+  CHECK(gp.capacity() == cap);  // no reallocation during the run
+  CHECK(gp.evicted() == stream - B);
+  StructuredGP ref = plain_gp(d);
+  ref.fit(gp.X(), RowMatrixXd(), gp.y());
+  Eigen::VectorXd ma, mb, va, vb;
+  const RowMatrixXd Xq = gpsafe_test::random_matrix(5, d, 223);
+  gp.predict(Xq, RowMatrixXd(), ma, &va, nullptr);
+  ref.predict(Xq, RowMatrixXd(), mb, &vb, nullptr);
+  // 1500 rank-1 up/downdates: the factor drifts by rounding only
+  CHECK((ma - mb).cwiseAbs().maxCoeff() < 1e-8 * (1.0 + mb.cwiseAbs().maxCoeff()));
+  CHECK((va - vb).cwiseAbs().maxCoeff() < 1e-8);
+}

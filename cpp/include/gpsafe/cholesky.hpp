@@ -29,6 +29,10 @@ class IncrementalCholesky {
   // Remove row/column i: the factor of A with row and column i deleted (a rank-1 update).
   void remove(int i);
   void clear() { n_ = 0; }
+  // Storage for at least n rows/columns (kept across factor/append/remove), so appends up to n
+  // never reallocate.
+  void reserve(int n);
+  int capacity() const { return static_cast<int>(buf_.rows()); }
 
   // In-place solves with L and L^T on a vector or a block of columns.
   template <typename Derived>
@@ -47,7 +51,6 @@ class IncrementalCholesky {
   double log_det() const { return 2.0 * L().diagonal().array().log().sum(); }
 
  private:
-  void reserve(int n);
   Eigen::MatrixXd buf_;
   int n_ = 0;
 };

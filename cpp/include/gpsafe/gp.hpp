@@ -53,6 +53,12 @@ struct JitterPolicy {
 
 constexpr int kMaxJitterRetries = 64;  // a policy needing more retries is refused
 
+// What add() drops when the GP is at its budget (set_budget): the oldest point, or the stored
+// point most correlated with the new one under the model's kernel (the most redundant with the
+// data about to arrive: the GP keeps its coverage of the state space and the newest information
+// where the plant is now).
+enum class BudgetPolicy { Oldest, Nearest };
+
 // The rounding resolution of a variance computed as prior - q (q = ||L^-1 k||^2 over n points):
 // a difference below it carries no digits.
 double variance_resolution(double prior, double q, int n);
@@ -88,6 +94,20 @@ class StructuredGP {
   void remove(int i);
   void refactor();
 
+  // Bounded cost for online learning: at most `budget` points (0 = unbounded); an add() at the
+  // budget first drops one point chosen by `policy` (a rank-1 downdate), so every add and every
+  // posterior costs O(budget^2) however long the run. Refused when the GP holds more points than
+  // the budget. Storage for the budget is reserved now (no reallocation during the run). If the
+  // add after an eviction fails (no jitter makes it PD), the eviction stands: the model is valid,
+  // one point smaller.
+  void set_budget(int budget, BudgetPolicy policy);
+  int budget() const { return budget_; }
+  BudgetPolicy budget_policy() const { return budget_policy_; }
+  long evicted() const { return evicted_; }  // points dropped by the budget since construction
+  // Storage for n points, so adds up to n never reallocate (fit keeps a headroom on its own).
+  void reserve_points(int n);
+  int capacity() const { return static_cast<int>(X_.rows()); }
+
   // Posterior of the latent sum f(x, w) = sum_p w_p f_p(x) at M query rows.
   // var and cov are filled only when requested (non-null).
   void predict(const Eigen::Ref<const RowMatrixXd>& Xq, const Eigen::Ref<const RowMatrixXd>& Wq, Eigen::VectorXd& mean,
@@ -116,6 +136,8 @@ class StructuredGP {
   void check_point(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                    const char* where) const;
   void reserve(int n);
+  void remove_at(int i);  // remove() without the lease (callers hold it)
+  int eviction_index(const Eigen::Ref<const Eigen::VectorXd>& cross, double new_prior) const;
   void rescale_inputs();
   // Cross-covariance between the training targets and the latent sum at (x, w), into out (n).
   void cross_sum(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
@@ -136,6 +158,9 @@ class StructuredGP {
   bool weighted_;
   JitterPolicy policy_;
   double jitter_ = 0.0;
+  int budget_ = 0;
+  BudgetPolicy budget_policy_ = BudgetPolicy::Oldest;
+  long evicted_ = 0;
 
   int n_ = 0;
   RowMatrixXd X_, W_;                // capacity rows

@@ -45,6 +45,14 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         Extra L-BFGS-B starts drawn uniformly in the log-bounds.
     random_state : int or None
         Seed of the restarts.
+    budget : int or None
+        Bounded-cost online learning: keep at most this many training points; an ``add`` at the
+        budget first drops one (``budget_policy``), so each add and each prediction costs
+        O(budget²) however long the run (``None``: unbounded, exact over everything added).
+    budget_policy : ``"oldest"`` or ``"nearest"``
+        What an add at the budget drops: the oldest point, or the stored point most correlated
+        with the new one under the kernel (the most redundant: keeps coverage of the state space
+        and the newest data where the plant is now).
     Threading: native episodes may read the model from other threads (without the GIL); while
     one does, ``add``/``remove``/``refactor`` raise ``gpsafe._core.ConcurrentUseError``.
     Numerics: overflowing scales (``signal_std**2``, weights² × variance) raise where they are
@@ -64,6 +72,8 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         noise_std_bounds: tuple[float, float] = (1e-6, 1e1),
         n_restarts: int = 0,
         random_state: int | None = None,
+        budget: int | None = None,
+        budget_policy: str = "oldest",
     ) -> None:
         self.length_scale = length_scale
         self.signal_std = signal_std
@@ -74,6 +84,8 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         self.noise_std_bounds = noise_std_bounds
         self.n_restarts = n_restarts
         self.random_state = random_state
+        self.budget = budget
+        self.budget_policy = budget_policy
 
     # ----------------------------------------------------------------- fitting
     def fit(self, X: object, y: object, optimize: bool | None = None) -> GaussianProcess:
@@ -83,11 +95,25 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         isotropic = np.ndim(self.length_scale) == 0
         ell = positive_array(self.length_scale, d, "length_scale")
         kernel = _core.SEKernel(ell, positive_scalar(self.signal_std, "signal_std"))
+        budget = self._budget()
+        if budget and X.shape[0] > budget:
+            raise ValueError(f"fit got {X.shape[0]} points, more than budget={budget}")
         self._core = _core.StructuredGP([kernel], positive_scalar(self.noise_std, "noise_std"), False)
         self._core.fit(np.ascontiguousarray(X), _EMPTY, np.ascontiguousarray(y))
         if self.optimize if optimize is None else optimize:
             self._optimize(d, isotropic)
+        if budget:
+            self._core.set_budget(budget, self.budget_policy)
         return self
+
+    def _budget(self) -> int:
+        if self.budget_policy not in ("oldest", "nearest"):
+            raise ValueError(f"budget_policy must be 'oldest' or 'nearest', got {self.budget_policy!r}")
+        if self.budget is None:
+            return 0
+        if isinstance(self.budget, bool) or not isinstance(self.budget, (int, np.integer)) or self.budget < 1:
+            raise ValueError(f"budget must be a positive integer or None, got {self.budget!r}")
+        return int(self.budget)
 
     def _optimize(self, d: int, isotropic: bool) -> None:
         n_ell = 1 if isotropic else d
@@ -138,10 +164,24 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
 
     # ---------------------------------------------------------- online update
     def add(self, x: object, y: object) -> GaussianProcess:
-        """Add one training point in O(N^2) (Cholesky row append); hyperparameters unchanged."""
+        """Add one training point in O(N^2) (Cholesky row append); hyperparameters unchanged. At the
+        budget (if any) one point is dropped first (``budget_policy``; counted in ``n_evicted_``)."""
         self._check_fitted()
         self._core.add(as_point(x, self.n_features_in_), _NO_WEIGHT, as_scalar(y))
         return self
+
+    def reserve(self, n: int) -> GaussianProcess:
+        """Storage for ``n`` training points now, so an online loop adding up to ``n`` never
+        reallocates (a reallocation copies the factor: a spike of milliseconds at large N)."""
+        self._check_fitted()
+        self._core.reserve(int(n))
+        return self
+
+    @property
+    def n_evicted_(self) -> int:
+        """Points the budget has dropped since the last fit."""
+        self._check_fitted()
+        return int(self._core.evicted)
 
     @property
     def length_scale_(self) -> np.ndarray:
