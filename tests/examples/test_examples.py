@@ -41,3 +41,18 @@ def test_robot_scene_several_barriers_one_program(scene):
     # with the GP of each barrier's residual, every barrier holds
     assert min(scene["min_h"]["gp-hocbf"].values()) >= 0.0
     assert all(p.stat().st_size > 10_000 for p in scene["figures"])
+
+
+def test_ten_lines():
+    res = load("ten_lines").main(quick=True)
+    assert res["relative_degree"] == 2
+    # 3 s of full throttle from rest would reach x = 9; the filter holds the cart before the wall
+    assert 0.0 <= res["h_min"] and res["state"][0] > 3.0
+
+
+def test_gym_random_agent():
+    pytest.importorskip("gymnasium")
+    res = load("gym_random_agent").main(quick=True)
+    assert res["unfiltered"]["min_gap"] < 10.0  # the random agent alone breaks h = z - 10 >= 0
+    assert res["filtered"]["min_gap"] >= 10.0
+    assert res["filtered"]["interventions"] > 0
