@@ -56,3 +56,13 @@ def test_gym_random_agent():
     assert res["unfiltered"]["min_gap"] < 10.0  # the random agent alone breaks h = z - 10 >= 0
     assert res["filtered"]["min_gap"] >= 10.0
     assert res["filtered"]["interventions"] > 0
+
+
+def test_robot_fault_ft_vs_nominal(tmp_path):
+    res = load("robot_fault").main(quick=True, out=tmp_path)
+    before, after = res["before"], res["after"]
+    # before the fault (and its detection) the two filters are the same program with the same data
+    assert before["hocbf"] == before["ft-hocbf"] and min(before["hocbf"].values()) > 0.0
+    assert after["hocbf"]["ceiling"] < -0.3  # the bias pushes the nominal filter's robot through
+    assert min(after["ft-hocbf"].values()) >= -1e-3  # the FT margin keeps every barrier
+    assert all(p.stat().st_size > 10_000 for p in res["figures"])
