@@ -159,28 +159,41 @@ def add_export_modelica(sub: Any) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from gpsafe.experiments import RunConfig, reproduce
 
-    config = RunConfig(
-        outdir=args.out,
-        quick=not args.full,
-        plant=args.plant,
-        seeds=args.seeds,
-        progress=not args.no_progress,
-    )
-    path, results = reproduce(args.chapters, config)
-    held = sum(c.holds is True for r in results for c in r.claims)
-    total = sum(len(r.claims) for r in results)
-    print(f"{path}  ({held}/{total} claims hold; run id {config.run_id})")
+    modes = [True] if not args.full else ([False] if args.full_only else [True, False])
+    for quick in modes:  # --full: the quick pass first (into OUT/quick), so the full report shows both
+        config = RunConfig(
+            outdir=Path(args.out) / "quick" if quick and args.full else args.out,
+            quick=quick,
+            plant=args.plant,
+            seeds=args.seeds,
+            progress=not args.no_progress,
+            sweeps=not args.no_sweeps,
+        )
+        path, results = reproduce(args.chapters, config)
+        held = sum(c.holds is True and not c.touches for r in results for c in r.claims)
+        total = sum(len(r.claims) for r in results)
+        mode = "quick" if quick else "full"
+        print(f"{path}  ({mode}: {held}/{total} claims hold strictly; run id {config.run_id})")
     return 0
 
 
 def add_reproduce(sub: Any) -> None:
-    """``gpsafe reproduce [ch4 ch6 ...] [--out DIR] [--full] [--plant fmu|native] [--seeds N]``."""
+    """``gpsafe reproduce [ch4 ch6 ...] [--out DIR] [--full [--full-only]] [--plant fmu|native] [--seeds N]
+    [--no-sweeps]``."""
     p = sub.add_parser("reproduce", help="run the thesis experiments and write figures and report.md")
     p.add_argument("chapters", nargs="*", help="chapters to run (default: every available one)")
     p.add_argument("--out", default="out/reproduce", help="output folder (default: out/reproduce)")
-    p.add_argument("--full", action="store_true", help="full-length runs (default: quick mode, minutes)")
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="full-length runs, after a quick pass into OUT/quick (default: quick mode only, minutes)",
+    )
+    p.add_argument("--full-only", action="store_true", help="with --full: skip the quick pass")
+    p.add_argument("--no-sweeps", action="store_true", help="skip the open-choice sweeps of the claims")
     p.add_argument("--plant", choices=("fmu", "native"), default="fmu", help="true plant as FMU or CVODE")
     p.add_argument("--seeds", type=int, default=0, help="repeat each experiment over N seeds")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

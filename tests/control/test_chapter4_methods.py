@@ -13,7 +13,7 @@ from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch4
 
-CH4 = ("clf-hocbf-qp", "gp-clf-hocbf-qp", "ft-gp-clf-hocbf-qp", "gp-hocbf-ref38")
+CH4 = ("clf-hocbf-qp", "gp-clf-hocbf-qp", "ft-gp-clf-hocbf-qp", "gp-hocbf-no-ft")
 T_FINAL, DT = 30.0, 0.02  # the approach to the leader and the steady following
 
 
@@ -86,7 +86,7 @@ def test_registry_builds_every_ch4_name(models, gps):
     ft = built["ft-gp-clf-hocbf-qp"]
     assert [b.du_max for b in ft.blocks if isinstance(b, BiasMargin)] == [1.0, 1.0]
     assert ft.fault_time == 0.25
-    assert not any(isinstance(b, BiasMargin) for b in built["gp-hocbf-ref38"].blocks)
+    assert not any(isinstance(b, BiasMargin) for b in built["gp-hocbf-no-ft"].blocks)
     # thesis weights H = diag(2/m², 2), solved in u/m: scaled H = diag(2, 2)
     assert np.allclose(ft.filter.view("H"), np.diag([2.0, 2.0]))
     q = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, form="sqrt", gains=0.5, du_max=300.0)
@@ -106,7 +106,7 @@ def test_bad_input_is_refused(models, gps):
     with pytest.raises(ValueError, match="safety function"):
         make("clf-hocbf-qp", models.nominal)
     with pytest.raises(ValueError, match="no fault terms"):
-        make("gp-hocbf-ref38", models, gp_h=gp_h, du_max=1.0)
+        make("gp-hocbf-no-ft", models, gp_h=gp_h, du_max=1.0)
     with pytest.raises(ValueError, match="need 2 gains"):
         class_k_form("linear", [1.0, 2.0, 3.0], 2)
     with pytest.raises(ValueError, match="backup"):
@@ -158,7 +158,7 @@ def test_ft_keeps_levels_positive_where_baseline_goes_negative(models, true_plan
     traj_ft = _run(true_plant, ft, models, fault)
     assert min(_levels(traj_ft)) >= 0
     assert np.all(traj_ft.diag("fault_active")[:-1][traj_ft.t[:-1] >= 0.25] == 1.0)
-    base = make("gp-hocbf-ref38", models, gp_h=gp_h, gp_V=gp_V)
+    base = make("gp-hocbf-no-ft", models, gp_h=gp_h, gp_V=gp_V)
     traj_b = _run(true_plant, base, models, fault)
     assert min(_levels(traj_b)) < 0
     assert not traj_b.has_diag("hocbf.fault_margin")  # the baseline has no fault terms
@@ -270,3 +270,21 @@ def test_step_reports_and_matches_closed_form(models):
     unscaled = make("clf-hocbf-qp", models, input_scale=1.0)
     unscaled.reset()
     assert unscaled.step(0.0, x).u[0] == pytest.approx(out.u[0], rel=1e-6, abs=1e-3)
+
+
+def test_ref38_baseline_is_the_affine_dot_product_gp(models):
+    """Fig. 4.5's [38] is the affine-dot-product GP cone (as GP-ADP in Chapter 6), not (4.14) without
+    fault terms; that one is kept as gp-hocbf-no-ft and the old name is gone."""
+    from gpsafe.control import CLFRow, CompoundGPCone
+    from gpsafe.learning import AffineDotProductGP
+
+    assert "gp-hocbf-ref38" not in available()
+    rng = np.random.default_rng(1)
+    X, U = rng.uniform([10, 0], [30, 150], size=(20, 2)), rng.uniform(-3000, 3000, size=(20, 1))
+    adp = AffineDotProductGP(n_inputs=1, length_scale=[5.0, 50.0], signal_std=1e-4).fit(X, U, 0.01 * X[:, 0])
+    ctrl = make("gp-adp-ref38", models, gp=adp)
+    assert available()["gp-adp-ref38"].chapter == "ch4" and ctrl.method == "gp-adp-ref38"
+    cone = [b for b in ctrl.blocks if isinstance(b, CompoundGPCone)]
+    assert len(cone) == 1 and cone[0].gp is adp and any(isinstance(b, CLFRow) for b in ctrl.blocks)
+    assert not any(isinstance(b, (BiasMargin, GPResidual)) for b in ctrl.blocks)
+    assert ctrl.du_max == 0.0 and [a.name for a in ctrl.barrier.alphas] == ["linear(1.0)", "linear(1.0)"]

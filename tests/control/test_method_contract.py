@@ -45,7 +45,9 @@ def _acc_gps(rng):
     y = -(12 * X[:, 0] - 2) / 1650 + 1e-3 * rng.normal(size=30)
     gp_h = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.02, noise_std=0.005).fit(X, y)
     gp_V = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.5, noise_std=0.05).fit(X, 10 * y)
-    return {"h": gp_h, "V": gp_V}
+    U = rng.uniform(-3000, 3000, size=(30, 1))
+    adp = AffineDotProductGP(n_inputs=1, length_scale=[5.0, 50.0], signal_std=1e-5, noise_std=0.005).fit(X, U, y)
+    return {"h": gp_h, "V": gp_V, "adp4": adp}
 
 
 @pytest.fixture(scope="module")
@@ -116,7 +118,8 @@ CASES = {
     "clf-hocbf-qp": lambda p: _acc4(p),
     "gp-hocbf": lambda p: _acc4(p, **_ch4gp(p)),
     "gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p)),
-    "gp-hocbf-ref38": lambda p: _acc4(p, **_ch4gp(p)),
+    "gp-hocbf-no-ft": lambda p: _acc4(p, **_ch4gp(p)),
+    "gp-adp-ref38": lambda p: _acc4(p, gp=p["gps"]["adp4"]),
     "ft-gp-hocbf": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5, fault_time_tol=1e-12),
     "ft-gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5),
     "gp-sk": lambda p: _robot(p, gp=p["gps"]["sk"], psi=1.9),

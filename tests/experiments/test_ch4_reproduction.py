@@ -16,13 +16,30 @@ from gpsafe.sim import Trajectory
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("ch4_quick")
-    config = RunConfig(out, quick=True, plant="native", progress=False)
+    config = RunConfig(out, quick=True, plant="native", progress=False, sweeps=False)  # gains: smoke test
     path, results = reproduce(["ch4"], config)
     return config, path, results[0]
 
 
 def _levels(tr: Trajectory) -> tuple[float, float]:
     return float(np.nanmin(tr.diag("beta_0")[:-1])), float(np.nanmin(tr.diag("beta_1")[:-1]))
+
+
+def _outcome(tr: Trajectory) -> str:
+    """The level outcome by hand: negative below −1e-6·max|β_i| for some level, touches at or above."""
+    worst = "positive"
+    for i in (0, 1):
+        b = tr.diag(f"beta_{i}")[:-1]
+        b = b[np.isfinite(b)]
+        if b.min() < -1e-6 * np.abs(b).max():
+            return "negative"
+        if b.min() <= 0:
+            worst = "touches"
+    return worst
+
+
+def _word(holds: bool, touches: bool) -> str:
+    return "touches" if holds and touches else ("holds" if holds else "does not hold")
 
 
 def test_claims_are_the_numbers_of_the_saved_runs(quick):
@@ -34,7 +51,6 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
         assert tr.meta["config"]["user"].get("run_id", config.run_id) == config.run_id
     c41, c42, c43 = res.claims
     # R4.1: recompute min β_i, the distance margin and the verdict from the reloaded files
-    safe = True
     margins = {}
     for f in ch4.FORMS:
         tr = trajs[f"gp_{f}"]
@@ -47,18 +63,27 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
         assert c41.measured[f"{f}.mean_margin_m"] == pytest.approx(margin, rel=1e-9)
         assert c41.measured[f"{f}.infeasible_steps"] == int(np.sum(tr.diag("feasible")[:-1] == 0))
         margins[f] = margin
-        safe &= b0 > 0 and b1 > 0
-    assert c41.holds == (safe and margins["sqrt"] > max(margins["linear"], margins["quadratic"]))
+        assert c41.measured[f"{f}.levels"] == _outcome(tr)
+    outs = {_outcome(trajs[f"gp_{f}"]) for f in ch4.FORMS}
+    root = margins["sqrt"] > max(margins["linear"], margins["quadratic"])
+    assert not any(sw.choice.startswith("class-K") for c in res.claims for sw in c.sweeps)  # sweeps off
+    assert (c41.holds, c41.touches) == (
+        "negative" not in outs and root,
+        "negative" not in outs and root and "touches" in outs,
+    )
     # R4.2
     mins = {f: _levels(trajs[f"ft_{f}"]) for f in ch4.FORMS}
     for f, (b0, b1) in mins.items():
         assert c42.measured[f"{f}.min_beta_0"] == b0 and c42.measured[f"{f}.min_beta_1"] == b1
-    assert c42.holds == all(b0 > 0 and b1 > 0 for b0, b1 in mins.values())
-    # R4.3
-    full, half = min(_levels(trajs["base_full"])), min(_levels(trajs["base_half"]))
+    outs = {_outcome(trajs[f"ft_{f}"]) for f in ch4.FORMS}
+    assert (c42.holds, c42.touches) == ("negative" not in outs, "negative" not in outs and "touches" in outs)
+    # R4.3: the baseline is ref. [38]'s affine-dot-product GP cone
+    assert trajs["base_full"].meta["config"]["controller"]["method"] == "gp-adp-ref38"
+    assert trajs["noft_full"].meta["config"]["controller"]["method"] == "gp-hocbf-no-ft"
     assert c43.measured["base_full.min_beta_0"] == _levels(trajs["base_full"])[0]
     assert c43.measured["base_half.min_beta_1"] == _levels(trajs["base_half"])[1]
-    assert c43.holds == (full < 0 and half > 0)
+    full, half = _outcome(trajs["base_full"]), _outcome(trajs["base_half"])
+    assert c43.holds == (full == "negative" and half != "negative")
     # the bias really was applied as recorded: S |sin t| from t_F
     tr = trajs["base_full"]
     S = c42.measured["bias_scale_N"]
@@ -72,6 +97,56 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
     assert payload["run_id"] == config.run_id
     ch = next(c for c in payload["chapters"] if c["chapter"] == "ch4")
     assert ch["claims"][0]["measured"]["linear.min_beta_0"] == c41.measured["linear.min_beta_0"]
+
+
+def test_open_choice_sweeps_recomputed_from_the_saved_runs(quick):
+    """R4.3 per bias unit from the pair of baseline runs (u, u/2) (the class-K gain sweep: in the
+    smoke test, on a short horizon)."""
+    config, path, res = quick
+    s = ch4.settings(config)
+    trajs = {name: Trajectory.load(p) for name, p in res.trajectories.items()}
+    _, c42, c43 = res.claims
+    S = c42.measured["bias_scale_N"]
+    for kind, sw in zip(("base", "noft"), c43.sweeps[:2], strict=True):
+        assert sw.counts == (kind == "base")  # (4.14) without fault terms is shown, not an open choice
+        runs = {1.0: f"{kind}_full", 0.5: f"{kind}_half", **{m: f"{kind}_x{m:g}" for m in s.sweep}}
+        assert len(sw.values) == 5 and sw.used == "0.1"
+        for value, verdict in zip(sw.values, sw.verdicts, strict=True):
+            u = round(float(value) / s.bias_fraction, 9)
+            full, half = trajs[runs[u]], trajs[runs[u / 2]]
+            assert full.meta["config"]["user"]["bias_N"] == pytest.approx(u * S)
+            on = full.t[:-1] >= 0.25
+            assert np.allclose(full["fault.bias.force"][:-1][on], u * S * np.abs(np.sin(full.t[:-1][on])))
+            holds = _outcome(full) == "negative" and _outcome(half) != "negative"
+            assert verdict == _word(holds, holds and _outcome(half) == "touches")
+    for c in res.claims:  # every claim lists its open choices; a verdict that moves reads "depends"
+        assert c.open_choices
+        assert c.depends == any(set(sw.verdicts) - {c.verdict} for sw in c.sweeps if sw.counts)
+        assert ("**depends**" in path.read_text().split(f"[{c.id}]")[1].split("\n")[0]) == c.depends
+
+
+def _check_gain_sweeps(res, trajs) -> None:
+    """The class-K gain sweep reran the pipeline with every gain doubled; its verdicts follow from
+    those files."""
+    c41, c42, _ = res.claims
+    (g41,) = [sw for sw in c41.sweeps if sw.choice.startswith("class-K")]
+    assert g41.values == ["×1", "×2"] and g41.used == "×1"
+    quad = trajs["gains_x2/gp_quadratic"].meta["config"]["controller"]["alphas"]
+    assert quad == ["quadratic(1.0, sign_preserving)"] * 2  # 0.5 x 2
+    for pre, verdict in zip(("", "gains_x2/"), g41.verdicts, strict=True):
+        outs = {_outcome(trajs[f"{pre}gp_{f}"]) for f in ch4.FORMS}
+        m = {f: trajs[f"{pre}gp_{f}"].mean_margin("true.distance") for f in ch4.FORMS}
+        root = m["sqrt"] > max(m["linear"], m["quadratic"])
+        assert verdict == _word("negative" not in outs and root, "touches" in outs)
+    (g42,) = [sw for sw in c42.sweeps if sw.choice.startswith("class-K")]
+    for pre, verdict in zip(("", "gains_x2/"), g42.verdicts, strict=True):
+        outs = {_outcome(trajs[f"{pre}ft_{f}"]) for f in ch4.FORMS}
+        assert verdict == _word("negative" not in outs, "touches" in outs)
+    (g43,) = [sw for sw in res.claims[2].sweeps if sw.choice.startswith("class-K")]
+    for pre, verdict in zip(("", "gains_x2/"), g43.verdicts, strict=True):
+        full, half = _outcome(trajs[f"{pre}base_full"]), _outcome(trajs[f"{pre}base_half"])
+        holds = full == "negative" and half != "negative"
+        assert verdict == _word(holds, half == "touches")
 
 
 def test_proposed_methods_keep_levels_nonnegative_on_their_scenarios(quick):
@@ -111,7 +186,11 @@ def test_datasets_and_figures_saved_with_the_run(quick):
 def test_fmu_smoke_with_seeds(tmp_path, monkeypatch):
     """The default FMU plant end to end (short horizon) with one seed: seed statistics per method."""
     monkeypatch.setattr(
-        ch4, "settings", lambda config: ch4.Settings(t_final=3.0, dt=0.05, max_points=30, n_restarts=0)
+        ch4,
+        "settings",
+        lambda config: ch4.Settings(
+            t_final=3.0, dt=0.05, max_points=30, n_restarts=0, sweep=(), gain_factors=(2.0,)
+        ),  # the bias-unit sweep is tested on the native quick run
     )
     config = RunConfig(tmp_path, quick=True, plant="fmu", seeds=1, progress=False)
     path, results = reproduce(["ch4"], config)
@@ -120,7 +199,14 @@ def test_fmu_smoke_with_seeds(tmp_path, monkeypatch):
     tr = Trajectory.load(res.trajectories["ft_linear"])
     assert tr.meta["run_id"] == config.run_id and "FMUPlant" in json.dumps(tr.meta["config"]["plant"])
     methods = {s.method for s in res.seed_stats}
-    assert methods == {"clf-hocbf-qp", "gp-clf-hocbf-qp", "ft-gp-clf-hocbf-qp", "gp-hocbf-ref38"}
+    assert methods == {
+        "clf-hocbf-qp",
+        "gp-clf-hocbf-qp",
+        "ft-gp-clf-hocbf-qp",
+        "gp-adp-ref38",
+        "gp-hocbf-no-ft",
+    }
     assert all(s.runs == 1 and 0 <= s.violations <= 1 and s.nominal_safety is None for s in res.seed_stats)
     assert [c.id for c in res.claims] == ["R4.1", "R4.2", "R4.3"]
     assert all(math.isfinite(c.measured["linear.min_beta_0"]) for c in res.claims[:2])
+    _check_gain_sweeps(res, {name: Trajectory.load(p) for name, p in res.trajectories.items()})

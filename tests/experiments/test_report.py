@@ -140,3 +140,26 @@ def test_provenance_is_the_packages_not_the_working_directorys(tmp_path, monkeyp
     assert p["build_commit"] == "unknown" and describe(p).startswith("build commit unknown")
     text = write_report([], RunConfig(outdir=tmp_path), {}).read_text()
     assert "Provenance: " + describe() in text
+
+
+def test_reproduce_full_runs_the_quick_pass_first(tmp_path, monkeypatch):
+    """`gpsafe reproduce --full` runs quick into OUT/quick, then full into OUT (so the full report
+    carries the quick verdicts); --full-only and the default run one mode."""
+    import gpsafe.experiments as experiments
+    from gpsafe.cli import main
+
+    calls = []
+
+    def fake(chapters, config):
+        calls.append((list(chapters), config.quick, config.outdir, config.sweeps))
+        return write_report([], config, {}), []
+
+    monkeypatch.setattr(experiments, "reproduce", fake)
+    assert main(["reproduce", "ch9", "--full", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert calls == [(["ch9"], True, tmp_path / "quick", True), (["ch9"], False, tmp_path, True)]
+    calls.clear()
+    assert main(["reproduce", "--full", "--full-only", "--no-sweeps", "--out", str(tmp_path)]) == 0
+    assert calls == [([], False, tmp_path, False)]
+    calls.clear()
+    assert main(["reproduce", "--out", str(tmp_path)]) == 0
+    assert calls == [([], True, tmp_path, True)]

@@ -12,11 +12,12 @@ concept                   blocks                                          thesis
 ``hocbf``                 HOCBFRow (+ CLFRow with ``V=``)                 ``clf-hocbf-qp`` (4.4),
                                                                           ``ch6-nominal`` (6.3)
 ``gp-hocbf``              + GPResidual on each row                        ``gp-clf-hocbf-qp`` (4.14),
-                                                                          ``gp-hocbf-ref38``, ``gp-sk``
+                                                                          ``gp-hocbf-no-ft``, ``gp-sk``
 ``ft-gp-hocbf``           + BiasMargin from detection                     ``ft-gp-clf-hocbf-qp`` (4.21)
 ``compound-gp-cone``      CompoundGPCone                                  ``egpbarrier`` (6.19),
                                                                           ``egpbarrier-joint``,
-                                                                          ``gp-adp-l``, ``gp-adp-h``
+                                                                          ``gp-adp-l``, ``gp-adp-h``,
+                                                                          ``gp-adp-ref38`` (Fig. 4.5)
 ``ft-compound-gp-cone``   + BiasMargin with the GP part of ``c(x)``       ``ft-egpbarrier`` (6.30),
                                                                           ``ft-egpbarrier-joint``
 ``robust-hocbf``          RobustVertices                                  ``ch6-robust``
@@ -314,9 +315,9 @@ def _gp_hocbf(
 )
 @recipe("gp-clf-hocbf-qp", "ch4", "GP-CLF-HOCBF-QP (4.14)", defaults={**_CH4, "psi": 1.2})
 @recipe(
-    "gp-hocbf-ref38",
+    "gp-hocbf-no-ft",
     "ch4",
-    "baseline of Fig. 4.5: the learned HOCBF (4.14) without fault terms",
+    "the learned CLF-HOCBF (4.14) without fault terms whatever happens (not ref. [38]: see gp-adp-ref38)",
     defaults={**_CH4, "psi": 1.2},
 )
 def make_gp_hocbf(
@@ -416,6 +417,12 @@ def _cone(
     "ch6",
     "GP-ADP(H): affine-dot-product GP (ref. [38]), high psi",
     defaults={**_CH6, "bound": "joint", "psi": 0.6},
+)
+@recipe(
+    "gp-adp-ref38",
+    "ch4",
+    "baseline of Fig. 4.5, ref. [38]: affine-dot-product GP cone on the HOCBF row, CLF row, no fault terms",
+    defaults={**_CH4, "bound": "joint", "psi": 1.2},
 )
 def make_compound_gp_cone(
     system: Any,
