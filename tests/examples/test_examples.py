@@ -66,3 +66,17 @@ def test_robot_fault_ft_vs_nominal(tmp_path):
     assert after["hocbf"]["ceiling"] < -0.3  # the bias pushes the nominal filter's robot through
     assert min(after["ft-hocbf"].values()) >= -1e-3  # the FT margin keeps every barrier
     assert all(p.stat().st_size > 10_000 for p in res["figures"])
+
+
+def test_certificate_on_dask(tmp_path):
+    pytest.importorskip("dask.distributed")
+    from gpsafe.experiments.report import clopper_pearson
+
+    res = load("certificate").main(quick=True, out=tmp_path)
+    assert res["ran"] == 6 and res["errors"] == 0 and res["report"].is_file()
+    nominal, ft = res["certificates"]["ch6-nominal"], res["certificates"]["ft-egpbarrier"]
+    assert nominal.runs == ft.runs == 3
+    # the bias drives the nominal filter's robot into the obstacle; the FT filter keeps it out
+    assert nominal.violations >= 2 and nominal.verdict == "refuted"
+    assert ft.violations == 0 and ft.min_h_min > 0.0
+    assert ft.verdict == "undecided" and ft.interval == clopper_pearson(0, 3, 0.95)  # 3 seeds certify nothing
