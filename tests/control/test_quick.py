@@ -89,6 +89,8 @@ def test_bad_input_is_refused(walls):
         safety_filter(cart, x[0], "ft-hocbf", du_max=math.nan)
     with pytest.raises(ValueError, match="no fault terms"):
         safety_filter(cart, x[0], "hocbf", du_max=1.0)
+    with pytest.raises(ValueError, match="no fault terms"):
+        safety_filter(cart, x[0], "gp-hocbf", gp=object(), fault_time=1.0)
     with pytest.raises(ValueError, match="fitted GP for barrier 'h'"):
         safety_filter(cart, x[0], "gp-hocbf")
     with pytest.raises(KeyError, match="unknown barrier"):

@@ -97,6 +97,9 @@ def _per_barrier(value: Any, names: Sequence[str], what: str) -> dict[str, Any]:
     return dict.fromkeys(names, value)
 
 
+_UNSET: Any = object()  # fault_time not given: -inf (from the start) for the ft- methods
+
+
 def safety_filter(
     system: Any,
     h: Any,
@@ -109,7 +112,7 @@ def safety_filter(
     psi_g: float = 0.1,
     bound: str = "thesis",
     du_max: float | None = None,
-    fault_time: float | None = -math.inf,
+    fault_time: Any = _UNSET,
     true_system: Any = None,
     intervals: Mapping[str, tuple[float, float]] | None = None,
     V: Any = None,
@@ -136,7 +139,7 @@ def safety_filter(
         ``compound-gp-cone`` (a :class:`~gpsafe.learning.CompoundGP` cone, ``bound="thesis"`` or
         ``"joint"``), ``robust-hocbf`` (``true_system=``, ``intervals=``), and their ``ft-``
         forms (``du_max=`` the bias bound ``Δu_F^max``, ``fault_time=`` the detection time:
-        ``-inf`` from the start, ``None`` only after :meth:`BarrierFilter.detect`).
+        ``-inf`` from the start (default), ``None`` only after :meth:`BarrierFilter.detect`).
     alphas, gp:
         Class-K functions and the residual GP: one for all barriers or a mapping by barrier name.
     V, xi:
@@ -166,8 +169,10 @@ def safety_filter(
             raise ValueError(f"du_max must be a finite number >= 0, got {du_max!r}")
         if du_max < 0:
             raise ValueError(f"du_max must be a finite number >= 0, got {du_max!r}")
-    elif du_max:
-        raise ValueError(f"{method} has no fault terms; use ft-{method} for du_max")
+    elif du_max or fault_time is not _UNSET:
+        raise ValueError(f"{method} has no fault terms; use ft-{method} for du_max and fault_time")
+    if fault_time is _UNSET:
+        fault_time = -math.inf
     if kind != "robust" and (true_system is not None or intervals is not None):
         raise ValueError(f"true_system/intervals are options of robust-hocbf, not of {method}")
 
