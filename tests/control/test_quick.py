@@ -105,3 +105,41 @@ def test_bad_input_is_refused(walls):
     with pytest.raises(ValueError, match="finite input bounds"):
         safety_filter(free, free.x[0])
     assert set(METHODS) >= {"hocbf", "gp-hocbf", "ft-gp-hocbf", "compound-gp-cone", "robust-hocbf"}
+
+
+def _pushed_cart() -> ControlAffineSystem:
+    """The cart with an uncertain constant push ``d`` on the acceleration (true value 0.5)."""
+    from gpsafe.systems import ParameterSet
+
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    p = ParameterSet()
+    d = p.add("d", 0.5)
+    return ControlAffineSystem(x, u, f=ca.vertcat(x[1], d), g=ca.vertcat(0, 1), u_bounds=(-2, 2), params=p)
+
+
+def test_robust_and_compound_gp_cone_by_hand():
+    cart = _pushed_cart()
+    nominal = _cart()
+    nominal_true = ControlAffineSystem(nominal.x, nominal.u, ca.vertcat(nominal.x[1], cart.params["d"]),
+                                       nominal.g, cart.params, u_bounds=(-2, 2))  # fmt: skip
+    h = 5.0 - nominal.x[0]
+    x0, x1, u_ref = 2.0, 0.5, [2.0]
+    # robust over d in [-0.5, 0.5]: u <= 5 - x0 - 2 x1 - d for every d, i.e. u <= 5 - 2 - 1 - 0.5
+    robust = safety_filter(
+        nominal, h, "robust-hocbf", alphas=[1.0, 1.0], true_system=nominal_true, intervals={"d": (-0.5, 0.5)}
+    )
+    assert len(robust.controller.filter.rows) == 2  # one row per vertex
+    assert robust([x0, x1], u_ref) == pytest.approx([1.5], abs=1e-6)
+    # a compound GP that learned the residual of the push (-d = -0.5, no gain error) from data:
+    from gpsafe.learning import CompoundGP
+
+    rng = np.random.default_rng(1)
+    X, U = rng.uniform([-1.0, -1.0], [4.0, 2.0], (80, 2)), rng.uniform(-2, 2, (80, 1))
+    gp = CompoundGP(
+        1, f_length_scale=3.0, f_signal_std=1.0, g_length_scale=3.0, g_signal_std=0.1, noise_std=1e-3
+    )
+    gp.fit(X, U, np.full(80, -0.5))
+    cone = safety_filter(nominal, h, "compound-gp-cone", gp=gp, alphas=[1.0, 1.0], psi_f=1.0, psi_g=1.0)
+    u = cone([x0, x1], u_ref)
+    assert cone.info()["status"] == "optimal"
+    assert 1.45 < u[0] <= 1.5  # the learned push, minus a small psi·sigma
