@@ -141,3 +141,24 @@ def test_sigkill_and_resume_equals_an_uninterrupted_run(two_workers, tmp_path):
     assert len(a) == len(small().tasks()) == len(b)
     assert_same_tables(a, b)
     assert not list((killed / "rows").glob(".part-*"))
+
+
+def test_sequential_mode_stops_a_decided_cell_and_sampled_trajectories_are_the_rows(tmp_path):
+    """--sequential: a cell stops being submitted once its 95 % interval lies wholly on one side of
+    rho (here rho = 0.9: three safe runs decide it), the seeds left are counted as stopped early;
+    trajectories sampled at fraction 1 are saved per task and give the row's own min h."""
+    from gpsafe.campaign.certify import verdict
+    from gpsafe.sim import Trajectory
+
+    seeds = 8
+    c = Campaign("seq", ["acc"], ["ft-egpbarrier"], seeds=seeds, options=OPTIONS, rho=0.9)
+    run = run_campaign(c, tmp_path, n_workers=1, sequential=True, trajectory_fraction=1.0, report=False)
+    df = ResultStore(tmp_path).read()
+    n, k = len(df), int(df["violation"].sum())
+    assert run.ran == n and run.stopped_early == seeds - n > 0
+    assert verdict(k, n, 0.9) != "undecided"
+    # the seeds that ran are the first ones in submission order (never a later seed instead)
+    assert sorted(df["seed"]) == list(range(n))
+    for _, row in df.iterrows():
+        traj = Trajectory.load(row["trajectory"])
+        assert float(np.min(traj[traj.group("true")[0]])) == pytest.approx(row["min_h_true"], rel=1e-12)
