@@ -10,6 +10,7 @@ directory is never consulted.
 
 from __future__ import annotations
 
+import importlib
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -32,8 +33,7 @@ def provenance() -> dict[str, Any]:
     without one) and ``source_commit``/``source_dirty``/``source_dir`` of the git checkout holding
     the imported sources at run time (``None`` outside a checkout)."""
     try:
-        from gpsafe import _build_info  # type: ignore[attr-defined]
-
+        _build_info = importlib.import_module("gpsafe._build_info")
         build = {
             "build_commit": str(_build_info.COMMIT),
             "build_dirty": _build_info.DIRTY,

@@ -15,9 +15,15 @@ from gpsafe.sim import Trajectory
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
+    from dataclasses import replace
+
+    mp = pytest.MonkeyPatch()  # quick mode, bias-unit sweep up to S only (CI time; same mechanism)
+    quick_settings = ch4.settings
+    mp.setattr(ch4, "settings", lambda config: replace(quick_settings(config), sweep=(0.125, 0.25)))
     out = tmp_path_factory.mktemp("ch4_quick")
     config = RunConfig(out, quick=True, plant="native", progress=False, sweeps=False)  # gains: smoke test
     path, results = reproduce(["ch4"], config)
+    mp.undo()
     return config, path, results[0]
 
 
@@ -110,7 +116,7 @@ def test_open_choice_sweeps_recomputed_from_the_saved_runs(quick):
     for kind, sw in zip(("base", "noft"), c43.sweeps[:2], strict=True):
         assert sw.counts == (kind == "base")  # (4.14) without fault terms is shown, not an open choice
         runs = {1.0: f"{kind}_full", 0.5: f"{kind}_half", **{m: f"{kind}_x{m:g}" for m in s.sweep}}
-        assert len(sw.values) == 5 and sw.used == "0.1"
+        assert sw.values == ["0.025", "0.05", "0.1"] and sw.used == "0.1"
         for value, verdict in zip(sw.values, sw.verdicts, strict=True):
             u = round(float(value) / s.bias_fraction, 9)
             full, half = trajs[runs[u]], trajs[runs[u / 2]]

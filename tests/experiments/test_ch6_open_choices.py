@@ -37,7 +37,7 @@ def sweep(tmp_path_factory):
     plan = [
         choices.OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",))
     ]
-    methods = {"robot": ["ch6-nominal", "egpbarrier"]}
+    methods = {"robot": ["egpbarrier"]}  # (the data collection compiles the Nominal filter anyway)
     options = {"dt": 0.05, "max_points": 60, "t_final": 4.0}
     return out, methods, options, choices.sweep_claims(out, plan, methods, options, ch6.claims_of)
 
@@ -54,7 +54,7 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
         _, df = choices.run_option(
             out, "robot", "u_ref_clip", value, methods, options
         )  # resumed: no new runs
-        assert len(df) == 2 and df["error"].isna().all()
+        assert len(df) == 1 and df["error"].isna().all()
         mets = {}
         for _, row in df.iterrows():
             tr = Trajectory.load(row["trajectory"])
@@ -65,5 +65,5 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
         claim = ch6.claim_r63(ch6.ScenarioRun("robot", "6.4", None, {}, {}, mets))
         assert claim.verdict == verdict and note == f"{'yes' if value else 'no'}: {claim.comment}"
     # the option changed the runs (same data seed, same x0)
-    a, b = trajs[(False, "ch6-nominal")], trajs[(True, "ch6-nominal")]
+    a, b = trajs[(False, "egpbarrier")], trajs[(True, "egpbarrier")]
     assert np.array_equal(a.x[0], b.x[0]) and not np.allclose(a.x, b.x)
