@@ -46,7 +46,9 @@ def _acc_gps(rng):
     gp_h = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.02, noise_std=0.005).fit(X, y)
     gp_V = GaussianProcess(length_scale=[5.0, 50.0], signal_std=0.5, noise_std=0.05).fit(X, 10 * y)
     U = rng.uniform(-3000, 3000, size=(30, 1))
-    adp = AffineDotProductGP(n_inputs=1, length_scale=[5.0, 50.0], signal_std=1e-5, noise_std=0.005).fit(X, U, y)
+    adp = AffineDotProductGP(n_inputs=1, length_scale=[5.0, 50.0], signal_std=1e-5, noise_std=0.005).fit(
+        X, U, y
+    )
     return {"h": gp_h, "V": gp_V, "adp4": adp}
 
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch3, reproduce
+from gpsafe.experiments import Claim, RunConfig, ch3, reproduce
 from gpsafe.sim import Trajectory
 
 
@@ -130,3 +130,9 @@ def test_sweep_claim_rechecks_r31(tmp_path):
     assert ult[1] == pytest.approx(_ult(tr, s), abs=5e-5)  # rounded to 4 digits in the report
     verdicts = [claim.measured[f"k̂(0)={k:g}, ĥ(0)={h:g}: R3.1 holds"] for k, h in s.sweep_initial]
     assert claim.holds == all(verdicts)
+    # the same verdicts as R3.1's open-choice sweep row, the main run's pair first
+    r31 = Claim("R3.1", "3.4", "", {}, True)
+    ch3.attach_initial_sweep(r31, claim, s)
+    (sw,) = r31.sweeps
+    assert sw.values == ["1/0.1", "0.5/0.1", "2/1"] and sw.used == "1/0.1"
+    assert sw.verdicts == ["holds"] + ["holds" if v else "does not hold" for v in verdicts]

@@ -32,7 +32,15 @@ import numpy as np
 from gpsafe.control import make
 from gpsafe.control.adaptive_tracking import DesiredTrajectory, care_upsilon, empty_gp, lipschitz_pendulum
 from gpsafe.experiments.common import true_plant
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
+from gpsafe.experiments.report import (
+    ChapterResult,
+    ChoiceSweep,
+    Claim,
+    RunConfig,
+    SeedStat,
+    atomic_write,
+    verdict_word,
+)
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
 from gpsafe.protocols import ControlOutput
@@ -288,6 +296,37 @@ def _r31(ult: list[float], e0: float) -> tuple[bool, bool]:
     """R3.1's two tests: tracks at the smallest delay (ultimate error < 10 % of ‖ω(0)‖), and the
     ultimate error is non-decreasing in ᾱ (to 0.1 % of its value)."""
     return ult[0] < 0.1 * e0, all(b >= a * (1 - 1e-3) for a, b in itertools.pairwise(ult))
+
+
+#: the unprinted quantities each claim depends on (issue 16; swept ones get a sweep row in full mode)
+OPEN_CHOICES = {
+    "R3.1": [
+        "initial gains k̂(0)/ĥ(0)",
+        "control period",
+        "settle time of the ultimate error",
+        "GP hyperparameters",
+    ],
+    "R3.2": ["trigger constants Z̃, Z̃_d*", "control period", "online measurement (commanded input)"],
+    "R3.3": ["baseline settings of NN-FTAFTC and ET-DDC", "initial gains k̂(0)/ĥ(0)", "control period"],
+    "R3.4": ["offline data (PD gains, sampling, starts)", "GP hyperparameters", "control period"],
+}
+
+
+def attach_initial_sweep(r31: Claim, sweep: Claim, s: Settings) -> None:
+    """R3.1's verdict across the initial gains (the main run's pair first) as a sweep row of R3.1."""
+    r31.sweeps.append(
+        ChoiceSweep(
+            "initial gains k̂(0)/ĥ(0)",
+            [f"{s.k0:g}/{s.h0:g}", *(f"{k0:g}/{h0:g}" for k0, h0 in s.sweep_initial)],
+            [r31.verdict]
+            + [
+                verdict_word(bool(sweep.measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: R3.1 holds"]))
+                for k0, h0 in s.sweep_initial
+            ],
+            used=f"{s.k0:g}/{s.h0:g}",
+            where="Python loop, the main run's GP (row R3.1-sweep)",
+        )
+    )
 
 
 def _sweep_claim(runner: _Runner, s: Settings, gp: Any) -> Claim:
@@ -549,8 +588,12 @@ def run(config: RunConfig) -> ChapterResult:
     paths = {name: outdir / "traj" / f"{tr.meta['experiment']}.npz" for name, tr in trajs.items()}
     figures = [*_figures(trajs, s, outdir), _data_figure(info, outdir)]
     claims = _claims(sm, s)
+    for c in claims:
+        c.open_choices = list(OPEN_CHOICES[c.id])
     if s.sweep_initial:
-        claims.insert(1, _sweep_claim(runner, s, info["gp"]))
+        sweep = _sweep_claim(runner, s, info["gp"])
+        claims.insert(1, sweep)
+        attach_initial_sweep(claims[0], sweep, s)
     seed_stats = _seeds(runner, s, config) if config.seeds else []
     choices = _choices(s, config, info, sm)
     choices.append(f"wall time of this chapter: {time.perf_counter() - t_start:.1f} s")
