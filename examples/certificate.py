@@ -1,6 +1,6 @@
-"""A small Monte-Carlo safety certificate on Dask: the robot of Chapter 6 with an actuator bias, the
-nominal filter against the fault-tolerant compound-GP filter, over seeds (initial state, fault
-onset and data noise vary).
+"""A small Monte-Carlo safety certificate on Dask: the robot of Chapter 6 (its model misses a drift
+and a gain error), the nominal filter against the compound-GP filter EGPBarrier, over seeds (the
+initial state and the data noise vary).
 
 Each seed is one pipeline — data collection on the true plant, the GP fit, the closed loop in the
 C++ episode — run as a task on Dask by the campaign engine (a ``LocalCluster`` of worker processes; the quick
@@ -21,7 +21,7 @@ from typing import Any
 
 from gpsafe.campaign import Campaign, ResultStore, certificates, run_campaign
 
-METHODS = ["ch6-nominal", "ft-egpbarrier"]
+METHODS = ["ch6-nominal", "egpbarrier"]
 QUICK = {"dt": 0.05, "max_points": 100}  # the plant's horizon (robot: 20 s), a coarser period
 
 
@@ -33,7 +33,7 @@ def main(
 ) -> dict[str, Any]:
     """Run (or resume) the campaign; the certificate of each method and the report's path."""
     n = seeds or (3 if quick else 100)
-    campaign = Campaign("example", ["robot-fault"], METHODS, seeds=n, options=QUICK if quick else {}, rho=rho)
+    campaign = Campaign("example", ["robot"], METHODS, seeds=n, options=QUICK if quick else {}, rho=rho)
     if quick:
         from dask.distributed import Client
 

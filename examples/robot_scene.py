@@ -33,6 +33,10 @@ WALL, CEILING, SPEED = 3.0, 3.0, 1.5
 START, GOAL = (-3.5, -1.0, 0.0, 0.0), (3.5, 3.5)
 
 
+#: class-K gains per barrier: a faster rate for the r = 1 speed limit
+ALPHAS = {"disc0": [1.0, 2.0], "disc1": [1.0, 2.0], "wall": [1.0, 2.0], "ceiling": [1.0, 2.0], "speed": 2.0}
+
+
 def scene(system: Any) -> dict[str, Any]:
     """The four safety functions of the scene on ``system``'s state ``[x1, x2, x3, x4]``."""
     x = system.x
@@ -59,8 +63,7 @@ def main(quick: bool = False, out: str | Path = "out/examples/robot_scene") -> d
     u_max = float(pm.nominal.u_bounds[0][1])
     h = scene(pm.nominal)
     t_final, dt = (8.0, 0.05) if quick else (15.0, 0.02)
-    alphas = {"speed": 2.0}  # a faster rate for the r = 1 speed limit; the r = 2 barriers: gain 1
-    common = {"alphas": {n: alphas.get(n, [1.0, 2.0]) for n in h}, "reference": reference(u_max)}
+    common = {"alphas": ALPHAS, "reference": reference(u_max)}
     plant = NativePlant(pm.true)
 
     nominal = safety_filter(pm.nominal, h, "hocbf", **common)

@@ -12,7 +12,10 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def load(name: str):
-    """Import ``examples/<name>.py`` as a module (examples are scripts, not a package)."""
+    """Import ``examples/<name>.py`` as a module (examples are scripts, not a package; one may
+    import another, as when run from ``examples/``)."""
+    if str(EXAMPLES) not in sys.path:
+        sys.path.insert(0, str(EXAMPLES))
     spec = importlib.util.spec_from_file_location(f"gpsafe_example_{name}", EXAMPLES / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
@@ -74,9 +77,11 @@ def test_certificate_on_dask(tmp_path):
 
     res = load("certificate").main(quick=True, out=tmp_path)
     assert res["ran"] == 6 and res["errors"] == 0 and res["report"].is_file()
-    nominal, ft = res["certificates"]["ch6-nominal"], res["certificates"]["ft-egpbarrier"]
-    assert nominal.runs == ft.runs == 3
-    # the bias drives the nominal filter's robot into the obstacle; the FT filter keeps it out
+    nominal, egp = res["certificates"]["ch6-nominal"], res["certificates"]["egpbarrier"]
+    assert nominal.runs == egp.runs == 3
+    # the nominal filter's robot hits the obstacle (its model misses drift and gain); the GP cone's does not
     assert nominal.violations >= 2 and nominal.verdict == "refuted"
-    assert ft.violations == 0 and ft.min_h_min > 0.0
-    assert ft.verdict == "undecided" and ft.interval == clopper_pearson(0, 3, 0.95)  # 3 seeds certify nothing
+    assert egp.violations == 0 and egp.min_h_min > 0.0
+    assert egp.verdict == "undecided" and egp.interval == clopper_pearson(
+        0, 3, 0.95
+    )  # 3 seeds certify nothing
