@@ -102,3 +102,8 @@ def test_bad_setup_is_refused(acc):
         env.step(np.array([math.nan]))
     with pytest.raises(TypeError, match="BarrierFilter or a SafeController"):
         SafetyFilterWrapper(_env(pm), lambda x, u: u)
+    from gpsafe.control import make
+
+    thesis = make("clf-hocbf-qp", pm, alphas=None)  # the thesis ACC: its own cost (4.22), no u_ref
+    with pytest.raises(ValueError, match="cannot be called as safe"):
+        SafetyFilterWrapper(_env(pm), thesis)

@@ -230,6 +230,12 @@ class BarrierFilter:
     :meth:`info` the summary (status, intervention, barrier values)."""
 
     def __init__(self, controller: SafeController, barriers: Mapping[str, HOCBF], params: Any = None) -> None:
+        if not barriers or controller.terms is None:
+            raise ValueError("a BarrierFilter needs a controller with at least one barrier")
+        if controller.cost is not None or controller.law is not None:
+            raise ValueError(
+                f"{controller.method!r} tracks its own cost or law, not a u_ref: it cannot be called as safe(x, u_ref)"
+            )
         self.controller = controller
         self.barriers = dict(barriers)
         self.m, self.n = controller.m, controller.n
