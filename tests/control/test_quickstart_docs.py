@@ -4,13 +4,10 @@ asserts what the text says)."""
 import re
 from pathlib import Path
 
-import pytest
-
 DOC = Path(__file__).resolve().parents[2] / "docs" / "quickstart.md"
 
 
 def test_quickstart_blocks_run():
-    pytest.importorskip("gymnasium")
     blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
     assert len(blocks) >= 5
     scope: dict = {"__name__": "__quickstart__"}

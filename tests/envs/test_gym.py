@@ -7,15 +7,12 @@ import warnings
 
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env  # a test requirement (the test extra)
+from gymnasium.wrappers import RescaleAction
 
-gym = pytest.importorskip("gymnasium")
-
-from gymnasium.utils.env_checker import check_env  # noqa: E402
-from gymnasium.wrappers import RescaleAction  # noqa: E402
-
-from gpsafe import safety_filter  # noqa: E402
-from gpsafe.envs import PlantEnv, SafetyFilterWrapper  # noqa: E402
-from gpsafe.systems import acc_ch6  # noqa: E402
+from gpsafe import safety_filter
+from gpsafe.envs import PlantEnv, SafetyFilterWrapper
+from gpsafe.systems import acc_ch6
 
 X0 = (22.0, 30.0)  # 22 m/s, 30 m behind a leader at 16 m/s: a random agent soon hits h = z - 10 < 0
 

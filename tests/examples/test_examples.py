@@ -54,7 +54,6 @@ def test_ten_lines():
 
 
 def test_gym_random_agent():
-    pytest.importorskip("gymnasium")
     res = load("gym_random_agent").main(quick=True)
     assert res["unfiltered"]["min_gap"] < 10.0  # the random agent alone breaks h = z - 10 >= 0
     assert res["filtered"]["min_gap"] >= 10.0
@@ -72,7 +71,6 @@ def test_robot_fault_ft_vs_nominal(tmp_path):
 
 
 def test_certificate_on_dask(tmp_path):
-    pytest.importorskip("dask.distributed")
     from gpsafe.experiments.report import clopper_pearson
 
     res = load("certificate").main(quick=True, out=tmp_path)

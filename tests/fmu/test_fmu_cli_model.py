@@ -64,7 +64,6 @@ def test_export_fmu_of_a_user_factory_simulates_exactly(user_module, tmp_path, c
 
 def _fmu_backed_gym_env(fmu):
     """The same FMU behind a Gymnasium environment (gpsafe.envs.PlantEnv) passes Gymnasium's checker."""
-    pytest.importorskip("gymnasium")
     from gymnasium.utils.env_checker import check_env
 
     from gpsafe.envs import PlantEnv
