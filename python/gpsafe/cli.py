@@ -276,7 +276,9 @@ def add_campaign(sub: Any) -> None:
         "--scenarios",
         nargs="+",
         default=["acc", "acc-fault"],
-        help="acc, acc-fault, robot, robot-fault (default: acc acc-fault)",
+        help="acc, acc-fault, robot, robot-fault, or a user plant 'package.module:factory' "
+        "(+fault for its faulted variant; factory() returns a gpsafe.experiments.ch6.PlantSetup) "
+        "(default: acc acc-fault)",
     )
     p.add_argument(
         "--methods", nargs="+", help="registry names (default: the Chapter 6 methods of each scenario)"

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import socket
 import time
 import warnings
@@ -32,7 +33,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gpsafe.campaign.spec import SCENARIOS, canonical_json
+from gpsafe.campaign.spec import canonical_json, is_user_plant, load_user_setup, scenario_info
 from gpsafe.experiments import ch6
 
 __all__ = ["METHODS", "build_controller", "run_group", "seed_variation"]
@@ -60,6 +61,10 @@ def clear_caches() -> None:
 
 
 def setup_for(plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
+    if is_user_plant(plant):
+        if plant not in _SETUPS:
+            _SETUPS[plant] = load_user_setup(plant)
+        return _SETUPS[plant]
     ref = str(options.get("acc_reference", "gp")) if plant == "acc" else "-"
     clip = bool(options.get("u_ref_clip", False)) and plant == "robot"  # the ACC reference is a CLF-QP
     key = (plant, ref, clip)
@@ -81,7 +86,7 @@ def seed_variation(setup: ch6.PlantSetup, seed: int, jitter: float = 1.0) -> tup
     the x0 and onset jitter (option ``seed_jitter``; 0: the thesis x0 and onset)."""
     rng = np.random.default_rng([int(seed), 6])
     x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
-    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER[setup.key]
+    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER.get(setup.key, 0.0)
     return np.asarray(x0, dtype=float), float(onset), 1000 + int(seed)
 
 
@@ -210,7 +215,8 @@ def fault_function(setup: ch6.PlantSetup, onset: float, dt: float, scale: float 
     bias = ca.MX(b)
     if bias.numel() == 1 and m > 1:
         bias = ca.repmat(bias, m, 1)
-    name = f"campaign_fault_{setup.key}_{k_on}_{abs(hash((round(dt, 12), float(scale)))) % 10**8}"
+    plant = re.sub(r"[^A-Za-z0-9]+", "_", setup.key).strip("_")  # a user plant's key is "module:factory"
+    name = f"campaign_fault_{plant}_{k_on}_{abs(hash((round(dt, 12), float(scale)))) % 10**8}"
     return ca.Function(name, [t, u], [ca.if_else(t >= t_on, u + float(scale) * bias, u)], ["t", "u"], ["u_F"])
 
 
@@ -311,8 +317,8 @@ def _metrics_row(traj: Any, setup: ch6.PlantSetup) -> dict[str, Any]:
     vio = traj.violation(hcol)
     if setup.key == "acc":
         ttt = traj.time_to_target([ACC_SPEED], ACC_SPEED_TOL, states=["v"], stay=True)
-    else:
-        ttt = met["time_to_target"]
+    else:  # the robot's distance to its target; a user plant has none
+        ttt = met.get("time_to_target", math.nan)
     codes = traj["diag.status"][:-1]
     counts = {s.value: int(np.sum(codes == s.code)) for s in Status}
     row = {
@@ -384,7 +390,7 @@ def run_group(
             "spec": canonical_json(spec),
             "version": task["version"],
             "n_train": int(n_train),
-            "fault_onset": onset if SCENARIOS[task["scenario"]][1] else math.nan,
+            "fault_onset": onset if scenario_info(task["scenario"])[1] else math.nan,
             "x0": [float(v) for v in x0],
         }
         t1 = time.perf_counter()
@@ -393,7 +399,7 @@ def run_group(
         metrics: dict[str, Any] = {}
         if error is None:
             try:
-                faulted = SCENARIOS[task["scenario"]][1]
+                faulted = scenario_info(task["scenario"])[1]
                 pol = _policy(task["method"], setup, gps, opts["alpha_gains"])
                 fault = _compiled_fault(setup, onset, dt, float(opts["bias_scale"])) if faulted else None
                 res = run_episode(setup, pol, gps, x0, t_final, dt, onset if faulted else None, fault)

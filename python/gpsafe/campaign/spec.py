@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,8 @@ __all__ = [
     "Campaign",
     "Group",
     "canonical_json",
+    "load_user_setup",
+    "scenario_info",
     "task_key",
 ]
 
@@ -38,6 +41,54 @@ SCENARIOS: dict[str, tuple[str, bool]] = {
     "robot": ("robot", False),
     "robot-fault": ("robot", True),
 }
+
+#: a user scenario's faulted variant: ``"package.module:factory+fault"``
+FAULT_SUFFIX = "+fault"
+_FACTORY = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+
+
+def scenario_info(name: str) -> tuple[str, bool]:
+    """``(plant, faulted)`` of a scenario: a built-in one (:data:`SCENARIOS`) or a **user plant**
+    ``"package.module:factory"`` (clean) / ``"package.module:factory+fault"`` (with its fault),
+    where ``factory()`` returns a :class:`gpsafe.experiments.ch6.PlantSetup` (the plant models,
+    ``h``, ``x0``, the fault, the GP settings of the Chapter 6 methods). The factory must be
+    importable on every worker (same environment)."""
+    if name in SCENARIOS:
+        return SCENARIOS[name]
+    base, faulted = (name[: -len(FAULT_SUFFIX)], True) if name.endswith(FAULT_SUFFIX) else (name, False)
+    if _FACTORY.match(base):
+        return base, faulted
+    raise ValueError(
+        f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, or a user plant "
+        "'package.module:factory' (add '+fault' for its faulted variant)"
+    )
+
+
+def is_user_plant(plant: str) -> bool:
+    return plant not in {p for p, _ in SCENARIOS.values()}
+
+
+def load_user_setup(plant: str) -> Any:
+    """The :class:`~gpsafe.experiments.ch6.PlantSetup` of a user plant ``"package.module:factory"``
+    (its ``key`` set to that name, so caches and task keys never mix it with another plant)."""
+    import dataclasses
+    import importlib
+
+    from gpsafe.experiments.ch6 import PlantSetup
+
+    module, _, attr = plant.partition(":")
+    try:
+        factory = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"user plant {plant!r}: cannot import {attr} from {module} ({exc})") from exc
+    setup = factory()
+    if not isinstance(setup, PlantSetup):
+        raise TypeError(
+            f"user plant {plant!r}: {attr}() must return a gpsafe.experiments.ch6.PlantSetup, "
+            f"got {type(setup).__name__}"
+        )
+    return dataclasses.replace(setup, key=plant)
+
 
 #: open choices of one task and their defaults (the Chapter 6 quick mode); ``None`` = the
 #: plant's own value (``t_final``: ACC 30 s, robot 20 s)
@@ -161,8 +212,9 @@ class Campaign:
     def __post_init__(self) -> None:
         self.scenarios = list(self.scenarios)
         for sc in self.scenarios:
-            if sc not in SCENARIOS:
-                raise ValueError(f"unknown scenario {sc!r}; known: {', '.join(SCENARIOS)}")
+            plant, _ = scenario_info(sc)  # ValueError for an unknown one
+            if is_user_plant(plant):
+                load_user_setup(plant)  # importable and a PlantSetup: checked here, not on a worker
         if isinstance(self.seeds, int):
             if self.seeds < 1:
                 raise ValueError(f"seeds must be >= 1, got {self.seeds}")
@@ -192,7 +244,7 @@ class Campaign:
         from gpsafe.experiments import ch6
 
         if self.methods is None:
-            return list(ch6.FT_METHODS if SCENARIOS[scenario][1] else ch6.ALL_METHODS)
+            return list(ch6.FT_METHODS if scenario_info(scenario)[1] else ch6.ALL_METHODS)
         if isinstance(self.methods, Mapping):
             return list(self.methods.get(scenario, []))
         return list(self.methods)
@@ -221,13 +273,13 @@ class Campaign:
         """The tasks grouped by (options, seed, plant), seeds in order (the order of submission)."""
         version = _version()
         out = []
-        plants = list(dict.fromkeys(SCENARIOS[sc][0] for sc in self.scenarios))
+        plants = list(dict.fromkeys(scenario_info(sc)[0] for sc in self.scenarios))
         for opts in self.option_sets():
             for seed in self.seeds:
                 for plant in plants:
                     tasks = []
                     for sc in self.scenarios:
-                        if SCENARIOS[sc][0] != plant:
+                        if scenario_info(sc)[0] != plant:
                             continue
                         for method in self.methods_for(sc):
                             spec = {

@@ -363,7 +363,7 @@ def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
     if setup_key == "acc":
         out["mean_speed"] = float(np.trapezoid(traj["x.v"], t) / (t[-1] - t[0]))
         out["final_gap"] = float(traj["x.z"][-1])
-    else:
+    elif setup_key == "robot":  # other plants (campaign user plants): the generic numbers only
         pos = np.column_stack([traj["x.x1"], traj["x.x2"]])
         dist = np.linalg.norm(pos, axis=1)
         out["final_distance"] = float(dist[-1])
