@@ -3,7 +3,9 @@
 The environment is the ACC of Chapter 6 given symbolically (integrated by CVODE); the agent acts in
 ``[−1, 1]`` (Gymnasium's ``RescaleAction``), the filter turns its action into the closest input that
 keeps the distance ``h = z − 10 ≥ 0``, and ``info`` reports every intervention.  The same agent
-without the filter crashes.
+without the filter crashes (its episodes end there, so the mean returns are not comparable: a
+random agent is a test of the filter, not a policy).  The filter knows the nominal model only
+(the true car is 550 kg heavier): where it cannot brake hard enough its status says ``relaxed``.
 
     python examples/gym_random_agent.py [--quick]
 """
