@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from robot_scene import ALPHAS, CEILING, GOAL, OBSTACLES, START, WALL, reference, scene
+from robot_scene import ALPHAS, CEILING, START, draw_scene, reference, scene
 
 from gpsafe import safety_filter
 from gpsafe.faults import ActuatorFault
@@ -61,12 +61,10 @@ def _figures(runs: dict[str, Any], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gpsafe.sim.plot import draw_paths, save_figure
+    from gpsafe.sim.plot import save_figure
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
-    draw_paths(ax[0], runs, obstacles=OBSTACLES, targets=[GOAL], title="paths", legend=8)
-    ax[0].axhline(CEILING, color="grey", lw=3)
-    ax[0].axvline(WALL, color="grey", lw=3)
+    draw_scene(ax[0], runs, "paths")
     for name, tr in runs.items():
         ax[1].plot(tr.t, tr["diag.ceiling.beta_0"], label=name)
     ax[1].axhline(0.0, color="k", lw=0.8)

@@ -86,18 +86,25 @@ def main(quick: bool = False, out: str | Path = "out/examples/robot_scene") -> d
     return {"min_h": summary, "goal_distance": final, "figures": figures, "runs": runs, "filters": filters}
 
 
+def draw_scene(ax: Any, runs: dict[str, Any], title: str) -> None:
+    """The robots' paths with the discs, the walls and the goal."""
+    from gpsafe.sim.plot import draw_paths
+
+    draw_paths(ax, runs, obstacles=OBSTACLES, targets=[GOAL], title=title, legend=8)
+    ax.axvline(WALL, color="grey", lw=3)
+    ax.axhline(CEILING, color="grey", lw=3)
+
+
 def _figures(runs: dict[str, Any], out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from gpsafe.sim.plot import draw_levels, draw_paths, save_figure
+    from gpsafe.sim.plot import draw_levels, save_figure
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
-    draw_paths(ax[0], runs, obstacles=OBSTACLES, targets=[GOAL], title="paths (true robot)", legend=8)
-    ax[0].axvline(WALL, color="grey", lw=3)
-    ax[0].axhline(CEILING, color="grey", lw=3)
+    draw_scene(ax[0], runs, "paths (true robot)")
     draw_levels(ax[1], runs, "diag.ceiling.beta_0", ylabel="ceiling h", xlabel="t [s]", title="the ceiling")
     fig.tight_layout()
     paths = save_figure(fig, out / "robot_scene", formats=("png",))
