@@ -67,3 +67,31 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
     # the option changed the runs (same data seed, same x0)
     a, b = trajs[(False, "egpbarrier")], trajs[(True, "egpbarrier")]
     assert np.array_equal(a.x[0], b.x[0]) and not np.allclose(a.x, b.x)
+
+
+def test_level_tolerance_in_the_chapter6_claims():
+    """'Safe' allows a dip of at most 1e-6 · max|level| (then the holding claim 'touches'); below
+    that it is a violation."""
+
+    def metrics(h, b=1.0, scale=30.0):
+        levels = {"min_beta0": b, "min_beta1": b, "min_beta": b, "min_h_true": h}
+        scales = {"max_abs_beta0": scale, "max_abs_beta1": scale, "max_abs_h_true": scale}
+        return {**levels, **scales, "mean_margin": 5.0, "input_deviation": 0.0}
+
+    def verdict(egp_h):
+        M = {
+            "ft-egpbarrier": metrics(egp_h),
+            "ch6-ft-robust": metrics(0.5),
+            "ch6-nominal": metrics(-0.5, b=-0.2),
+            "ft-egpbarrier-joint": metrics(0.4),
+        }
+        (c,) = [
+            c
+            for c in ch6.claims_of({"acc-fault": ch6.ScenarioRun("acc-fault", "6.3", None, {}, {}, M)})
+            if c.id == "R6.2"
+        ]
+        return c.verdict
+
+    assert verdict(0.3) == "holds"
+    assert verdict(-1e-5) == "touches"  # -1e-5 m on a level of scale 30 m: within 3e-5
+    assert verdict(-1e-4) == "does not hold"

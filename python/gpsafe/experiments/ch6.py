@@ -37,7 +37,7 @@ from gpsafe.control.laws import Goal, linear_feedback
 from gpsafe.experiments.common import ScenarioRun, pick, true_plant
 from gpsafe.experiments.common import reached as _reached
 from gpsafe.experiments.common import thin as _thin
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
+from gpsafe.experiments.report import LEVEL_RTOL, ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.learning.datasets import (
@@ -350,6 +350,9 @@ def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
         "min_beta1": float(np.nanmin(b1)),
         "min_beta": min_beta,
         "min_h_true": float(np.nanmin(h)),
+        "max_abs_beta0": float(np.nanmax(np.abs(b0))),  # the scales of the level tolerance
+        "max_abs_beta1": float(np.nanmax(np.abs(b1))),
+        "max_abs_h_true": float(np.nanmax(np.abs(h))),
         "violation_time": traj.violation(hcol).first_time,
         "beta_violation_time": float(t[np.argmax(np.nan_to_num(np.minimum(b0, b1), nan=1.0) < 0)])
         if min_beta < 0
@@ -422,8 +425,24 @@ def run_scenario(
 
 
 # ------------------------------------------------------------------------------------ claims
+_LEVELS = (("min_beta0", "max_abs_beta0"), ("min_beta1", "max_abs_beta1"), ("min_h_true", "max_abs_h_true"))
+
+
 def _safe(m: dict[str, float]) -> bool:
-    return m["min_beta"] >= 0.0 and m["min_h_true"] >= 0.0
+    """β0, β1 and the true h not negative beyond the tolerance of level claims (``LEVEL_RTOL`` times
+    each one's max |value| over the run; without the scales, as metrics of older files: ``≥ 0``)."""
+    return all(m[lo] >= -LEVEL_RTOL * m.get(scale, 0.0) for lo, scale in _LEVELS)
+
+
+def _touches(m: dict[str, float]) -> bool:
+    """Safe only within the tolerance: some level reaches 0 or dips below it by less."""
+    return _safe(m) and min(m[lo] for lo, _ in _LEVELS) <= 0.0
+
+
+def _touch(claim: Claim, M: dict[str, dict[str, float]], methods: list[str]) -> Claim:
+    """Mark a holding claim whose safe methods are safe only within the tolerance."""
+    claim.touches = bool(claim.holds) and any(_touches(M[m]) for m in methods if m in M)
+    return claim
 
 
 def _pick(mets: dict[str, dict[str, float]], keys: list[str], methods: list[str]) -> dict[str, float]:
@@ -781,6 +800,15 @@ _NEEDS = {
     claim_r64: ("ch6-ft-robust", "ch6-nominal"),
 }
 
+#: the methods a claim says are safe, besides its EGPBarrier variant (a holding claim "touches" when
+#: one of them is safe only within the tolerance)
+_CLAIMED_SAFE = {
+    claim_r61: ("ch6-robust", "gp-sk"),
+    claim_r62: ("ch6-ft-robust",),
+    claim_r63: ("gp-adp-h",),
+    claim_r64: ("ch6-ft-robust",),
+}
+
 #: every unprinted quantity each claim's verdict may depend on (swept ones get a sweep row)
 OPEN_CHOICES = {
     "R6.1": [
@@ -818,7 +846,7 @@ def claims_of(runs: dict[str, ScenarioRun]) -> list[Claim]:
         run = runs.get(sc)
         if run is None or egp not in run.metrics or any(m not in run.metrics for m in _NEEDS[fn]):
             continue
-        claim = fn(run, egp, cid)
+        claim = _touch(fn(run, egp, cid), run.metrics, [egp, *_CLAIMED_SAFE[fn]])
         claim.open_choices = list(OPEN_CHOICES[cid.rstrip("j")])
         out.append(claim)
     return out
