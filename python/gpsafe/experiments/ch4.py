@@ -94,7 +94,7 @@ class Settings:
     #: unit u of {0.25, 0.5, 1, 2, 4}·S has its pair (u, u/2) for the R4.3 verdict
     sweep: tuple[float, ...] = (0.125, 0.25, 2.0, 4.0)
     #: class-K gain sweep: every gain (every form, both levels) times each factor, whole pipeline
-    gain_factors: tuple[float, ...] = (2.0,)
+    gain_factors: tuple[float, ...] = (0.5, 2.0)
     adp_psi: float = 1.2  # ψ of the GP-ADP [38] cone (not printed for Chapter 4: the thesis's ψ)
     x0_jitter: tuple[float, float] = (1.0, 2.0)  # seeds: v0 ~ U[0, 1] added, d0 ± 2 m
     onset_jitter: float = 0.1  # seeds: t_F ± 0.1 s
