@@ -102,8 +102,9 @@ def run_option(
     ``out`` with every trajectory saved (on ``client``; default :func:`local_client`); returns the
     campaign and its table."""
     scen = [sc for sc in (plant, f"{plant}-fault") if methods.get(sc)]
+    out = Path(out) / f"{option}-{plant}"  # one campaign folder per choice and plant (the engine's rule)
     c = Campaign(
-        f"open-choice-{option}",
+        f"open-choice-{option}-{plant}",
         scen,
         {sc: list(methods[sc]) for sc in scen},
         seeds=[0],
