@@ -127,3 +127,30 @@ def test_a_policy_is_compiled_once_per_process_and_versions_are_looked_up_once()
     v = package_versions()
     v["gpsafe"] = "changed"
     assert package_versions()["gpsafe"] != "changed"
+
+
+def test_the_same_policy_in_two_threads_gets_two_instances():
+    """compile_function's process cache is per thread: a CompiledFunction has one work buffer, and
+    episodes of one policy in two threads at once must not share it."""
+    import threading
+
+    from gpsafe.sim import episode
+
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("memo_probe_threads", [x], [3 * x])
+    got = {}
+    both_alive = threading.Barrier(2)  # neither thread ends (freeing its id) before the other loaded
+
+    def load(key):
+        got[key] = episode.compile_function(fn)
+        if key != "main":
+            both_alive.wait(timeout=30)
+
+    threads = [threading.Thread(target=load, args=(k,)) for k in "ab"]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert got["a"] is not got["b"]
+    load("main")
+    assert episode.compile_function(fn) is got["main"]

@@ -34,6 +34,7 @@ raise too. Ctrl-C stops an episode run from the main thread within 64 steps (``K
 
 from __future__ import annotations
 
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -90,26 +91,30 @@ class EpisodeResult:
         return Trajectory(cols, {**self.meta, "engine": "native", "wall_time": self.seconds})
 
 
-#: compiled functions of this process by the identity of their CasADi Function (which the entry
-#: keeps alive, so an id is never reused while cached); least recently used dropped first
-_COMPILED: OrderedDict[int, tuple[ca.Function, _core.CompiledFunction]] = OrderedDict()
+#: compiled functions of this process by (identity of their CasADi Function, thread): the entry
+#: keeps the Function alive, so an id is never reused while cached; one loaded instance per thread,
+#: because a CompiledFunction has one work buffer (episodes of one policy in two threads each need
+#: their own); least recently used dropped first
+_COMPILED: OrderedDict[tuple[int, int], tuple[ca.Function, _core.CompiledFunction]] = OrderedDict()
 _COMPILED_MAX = 64
 
 
 def compile_function(fn: ca.Function) -> _core.CompiledFunction:
     """Generate C for ``fn`` (with everything it calls), compile it once and load it.
 
-    The library is cached on disk (:mod:`gpsafe._cc`) and the loaded function per process, so
-    running the same policy again (seed studies, campaigns) costs neither code generation nor a load."""
-    hit = _COMPILED.get(id(fn))
+    The library is cached on disk (:mod:`gpsafe._cc`) and the loaded function per process and
+    thread, so running the same policy again (seed studies, campaigns) costs neither code
+    generation nor a load, and episodes in other threads get their own instance."""
+    key = (id(fn), threading.get_ident())
+    hit = _COMPILED.get(key)
     if hit is not None and hit[0] is fn:
-        _COMPILED.move_to_end(id(fn))
+        _COMPILED.move_to_end(key)
         return hit[1]
     name = "gpsafe_fn"
     args = fn.mx_in()  # one set of symbols (an SX function gives new ones at every call)
     wrapped = ca.Function(name, args, fn.call(args), fn.name_in(), fn.name_out())
     compiled = _core.CompiledFunction(str(_cc.casadi_library([wrapped], stem=fn.name())), name)
-    _COMPILED[id(fn)] = (fn, compiled)
+    _COMPILED[key] = (fn, compiled)
     while len(_COMPILED) > _COMPILED_MAX:
         _COMPILED.popitem(last=False)
     return compiled
