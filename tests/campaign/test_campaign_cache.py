@@ -12,15 +12,16 @@ SCRIPT = r"""
 import sys, time
 import numpy as np
 start = float(sys.argv[1])
+from gpsafe.campaign import ch6 as chapter6
 from gpsafe.campaign import pipeline
 from gpsafe.campaign.spec import DEFAULT_OPTIONS
 opts = {**DEFAULT_OPTIONS, "dt": 0.05, "t_final": 1.0}
-setup = pipeline.setup_for("robot", opts)
-ctrl = pipeline.build_controller("collect", setup, {}, None)
+setup = chapter6.setup_for("robot", opts)
+ctrl = chapter6.build_controller("collect", setup, {}, None)
 while time.time() < start:  # both processes reach the compile at the same instant
     time.sleep(0.001)
 pol = pipeline.compile_policy(ctrl, {})
-res = pipeline.run_episode(setup, pol, {}, setup.models.x0, 1.0, 0.05, None)
+res = chapter6.run_episode(setup, pol, {}, setup.models.x0, 1.0, 0.05, None)
 print(repr(res.x[-1].tolist()))
 """
 

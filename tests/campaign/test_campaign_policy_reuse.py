@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gpsafe.campaign import ch6 as chapter6
 from gpsafe.campaign import pipeline
 from gpsafe.campaign.spec import DEFAULT_OPTIONS
 from gpsafe.sim.episode import run_native_episode
@@ -15,8 +16,8 @@ OPTS = {**DEFAULT_OPTIONS, "t_final": 8.0, "dt": 0.05, "max_points": 120}
 
 @pytest.fixture(scope="module")
 def acc():
-    setup = pipeline.setup_for("acc", OPTS)
-    seeds = {s: pipeline.collect(setup, OPTS, s) for s in (0, 1)}
+    setup = chapter6.setup_for("acc", OPTS)
+    seeds = {s: chapter6.collect(setup, OPTS, s) for s in (0, 1)}
     return setup, seeds
 
 
@@ -31,21 +32,21 @@ def test_policy_built_on_seed0_gps_equals_a_fresh_build_on_seed1(acc, method):
         gps0["compound"].native.parts_posterior(x0)[0], gps1["compound"].native.parts_posterior(x0)[0]
     )
     ft = method.startswith("ft-")
-    fault = pipeline.fault_function(setup, onset1, OPTS["dt"]) if ft else None
+    fault = chapter6.fault_function(setup, onset1, OPTS["dt"]) if ft else None
     reused = pipeline.compile_policy(
-        pipeline.build_controller(method, setup, gps0, onset0 if ft else None), gps0
+        chapter6.build_controller(method, setup, gps0, onset0 if ft else None), gps0
     )
-    fresh = pipeline.build_controller(method, setup, gps1, onset1 if ft else None)
+    fresh = chapter6.build_controller(method, setup, gps1, onset1 if ft else None)
     want = run_native_episode(
-        pipeline._native_plant(setup),
+        chapter6.native_plant(setup),
         t_final=8.0,
         dt=OPTS["dt"],
         x0=x0,
         fault=fault,
         **fresh.native_episode_args(),
     )
-    compiled_fault = pipeline._compiled_fault(setup, onset1, OPTS["dt"], 1.0) if ft else None
-    got = pipeline.run_episode(
+    compiled_fault = chapter6.compiled_fault(setup, onset1, OPTS["dt"], 1.0) if ft else None
+    got = chapter6.run_episode(
         setup, reused, gps1, x0, 8.0, OPTS["dt"], onset1 if ft else None, compiled_fault
     )
     np.testing.assert_array_equal(got.x, want.x)
@@ -69,13 +70,13 @@ def test_the_reused_policy_matches_ch6_build(acc):
     setup, seeds = acc
     gps, _, x0, _ = seeds[1]
     for method in ("ch6-nominal", "gp-sk"):
-        a = pipeline.build_controller(method, setup, gps, None)
+        a = chapter6.build_controller(method, setup, gps, None)
         b = ch6.build(method, setup, gps, None)
         assert a.filter.name == b.filter.name
         ra = run_native_episode(
-            pipeline._native_plant(setup), t_final=2.0, dt=0.05, x0=x0, **a.native_episode_args()
+            chapter6.native_plant(setup), t_final=2.0, dt=0.05, x0=x0, **a.native_episode_args()
         )
         rb = run_native_episode(
-            pipeline._native_plant(setup), t_final=2.0, dt=0.05, x0=x0, **b.native_episode_args()
+            chapter6.native_plant(setup), t_final=2.0, dt=0.05, x0=x0, **b.native_episode_args()
         )
         np.testing.assert_array_equal(ra.x, rb.x)

@@ -105,3 +105,39 @@ def test_added_options_keep_the_keys_of_earlier_tasks():
         Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"u_ref_clip": 1})
     with pytest.raises(ValueError, match="seed_jitter"):
         Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"seed_jitter": -1.0})
+
+
+def test_scenarios_say_their_family():
+    from gpsafe.campaign.families import family_name, family_of, get_family
+
+    assert family_name("acc") == family_name("robot-fault") == family_name("pkg.mod:f+fault") == "ch6"
+    assert family_name("ch4-acc") == "ch4" and family_name("ch12-x") == "ch12"
+    assert family_of("acc").name == "ch6"
+    with pytest.raises(ValueError, match="unknown scenario family 'ch99'"):
+        get_family("ch99")
+    with pytest.raises(ValueError, match="unknown scenario 'acc-typo'"):
+        family_of("acc-typo")
+    with pytest.raises(ValueError, match="one campaign runs scenarios of one family, got ch4, ch6"):
+        Campaign("k", ["acc", "ch4-acc"], seeds=1)
+    c = Campaign("k", ["acc"], ["egpbarrier"], seeds=1)
+    assert c.family.name == "ch6" and c.describe()["family"] == "ch6"
+    assert set(c.defaults()) == set(DEFAULT_OPTIONS) | {"u_ref_clip", "seed_jitter"}
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"dt": 0}, "dt = 0 out of range"),
+        ({"dt": "fast"}, "dt must be a number"),
+        ({"dt": float("nan")}, "not finite"),
+        ({"max_points": 2.5}, "max_points must be an integer"),
+        ({"alpha_gains": [1, -1]}, "alpha_gains must be 2 positive numbers"),
+        ({"acc_reference": "mpc"}, "acc_reference must be one of"),
+        ({"u_ref_clip": 1}, "u_ref_clip must be true or false"),
+        ({"bias_scale": -1}, "bias_scale = -1 out of range"),
+        ({"horizon": 3}, "unknown option 'horizon'"),
+    ],
+)
+def test_option_values_are_checked_when_the_campaign_is_defined(options, match):
+    with pytest.raises(ValueError, match=match):
+        Campaign("k", ["acc"], ["egpbarrier"], seeds=1, options=options)

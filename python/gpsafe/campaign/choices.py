@@ -1,4 +1,8 @@
-"""The open choices of the Chapter 6 claims, swept on the campaign engine (issue 16).
+"""Open choices of the reproduction claims, swept on the campaign engine (issue 16).
+
+The machinery (:func:`sweep_claims`, :func:`run_option`) serves every chapter: a chapter gives its
+:class:`OptionSweep` plan, the scenarios of a plant, the runs of a table (metrics recomputed from
+the saved trajectories) and its claim functions. The plan and runs below are Chapter 6's.
 
 An **open choice** is a quantity the thesis does not print (or prints ambiguously) on which a claim's
 verdict may depend: the robot's reference clipping ``u_ref = sat(−K x)`` vs the literal ``−K x``
@@ -26,6 +30,15 @@ from gpsafe.experiments.common import ScenarioRun
 from gpsafe.experiments.report import ChoiceSweep, Claim
 
 __all__ = ["OptionSweep", "plan", "run_option", "runs_from_table", "sweep_claims"]
+
+RunsOf = Callable[[Any, str], dict[str, ScenarioRun]]
+ScenariosOf = Callable[[str], Sequence[str]]
+
+
+def plant_and_fault(plant: str) -> list[str]:
+    """The Chapter 6 scenarios of a plant: clean and faulted."""
+    return [plant, f"{plant}-fault"]
+
 
 #: the methods of the quick sweeps (every method the claims R6.1–R6.4 name, no joint variants)
 QUICK_METHODS = {
@@ -70,23 +83,31 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def runs_from_table(df: Any, plant: str) -> dict[str, ScenarioRun]:
-    """The :class:`ScenarioRun` of each scenario of ``plant`` in a campaign table, with the metrics
-    recomputed from the saved trajectories (a task without a trajectory or with an error is left out)."""
+def saved_runs(
+    df: Any, scenarios: Sequence[str], metrics_of: Callable[[Any, str], dict[str, float]]
+) -> dict[str, ScenarioRun]:
+    """The :class:`ScenarioRun` of each of ``scenarios`` in a campaign table, with the metrics
+    ``metrics_of(trajectory, scenario)`` recomputed from the saved trajectories (a task without a
+    trajectory or with an error is left out)."""
     from gpsafe.sim import Trajectory
 
     runs: dict[str, ScenarioRun] = {}
-    for sc in (plant, f"{plant}-fault"):
+    for sc in scenarios:
         mets, paths = {}, {}
         for _, row in df[df["scenario"] == sc].iterrows():
             if row["error"] is not None and row["error"] == row["error"]:
                 continue
             if not row["trajectory"]:
                 continue
-            mets[row["method"]] = ch6.run_metrics(Trajectory.load(row["trajectory"]), plant)
+            mets[row["method"]] = metrics_of(Trajectory.load(row["trajectory"]), sc)
             paths[row["method"]] = Path(row["trajectory"])
         runs[sc] = ScenarioRun(sc, "", None, {}, paths, mets)
     return runs
+
+
+def runs_from_table(df: Any, plant: str) -> dict[str, ScenarioRun]:
+    """The Chapter 6 runs of ``plant`` (clean and faulted) in a campaign table (:func:`saved_runs`)."""
+    return saved_runs(df, plant_and_fault(plant), lambda traj, sc: ch6.run_metrics(traj, plant))
 
 
 def run_option(
@@ -97,11 +118,12 @@ def run_option(
     methods: Mapping[str, Sequence[str]],
     options: Mapping[str, Any],
     client: Any = None,
+    scenarios_of: ScenariosOf = plant_and_fault,
 ) -> tuple[Campaign, Any]:
-    """One value of one open choice: the campaign of ``plant``'s two scenarios, run (or resumed) in
-    ``out`` with every trajectory saved (on ``client``; default :func:`local_client`); returns the
-    campaign and its table."""
-    scen = [sc for sc in (plant, f"{plant}-fault") if methods.get(sc)]
+    """One value of one open choice: the campaign of ``plant``'s scenarios (``scenarios_of``), run
+    (or resumed) in ``out`` with every trajectory saved (on ``client``; default
+    :func:`local_client`); returns the campaign and its table."""
+    scen = [sc for sc in scenarios_of(plant) if methods.get(sc)]
     out = Path(out) / f"{option}-{plant}"  # one campaign folder per choice and plant (the engine's rule)
     c = Campaign(
         f"open-choice-{option}-{plant}",
@@ -132,12 +154,17 @@ def sweep_claims(
     options: Mapping[str, Any],
     claims_of: Callable[[dict[str, ScenarioRun]], list[Claim]],
     progress: Callable[[str], None] | None = None,
+    *,
+    runs_of: RunsOf = runs_from_table,
+    scenarios_of: ScenariosOf = plant_and_fault,
 ) -> dict[str, list[ChoiceSweep]]:
-    """claim id -> one :class:`ChoiceSweep` per open choice that touches its plant."""
+    """claim id -> one :class:`ChoiceSweep` per open choice that touches its plant: for each value
+    the campaign of the plant's scenarios (``scenarios_of(plant)``), its runs (``runs_of(table,
+    plant)``) and the claims on them (``claims_of(runs)``)."""
     result: dict[str, list[ChoiceSweep]] = {}
     with local_client() as client:
         for sw in sweeps:
-            _sweep(out, sw, methods, options, claims_of, progress, client, result)
+            _sweep(out, sw, methods, options, claims_of, progress, client, result, runs_of, scenarios_of)
     return result
 
 
@@ -150,16 +177,18 @@ def _sweep(
     progress: Callable[[str], None] | None,
     client: Any,
     result: dict[str, list[ChoiceSweep]],
+    runs_of: RunsOf = runs_from_table,
+    scenarios_of: ScenariosOf = plant_and_fault,
 ) -> None:
     """The sweep of one open choice over its plants: a ChoiceSweep per claim into ``result``."""
     for plant in sw.plants:
         verdicts: dict[str, list[str]] = {}
         notes: dict[str, list[str]] = {}
         for v in sw.values:
-            _, df = run_option(out, plant, sw.option, v, methods, options, client)
+            _, df = run_option(out, plant, sw.option, v, methods, options, client, scenarios_of)
             if progress:
-                progress(f"[ch6] open choice {sw.option} = {json.dumps(v)} ({plant}): {len(df)} runs")
-            for claim in claims_of(runs_from_table(df, plant)):
+                progress(f"open choice {sw.option} = {json.dumps(v)} ({plant}): {len(df)} runs")
+            for claim in claims_of(runs_of(df, plant)):
                 verdicts.setdefault(claim.id, []).append(claim.verdict)
                 notes.setdefault(claim.id, []).append(f"{_fmt(v)}: {claim.comment}")
         for cid, vs in verdicts.items():

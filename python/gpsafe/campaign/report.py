@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from gpsafe.campaign.certify import CONFIDENCE, Certificate, certificates
-from gpsafe.campaign.spec import ALL_DEFAULTS, OPTION_HELP, Campaign
+from gpsafe.campaign.spec import Campaign
 from gpsafe.campaign.store import ResultStore
 
 __all__ = ["campaign_table", "figures", "write_report"]
@@ -28,18 +28,22 @@ def _fmt(v: float, digits: int = 3) -> str:
     return "—" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}g}"
 
 
-def _opts_label(opts: str) -> str:
+def _opts_label(opts: str, defaults: dict[str, Any]) -> str:
     d = json.loads(opts)
-    diff = {k: v for k, v in d.items() if ALL_DEFAULTS.get(k) != v}
+    diff = {k: v for k, v in d.items() if defaults.get(k) != v}
     return ", ".join(f"{k}={v}" for k, v in sorted(diff.items())) or "defaults"
 
 
-def figures(out: Path, certs: list[Certificate], df: Any, rho: float) -> list[Path]:
-    """Violation rate with its interval per method, min-h distribution, conservativeness."""
+def figures(
+    out: Path, certs: list[Certificate], df: Any, rho: float, defaults: dict[str, Any] | None = None
+) -> list[Path]:
+    """Violation rate with its interval per method, min-h distribution, conservativeness
+    (``defaults``: the family's option defaults, to label cells by what differs)."""
     from gpsafe.sim import plot
 
     if not certs:
         return []
+    defaults = defaults or {}
     scenarios = list(dict.fromkeys(c.scenario for c in certs))
     written: list[Path] = []
     ns = len(scenarios)
@@ -48,7 +52,12 @@ def figures(out: Path, certs: list[Certificate], df: Any, rho: float) -> list[Pa
         a = ax[0, j]
         cs = [c for c in certs if c.scenario == sc]
         labels = [
-            c.label + ("" if _opts_label(c.options) == "defaults" else f"\n{_opts_label(c.options)}")
+            c.label
+            + (
+                ""
+                if _opts_label(c.options, defaults) == "defaults"
+                else f"\n{_opts_label(c.options, defaults)}"
+            )
             for c in cs
         ]
         rate = np.array([c.rate for c in cs])
@@ -113,7 +122,8 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     certs = sorted(
         certificates(df, campaign.rho), key=lambda c: (order.get((c.scenario, c.method), 1e9), c.options)
     )
-    figs = figures(out, certs, df, campaign.rho)
+    defaults = campaign.defaults()
+    figs = figures(out, certs, df, campaign.rho, defaults)
     total = len(campaign.tasks())
     when = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
@@ -133,7 +143,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     if len(df) < total:
         lines += [f"**Incomplete**: {total - len(df)} tasks have no row yet (rerun to resume).", ""]
     lines += [
-        "A violation is true h < 0 at some control instant of the run (C++ episode, CVODE plant). "
+        f"A violation is {campaign.family.violation_text}. "
         "**certified**: the upper bound is below ρ; **refuted**: the lower bound is above ρ; "
         "**undecided**: the interval contains ρ.",
         "",
@@ -144,24 +154,19 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     for c in certs:
         lo, hi = c.interval
         lines.append(
-            f"| {c.scenario} | {c.label} | {_opts_label(c.options)} | {c.runs} | {c.violations} | "
+            f"| {c.scenario} | {c.label} | {_opts_label(c.options, defaults)} | {c.runs} | {c.violations} | "
             f"{_fmt(c.rate)} | [{_fmt(lo)}, {_fmt(hi)}] | **{c.verdict}** | {_fmt(c.min_h_mean)} | "
             f"{_fmt(c.min_h_min)} | {_fmt(c.reached)} | {_fmt(c.time_to_target_median)} | "
             f"{_fmt(c.mean_margin)} | {c.errors} |"
         )
     lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs), ""]
     lines += ["## Options", ""]
-    lines += [f"* `{k}` (default `{ALL_DEFAULTS[k]}`): {v}" for k, v in OPTION_HELP.items()]
+    lines += [f"* `{k}` (default `{o.default}`): {o.help}" for k, o in campaign.family.all_options().items()]
     lines += [
         "",
         "## What a seed varies",
         "",
-        "Seed s: initial state and fault onset jittered with `numpy.random.default_rng([s, 6])` "
-        "(ACC x0 ± (0.5 m/s, 2 m), onset ± 0.5 s; robot position ± 0.1 m, onset ± 0.2 s), data noise "
-        "seed 1000 + s (variance 0.25). Data: the nominal filter on the true plant until a level turns "
-        "negative; GPs with the printed hyperparameters (see docs/chapter6.md). The fault starts at the "
-        "first control instant ≥ the onset (zero-order hold in the C++ episode); the FT methods detect "
-        "it at the onset.",
+        campaign.family.seed_text,
         "",
         'Table: `rows/*.parquet` (one file per finished group; `pyarrow.parquet.read_table("rows")`).',
     ]

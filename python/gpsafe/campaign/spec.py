@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,19 +47,26 @@ _FACTORY = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 
 def scenario_info(name: str) -> tuple[str, bool]:
-    """``(plant, faulted)`` of a scenario: a built-in one (:data:`SCENARIOS`) or a **user plant**
-    ``"package.module:factory"`` (clean) / ``"package.module:factory+fault"`` (with its fault),
-    where ``factory()`` returns a :class:`gpsafe.experiments.ch6.PlantSetup` (the plant models,
-    ``h``, ``x0``, the fault, the GP settings of the Chapter 6 methods). The factory must be
-    importable on every worker (same environment)."""
-    if name in SCENARIOS:
-        return SCENARIOS[name]
+    """``(plant, faulted)`` of a scenario, from its family (:mod:`gpsafe.campaign.families`):
+    a Chapter 6 one (:data:`SCENARIOS`), a **user plant** ``"package.module:factory"`` (clean) /
+    ``"package.module:factory+fault"`` (with its fault), where ``factory()`` returns a
+    :class:`gpsafe.experiments.ch6.PlantSetup` (the plant models, ``h``, ``x0``, the fault, the GP
+    settings of the Chapter 6 methods; importable on every worker), or ``"chN-..."`` of family chN."""
+    from gpsafe.campaign.families import family_name, get_family
+
+    if family_name(name) == "ch6":  # no import of the Chapter 6 family for a name check
+        return SCENARIOS[name] if name in SCENARIOS else user_scenario_info(name)
+    return get_family(family_name(name)).scenario_info(name)
+
+
+def user_scenario_info(name: str) -> tuple[str, bool]:
+    """``(plant, faulted)`` of a user plant scenario (``ValueError`` if ``name`` is not one)."""
     base, faulted = (name[: -len(FAULT_SUFFIX)], True) if name.endswith(FAULT_SUFFIX) else (name, False)
     if _FACTORY.match(base):
         return base, faulted
     raise ValueError(
-        f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, or a user plant "
-        "'package.module:factory' (add '+fault' for its faulted variant)"
+        f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, a user plant "
+        "'package.module:factory' (add '+fault' for its faulted variant), or 'chN-...' of another chapter"
     )
 
 
@@ -137,40 +143,6 @@ def _version() -> str:
     return __version__
 
 
-def _normalise_option(name: str, value: Any) -> Any:
-    if name not in ALL_DEFAULTS:
-        raise ValueError(f"unknown option {name!r}; known: {', '.join(ALL_DEFAULTS)}")
-    if value is None:
-        if name != "t_final":
-            raise ValueError(f"option {name} cannot be None")
-        return None
-    if name == "alpha_gains":
-        vals = [float(v) for v in (value if isinstance(value, (list, tuple)) else [value, value])]
-        if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
-            raise ValueError(f"alpha_gains must be two positive numbers, got {value!r}")
-        return vals
-    if name == "acc_reference":
-        if value not in ("gp", "nominal"):
-            raise ValueError(f"acc_reference must be 'gp' or 'nominal', got {value!r}")
-        return str(value)
-    if name == "u_ref_clip":
-        if not isinstance(value, bool):
-            raise ValueError(f"u_ref_clip must be true or false, got {value!r}")
-        return value
-    if name == "max_points":
-        if isinstance(value, bool) or int(value) != value or int(value) < 2:
-            raise ValueError(f"max_points must be an integer >= 2, got {value!r}")
-        return int(value)
-    v = float(value)
-    if (
-        not math.isfinite(v)
-        or (name in ("dt", "t_final") and v <= 0)
-        or (name in ("bias_scale", "seed_jitter") and v < 0)
-    ):
-        raise ValueError(f"option {name} = {value!r} out of range")
-    return v
-
-
 @dataclass(frozen=True)
 class Group:
     """Tasks sharing plant, seed and options: one data collection, one GP fit, several episodes."""
@@ -210,11 +182,18 @@ class Campaign:
     rho: float = 0.05
 
     def __post_init__(self) -> None:
+        from gpsafe.campaign.families import family_name, get_family
+
         self.scenarios = list(self.scenarios)
+        if not self.scenarios:
+            raise ValueError("a campaign needs at least one scenario")
+        names = sorted({family_name(sc) for sc in self.scenarios})
+        if len(names) > 1:
+            raise ValueError(f"one campaign runs scenarios of one family, got {', '.join(names)}")
+        self.family = get_family(names[0])
         for sc in self.scenarios:
-            plant, _ = scenario_info(sc)  # ValueError for an unknown one
-            if is_user_plant(plant):
-                load_user_setup(plant)  # importable and a PlantSetup: checked here, not on a worker
+            self.family.scenario_info(sc)  # ValueError for an unknown one
+            self.family.check_scenario(sc)  # e.g. a user plant importable: here, not on a worker
         if isinstance(self.seeds, int):
             if self.seeds < 1:
                 raise ValueError(f"seeds must be >= 1, got {self.seeds}")
@@ -226,41 +205,43 @@ class Campaign:
         if not (0.0 < float(self.rho) < 1.0):
             raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
         self.rho = float(self.rho)
+        known = self.family.all_options()
         for k in list(self.options) + list(self.grid):
-            if k not in ALL_DEFAULTS:
-                raise ValueError(f"unknown option {k!r}; known: {', '.join(ALL_DEFAULTS)}")
+            if k not in known:
+                raise ValueError(f"unknown option {k!r}; known: {', '.join(known)}")
         for k, vals in self.grid.items():
             if isinstance(vals, (str, bytes)) or not list(vals):
                 raise ValueError(f"grid option {k!r} needs a non-empty list of values")
         self.option_sets()  # every value checked now, not on a worker
-        from gpsafe.experiments.ch6 import LABELS  # the methods a campaign can run
-
         for sc in self.scenarios:
             for m in self.methods_for(sc):
-                if m not in LABELS:
-                    raise ValueError(f"unknown method {m!r}; known: {', '.join(LABELS)}")
+                if m not in self.family.labels:
+                    raise ValueError(f"unknown method {m!r}; known: {', '.join(self.family.labels)}")
 
     def methods_for(self, scenario: str) -> list[str]:
-        from gpsafe.experiments import ch6
-
         if self.methods is None:
-            return list(ch6.FT_METHODS if scenario_info(scenario)[1] else ch6.ALL_METHODS)
+            return self.family.default_methods(scenario)
         if isinstance(self.methods, Mapping):
             return list(self.methods.get(scenario, []))
         return list(self.methods)
 
+    def defaults(self) -> dict[str, Any]:
+        """Every option of the campaign's family at its default."""
+        return {k: o.default for k, o in self.family.all_options().items()}
+
     def option_sets(self) -> list[dict[str, Any]]:
         """Every combination of the grid values over the fixed options and the defaults."""
-        base = dict(DEFAULT_OPTIONS)
-        base.update({k: _normalise_option(k, v) for k, v in self.options.items()})
+        fam = self.family
+        base = {k: o.default for k, o in fam.options.items()}
+        base.update({k: fam.normalise(k, v) for k, v in self.options.items()})
         names = sorted(self.grid)
         combos = itertools.product(*[list(self.grid[n]) for n in names]) if names else [()]
         out = []
         for combo in combos:
             opts = dict(base)
-            opts.update({n: _normalise_option(n, v) for n, v in zip(names, combo, strict=True)})
-            for k, default in ADDED_OPTIONS.items():  # at its default an added option is not in the key
-                if k in opts and opts[k] == default:
+            opts.update({n: fam.normalise(n, v) for n, v in zip(names, combo, strict=True)})
+            for k, o in fam.added_options.items():  # at its default an added option is not in the key
+                if k in opts and opts[k] == o.default:
                     del opts[k]
             out.append(opts)
         return out
@@ -273,13 +254,13 @@ class Campaign:
         """The tasks grouped by (options, seed, plant), seeds in order (the order of submission)."""
         version = _version()
         out = []
-        plants = list(dict.fromkeys(scenario_info(sc)[0] for sc in self.scenarios))
+        plants = list(dict.fromkeys(self.family.scenario_info(sc)[0] for sc in self.scenarios))
         for opts in self.option_sets():
             for seed in self.seeds:
                 for plant in plants:
                     tasks = []
                     for sc in self.scenarios:
-                        if scenario_info(sc)[0] != plant:
+                        if self.family.scenario_info(sc)[0] != plant:
                             continue
                         for method in self.methods_for(sc):
                             spec = {
@@ -298,6 +279,7 @@ class Campaign:
     def describe(self) -> dict[str, Any]:
         return {
             "name": self.name,
+            "family": self.family.name,
             "scenarios": list(self.scenarios),
             "methods": {sc: self.methods_for(sc) for sc in self.scenarios},
             "seeds": list(self.seeds) if len(self.seeds) <= 20 else f"{len(self.seeds)} seeds",

@@ -1,0 +1,277 @@
+"""The Chapter 6 scenarios (ACC and robot, clean and faulted; user plants) as a campaign family.
+
+What a **seed** varies (as in :func:`gpsafe.experiments.ch6.seed_study`): with
+``rng = numpy.random.default_rng([seed, 6])`` the initial state ``x0 + U(−1, 1)·jitter``
+(ACC ±0.5 m/s, ±2 m; robot ±0.1 m on the position) and the fault onset ``t_F + U(−1, 1)·j``
+(ACC ±0.5 s, robot ±0.2 s); the data noise seed is ``1000 + seed``. Nothing reads global random
+state, so a task's row depends only on its spec.
+
+Every episode runs in the C++ core (CVODE plant, compiled policy, GP posteriors from the GP core),
+the data-collection run included (the nominal HOCBF filter with the nominal reference). Per worker
+process, each (plant, method, reference, class-K gains) policy is built and compiled **once**:
+the policy does not depend on the seed — the GP data are read from the GPs handed to the episode
+(the seed's refitted GPs, in the order of ``ctrl.gps``) and the fault detection time is the
+``setting.fault_time`` entry of the policy's state (``ctrl.episode_s0``). The fault model
+``u + bias(t)`` for ``t ≥ t_F`` is a CasADi Function applied by the episode at the control
+instants (zero-order hold), so it starts at the first control instant ``≥ t_F``; it is compiled
+once per onset instant on the control grid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+
+from gpsafe.campaign import pipeline
+from gpsafe.campaign.families import COMMON_OPTIONS, Family, GroupData, Option, flag, one_of, row_metrics
+from gpsafe.campaign.pipeline import Policy, compile_policy
+from gpsafe.campaign.spec import (
+    ADDED_OPTIONS,
+    DEFAULT_OPTIONS,
+    OPTION_HELP,
+    SCENARIOS,
+    is_user_plant,
+    load_user_setup,
+    user_scenario_info,
+)
+from gpsafe.experiments import ch6
+
+__all__ = ["FAMILY", "METHODS", "build_controller", "collect", "seed_variation", "setup_for"]
+
+#: methods a campaign can run (the Chapter 6 registry names)
+METHODS: tuple[str, ...] = tuple(ch6.LABELS)
+#: fault onset jitter per plant (half-width, s), as in ch6.seed_study
+ONSET_JITTER = {"acc": 0.5, "robot": 0.2}
+#: ACC "time to target": |v − v_d| ≤ this [m/s] (v_d = 24 m/s) from then on
+ACC_SPEED_TOL = 0.5
+ACC_SPEED = 24.0
+
+_SETUPS: dict[Any, ch6.PlantSetup] = {}
+pipeline.on_clear(_SETUPS.clear)
+
+
+def setup_for(plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
+    """The plant's setup for these options (one per plant, ACC reference and clipping, per process)."""
+    if is_user_plant(plant):
+        if plant not in _SETUPS:
+            _SETUPS[plant] = load_user_setup(plant)
+        return _SETUPS[plant]
+    ref = str(options.get("acc_reference", "gp")) if plant == "acc" else "-"
+    clip = bool(options.get("u_ref_clip", False)) and plant == "robot"  # the ACC reference is a CLF-QP
+    key = (plant, ref, clip)
+    if key not in _SETUPS:
+        _SETUPS[key] = ch6.acc_setup(ref) if plant == "acc" else ch6.robot_setup(clip_reference=clip)
+    return _SETUPS[key]
+
+
+def seed_variation(setup: ch6.PlantSetup, seed: int, jitter: float = 1.0) -> tuple[np.ndarray, float, int]:
+    """``(x0, fault onset, data noise seed)`` of ``seed`` (see the module doc); ``jitter`` scales
+    the x0 and onset jitter (option ``seed_jitter``; 0: the thesis x0 and onset)."""
+    rng = np.random.default_rng([int(seed), 6])
+    x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER.get(setup.key, 0.0)
+    return np.asarray(x0, dtype=float), float(onset), 1000 + int(seed)
+
+
+# ------------------------------------------------------------------------------------ controllers
+def _barrier(setup: ch6.PlantSetup, alphas: Sequence[float]) -> Any:
+    from gpsafe.barriers import HOCBF
+
+    pm = setup.models
+    return HOCBF(pm.nominal, setup.h, tuple(alphas), params=pm.objective_params, name="safe")
+
+
+def _common(setup: ch6.PlantSetup, gps: Mapping[str, Any] | None, alphas: Sequence[float]) -> dict[str, Any]:
+    return dict(
+        alphas=tuple(alphas),
+        params=setup.models.objective_params,
+        reference=setup.reference(dict(gps) if gps else None),
+        goal=setup.goal,
+        cone_diagnostics=True,  # as ch6.build (Python-step diagnostics only; same program name)
+    )
+
+
+def build_controller(
+    method: str,
+    setup: ch6.PlantSetup,
+    gps: Mapping[str, Any] | None,
+    fault_time: float | None,
+    alphas: Sequence[float] = ch6.ALPHA_GAINS,
+) -> Any:
+    """:func:`gpsafe.experiments.ch6.build` with the class-K gains as an option (same controller
+    for the default gains); ``method="collect"``: the data-collection filter (nominal reference)."""
+    from gpsafe.control import make
+
+    pm = setup.models
+    if method == "collect":
+        return make("ch6-nominal", pm.nominal, setup.h, **_common(setup, None, alphas))
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    gps = dict(gps or {})
+    ft = dict(du_max=setup.du_max, fault_time=fault_time)
+    egp = dict(gp=gps.get("compound"), psi_f=setup.psi_f, psi_g=setup.psi_g)
+    extra: dict[str, dict[str, Any]] = {
+        "ch6-nominal": {},
+        "egpbarrier": egp,
+        "egpbarrier-joint": egp,
+        "ft-egpbarrier": {**egp, **ft},
+        "ft-egpbarrier-joint": {**egp, **ft},
+        "gp-sk": dict(gp=gps.get("sk"), psi=setup.psi_sk),
+        "gp-adp-l": dict(gp=gps.get("adp"), psi=setup.psi_l),
+        "gp-adp-h": dict(gp=gps.get("adp"), psi=setup.psi_h),
+        "ch6-robust": dict(true_system=pm.true, intervals=setup.intervals),
+        "ch6-ft-robust": dict(true_system=pm.true, intervals=setup.intervals, **ft),
+    }
+    return make(method, pm.nominal, setup.h, **_common(setup, gps, alphas), **extra[method])
+
+
+def _policy(method: str, setup: ch6.PlantSetup, gps: Mapping[str, Any], alphas: Sequence[float]) -> Policy:
+    key = (
+        "ch6",
+        setup.key,
+        setup.reference_mode,
+        setup.clip_reference,
+        method,
+        tuple(float(a) for a in alphas),
+    )
+    return pipeline.cached_policy(
+        key, lambda: compile_policy(build_controller(method, setup, gps, None, alphas), gps)
+    )
+
+
+def native_plant(setup: ch6.PlantSetup) -> Any:
+    return pipeline.native_plant(setup.key, setup.models.true)
+
+
+def run_episode(
+    setup: ch6.PlantSetup,
+    pol: Policy,
+    gps: Mapping[str, Any],
+    x0: np.ndarray,
+    t_final: float,
+    dt: float,
+    fault_time: float | None,
+    fault: Any = None,
+) -> Any:
+    """One C++ episode of a compiled policy on the setup's true plant (see :func:`pipeline.run_episode`)."""
+    return pipeline.run_episode(native_plant(setup), pol, gps, x0, t_final, dt, fault_time, fault)
+
+
+def fault_function(setup: ch6.PlantSetup, onset: float, dt: float, scale: float = 1.0) -> Any:
+    """The setup's bias fault as the episode's ``(t, u) -> u_F`` (see :func:`pipeline.fault_function`)."""
+    return pipeline.fault_function(setup.key, setup.models.true.m, setup.fault_bias, onset, dt, scale)
+
+
+def compiled_fault(setup: ch6.PlantSetup, onset: float, dt: float, scale: float) -> Any:
+    return pipeline.compiled_fault(setup.key, setup.models.true.m, setup.fault_bias, onset, dt, scale)
+
+
+# ------------------------------------------------------------------------------------ data
+def collect(
+    setup: ch6.PlantSetup, options: Mapping[str, Any], seed: int
+) -> tuple[dict[str, Any], int, np.ndarray, float]:
+    """The seed's data collection (C++ episode of the nominal filter, no fault) and GP fit:
+    ``(gps, n_train, x0, onset)``."""
+    from gpsafe.learning.datasets import ResidualTarget, residuals_from_trajectory
+
+    alphas = options["alpha_gains"]
+    dt = float(options["dt"])
+    t_final = float(options["t_final"] or setup.t_final)
+    x0, onset, data_seed = seed_variation(setup, seed, float(options.get("seed_jitter", 1.0)))
+    pol = _policy("collect", setup, {}, alphas)
+    traj = run_episode(setup, pol, {}, x0, t_final, dt, None).to_trajectory()
+    ds = residuals_from_trajectory(
+        traj, ResidualTarget(_barrier(setup, alphas)), ch6.NOISE_STD, data_seed, stop_at_violation=True
+    )
+    max_points = int(options["max_points"])
+    ds = ch6._thin(ds, max_points)
+    clf_ds = None
+    if setup.clf is not None and setup.reference_mode == "gp":
+        st = ch6.Settings(dt, max_points, [], [])
+        clf_ds = ch6.collect_clf_data(setup, traj, ds, st, data_seed)
+    return ch6.fit_gps(setup, ds, clf_ds), len(ds), x0, onset
+
+
+def metrics_row(traj: Any, setup: ch6.PlantSetup) -> dict[str, Any]:
+    """The row columns of one run (:func:`~gpsafe.campaign.families.row_metrics` of ch6's metrics)."""
+    met = ch6.run_metrics(traj, setup.key)
+    if setup.key == "acc":
+        ttt = traj.time_to_target([ACC_SPEED], ACC_SPEED_TOL, states=["v"], stay=True)
+    else:  # the robot's distance to its target; a user plant has none
+        ttt = met.get("time_to_target", math.nan)
+    return row_metrics(
+        traj, traj.group("true")[0], met, time_to_target=ttt, violation=bool(met["min_h_true"] < 0)
+    )
+
+
+# ------------------------------------------------------------------------------------ family
+def _options() -> dict[str, Option]:
+    opts = {k: COMMON_OPTIONS[k] for k in ("dt", "t_final", "max_points", "alpha_gains", "bias_scale")}
+    opts = {k: Option(DEFAULT_OPTIONS[k], OPTION_HELP[k], o.check) for k, o in opts.items()}
+    opts["acc_reference"] = Option(
+        "gp", OPTION_HELP["acc_reference"], one_of("acc_reference", ch6.REFERENCES)
+    )
+    return {k: opts[k] for k in DEFAULT_OPTIONS}  # the order (and set) of the task keys so far
+
+
+class Chapter6(Family):
+    """ACC and robot (Figs 6.2–6.5), clean and faulted, and user plants ``package.module:factory``."""
+
+    name = "ch6"
+    scenarios = SCENARIOS
+    labels = ch6.LABELS
+    options = _options()
+    added_options: ClassVar[Mapping[str, Option]] = {
+        "u_ref_clip": Option(ADDED_OPTIONS["u_ref_clip"], OPTION_HELP["u_ref_clip"], flag("u_ref_clip")),
+        "seed_jitter": Option(
+            ADDED_OPTIONS["seed_jitter"], OPTION_HELP["seed_jitter"], COMMON_OPTIONS["seed_jitter"].check
+        ),
+    }
+    seed_text = (
+        "Seed s: initial state and fault onset jittered with `numpy.random.default_rng([s, 6])` "
+        "(ACC x0 ± (0.5 m/s, 2 m), onset ± 0.5 s; robot position ± 0.1 m, onset ± 0.2 s), data noise "
+        "seed 1000 + s (variance 0.25). Data: the nominal filter on the true plant until a level turns "
+        "negative; GPs with the printed hyperparameters (see docs/chapter6.md). The fault starts at the "
+        "first control instant ≥ the onset (zero-order hold in the C++ episode); the FT methods detect "
+        "it at the onset."
+    )
+    violation_text = "true h < 0 at some control instant of the run (C++ episode, CVODE plant)"
+
+    def scenario_info(self, scenario: str) -> tuple[str, bool]:
+        if scenario in SCENARIOS:
+            return SCENARIOS[scenario]
+        return user_scenario_info(scenario)
+
+    def check_scenario(self, scenario: str) -> None:
+        plant, _ = self.scenario_info(scenario)
+        if is_user_plant(plant):
+            load_user_setup(plant)  # importable and a PlantSetup: checked here, not on a worker
+
+    def default_methods(self, scenario: str) -> list[str]:
+        return list(ch6.FT_METHODS if self.scenario_info(scenario)[1] else ch6.ALL_METHODS)
+
+    def setup(self, plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
+        return setup_for(plant, options)
+
+    def collect(self, setup: ch6.PlantSetup, options: Mapping[str, Any], seed: int) -> GroupData:
+        gps, n, x0, onset = collect(setup, options, seed)
+        return GroupData(gps, n, x0, onset)
+
+    def episode(
+        self, setup: ch6.PlantSetup, method: str, faulted: bool, data: GroupData, options: Mapping[str, Any]
+    ) -> tuple[Any, float]:
+        dt = float(options["dt"])
+        t_final = float(options["t_final"] or setup.t_final)
+        pol = _policy(method, setup, data.gps, options["alpha_gains"])
+        fault = compiled_fault(setup, data.onset, dt, float(options["bias_scale"])) if faulted else None
+        res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, data.onset if faulted else None, fault)
+        return pipeline.with_monitors(res.to_trajectory(), setup.models), float(res.seconds)
+
+    def metrics(self, traj: Any, setup: ch6.PlantSetup, options: Mapping[str, Any]) -> dict[str, Any]:
+        return metrics_row(traj, setup)
+
+
+FAMILY = Chapter6()

@@ -1,0 +1,324 @@
+"""Scenario families: what a campaign needs to know about one chapter's experiments.
+
+A **family** serves a set of scenarios (``scenario -> (plant, faulted)``), the methods it can run
+with their labels, and its open choices (options with defaults and checks). The engine is the
+same for every family: tasks are grouped by (options, seed, plant), a worker calls the family's
+:meth:`Family.setup` (once per process and plant/options), :meth:`Family.collect` (the seed's
+data and GP fit, once per group) and then, per task, :meth:`Family.episode` and
+:meth:`Family.metrics`; the row around those metrics (key, spec, timings, errors, trajectory
+sampling) is written by :func:`gpsafe.campaign.pipeline.run_group`.
+
+Scenario names say their family: ``"chN-..."`` belongs to family ``chN`` (module
+:data:`FAMILY_MODULES`); every other name (``acc``, ``robot-fault``, a user plant
+``"package.module:factory"``) to Chapter 6, the first family (its task keys predate families).
+One campaign runs scenarios of one family.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "COMMON_OPTIONS",
+    "FAMILY_MODULES",
+    "Family",
+    "GroupData",
+    "Option",
+    "family_of",
+    "row_metrics",
+]
+
+#: family name -> module exposing ``FAMILY`` (imported on first use)
+FAMILY_MODULES: dict[str, str] = {
+    "ch6": "gpsafe.campaign.ch6",
+    "ch4": "gpsafe.campaign.ch4",
+    "ch5": "gpsafe.campaign.ch5",
+    "ch3": "gpsafe.campaign.ch3",
+}
+_PREFIX = re.compile(r"^(ch\d+)-")
+
+
+@dataclass(frozen=True)
+class Option:
+    """One open choice: its default, one line of help, and a check returning the normalised value
+    (raising ``ValueError`` with a clear message for a bad one)."""
+
+    default: Any
+    help: str
+    check: Callable[[Any], Any] | None = None
+
+    def normalise(self, name: str, value: Any) -> Any:
+        if value is None and self.default is not None:
+            raise ValueError(f"option {name} cannot be None")
+        return value if self.check is None or value is None else self.check(value)
+
+
+def positive(name: str) -> Callable[[Any], float]:
+    def check(v: Any) -> float:
+        x = _number(name, v)
+        if x <= 0:
+            raise ValueError(f"option {name} = {v!r} out of range (must be > 0)")
+        return x
+
+    return check
+
+
+def nonnegative(name: str) -> Callable[[Any], float]:
+    def check(v: Any) -> float:
+        x = _number(name, v)
+        if x < 0:
+            raise ValueError(f"option {name} = {v!r} out of range (must be >= 0)")
+        return x
+
+    return check
+
+
+def one_of(name: str, values: Sequence[Any]) -> Callable[[Any], Any]:
+    def check(v: Any) -> Any:
+        if v not in values or isinstance(v, bool) != isinstance(values[0], bool):
+            raise ValueError(f"option {name} must be one of {list(values)}, got {v!r}")
+        return v
+
+    return check
+
+
+def flag(name: str) -> Callable[[Any], bool]:
+    def check(v: Any) -> bool:
+        if not isinstance(v, bool):
+            raise ValueError(f"option {name} must be true or false, got {v!r}")
+        return v
+
+    return check
+
+
+def gains(name: str, n: int = 2) -> Callable[[Any], list[float]]:
+    def check(v: Any) -> list[float]:
+        vals = [float(x) for x in (v if isinstance(v, (list, tuple)) else [v] * n)]
+        if len(vals) != n or not all(math.isfinite(x) and x > 0 for x in vals):
+            raise ValueError(f"option {name} must be {n} positive numbers, got {v!r}")
+        return vals
+
+    return check
+
+
+def count(name: str, low: int = 2) -> Callable[[Any], int]:
+    def check(v: Any) -> int:
+        if isinstance(v, bool) or int(v) != v or int(v) < low:
+            raise ValueError(f"option {name} must be an integer >= {low}, got {v!r}")
+        return int(v)
+
+    return check
+
+
+def _number(name: str, v: Any) -> float:
+    if isinstance(v, bool):
+        raise ValueError(f"option {name} must be a number, got {v!r}")
+    try:
+        x = float(v)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"option {name} must be a number, got {v!r}") from exc
+    if not math.isfinite(x):
+        raise ValueError(f"option {name} = {v!r} out of range (not finite)")
+    return x
+
+
+#: the options every family understands (a family lists the ones it uses, with its own defaults)
+COMMON_OPTIONS: dict[str, Option] = {
+    "dt": Option(0.02, "control period [s] (data sampled at the same period)", positive("dt")),
+    "t_final": Option(None, "horizon [s] (default: the plant's)", positive("t_final")),
+    "max_points": Option(300, "at most this many GP training points (uniform thinning)", count("max_points")),
+    "alpha_gains": Option(
+        [1.0, 1.0],
+        "linear class-K gains of alpha_1, alpha_2 (every method, and the residual target)",
+        gains("alpha_gains"),
+    ),
+    "bias_scale": Option(
+        1.0, "factor on the true fault bias (the controllers' bound is unchanged)", nonnegative("bias_scale")
+    ),
+    "seed_jitter": Option(
+        1.0,
+        "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
+        nonnegative("seed_jitter"),
+    ),
+}
+
+
+@dataclass
+class GroupData:
+    """What one group's data collection gives its episodes."""
+
+    gps: dict[str, Any]  # role -> fitted GP
+    n_train: int
+    x0: np.ndarray  # the seed's initial state
+    onset: float  # the seed's fault onset [s] (NaN: no fault in this family)
+    extra: dict[str, Any] = field(default_factory=dict)  # family-specific (hyperparameters, ...)
+
+
+class Family:
+    """One chapter's scenarios for the campaign engine (subclass; see the module doc).
+
+    ``options``: the family's options and their defaults, all part of every task's key;
+    ``added_options``: options added later, part of a key only when not at their default (so
+    earlier tasks keep their keys)."""
+
+    name: str = ""
+    scenarios: Mapping[str, tuple[str, bool]] = {}
+    labels: Mapping[str, str] = {}
+    options: Mapping[str, Option] = {}
+    added_options: Mapping[str, Option] = {}
+    #: one paragraph for report.md: what a seed varies in this family
+    seed_text: str = ""
+    #: what the ``violation`` column means (report.md)
+    violation_text: str = "true h < 0 at some control instant of the run"
+
+    # ------------------------------------------------------------------ described by the family
+    def scenario_info(self, scenario: str) -> tuple[str, bool]:
+        """``(plant, faulted)``; ``ValueError`` for a scenario the family does not serve."""
+        if scenario in self.scenarios:
+            return self.scenarios[scenario]
+        raise ValueError(f"unknown scenario {scenario!r}; known: {', '.join(self.scenarios)}")
+
+    def check_scenario(self, scenario: str) -> None:
+        """Anything to check when a campaign is defined (not on a worker)."""
+        self.scenario_info(scenario)
+
+    def default_methods(self, scenario: str) -> list[str]:
+        return list(self.labels)
+
+    def label(self, method: str) -> str:
+        return self.labels.get(method, method)
+
+    def all_options(self) -> dict[str, Option]:
+        return {**self.options, **self.added_options}
+
+    def normalise(self, name: str, value: Any) -> Any:
+        opts = self.all_options()
+        if name not in opts:
+            raise ValueError(f"unknown option {name!r} for {self.name}; known: {', '.join(opts)}")
+        return opts[name].normalise(name, value)
+
+    # ------------------------------------------------------------------ run on a worker
+    def setup(self, plant: str, options: Mapping[str, Any]) -> Any:
+        """The plant's models and settings for these options (cached per process by the caller)."""
+        raise NotImplementedError
+
+    def collect(self, setup: Any, options: Mapping[str, Any], seed: int) -> GroupData:
+        """The seed's data collection and GP fit."""
+        raise NotImplementedError
+
+    def episode(
+        self, setup: Any, method: str, faulted: bool, data: GroupData, options: Mapping[str, Any]
+    ) -> tuple[Any, float]:
+        """One closed-loop run: ``(trajectory with the true.<h> columns, episode seconds)``."""
+        raise NotImplementedError
+
+    def metrics(self, traj: Any, setup: Any, options: Mapping[str, Any]) -> dict[str, Any]:
+        """The row's metrics: :func:`row_metrics` of the trajectory (plus family columns)."""
+        raise NotImplementedError
+
+
+_LOADED: dict[str, Family] = {}
+
+
+def family_name(scenario: str) -> str:
+    m = _PREFIX.match(scenario)
+    return m.group(1) if m else "ch6"
+
+
+def get_family(name: str) -> Family:
+    if name not in _LOADED:
+        if name not in FAMILY_MODULES:
+            raise ValueError(f"unknown scenario family {name!r}; known: {', '.join(FAMILY_MODULES)}")
+        try:
+            module = importlib.import_module(FAMILY_MODULES[name])
+        except ModuleNotFoundError as exc:
+            if exc.name != FAMILY_MODULES[name]:
+                raise
+            raise ValueError(f"scenario family {name!r} is not available ({FAMILY_MODULES[name]})") from exc
+        _LOADED[name] = module.FAMILY
+    return _LOADED[name]
+
+
+def family_of(scenario: str) -> Family:
+    """The family serving ``scenario`` (``ValueError`` for an unknown scenario)."""
+    fam = get_family(family_name(scenario))
+    fam.scenario_info(scenario)
+    return fam
+
+
+# ---------------------------------------------------------------------------------------- rows
+#: the solver statuses counted per row (columns status_<name>)
+STATUS_NAMES = ("optimal", "relaxed", "infeasible-fallback", "solver-error", "hybrid")
+#: the metric columns every row has (NaN/None when a task failed)
+ROW_COLUMNS = (
+    "min_h_true",
+    "violation",
+    "violation_time",
+    "violation_depth",
+    "violation_duration",
+    "min_beta",
+    "infeasible_steps",
+    "time_to_target",
+    "mean_margin",
+    "input_deviation",
+)
+
+
+def row_metrics(
+    traj: Any,
+    h_column: str | None,
+    metrics: Mapping[str, float],
+    *,
+    time_to_target: float = math.nan,
+    violation: bool | None = None,
+) -> dict[str, Any]:
+    """The row columns of one run: the violation of the true ``h_column`` (first time, depth,
+    duration), the solver status counts, and the family's ``metrics`` (keys ``min_h_true``,
+    ``min_beta``, ``infeasible_steps``, ``mean_margin``, ``input_deviation`` when it has them; all
+    of them also kept in the ``metrics`` column). ``violation``: the family's own failure flag
+    (default: ``min_h_true < 0``)."""
+    from gpsafe.status import Status
+
+    def get(k: str) -> float:
+        return float(metrics.get(k, math.nan))
+
+    nan = math.nan
+    vio = traj.violation(h_column) if h_column else None
+    min_h = get("min_h_true")
+    if violation is None:
+        violation = bool(min_h < 0) if math.isfinite(min_h) else None
+    codes = traj["diag.status"][:-1] if "diag.status" in traj.columns else np.array([])
+    counts = {s.value: int(np.sum(codes == s.code)) for s in Status}
+    inf = metrics.get("infeasible_steps")
+    row: dict[str, Any] = {
+        "min_h_true": min_h,
+        "violation": violation,
+        "violation_time": vio.first_time if vio else nan,
+        "violation_depth": vio.depth if vio else nan,
+        "violation_duration": vio.duration if vio else nan,
+        "min_beta": get("min_beta"),
+        "infeasible_steps": int(inf) if inf is not None and inf == inf else None,
+        "time_to_target": float(time_to_target),
+        "mean_margin": get("mean_margin"),
+        "input_deviation": get("input_deviation"),
+    }
+    for name in STATUS_NAMES:
+        row[f"status_{name}"] = counts.get(name, 0)
+    row["metrics"] = {k: float(v) for k, v in metrics.items()}
+    return row
+
+
+def nan_metrics() -> dict[str, Any]:
+    """The row columns of a failed task."""
+    row: dict[str, Any] = {k: math.nan for k in ROW_COLUMNS}
+    row.update(violation=None, infeasible_steps=None, metrics={})
+    for name in STATUS_NAMES:
+        row[f"status_{name}"] = None
+    return row
