@@ -69,6 +69,28 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
     assert np.array_equal(a.x[0], b.x[0]) and not np.allclose(a.x, b.x)
 
 
+def test_over_several_data_draws_a_value_says_how_many_agree(sweep):
+    """seeds=(0, 1): each value's verdict is recomputed per draw from the saved runs and combined
+    (the draws of seed 0 are the single-draw sweep's runs, resumed, not rerun)."""
+    from gpsafe.campaign import choices
+
+    out, methods, options, _ = sweep
+    plan = [choices.OptionSweep("u_ref_clip", (False, True), "clipped", False, ("robot",))]
+    (sw,) = choices.sweep_claims(out, plan, methods, options, ch6.claims_of, seeds=(0, 1))["R6.3"]
+    assert "data draws 0/1" in sw.where
+    for value, verdict in zip((False, True), sw.verdicts, strict=True):
+        _, df = choices.run_option(out, "robot", "u_ref_clip", value, methods, options, seeds=(0, 1))
+        assert sorted(df["seed"]) == [0, 1] and df["error"].isna().all()
+        per = []
+        for seed in (0, 1):
+            (row,) = [r for _, r in df[df["seed"] == seed].iterrows()]
+            mets = {row["method"]: ch6.run_metrics(Trajectory.load(row["trajectory"]), "robot")}
+            per.append(ch6.claim_r63(ch6.ScenarioRun("robot", "6.4", None, {}, {}, mets)).verdict)
+        assert verdict == choices.over_draws(per)
+    assert choices.over_draws(["holds", "holds"]) == "holds"
+    assert choices.over_draws(["holds", "does not hold", "holds"]) == "holds in 2/3 draws"
+
+
 def test_level_tolerance_in_the_chapter6_claims():
     """'Safe' allows a dip of at most 1e-6 · max|level| (then the holding claim 'touches'); below
     that it is a violation."""

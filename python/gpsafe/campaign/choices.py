@@ -119,6 +119,7 @@ def run_option(
     options: Mapping[str, Any],
     client: Any = None,
     scenarios_of: ScenariosOf = plant_and_fault,
+    seeds: Sequence[int] = (0,),
 ) -> tuple[Campaign, Any]:
     """One value of one open choice: the campaign of ``plant``'s scenarios (``scenarios_of``), run
     (or resumed) in ``out`` with every trajectory saved (on ``client``; default
@@ -129,7 +130,7 @@ def run_option(
         f"open-choice-{option}-{plant}",
         scen,
         {sc: list(methods[sc]) for sc in scen},
-        seeds=[0],
+        seeds=list(seeds),
         options={**options, "seed_jitter": 0.0, option: value},
     )
     if client is None:
@@ -157,15 +158,29 @@ def sweep_claims(
     *,
     runs_of: RunsOf = runs_from_table,
     scenarios_of: ScenariosOf = plant_and_fault,
+    seeds: Sequence[int] = (0,),
 ) -> dict[str, list[ChoiceSweep]]:
     """claim id -> one :class:`ChoiceSweep` per open choice that touches its plant: for each value
     the campaign of the plant's scenarios (``scenarios_of(plant)``), its runs (``runs_of(table,
-    plant)``) and the claims on them (``claims_of(runs)``)."""
+    plant)``) and the claims on them (``claims_of(runs)``). ``seeds``: the data draws (seed s:
+    data noise seed 1000 + s; with ``seed_jitter`` 0 the thesis ``x0`` and onset) — a value whose
+    draws disagree gets the verdict ``"<verdict> in k/N draws"`` (:func:`over_draws`)."""
     result: dict[str, list[ChoiceSweep]] = {}
     with local_client() as client:
         for sw in sweeps:
-            _sweep(out, sw, methods, options, claims_of, progress, client, result, runs_of, scenarios_of)
+            _sweep(
+                out, sw, methods, options, claims_of, progress, client, result, runs_of, scenarios_of, seeds
+            )
     return result
+
+
+def over_draws(verdicts: Sequence[str]) -> str:
+    """One verdict for several data draws: the common one, or ``"holds in 2/3 draws"`` (the most
+    frequent verdict with its count) when they disagree."""
+    if len(set(verdicts)) == 1:
+        return verdicts[0]
+    best = max(dict.fromkeys(verdicts), key=verdicts.count)
+    return f"{best} in {verdicts.count(best)}/{len(verdicts)} draws"
 
 
 def _sweep(
@@ -179,18 +194,28 @@ def _sweep(
     result: dict[str, list[ChoiceSweep]],
     runs_of: RunsOf = runs_from_table,
     scenarios_of: ScenariosOf = plant_and_fault,
+    seeds: Sequence[int] = (0,),
 ) -> None:
     """The sweep of one open choice over its plants: a ChoiceSweep per claim into ``result``."""
+    seeds = list(seeds)
+    draws = "seed 0" if seeds == [0] else f"data draws {'/'.join(map(str, seeds))}"
     for plant in sw.plants:
         verdicts: dict[str, list[str]] = {}
         notes: dict[str, list[str]] = {}
         for v in sw.values:
-            _, df = run_option(out, plant, sw.option, v, methods, options, client, scenarios_of)
+            _, df = run_option(out, plant, sw.option, v, methods, options, client, scenarios_of, seeds)
             if progress:
                 progress(f"open choice {sw.option} = {json.dumps(v)} ({plant}): {len(df)} runs")
-            for claim in claims_of(runs_of(df, plant)):
-                verdicts.setdefault(claim.id, []).append(claim.verdict)
-                notes.setdefault(claim.id, []).append(f"{_fmt(v)}: {claim.comment}")
+            per_draw: dict[str, list[Claim]] = {}
+            for seed in seeds:
+                for claim in claims_of(runs_of(df[df["seed"] == seed], plant)):
+                    per_draw.setdefault(claim.id, []).append(claim)
+            for cid, claims in per_draw.items():
+                if len(claims) != len(seeds):
+                    continue  # not evaluable on some draw (failed task): the value is left out below
+                verdicts.setdefault(cid, []).append(over_draws([c.verdict for c in claims]))
+                extra = "" if len(claims) == 1 else f" (draws: {', '.join(c.verdict for c in claims)})"
+                notes.setdefault(cid, []).append(f"{_fmt(v)}: {claims[0].comment}{extra}")
         for cid, vs in verdicts.items():
             if len(vs) != len(sw.values):
                 continue  # the claim could not be evaluated for some value (failed task)
@@ -200,7 +225,7 @@ def _sweep(
                     [_fmt(v) for v in sw.values],
                     vs,
                     used=_fmt(sw.used),
-                    where=f"campaign engine, C++ episodes, seed 0 without jitter, {out}",
+                    where=f"campaign engine, C++ episodes, {draws} without jitter, {out}",
                     note=" | ".join(notes[cid]),
                 )
             )

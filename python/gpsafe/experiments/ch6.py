@@ -601,13 +601,22 @@ def claim_r64(run: ScenarioRun, egp: str = "ft-egpbarrier", cid: str = "R6.4") -
 
 # ------------------------------------------------------------------------------------ figures
 def figure(run: ScenarioRun, path: Path) -> Path:
-    """Panels like the thesis figure: (a) states / path, (b) β_0, (c) β_1, (d) feasibility (6.21)."""
+    """Panels like the thesis figure: (a) speed with the leader speed v0 and the target v_d (ACC) /
+    path with the obstacle and the target (robot), (b) β_0, (c) β_1, (d) feasibility (6.21); units
+    on every axis (ACC: h = z − D in m, β1 in m/s; robot: h in m², β1 in m²/s), one legend, one
+    time range (the horizon), axes squashed by a few samples clipped with a note."""
     trajs = {LABELS[method]: tr for method, tr in run.trajectories.items()}
     fig, ax = plot.figure_grid(
-        2, 2, title=f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction", figsize=(11, 7.5)
+        2, 2, title=f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction", figsize=(11, 8.2)
     )
     if run.setup.key == "acc":
-        plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", title="(a) speed", legend=7)
+        p = {**run.setup.models.nominal.params.as_dict(), **run.setup.models.objective_params.as_dict()}
+        refs = [
+            plot.HLine(p["v0"], "leader speed v0", "k", ":", 1.2),
+            plot.HLine(p["v_d"], "target speed v_d", "gray", "--", 1.2),
+        ]
+        plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", title="(a) speed", hlines=refs)
+        level_units = ("m", "m/s")
     else:
         p = run.setup.models.objective_params.as_dict()
         plot.draw_paths(
@@ -617,21 +626,24 @@ def figure(run: ScenarioRun, path: Path) -> Path:
             "x.x2",
             obstacles=[((p["cx"], p["cy"]), p["R"])],
             targets=[(0.0, 0.0)],
+            start=True,
+            xlabel="x1 [m]",
+            ylabel="x2 [m]",
             title="(a) position",
-            legend=7,
         )
-    plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="β0", title="(b) β0 = h")
-    plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel="β1", title="(c) β1")
+        level_units = ("m²", "m²/s")
+    plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel=f"β0 [{level_units[0]}]", title="(b) β0 = h")
+    plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel=f"β1 [{level_units[1]}]", title="(c) β1")
     plot.draw_levels(
         ax[1, 1],
         trajs,
         "diag.lemma642",
-        ylabel="1 − b K̂⁻¹ bᵀ/ψ²",
+        ylabel="1 − bᵀ(MᵀM)⁻¹b [-]",
         title="(d) Lemma 6.4.2 value (≤ 0: condition), infeasible ×",
         mark_infeasible=True,
-        legend=6,
         required=False,
     )
+    plot.finish_figure(fig, xlim=plot.horizon(trajs))
     return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
@@ -854,6 +866,8 @@ def claims_of(runs: dict[str, ScenarioRun]) -> list[Claim]:
 
 #: the open-choice sweeps (campaign engine), loaded by name like the seed engine
 CHOICE_ENGINE = "gpsafe.campaign.choices"
+#: the data draws of each swept value (quick mode: one, full mode: three)
+SWEEP_DRAWS = {True: (0,), False: (0, 1, 2)}
 
 
 def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) -> None:
@@ -878,6 +892,7 @@ def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) 
         {"dt": st.dt, "max_points": st.max_points},
         claims_of,
         progress=print if config.progress else None,
+        seeds=SWEEP_DRAWS[config.quick],
     )
     for c in result.claims:
         c.sweeps += sweeps.get(c.id, [])
