@@ -3,8 +3,9 @@
 
 * sequential: ``gpsafe.experiments.ch6.seed_study`` with ``--plant native`` (today's path: the
   Python loop over the CVODE plant, a controller built per method and seed, one core);
-* campaign: ``gpsafe.campaign.run_campaign`` on a LocalCluster (warm compile cache; the first
-  group per worker builds the policies, included in the wall time).
+* campaign: ``gpsafe.campaign.run_campaign`` on a LocalCluster, in steady state: the cluster is
+  started and warmed by one seed per worker (policy builds, compiles — printed as "start") before
+  the timed seeds, as in a long campaign where those costs are paid once.
 
 Printed per engine: seeds/s, episodes/s, seconds per seed (wall) and core-seconds per seed;
 for the campaign also the scheduler overhead per task: wall × workers − the work measured inside
@@ -36,23 +37,38 @@ def sequential(n: int) -> tuple[float, int]:
 
 
 def campaign(n: int, workers: int) -> dict[str, float]:
-    from gpsafe.campaign import Campaign, ResultStore, run_campaign
+    """``n`` seeds on a LocalCluster of ``workers``: timed cold (cluster start, each worker's policy
+    builds and compiles included, as a user's first run) and in steady state (the same cluster,
+    warmed by one seed, then ``n`` other seeds: what a long campaign runs at)."""
+    from dask.distributed import Client
 
-    c = Campaign("bench", ["acc", "acc-fault"], seeds=list(range(1, n + 1)))
-    with tempfile.TemporaryDirectory() as tmp:
-        run = run_campaign(c, tmp, n_workers=workers, report=False)
+    from gpsafe.campaign import Campaign, ResultStore, local_cluster, run_campaign
+
+    scen = ["acc", "acc-fault"]
+    t0 = time.perf_counter()
+    with local_cluster(workers) as cluster, Client(cluster) as client, tempfile.TemporaryDirectory() as tmp:
+        client.wait_for_workers(workers)
+        env = client.run(lambda: os.environ.get("OPENBLAS_NUM_THREADS"))
+        warm = Campaign("bench", scen, seeds=list(range(1000, 1000 + workers)))
+        run_campaign(warm, tmp, client=client, report=False, max_in_flight=workers)
+        cold = time.perf_counter() - t0
+        c = Campaign("bench", scen, seeds=list(range(1, n + 1)))
+        run = run_campaign(c, tmp, client=client, report=False)
         df = ResultStore(tmp).read()
+    df = df[df["seed"] < 1000]
     groups = df.groupby("seed")
     work = float(df["task_seconds"].sum() + groups["data_seconds"].first().sum())
     tasks = len(df)
     overhead = run.seconds * workers - work
     return {
         "wall": run.seconds,
+        "startup": cold,
         "episodes": tasks,
         "work": work,
         "overhead_per_task": overhead / tasks,
         "task_mean": work / tasks,
         "episode_core": float(df["episode_seconds"].sum()),
+        "blas_threads": ",".join(sorted({str(v) for v in env.values()})),
     }
 
 
@@ -86,6 +102,11 @@ def main() -> None:
         )
     one, two = rows[1], rows[2]
     print(f"\nspeed-up 1 -> 2 workers: {one[2] / two[2]:.2f}x (seeds/s)")
+    for name, _, _, _, _, r in rows[1:]:
+        print(
+            f"{name}: start (cluster + one warm-up seed per worker) {r['startup']:.1f} s; "
+            f"OPENBLAS_NUM_THREADS on the workers: {r['blas_threads']}"
+        )
     r = two[5]
     print(
         f"in the 2-worker run: C++ episode core time {r['episode_core'] / r['episodes'] * 1e3:.0f} ms per episode, "
