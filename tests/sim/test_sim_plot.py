@@ -149,6 +149,11 @@ def _legend(ax):
     return None if leg is None else [t.get_text() for t in leg.get_texts()]
 
 
+def _fig_legend(fig):
+    (leg,) = fig.legends
+    return [t.get_text() for t in leg.get_texts()]
+
+
 def test_figure_grid_shape_title_and_size():
     fig, ax = simplot.figure_grid(2, 3, title="grid", figsize=(9, 4), sharex=True)
     assert ax.shape == (2, 3) and len(fig.axes) == 6
@@ -198,8 +203,13 @@ def test_draw_levels_zero_line_symlog_and_infeasible_marks(runs):
     assert [ln.get_label() for ln in lines] == ["A", "B"]
     np.testing.assert_array_equal(_data(lines[1])[1], runs["B"]["diag.beta_0"])
     assert a.get_yscale() == "symlog" and a.yaxis.get_transform().linthresh == 0.1
-    zeros = [ln for ln in a.get_lines() if ln.get_linestyle() == "--"]
-    assert len(zeros) == 1 and np.all(_data(zeros[0])[1] == 0.0) and zeros[0].get_color() == "r"
+    zeros = [ln for ln in a.get_lines() if ln.get_gid() == "reference"]
+    assert (
+        len(zeros) == 1
+        and zeros[0].get_linestyle() == "--"
+        and np.all(_data(zeros[0])[1] == 0.0)
+        and zeros[0].get_color() == "r"
+    )
     marks = [ln for ln in a.get_lines() if ln.get_marker() == "x"]
     assert [ln.get_label() for ln in marks] == ["B infeasible"]  # A is feasible throughout
     x, y = _data(marks[0])
@@ -256,8 +266,10 @@ def test_plot_comparison_grid(runs):
         "",
     ]
     assert [a.get_ylabel() for a in ax[:, 0]] == ["β0(x)", "β1(x)"]
-    assert [a.get_xlabel() for a in ax[1]] == ["t [s]", "t [s]"] and ax[0, 0].get_xlabel() == ""
-    assert _legend(ax[0, 0]) == ["A", "B"] and ax[1, 0].get_legend() is None
+    assert [a.get_xlabel() for a in ax.flat] == ["t [s]"] * 4  # a time label on every panel
+    assert all(a.get_legend() is None for a in ax.flat)  # one figure legend, every label once
+    assert _fig_legend(fig) == ["A", "B", "zero"]
+    assert all(a.get_xlim() == (0.0, 2.0) for a in ax.flat)
     np.testing.assert_array_equal(_data(ax[1, 1].get_lines()[0])[1], groups["(b) half"]["A"]["diag.beta_1"])
     assert all(a.get_yscale() == "symlog" for a in ax.flat)
     with pytest.raises(ValueError, match="at least one"):
@@ -310,19 +322,18 @@ def test_ch4_state_figure(tmp_path, captured):
     assert (where, formats, dpi) == (path, ("png",), 110)
     ax = np.array(fig.axes).reshape(2, 2)
     assert fig.get_suptitle() == "Fig. 4.3"
-    assert [a.get_ylabel() for a in ax.flat] == ["v [m/s]", "β0(x)", "d [m]", "β1(x)"]
+    assert [a.get_ylabel() for a in ax.flat] == ["v [m/s]", "β0(x) [m]", "d [m]", "β1(x) [m/s]"]
     for a, col in zip(ax.flat, ["x.v", "diag.beta_0", "x.d", "diag.beta_1"], strict=True):
         np.testing.assert_array_equal(_data(_lines(a, "sqrt")[0])[1], runs["sqrt"][col])
     assert (
-        _data(_lines(ax[0, 0], "leader")[0])[1][0] == 13.89
-        and _data(_lines(ax[0, 0], "v_d")[0])[1][0] == 18.0
+        _data(_lines(ax[0, 0], "leader speed v0")[0])[1][0] == 13.89
+        and _data(_lines(ax[0, 0], "desired speed v_d")[0])[1][0] == 18.0
     )
-    assert _data(_lines(ax[1, 0], "safe distance")[0])[1][0] == 10.0
+    boundary = "safety boundary (d = D, βi = 0)"  # d = D and β = 0: one boundary, one legend entry
+    assert _data(_lines(ax[1, 0], boundary)[0])[1][0] == 10.0
     assert ax[0, 1].get_yscale() == ax[1, 1].get_yscale() == "symlog"
-    assert _legend(ax[0, 0]) == ["linear", "sqrt", "leader", "v_d"] and _legend(ax[0, 1]) == [
-        "linear",
-        "sqrt",
-    ]
+    assert _fig_legend(fig) == ["linear", "sqrt", "leader speed v0", "desired speed v_d", boundary]
+    assert simplot.figure_problems(fig) == []
 
 
 def test_ch4_comparison_figure(tmp_path, captured):
@@ -337,7 +348,8 @@ def test_ch4_comparison_figure(tmp_path, captured):
     assert (path, where, formats, dpi) == (tmp_path / "fig4_5_comparison.png", path, ("png",), 110)
     ax = np.array(fig.axes).reshape(2, 2)
     assert [a.get_title() for a in ax[0]] == ["(a) bias", "(b) half"]
-    assert [a.get_ylabel() for a in ax[:, 1]] == ["β0(x)", "β1(x)"]
+    assert [a.get_ylabel() for a in ax[:, 1]] == ["β0(x) [m]", "β1(x) [m/s]"]
+    assert simplot.figure_problems(fig) == []
     np.testing.assert_array_equal(
         _data(_lines(ax[1, 1], "[38]")[0])[1], groups["(b) half"]["[38]"]["diag.beta_1"]
     )
@@ -359,14 +371,20 @@ def test_ch6_figure(tmp_path, captured, key):
     if key == "acc":
         assert (a.get_title(), a.get_ylabel()) == ("(a) speed", "v [m/s]")
         np.testing.assert_array_equal(_data(_lines(a, "EGPBarrier")[0])[1], trajs["egpbarrier"]["x.v"])
+        assert _data(_lines(a, "leader speed v0")[0])[1][0] == 16.0
+        assert _data(_lines(a, "target speed v_d")[0])[1][0] == 24.0
+        refs = ["leader speed v0", "target speed v_d"]
     else:
-        assert (a.get_title(), a.get_xlabel(), a.get_ylabel()) == ("(a) position", "x1", "x2")
+        assert (a.get_title(), a.get_xlabel(), a.get_ylabel()) == ("(a) position", "x1 [m]", "x2 [m]")
+        refs = ["obstacle", "target", "start"]
         x, y = _data(_lines(a, "Nominal")[0])
         np.testing.assert_array_equal(x, trajs["ch6-nominal"]["x.x1"])
         np.testing.assert_array_equal(y, trajs["ch6-nominal"]["x.x2"])
         (disc,) = a.patches
         assert tuple(disc.center) == (-1.0, 1.0) and disc.radius == 1.0
-    assert _legend(a) == ["Nominal", "EGPBarrier"]
+    assert [x.get_legend() for x in ax.flat] == [None] * 4
+    assert _fig_legend(fig) == ["Nominal", "EGPBarrier", *refs, "zero", "EGPBarrier infeasible"]
+    assert simplot.figure_problems(fig) == []
     assert [x.get_title() for x in ax.flat[1:]] == [
         "(b) β0 = h",
         "(c) β1",
@@ -379,6 +397,6 @@ def test_ch6_figure(tmp_path, captured, key):
         _data(_lines(ax[1, 0], "EGPBarrier")[0])[1], trajs["egpbarrier"]["diag.beta_1"]
     )
     # (d): the Lemma 6.4.2 value where logged, an × at each infeasible step
-    assert _legend(ax[1, 1]) == ["Nominal", "EGPBarrier infeasible"]
+    assert [ln.get_label() for ln in ax[1, 1].get_lines()] == ["Nominal", "EGPBarrier infeasible", "zero"]
     np.testing.assert_array_equal(_data(_lines(ax[1, 1], "EGPBarrier infeasible")[0])[0], [T[1]])
     assert all(x.get_yscale() == "symlog" for x in ax.flat[1:])

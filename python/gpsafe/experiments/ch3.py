@@ -460,98 +460,138 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
 
 
 # ---------------------------------------------------------------------- figures
-def _panel(ax: Any, trajs: dict[str, Trajectory], column: str, ylabel: str, log: bool = False) -> None:
+#: axis labels of the pendulum (3.30): z1 an angle, z2 its rate; ω = (z1 − z_d, z2 − ż_d) mixes both;
+#: the adaptive gains k̂, ĥ have no consistent physical unit (Q = 5 I and the CARE (3.7) are unitless)
+_E_LABEL = "‖ω‖ [rad, rad/s mixed]"
+_Z_LABELS = ("z1 [rad]", "z2 [rad/s]")
+_GAIN_UNIT = "[a.u.]"
+
+
+def _panel(
+    ax: Any,
+    trajs: dict[str, Trajectory],
+    column: str,
+    ylabel: str,
+    title: str,
+    order: list[str],
+    log: bool = False,
+) -> None:
+    """``column`` of each run against time (the last row, which holds no control, left out)."""
     for label, tr in trajs.items():
-        ax.plot(tr.t[:-1], tr[column][:-1], lw=1, label=label)
+        plot.draw_line(ax, tr.t[:-1], tr[column][:-1], order.index(label), label)
+    ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
+    ax.set_title(title)
     if log:
         ax.set_yscale("log")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
 
 
-def _states(ax: Any, trajs: dict[str, Trajectory]) -> None:
-    t = next(iter(trajs.values())).t
+def _states(ax: Any, trajs: dict[str, Trajectory], state: int, title: str, order: list[str]) -> None:
+    """State ``z1`` or ``z2`` of each run with the desired ``z_d = sin t`` (or ``ż_d``)."""
+    t = max((tr.t for tr in trajs.values()), key=len)
     zd = DesiredTrajectory().values(t, 1)
-    ax.plot(t, zd[:, 0], "k--", lw=1, label="z_d")
-    ax.plot(t, zd[:, 1], "k:", lw=1, label="ż_d")
+    ax.plot(t, zd[:, state], "k--", lw=1.2, label="desired z_d = sin t, ż_d = cos t")
     for label, tr in trajs.items():
-        ax.plot(tr.t, tr.x[:, 0], lw=1, label=f"z1 {label}")
-    ax.set_ylabel("z1 (and desired)")
+        plot.draw_line(ax, tr.t, tr.x[:, state], order.index(label), label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(_Z_LABELS[state])
+    ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
 
 
-def _fig(path: Path, title: str, panels: list[Any]) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.6 * len(panels)), sharex=True)
-    for ax, draw in zip(np.atleast_1d(axes), panels, strict=True):
+def _fig(
+    path: Path, title: str, panels: list[Any], cols: int = 2, xlim: tuple[float, float] | None = None
+) -> Path:
+    """Panels drawn in a grid of ``cols`` columns (an empty last cell removed), one legend, every time
+    axis on ``xlim`` (the horizon), axes squashed by a few samples clipped with a note."""
+    rows = -(-len(panels) // cols)
+    fig, axes = plot.figure_grid(rows, cols, title=title, figsize=(5.6 * cols, 2.9 * rows + 0.9))
+    flat = list(axes.flat)
+    for ax, draw in zip(flat, panels, strict=False):
         draw(ax)
-    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    for ax in flat[len(panels) :]:
+        ax.remove()
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    out = plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
-    plt.close(fig)
-    return out
+    plot.finish_figure(fig, xlim=xlim)
+    return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
 def _figures(trajs: dict[str, Trajectory], s: Settings, outdir: Path) -> list[Path]:
     ds, a0 = s.delays, s.delays[0]
     off = {f"ᾱ={a:g} s": trajs[f"gp_aftc_a{a:g}"] for a in ds}
     on = {f"ᾱ={a:g} s": trajs[f"et_ddaftc_a{a:g}"] for a in ds}
+    delays = list(off)
 
-    def gains(group: dict[str, Trajectory]) -> Any:
-        def draw(ax: Any) -> None:
-            for label, tr in group.items():
-                ax.plot(tr.t[:-1], tr["diag.aftc.k_hat"][:-1], lw=1, label=f"k̂ {label}")
-                ax.plot(tr.t[:-1], tr["diag.aftc.h_hat"][:-1], lw=1, ls="--", label=f"ĥ {label}")
-            ax.set_ylabel("adaptive gains")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=6, ncol=2)
-
-        return draw
+    def gain(group: dict[str, Trajectory], column: str, name: str, title: str) -> Any:
+        return lambda ax: _panel(ax, group, f"diag.aftc.{column}", f"{name} {_GAIN_UNIT}", title, delays)
 
     def counts(ax: Any) -> None:
         for label, tr in on.items():
             fired = tr["diag.aftc.fired"][:-1] > 0.5
-            ax.step(
-                tr.t[:-1], np.cumsum(fired), where="post", lw=1, label=f"{label}: {int(fired.sum())} points"
+            k = delays.index(label)
+            plot.draw_line(ax, tr.t[:-1], np.cumsum(fired), k, label, step=True)
+            ax.annotate(
+                f" {int(fired.sum())}",
+                (tr.t[-2], int(fired.sum())),
+                color=plot.line_style(k)["color"],
+                fontsize=7,
+                va="center",
             )
-        ax.set_ylabel("points collected")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("points collected [-]")
+        ax.set_title("(d) data collected (count at the end)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
 
     comp = {LABELS["gp-aftc"]: trajs[f"gp_aftc_a{a0:g}"], LABELS["et-ddaftc"]: trajs[f"et_ddaftc_a{a0:g}"]}
     comp.update({LABELS["nn-ftaftc"]: trajs["nn_ftaftc"], LABELS["et-ddc"]: trajs["et_ddc"]})
     offon = {
         f"offline dataset {k} ({n}×{d:g} s)": trajs[f"offline_d{k}"] for k, (n, d) in enumerate(DATASETS, 1)
     }
-    offon["online (ET-DDAFTC)"] = trajs[f"et_ddaftc_a{a0:g}"]
+    offon[LABELS["et-ddaftc"]] = trajs[f"et_ddaftc_a{a0:g}"]  # the online run: the same line as in (a, b)
+    both = list(dict.fromkeys([*comp, *offon]))
     e = "diag.track.e_norm"
+    xlim = plot.horizon(trajs)
     return [
         _fig(
             outdir / "fig3_4_gp_aftc.png",
             "Fig. 3.4 — GP-AFTC (3.8): (a) ‖ω‖, (b) states, (c) k̂, ĥ per delay ᾱ",
-            [lambda ax: _panel(ax, off, e, "‖ω‖", log=True), lambda ax: _states(ax, off), gains(off)],
+            [
+                lambda ax: _panel(ax, off, e, _E_LABEL, "(a) tracking error", delays, log=True),
+                lambda ax: _states(ax, off, 0, "(b) z1 and z_d", delays),
+                lambda ax: _states(ax, off, 1, "(b) z2 and ż_d", delays),
+                gain(off, "k_hat", "k̂", "(c) adaptive gain k̂"),
+                gain(off, "h_hat", "ĥ", "(c) adaptive gain ĥ"),
+            ],
+            xlim=xlim,
         ),
         _fig(
             outdir / "fig3_5_et_ddaftc.png",
             "Fig. 3.5 — ET-DDAFTC (3.21): (a) ‖ω‖, (b) states, (c) k̂, ĥ, (d) data collected per delay",
-            [lambda ax: _panel(ax, on, e, "‖ω‖", log=True), lambda ax: _states(ax, on), gains(on), counts],
+            [
+                lambda ax: _panel(ax, on, e, _E_LABEL, "(a) tracking error", delays, log=True),
+                lambda ax: _states(ax, on, 0, "(b) z1 and z_d", delays),
+                lambda ax: _states(ax, on, 1, "(b) z2 and ż_d", delays),
+                gain(on, "k_hat", "k̂", "(c) adaptive gain k̂"),
+                gain(on, "h_hat", "ĥ", "(c) adaptive gain ĥ"),
+                counts,
+            ],
+            xlim=xlim,
         ),
         _fig(
             outdir / "fig3_6_comparison.png",
             f"Fig. 3.6 — (a,b) methods at ᾱ = {a0:g} s; (c,d) offline datasets vs online collection",
             [
-                lambda ax: _panel(ax, comp, e, "(a) ‖ω‖", log=True),
-                lambda ax: _states(ax, comp),
-                lambda ax: _panel(ax, offon, e, "(c) ‖ω‖", log=True),
-                lambda ax: _states(ax, offon),
+                lambda ax: _panel(ax, comp, e, _E_LABEL, "(a) tracking error, methods", both, log=True),
+                lambda ax: _panel(
+                    ax, offon, e, _E_LABEL, "(c) tracking error, offline vs online", both, log=True
+                ),
+                lambda ax: _states(ax, comp, 0, "(b) z1, methods", both),
+                lambda ax: _states(ax, offon, 0, "(d) z1, offline vs online", both),
+                lambda ax: _states(ax, comp, 1, "(b) z2, methods", both),
+                lambda ax: _states(ax, offon, 1, "(d) z2, offline vs online", both),
             ],
+            xlim=xlim,
         ),
     ]
 
@@ -560,16 +600,27 @@ def _data_figure(info: dict[str, Any], outdir: Path) -> Path:
     def draw(ax: Any) -> None:
         for k, (X, _) in info["data"].items():
             n, d = DATASETS[k - 1]
-            ax.plot(X[:, 0], X[:, 1], ".", ms=3, label=f"dataset {k} ({n}×{d:g} s, {len(X)} points)")
+            plot.draw_line(
+                ax,
+                X[:, 0],
+                X[:, 1],
+                k - 1,
+                f"dataset {k} ({n}×{d:g} s, {len(X)} points)",
+                ls="none",
+                ms=3,
+                markevery=None,
+            )
         zd = DesiredTrajectory().values(np.linspace(0, 2 * np.pi, 200), 1)
         ax.plot(zd[:, 0], zd[:, 1], "k--", lw=1, label="desired (z_d, ż_d)")
-        ax.set_xlabel("z1")
-        ax.set_ylabel("z2")
+        ax.set_xlabel(_Z_LABELS[0])
+        ax.set_ylabel(_Z_LABELS[1])
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
 
     return _fig(
-        outdir / "fig3_data_offline.png", "Offline datasets (PD law, random starts in [−5, 5]²)", [draw]
+        outdir / "fig3_data_offline.png",
+        "Offline datasets (PD law, random starts in [−5, 5]²)",
+        [draw],
+        cols=1,
     )
 
 

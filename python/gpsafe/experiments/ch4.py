@@ -247,34 +247,42 @@ def _negatives(sm: dict[str, dict[str, float]], prefix: str) -> str:
 
 # ---------------------------------------------------------------------- figures
 def _plot_states(trajs: dict[str, Trajectory], models: PlantModels, title: str, path: Path) -> Path:
-    """(v, d) with the leader speed, v_d and the safe distance; β0, β1 with the zero line (symlog)."""
+    """(v, d) with the leader speed, v_d and the safe distance; β0 = h = d − D [m], β1 [m/s] with the
+    zero line (symlog); one legend, one time range, axes squashed by a few samples clipped."""
     p = {**models.nominal.params.as_dict(), **models.objective_params.as_dict()}
-    fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 6.5), sharex=True)
-    leader = [plot.HLine(p["v0"], "leader", "k", ":", 1), plot.HLine(p["v_d"], "v_d", "gray", "--", 1)]
-    plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", xlabel=None, hlines=leader, legend=7)
-    safe = [plot.HLine(p["D"], "safe distance", "r", "--", 1)]
-    plot.draw_series(ax[1, 0], trajs, "x.d", ylabel="d [m]", hlines=safe)
+    fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 7.2), sharex=True)
+    leader = [
+        plot.HLine(p["v0"], "leader speed v0", "k", ":", 1.2),
+        plot.HLine(p["v_d"], "desired speed v_d", "gray", "--", 1.2),
+    ]
+    plot.draw_series(ax[0, 0], trajs, "x.v", ylabel="v [m/s]", title="(a) speed", hlines=leader)
+    safe = [plot.HLine(p["D"], _ZERO.label, "r", "--", 1)]
+    plot.draw_series(ax[1, 0], trajs, "x.d", ylabel="d [m]", title="(a) distance", hlines=safe)
     plot.draw_levels(
-        ax[0, 1], trajs, "diag.beta_0", ylabel="β0(x)", xlabel=None, zero=_ZERO, linthresh=0.1, legend=7
+        ax[0, 1], trajs, "diag.beta_0", ylabel="β0(x) [m]", title="(b) β0 = d − D", zero=_ZERO, linthresh=0.1
     )
-    plot.draw_levels(ax[1, 1], trajs, "diag.beta_1", ylabel="β1(x)", zero=_ZERO, linthresh=0.1)
+    plot.draw_levels(
+        ax[1, 1], trajs, "diag.beta_1", ylabel="β1(x) [m/s]", title="(b) β1", zero=_ZERO, linthresh=0.1
+    )
+    plot.finish_figure(fig, xlim=plot.horizon(trajs))
     return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
 def _plot_comparison(groups: dict[str, dict[str, Trajectory]], title: str, path: Path) -> Path:
-    """β0, β1 (rows) of each group of runs (columns), zero line, symlog."""
+    """β0 [m], β1 [m/s] (rows) of each group of runs (columns), zero line, symlog, one legend."""
     fig = plot.plot_comparison(
         groups,
-        {"diag.beta_0": "β0(x)", "diag.beta_1": "β1(x)"},
+        {"diag.beta_0": "β0(x) [m]", "diag.beta_1": "β1(x) [m/s]"},
         title=title,
-        figsize=(5.5 * len(groups), 6.5),
+        figsize=(5.5 * len(groups), 7.2),
         zero=_ZERO,
         linthresh=0.1,
     )
     return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 
-_ZERO = plot.HLine(0.0, color="r", ls="--", lw=1)  # the zero line of the level panels
+#: the zero line of the level panels; the safe distance d = D is the same boundary, drawn alike
+_ZERO = plot.HLine(0.0, "safety boundary (d = D, βi = 0)", color="r", ls="--", lw=1)
 
 
 # ---------------------------------------------------------------------- the experiments

@@ -522,12 +522,15 @@ def claim_r52(run: ScenarioRun, cid: str = "R5.2", note: str = "") -> Claim:
 
 # ------------------------------------------------------------------------------------ figures
 def figure(run: ScenarioRun, path: Path) -> Path:
-    """Panels like the thesis figure: ACC (a) speed (b) h (c) input (d) θ̂; robot (a) path (b) β0
-    (c) β1 (d) u1 (e) u2 (f) Θ̂."""
+    """Panels like the thesis figure: ACC (a) speed with the leader speed v0, (b) h [m], (c) input
+    [N] with its box, (d) θ̂ [-] with the true θ; robot (a) path [m] with the obstacle, the target
+    and the start, (b) β0 [m²], (c) β1 [m²/s], (d) u1, (e) u2 [N], (f) θ̂1, (g) θ̂2 [-] with the true
+    values. One legend, one time range, axes squashed by a few samples clipped with a note."""
     trajs = {LABELS[m]: tr for m, tr in run.trajectories.items()}
     title = f"Figure {run.figure} ({run.scenario}) — gpsafe reproduction"
+    onset = f"from t_F = {run.setup.fault_onset:g} s"
     if run.setup.key.startswith("acc"):
-        fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 7.5))
+        fig, ax = plot.figure_grid(2, 2, title=title, figsize=(11, 8.2))
         v0 = run.setup.models.nominal.params.as_dict()["v0"]
         plot.draw_series(
             ax[0, 0],
@@ -535,47 +538,50 @@ def figure(run: ScenarioRun, path: Path) -> Path:
             "x.v",
             ylabel="v [m/s]",
             title="(a) speed",
-            hlines=[plot.HLine(v0, "v0", ls=":")],
-            legend=6,
+            hlines=[plot.HLine(v0, "leader speed v0", "k", ":", 1.2)],
         )
-        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="h", title="(b) h(x)")
+        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="h [m]", title="(b) h(x)")
         plot.draw_inputs(ax[1, 0], trajs, "force", ylabel="u [N]", title="(c) input")
         plot.draw_series(
             ax[1, 1],
             trajs,
             "diag.aft.theta_hat",
-            ylabel="θ̂",
+            ylabel="θ̂ [-]",
             title="(d) gain estimate",
-            hlines=[plot.HLine(0.7, "θ", ls=":")],
-            legend=6,
-            required=False,  # the methods without an estimator keep their colours
+            hlines=[plot.HLine(float(run.setup.theta[0]), f"true θ {onset}", "k", "--", 1.2)],
+            required=False,  # the methods without an estimator keep their styles
         )
     else:
-        fig, ax = plot.figure_grid(3, 2, title=title, figsize=(11, 10.5))
+        fig, ax = plot.figure_grid(4, 2, title=title, figsize=(11, 13))
         p = run.setup.models.objective_params.as_dict()
         plot.draw_paths(
             ax[0, 0],
             trajs,
             obstacles=[((p["cx"], p["cy"]), p["R"])],
             targets=[(0.0, 0.0)],
+            start=True,
+            xlabel="x1 [m]",
+            ylabel="x2 [m]",
             title="(a) path",
-            legend=6,
         )
-        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="β0", title="(b) β0 = h")
-        plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel="β1", title="(c) β1")
-        plot.draw_inputs(ax[1, 1], trajs, "u1", title="(d) u1")
-        plot.draw_inputs(ax[2, 0], trajs, "u2", title="(e) u2")
-        for i, th in enumerate(run.setup.theta):
+        plot.draw_levels(ax[0, 1], trajs, "diag.beta_0", ylabel="β0 [m²]", title="(b) β0 = h")
+        plot.draw_levels(ax[1, 0], trajs, "diag.beta_1", ylabel="β1 [m²/s]", title="(c) β1")
+        plot.draw_inputs(ax[1, 1], trajs, "u1", ylabel="u1 [N]", title="(d) u1")
+        plot.draw_inputs(ax[2, 0], trajs, "u2", ylabel="u2 [N]", title="(e) u2")
+        truth = (("k", "--"), ("gray", "--"))
+        for i, (th, a) in enumerate(zip(run.setup.theta, (ax[2, 1], ax[3, 0]), strict=True)):
+            color, ls = truth[i % 2]
             plot.draw_series(
-                ax[2, 1],
+                a,
                 trajs,
                 f"diag.aft.theta_hat[{i}]",
-                ylabel="θ̂1, θ̂2",
-                title="(f) gain estimates",
-                hlines=[plot.HLine(float(th), ls=":")],
-                legend=6 if i == 0 else None,
+                ylabel=f"θ̂{i + 1} [-]",
+                title=f"({'fg'[i]}) gain estimate θ̂{i + 1}",
+                hlines=[plot.HLine(float(th), f"true θ{i + 1} {onset}", color, ls, 1.2)],
                 required=False,
             )
+        ax[3, 1].remove()
+    plot.finish_figure(fig, xlim=plot.horizon(trajs))
     return plot.save_figure(fig, path, formats=("png",), dpi=110)[0]
 
 

@@ -22,18 +22,34 @@ every panel, so the panels of one figure share their colours and one legend expl
 * :func:`draw_inputs` — applied inputs (held) with the input box;
 * :func:`draw_paths` — XY paths with obstacle discs and targets;
 * :func:`plot_comparison` — a grid of levels, one column of panels per group of trajectories.
+
+The rules every multi-trajectory figure follows (the thesis's figures read that way):
+
+* :func:`line_style` — trajectory ``i`` gets a colour, a dash pattern and a marker (markers every
+  ~1/12 of the samples, staggered per line), so lines lying on top of each other stay distinguishable;
+* :func:`figure_legend` — one legend per figure, below the panels, naming every labelled line of
+  every panel once (reference lines, obstacles and targets included);
+* :func:`robust_ylim` — when a few samples (≤ 1 % of a panel's data) would squash the rest, the y
+  limits follow the bulk of the data and a note on the panel says what was clipped;
+* :func:`share_time_range` — every time axis of a figure shows the same range (the horizon);
+* :func:`finish_figure` — all three at once; :func:`figure_problems` checks a figure against the
+  rules (a unit in ``[..]`` on every axis label, one legend naming every line, distinct styles,
+  consistent time ranges, no squashed axis).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
@@ -45,17 +61,25 @@ __all__ = [
     "HLine",
     "draw_inputs",
     "draw_levels",
+    "draw_line",
     "draw_paths",
     "draw_series",
     "figure_grid",
+    "figure_legend",
+    "figure_problems",
+    "finish_figure",
+    "horizon",
+    "line_style",
     "plot_barriers",
     "plot_comparison",
     "plot_estimates",
     "plot_feasibility",
     "plot_inputs",
     "plot_states",
+    "robust_ylim",
     "save_all",
     "save_figure",
+    "share_time_range",
 ]
 
 #: several trajectories by legend label (drawn in this order, trajectory i in colour ``C<i>``)
@@ -282,7 +306,7 @@ class HLine:
     """A horizontal reference line: a leader speed, a safe distance, the zero level."""
 
     value: float
-    label: str | None = None  # legend entry (None: not in the legend)
+    label: str | None = None  # legend entry (None: "zero" for the zero line of draw_levels, else none)
     color: str = "k"
     ls: str = "-"
     lw: float = 0.8
@@ -290,6 +314,61 @@ class HLine:
 
 #: the zero line of :func:`draw_levels` (thin, black)
 ZERO = HLine(0.0)
+
+#: trajectory colours: matplotlib's default cycle without its grey C7 (grey is for reference lines)
+PALETTE = ("C0", "C1", "C2", "C3", "C4", "C5", "C6", "C8", "C9")
+#: trajectory dash patterns (cycled with period 4, colours and markers with period 9)
+DASHES = ("-", "--", "-.", ":")
+#: trajectory markers (hollow); "x" and "*" stay free for infeasible steps and targets
+MARKERS = ("o", "s", "^", "v", "D", "P", "<", ">", "h")
+#: markers drawn per trajectory line (every ``n // MARKS_PER_LINE`` samples, staggered per line)
+MARKS_PER_LINE = 12
+
+_UNIT = re.compile(r"\[[^\]]+\]")
+_TIME_LABEL = re.compile(r"^t \[")
+
+
+def line_style(index: int, samples: int | None = None) -> dict[str, Any]:
+    """Matplotlib keywords of trajectory ``index``: its colour, dash pattern and hollow marker (the
+    triple is unique for indices below 36), and with the number of ``samples`` of the line a
+    ``markevery`` of about :data:`MARKS_PER_LINE` markers, offset per index so that the markers of
+    lines lying on top of each other do not coincide."""
+    kw: dict[str, Any] = {
+        "color": PALETTE[index % len(PALETTE)],
+        "ls": DASHES[index % len(DASHES)],
+        "marker": MARKERS[index % len(MARKERS)],
+        "ms": 4.0,
+        "mfc": "none",
+        "mew": 0.9,
+        "lw": 1.2,
+    }
+    if samples is not None:
+        step = max(1, samples // MARKS_PER_LINE)
+        kw["markevery"] = (int((index * 0.618034) % 1.0 * step), step)
+    return kw
+
+
+def _color(i: int) -> str:
+    return PALETTE[i % len(PALETTE)]
+
+
+def _style_index(i: int, label: str, order: Sequence[str] | None) -> int:
+    """The style index of trajectory ``label`` (position ``i`` in its mapping, or in ``order``)."""
+    if order is not None and label in order:
+        return list(order).index(label)
+    return i
+
+
+def draw_line(
+    ax: Axes, x: Any, y: Any, index: int, label: str, *, step: bool = False, **kw: Any
+) -> list[Line2D]:
+    """One data line ``y(x)`` in the :func:`line_style` of ``index`` (``kw`` overrides it), held
+    over each interval with ``step``. Returns the line."""
+    style = line_style(index, len(np.asarray(x)))
+    style.update(kw)
+    if step:
+        return ax.step(x, y, where="post", label=label, **style)
+    return ax.plot(x, y, label=label, **style)
 
 
 def figure_grid(
@@ -312,16 +391,12 @@ def figure_grid(
     return fig, axes
 
 
-def _color(i: int) -> str:
-    return f"C{i % 10}"
-
-
 def _hlines(ax: Axes, lines: Iterable[HLine]) -> None:
     for h in lines:
         kw: dict[str, Any] = {"color": h.color, "ls": h.ls, "lw": h.lw}
         if h.label is not None:
             kw["label"] = h.label
-        ax.axhline(h.value, **kw)
+        ax.axhline(h.value, gid="reference", **kw)
 
 
 def _finish(
@@ -355,16 +430,18 @@ def draw_series(
     hlines: Sequence[HLine] = (),
     legend: float | None = None,
     required: bool = True,
+    order: Sequence[str] | None = None,
 ) -> list[Line2D]:
-    """Column ``column`` against time, one line per trajectory (label = its key), then the reference
-    lines ``hlines``. ``legend``: font size of the axes' legend (None: no legend). With
-    ``required=False`` trajectories without the column are skipped (their colour stays reserved).
-    Returns the trajectories' lines."""
+    """Column ``column`` against time, one line per trajectory (label = its key, style
+    :func:`line_style` of its position — or of its position in ``order``, the labels of the whole
+    figure), then the reference lines ``hlines``. ``legend``: font size of an axes legend (None: no
+    legend; figures use one :func:`figure_legend`). With ``required=False`` trajectories without the
+    column are skipped (their style stays reserved). Returns the trajectories' lines."""
     _check_column(trajs, column, required)
     lines: list[Line2D] = []
     for i, (label, tr) in enumerate(trajs.items()):
         if column in tr:
-            lines += ax.plot(tr.t, tr[column], label=label, color=_color(i))
+            lines += draw_line(ax, tr.t, tr[column], _style_index(i, label, order), label)
     _hlines(ax, hlines)
     _finish(ax, xlabel, ylabel, title, legend)
     return lines
@@ -383,27 +460,35 @@ def draw_levels(
     mark_infeasible: bool = False,
     legend: float | None = None,
     required: bool = True,
+    order: Sequence[str] | None = None,
 ) -> list[Line2D]:
     """Barrier levels (or any signal whose sign is the point): :func:`draw_series` of ``column``, the
-    zero line ``zero`` and a symlog y axis (linear within ``±linthresh``; matplotlib's default when
-    None). ``mark_infeasible``: an × on the zero line at each step of a trajectory whose
-    ``diag.feasible`` is 0 (label ``"<label> infeasible"``). Returns the trajectories' lines."""
+    zero line ``zero`` (legend entry "zero" unless it has a label) and a symlog y axis (linear
+    within ``±linthresh``; matplotlib's default when None). ``mark_infeasible``: an × on the zero
+    line at each step of a trajectory whose ``diag.feasible`` is 0 (label ``"<label> infeasible"``,
+    in the trajectory's colour). Returns the trajectories' lines."""
     _check_column(trajs, column, required)
     lines: list[Line2D] = []
     for i, (label, tr) in enumerate(trajs.items()):
+        k = _style_index(i, label, order)
         if column in tr:
-            lines += ax.plot(tr.t, tr[column], label=label, color=_color(i))
+            lines += draw_line(ax, tr.t, tr[column], k, label)
         if mark_infeasible and "diag.feasible" in tr:
             bad = tr["diag.feasible"] == 0.0
             if bad.any():
                 ax.plot(
-                    tr.t[bad], np.zeros(int(bad.sum())), "x", color=_color(i), label=f"{label} infeasible"
+                    tr.t[bad],
+                    np.zeros(int(bad.sum())),
+                    "x",
+                    color=_color(k),
+                    ms=6,
+                    label=f"{label} infeasible",
                 )
     if linthresh is None:
         ax.set_yscale("symlog")
     else:
         ax.set_yscale("symlog", linthresh=linthresh)
-    _hlines(ax, [zero])
+    _hlines(ax, [zero if zero.label is not None else HLine(zero.value, "zero", zero.color, zero.ls, zero.lw)])
     _finish(ax, xlabel, ylabel, title, legend)
     return lines
 
@@ -418,15 +503,17 @@ def draw_inputs(
     xlabel: str | None = "t [s]",
     title: str | None = None,
     legend: float | None = None,
+    order: Sequence[str] | None = None,
 ) -> list[Line2D]:
     """Applied input ``u.<name>`` of every trajectory, held over each interval (steps), with the
-    input box as grey dash-dot lines: ``box = (lo, hi)``, default the ``u_bounds`` row of ``name`` in
-    the first trajectory's metadata (infinite bounds are not drawn). Returns the trajectories' lines."""
+    input box as grey dash-dot lines labelled "input bound": ``box = (lo, hi)``, default the
+    ``u_bounds`` row of ``name`` in the first trajectory's metadata (infinite bounds are not drawn).
+    Returns the trajectories' lines."""
     column = f"u.{name}"
     _check_column(trajs, column, True)
     lines: list[Line2D] = []
     for i, (label, tr) in enumerate(trajs.items()):
-        lines += ax.step(tr.t, tr[column], where="post", label=label, color=_color(i))
+        lines += draw_line(ax, tr.t, tr[column], _style_index(i, label, order), label, step=True)
     if box is None and trajs:
         first = next(iter(trajs.values()))
         bounds = first.meta.get("u_bounds")
@@ -434,7 +521,7 @@ def draw_inputs(
             rows = np.asarray(bounds, dtype=float).reshape(-1, 2)
             box = rows[first.input_names.index(name)]
     if box is not None:
-        _hlines(ax, [HLine(float(b), color="gray", ls="-.") for b in box if np.isfinite(b)])
+        _hlines(ax, [HLine(float(b), "input bound", "gray", "-.") for b in box if np.isfinite(b)])
     _finish(ax, xlabel, ylabel if ylabel is not None else name, title, legend)
     return lines
 
@@ -447,23 +534,29 @@ def draw_paths(
     *,
     obstacles: Sequence[tuple[tuple[float, float], float]] = (),
     targets: Sequence[tuple[float, float]] = (),
+    start: bool = False,
     xlabel: str | None = None,
     ylabel: str | None = None,
     title: str | None = None,
     legend: float | None = None,
+    order: Sequence[str] | None = None,
 ) -> list[Line2D]:
     """Paths in the plane: column ``y`` against column ``x`` for every trajectory, each obstacle
-    ``(centre, radius)`` as a grey disc, each target as a black star; equal axis scales. Axis labels
-    default to the state names. Returns the trajectories' lines."""
+    ``(centre, radius)`` as a grey disc (legend "obstacle"), each target as a black star ("target"),
+    with ``start`` the first trajectory's first point as a black circle ("start"); equal axis
+    scales. Axis labels default to the state names. Returns the trajectories' lines."""
     _check_column(trajs, x, True)
     _check_column(trajs, y, True)
     lines: list[Line2D] = []
     for i, (label, tr) in enumerate(trajs.items()):
-        lines += ax.plot(tr[x], tr[y], label=label, color=_color(i))
+        lines += draw_line(ax, tr[x], tr[y], _style_index(i, label, order), label)
     for centre, radius in obstacles:
-        ax.add_patch(Circle(tuple(centre), radius, color="grey", alpha=0.4))
+        ax.add_patch(Circle(tuple(centre), radius, color="grey", alpha=0.4, label="obstacle"))
     for tx, ty in targets:
-        ax.plot([tx], [ty], "k*", ms=12)
+        ax.plot([tx], [ty], "k*", ms=12, ls="none", label="target")
+    if start and trajs:
+        first = next(iter(trajs.values()))
+        ax.plot([first[x][0]], [first[y][0]], "ko", ms=6, mfc="white", ls="none", label="start")
     ax.set_aspect("equal")
     _finish(
         ax,
@@ -487,7 +580,9 @@ def plot_comparison(
 ) -> Figure:
     """A comparison grid of levels: one column of panels per group (titled by its key), one row per
     column of ``rows`` (``{column: y label}``), each panel a :func:`draw_levels` of the group's
-    trajectories; time axes shared, the legend in the top row."""
+    trajectories (one label, one style in every panel); time axes shared (the longest horizon),
+    one figure legend of font size ``legend`` (None: none), axes squashed by an outlier clipped
+    (:func:`finish_figure`)."""
     if not groups or not rows:
         raise ValueError("a comparison needs at least one group and one row")
     fig, ax = figure_grid(
@@ -497,7 +592,7 @@ def plot_comparison(
         figsize=figsize or (5.5 * len(groups), 3.25 * len(rows)),
         sharex=True,
     )
-    last = len(rows) - 1
+    order = list(dict.fromkeys(label for trajs in groups.values() for label in trajs))
     for j, (gname, trajs) in enumerate(groups.items()):
         for i, (column, ylabel) in enumerate(rows.items()):
             draw_levels(
@@ -505,10 +600,231 @@ def plot_comparison(
                 trajs,
                 column,
                 ylabel=ylabel,
-                xlabel="t [s]" if i == last else None,
+                xlabel="t [s]",
                 title=gname if i == 0 else None,
                 zero=zero,
                 linthresh=linthresh,
-                legend=legend if i == 0 else None,
+                order=order,
             )
+    finish_figure(fig, xlim=horizon(*groups.values()), legend=legend is not None, fontsize=legend or 7)
     return fig
+
+
+# ---------------------------------------------------------------------- the rules of a figure
+def horizon(*groups: Trajectories) -> tuple[float, float]:
+    """``(first t, last t)`` over every trajectory of the mappings ``groups``: the common time range."""
+    ts = [tr.t for trajs in groups for tr in trajs.values() if len(tr.t)]
+    if not ts:
+        raise ValueError("no trajectory to take a horizon from")
+    return float(min(t[0] for t in ts)), float(max(t[-1] for t in ts))
+
+
+def share_time_range(axes: Iterable[Axes], xlim: tuple[float, float]) -> None:
+    """The same x range ``xlim`` (e.g. :func:`horizon`) on every axes of ``axes``."""
+    for ax in axes:
+        ax.set_xlim(*xlim)
+
+
+def _is_time_axis(ax: Axes) -> bool:
+    return bool(_TIME_LABEL.match(ax.get_xlabel()))
+
+
+def _samples(ax: Axes) -> tuple[list[tuple[np.ndarray, str]], np.ndarray]:
+    """Finite y data of the data lines of ``ax`` (with their labels) and the reference values."""
+    data: list[tuple[np.ndarray, str]] = []
+    refs: list[float] = []
+    for ln in ax.get_lines():
+        y = np.asarray(ln.get_ydata(), dtype=float).reshape(-1)
+        y = y[np.isfinite(y)]
+        if not y.size:
+            continue
+        if ln.get_gid() == "reference":
+            refs.append(float(y[0]))
+        else:
+            data.append((y, str(ln.get_label())))
+    return data, np.asarray(refs, dtype=float)
+
+
+def _robust_range(
+    ax: Axes, fraction: float, margin: float
+) -> tuple[tuple[float, float], tuple[float, float], Any] | None:
+    """In the y scale's coordinates: ``(robust lo, hi)`` — the range of every line without its own
+    ``fraction`` most extreme samples on each side (a line too short to drop one sample counts in
+    full), widened to the reference lines and by ``margin`` of the span —, the ``(lo, hi)`` of all
+    data and the scale transform; None when no line is long enough to tell an outlier."""
+    data, refs = _samples(ax)
+    tr = ax.yaxis.get_transform()
+
+    def scaled(v: np.ndarray) -> np.ndarray:
+        out = np.asarray(tr.transform(np.asarray(v, dtype=float).reshape(-1, 1))).reshape(-1)
+        return np.sort(out[np.isfinite(out)])  # (a log axis maps 0 to -inf)
+
+    los, his, full_los, full_his, long_enough = [], [], [], [], False
+    for y, _ in data:
+        s = scaled(y)
+        if not s.size:
+            continue
+        k = int(fraction * s.size)
+        long_enough |= k >= 1
+        los.append(float(s[k]))
+        his.append(float(s[-1 - k]))
+        full_los.append(float(s[0]))
+        full_his.append(float(s[-1]))
+    if not long_enough:
+        return None
+    r = scaled(refs)
+    lo, hi = min([*los, *r]), max([*his, *r])
+    full_lo, full_hi = min([*full_los, *r]), max([*full_his, *r])
+    span = hi - lo
+    if span <= 0.0:
+        span = max(abs(hi), 1.0) * 0.1
+    return (lo - margin * span, hi + margin * span), (full_lo, full_hi), tr
+
+
+def robust_ylim(
+    ax: Axes, *, fraction: float = 0.01, factor: float = 3.0, margin: float = 0.08, note: bool = True
+) -> str | None:
+    """Clip the y range of ``ax`` when a few samples squash the rest: if the data's full range is
+    more than ``factor`` times the range without each line's ``fraction`` most extreme samples on
+    each side (in the axis's scale: linear, log or symlog; reference lines always kept in view; a
+    transient lasting longer than ``fraction`` of a line is data, not an outlier), the limits
+    follow the bulk (``margin`` of its span around it) and — with ``note`` — a note on the panel
+    names each clipped extreme, its line and how many samples lie outside. Returns the note (None:
+    nothing clipped)."""
+    got = _robust_range(ax, fraction, margin)
+    if got is None:
+        return None
+    (lo, hi), (full_lo, full_hi), tr = got
+    if full_hi - full_lo <= factor * (hi - lo) / (1.0 + 2.0 * margin):
+        return None
+    back = tr.inverted()
+    ylo, yhi = (float(v) for v in np.asarray(back.transform(np.array([[lo], [hi]]))).reshape(-1))
+    data, _ = _samples(ax)
+    parts = []
+    for side, outside, pick in (
+        ("min", lambda y: y < ylo, np.argmin),
+        ("max", lambda y: y > yhi, np.argmax),
+    ):
+        n = sum(int(outside(y).sum()) for y, _ in data)
+        if n:
+            values = [(float(y[pick(y)]), label) for y, label in data]
+            value, label = (min if side == "min" else max)(values)
+            parts.append(f"{side} {value:.3g} ({label}; {n} sample{'s' if n > 1 else ''} outside)")
+    if not parts:
+        return None
+    ax.set_ylim(ylo, yhi)
+    text = "clipped: " + ", ".join(parts)
+    if note:
+        ax.text(
+            0.01,
+            0.02,
+            text,
+            transform=ax.transAxes,
+            fontsize=6,
+            ha="left",
+            va="bottom",
+            color="0.25",
+            gid="clip-note",
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.7", "alpha": 0.85},
+        )
+    return text
+
+
+def figure_legend(
+    fig: Figure, *, fontsize: float = 7, ncols: int | None = None, loc: str = "outside lower center"
+) -> Any:
+    """One legend for the whole figure, below the panels: every labelled artist of every axes,
+    each label once (the first artist drawn with it), in drawing order; axes legends are removed."""
+    handles: list[Artist] = []
+    labels: list[str] = []
+    for ax in fig.axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles.append(h)
+                labels.append(label)
+        if ax.get_legend() is not None:
+            ax.get_legend().remove()
+    for leg in list(fig.legends):
+        leg.remove()
+    if not labels:
+        return None
+    n = ncols or min(len(labels), 5)
+    return fig.legend(handles, labels, loc=loc, ncols=n, fontsize=fontsize, frameon=False)
+
+
+def finish_figure(
+    fig: Figure,
+    *,
+    xlim: tuple[float, float] | None = None,
+    clip: bool = True,
+    legend: bool = True,
+    fontsize: float = 7,
+) -> Figure:
+    """Apply the figure rules: every time axis (x label ``t [..]``) to ``xlim`` (:func:`horizon`),
+    :func:`robust_ylim` on each time axis (``clip``), one :func:`figure_legend` (``legend``)."""
+    time_axes = [ax for ax in fig.axes if _is_time_axis(ax)]
+    for ax in time_axes:  # tick labels on every time axis (sharex hides the inner ones)
+        ax.xaxis.set_tick_params(labelbottom=True)
+    if xlim is not None:
+        share_time_range(time_axes, xlim)
+    if clip:
+        for ax in time_axes:
+            robust_ylim(ax)
+    if legend:
+        figure_legend(fig, fontsize=fontsize)
+    return fig
+
+
+def _style(ln: Line2D) -> tuple[Any, ...]:
+    return (to_rgba(ln.get_color()), ln.get_linestyle(), ln.get_marker())
+
+
+def figure_problems(fig: Figure, *, factor: float = 4.0, fraction: float = 0.01) -> list[str]:
+    """What breaks the figure rules (empty: none): an axis label without a unit in ``[..]`` (the x
+    axis of an axes whose gid is ``"categorical"`` excepted), a legend per axes or not exactly one
+    figure legend, a labelled artist missing from it or an unlabelled one (gid ``"part"``: a piece
+    of a labelled artist, e.g. a box plot's whiskers), two labels drawn in the same (colour, dash,
+    marker), time axes with different x ranges, a time axis whose y range is more than ``factor``
+    times the range of its data without each line's ``fraction`` most extreme samples and has no
+    clip note."""
+    problems: list[str] = []
+    axes = [ax for ax in fig.axes if ax.get_visible() and ax.axison]
+    if len(fig.legends) != 1:
+        problems.append(f"{len(fig.legends)} figure legends (want exactly one)")
+    named = {t.get_text() for leg in fig.legends for t in leg.get_texts()}
+    styles: dict[tuple[Any, ...], set[str]] = {}
+    for k, ax in enumerate(axes):
+        name = ax.get_title() or f"axes {k}"
+        if ax.get_gid() != "categorical" and not _UNIT.search(ax.get_xlabel()):
+            problems.append(f"{name}: x label {ax.get_xlabel()!r} has no unit [..]")
+        if not _UNIT.search(ax.get_ylabel()):
+            problems.append(f"{name}: y label {ax.get_ylabel()!r} has no unit [..]")
+        if ax.get_legend() is not None:
+            problems.append(f"{name}: a legend of its own")
+        for artist in [*ax.get_lines(), *ax.patches, *ax.collections]:
+            if artist.get_gid() == "part":
+                continue
+            label = str(artist.get_label())
+            if label.startswith("_"):
+                problems.append(f"{name}: an unlabelled {type(artist).__name__}")
+            elif label not in named:
+                problems.append(f"{name}: {label!r} is not in the legend")
+        for ln in ax.get_lines():
+            label = str(ln.get_label())
+            if ln.get_gid() != "part" and not label.startswith("_"):
+                styles.setdefault(_style(ln), set()).add(label)
+        if _is_time_axis(ax):
+            got = _robust_range(ax, fraction, 0.0)
+            noted = any(t.get_gid() == "clip-note" for t in ax.texts)
+            if got is not None and not noted:
+                (lo, hi), _, tr = got
+                ylim = np.asarray(tr.transform(np.array([[v] for v in ax.get_ylim()]))).reshape(-1)
+                if abs(ylim[1] - ylim[0]) > factor * max(hi - lo, 1e-300):
+                    problems.append(f"{name}: y range squashed by a few samples (no clip note)")
+    for labels in styles.values():
+        if len(labels) > 1:
+            problems.append(f"lines {sorted(labels)} share colour, dash and marker")
+    xlims = {tuple(np.round(ax.get_xlim(), 9)) for ax in axes if _is_time_axis(ax)}
+    if len(xlims) > 1:
+        problems.append(f"time axes with different x ranges {sorted(xlims)}")
+    return problems
