@@ -366,3 +366,37 @@ def test_ch3_figures_follow_the_rules(captured, tmp_path):
     assert len(captured) == 4
     for fig in captured:
         assert plot.figure_problems(fig) == [], fig.get_suptitle()
+
+
+def test_campaign_report_figures_follow_the_rules(captured, tmp_path):
+    import pandas as pd
+
+    from gpsafe.campaign import report
+    from gpsafe.campaign.certify import Certificate
+
+    rng = np.random.default_rng(0)
+    rows, certs = [], []
+    for sc in ("acc", "robot"):
+        for m in ("ch6-nominal", "egpbarrier"):
+            h = rng.normal(0.5, 0.3, 20)
+            rows += [
+                {
+                    "scenario": sc,
+                    "method": m,
+                    "options": "{}",
+                    "min_h_true": v,
+                    "mean_margin": v + 1.0,
+                    "time_to_target": 5.0 + v,
+                }
+                for v in h
+            ]
+            certs.append(
+                Certificate(sc, m, m, "{}", 20, int((h < 0).sum()), 0, 0.05, h.mean(), h.min(), 5.0, 1.0, 1.5)
+            )
+    report.figures(tmp_path, certs, pd.DataFrame(rows), 0.05)
+    assert len(captured) == 3
+    for fig in captured:
+        assert plot.figure_problems(fig) == [], fig.get_suptitle()
+    ylabels = [a.get_ylabel() for fig in captured for a in fig.axes]
+    assert "min true h(x) [m]" in ylabels and "min true h(x) [m²]" in ylabels
+    assert "P(violation) [-]" in ylabels and "time to target [s]" in ylabels

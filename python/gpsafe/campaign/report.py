@@ -38,7 +38,8 @@ def figures(
     out: Path, certs: list[Certificate], df: Any, rho: float, defaults: dict[str, Any] | None = None
 ) -> list[Path]:
     """Violation rate with its interval per method, min-h distribution, conservativeness
-    (``defaults``: the family's option defaults, to label cells by what differs)."""
+    (``defaults``: the family's option defaults, to label cells by what differs); units on every
+    value axis (h in the plant's unit: :func:`_h_unit`), one legend per figure."""
     from gpsafe.sim import plot
 
     if not certs:
@@ -64,13 +65,23 @@ def figures(
         lo = np.array([c.interval[0] for c in cs])
         hi = np.array([c.interval[1] for c in cs])
         pos = np.arange(len(cs))
-        a.errorbar(pos, rate, yerr=[rate - lo, hi - rate], fmt="o", capsize=4)
+        bars = a.errorbar(
+            pos,
+            rate,
+            yerr=[rate - lo, hi - rate],
+            fmt="o",
+            capsize=4,
+            label=f"violation rate, {int(CONFIDENCE * 100)} % interval",
+        )
+        for part in bars.get_children():
+            part.set_gid("part")  # named by the container's legend entry
         a.axhline(rho, color="r", ls="--", lw=1, label=f"ρ = {rho:g}")
         a.set_xticks(pos, labels, rotation=30, ha="right", fontsize=8)
         a.set_ylim(-0.02, 1.02)
-        a.set_ylabel("P(violation)")
+        _categorical(a)
+        a.set_ylabel("P(violation) [-]")
         a.set_title(sc)
-        a.legend(fontsize=8)
+    plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "violation_rate.png", formats=("png",), dpi=110)
 
     fig, ax = plot.figure_grid(1, ns, title="Distribution of the minimum true h over seeds")
@@ -82,18 +93,18 @@ def figures(
             sel = df[(df.scenario == sc) & (df.method == c.method) & (df.options == c.options)]
             v = sel["min_h_true"].to_numpy(dtype=float)
             data.append(v[np.isfinite(v)])
-        a.boxplot(data, tick_labels=[c.label for c in cs])
-        a.axhline(0.0, color="k", lw=0.8)
-        a.tick_params(axis="x", rotation=30, labelsize=8)
-        a.set_ylabel("min h(x) [true]")
+        _boxes(a, data, [c.label for c in cs])
+        a.axhline(0.0, color="k", lw=0.8, label="h = 0 (safety boundary)")
+        a.set_ylabel(f"min true h(x) [{_h_unit(sc)}]")
         a.set_title(sc)
+    plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "min_h.png", formats=("png",), dpi=110)
 
     fig, ax = plot.figure_grid(2, ns, title="Conservativeness: mean true h and time to target")
     for j, sc in enumerate(scenarios):
         cs = [c for c in certs if c.scenario == sc]
         for i, (col, ylabel) in enumerate(
-            [("mean_margin", "mean h [true]"), ("time_to_target", "time to target [s]")]
+            [("mean_margin", f"mean true h [{_h_unit(sc)}]"), ("time_to_target", "time to target [s]")]
         ):
             a = ax[i, j]
             data = []
@@ -101,12 +112,45 @@ def figures(
                 sel = df[(df.scenario == sc) & (df.method == c.method) & (df.options == c.options)]
                 v = sel[col].to_numpy(dtype=float)
                 data.append(v[np.isfinite(v)])
-            a.boxplot(data, tick_labels=[c.label for c in cs])
-            a.tick_params(axis="x", rotation=30, labelsize=8)
+            _boxes(a, data, [c.label for c in cs])
             a.set_ylabel(ylabel)
             a.set_title(sc)
+    plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "conservativeness.png", formats=("png",), dpi=110)
     return written
+
+
+def _h_unit(scenario: str) -> str:
+    """The unit of the safety function h of a built-in scenario's plant: the ACC's distances are in
+    m (h = z − D, or the headway of Chapter 5), the robot's h = ‖p − c‖² − R² is in m²; a user
+    plant's unit is not known here."""
+    if ":" in scenario:
+        return "unit of h"
+    if "robot" in scenario:
+        return "m²"
+    if "acc" in scenario:
+        return "m"
+    return "unit of h"
+
+
+def _categorical(ax: Any) -> None:
+    """A method axis: labelled "method", no unit (gid ``categorical`` for plot.figure_problems)."""
+    ax.set_xlabel("method")
+    ax.set_gid("categorical")
+
+
+def _boxes(ax: Any, data: list[Any], labels: list[str]) -> None:
+    """Box plots of ``data`` over the method axis, one legend entry for the first median."""
+    parts = ax.boxplot(data, tick_labels=labels)
+    for artists in parts.values():
+        for artist in artists:
+            artist.set_gid("part")
+    if parts["medians"]:
+        first = parts["medians"][0]
+        first.set_gid(None)
+        first.set_label("median (box: quartiles, whiskers: 1.5 IQR, ○: beyond)")
+    ax.tick_params(axis="x", rotation=30, labelsize=8)
+    _categorical(ax)
 
 
 def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:

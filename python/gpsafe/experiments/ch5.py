@@ -523,7 +523,7 @@ def claim_r52(run: ScenarioRun, cid: str = "R5.2", note: str = "") -> Claim:
 # ------------------------------------------------------------------------------------ figures
 def figure(run: ScenarioRun, path: Path) -> Path:
     """Panels like the thesis figure: ACC (a) speed with the leader speed v0, (b) h [m], (c) input
-    [N] with its box, (d) θ̂ [-] with the true θ; robot (a) path [m] with the obstacle, the target
+    [N] (with its box when the run records ``u_bounds``), (d) θ̂ [-] with the true θ; robot (a) path [m] with the obstacle, the target
     and the start, (b) β0 [m²], (c) β1 [m²/s], (d) u1, (e) u2 [N], (f) θ̂1, (g) θ̂2 [-] with the true
     values. One legend, one time range, axes squashed by a few samples clipped with a note."""
     trajs = {LABELS[m]: tr for m, tr in run.trajectories.items()}
