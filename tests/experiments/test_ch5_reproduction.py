@@ -1,8 +1,8 @@
 """Quick-mode Chapter 5 reproduction: the claims come from the runs just made (recomputed from the saved
 trajectories), and what the runs show about the methods holds (the estimator starts at the detection
-time, ``v_max`` starts at the largest error the bounds allow and does not grow).  The class-K sweep
-rows are the same claim functions on runs with another gain (``run(config, sweep=...)``); they are
-left out here to keep the test short."""
+time, ``v_max`` starts at the largest error the bounds allow and does not grow), and the verdicts of
+the open-choice sweeps (campaign engine) follow from their saved runs.  The class-K gain sweep
+(``run(config, sweep=...)``, full mode) is left out here to keep the test short."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest
 from gpsafe.experiments import RunConfig, ch5, write_report
 from gpsafe.sim import Trajectory
 
-SWEEP = ()  # no sweep rows here (CI time): the main rows are what the saved runs are checked against
+SWEEP = ()  # no class-K sweep here (CI time); the quick sweeps (fault size, detection delay) run
 
 
 @pytest.fixture(scope="module")
@@ -110,3 +110,42 @@ def test_the_printed_acc_drift_makes_the_car_safer(quick_run):
     claims = {c.id: c for c in res.claims}
     assert claims["R5.1"].measured["CBF: min_h_true"] > 0
     assert claims["R5.1p"].measured["CBF: min_h_true"] < 0
+
+
+def test_sweep_verdicts_come_from_the_saved_runs(quick_run):
+    """Each sweep row's verdicts are the claim functions on the trajectories the engine saved (the
+    campaigns resumed: nothing reruns), the run's own value gives the main run's verdict, and the
+    option reached the runs."""
+    from gpsafe.campaign import ch5 as fam
+    from gpsafe.campaign import choices
+
+    config, res = quick_run
+    claims = {c.id: c for c in res.claims}
+    st = ch5.settings(config)
+    out = config.outdir / "ch5" / "open_choices"
+    plan = fam.plan(True, st.sweep, st.sweep_scenarios)
+    assert [sw.option for sw in plan] == ["fault_loss_scale", "detection_delay"]
+    for sw in plan:
+        for plant in sw.plants:
+            cid, fn = {"acc-push": ("R5.1p", ch5.claim_r51), "robot": ("R5.2", ch5.claim_r52)}[plant]
+            (row,) = [r for r in claims[cid].sweeps if r.choice == sw.label]
+            assert row.values == [str(v) for v in sw.values] and len(row.verdicts) == len(sw.values)
+            thetas = []
+            for v, verdict in zip(sw.values, row.verdicts, strict=True):
+                opts = {"dt": st.dt, "max_points": st.max_points}
+                _, df = choices.run_option(
+                    out, plant, sw.option, v, fam.SWEEP_METHODS, opts, scenarios_of=fam.scenarios_of
+                )
+                assert df["error"].isna().all() and len(df) == 6
+                setup = fam.make_setup(plant, fam.task_options(df.iloc[0])).setup
+                mets = {}
+                for _, r in df.iterrows():
+                    tr = Trajectory.load(r["trajectory"])
+                    assert tr.meta["task"]["options"][sw.option] == v
+                    mets[r["method"]] = ch5.run_metrics(tr, setup)
+                thetas.append(tuple(setup.theta))
+                again = fn(ch5.ScenarioRun(plant, "", setup, {}, {}, mets), cid)
+                assert again.verdict == verdict
+            assert row.verdicts[list(sw.values).index(sw.used)] == claims[cid].verdict
+            if sw.option == "fault_loss_scale":
+                assert len(set(thetas)) == len(sw.values)  # the option changed the true fault

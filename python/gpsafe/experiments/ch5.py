@@ -10,8 +10,14 @@ Pipeline per plant (ACC (5.25), robot (5.26)):
 3. **Runs** of every method on the true plant (bundled FMU by default, ``config.plant="native"`` for
    CVODE) with the gain fault ``Θ`` from ``t_F`` (ACC ``θ = 0.7`` at 6 s, robot ``(0.7, 0.6)`` at 2 s),
    the detection time = the onset.
-4. **Claims** from the metrics of those runs (:func:`run_metrics`), never stored; the class-K gain
-   sweep repeats the runs for a few gains and reports each verdict.
+4. **Claims** from the metrics of those runs (:func:`run_metrics`), never stored; each claim lists
+   its open choices (:data:`OPEN_CHOICES`) and its verdict across a sweep of each (:func:`plan`: the
+   fault size and the detection time in quick mode, also the class-K gains, the estimator gain and
+   the drift error in full mode), run on the campaign engine (:mod:`gpsafe.campaign.ch5`: C++
+   episodes, seed 0 without jitter, every trajectory saved, the verdicts recomputed from the files).
+
+``--seeds N`` runs seeds 1..N on the campaign engine with ``--plant native`` (the sequential loop
+otherwise); a seed's variation is :func:`seed_variation`.
 """
 
 from __future__ import annotations
@@ -100,6 +106,12 @@ class PlantSetup:
     gp_length_scale: Any = 1.0
     x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_tol: float = 0.1
+    detection_delay: float = 0.0  # s: the estimator starts at onset + this (the thesis: at the onset)
+    onset_jitter: float = 0.0  # s: half-width of a seed's fault-onset jitter
+
+    @property
+    def detection_time(self) -> float:
+        return self.fault_onset + self.detection_delay
 
     @property
     def h(self) -> Any:
@@ -119,14 +131,38 @@ ACC_GAIN, ROBOT_GAINS = 1.0, (1.0, 1.0)
 ACC_DRIFTS = {"printed": {}, "push": {"df0": -0.6, "df1": -3.0, "df2": -2.0}}
 
 
-def acc_setup(gain: float = ACC_GAIN, drift: str = "printed") -> PlantSetup:
+def _drift_scaled(
+    factory: Callable[..., PlantModels], overrides: dict[str, float], scale: float
+) -> PlantModels:
+    """``factory(**overrides)`` with every uncertain parameter (the drift error Δf) times ``scale``
+    (0: the nominal drift is exact, the setting of Lemma 5.4.1)."""
+    pm = factory(**overrides)
+    if scale == 1.0:
+        return pm
+    if not (math.isfinite(scale) and scale >= 0):
+        raise ValueError(f"drift_scale must be a finite number >= 0, got {scale!r}")
+    nominal = set(pm.nominal.params.as_dict())
+    unc = {k: scale * v for k, v in pm.true.params.as_dict().items() if k not in nominal}
+    return factory(**{**overrides, **unc})
+
+
+def _drift_name(drift: str, scale: float) -> str:
+    """The suffix of the true model's name (the exported FMU is cached by name)."""
+    parts = [] if drift == "printed" else [drift]
+    if scale != 1.0:
+        parts.append(f"d{scale:g}".replace(".", "p"))
+    return "_".join(parts)
+
+
+def acc_setup(gain: float = ACC_GAIN, drift: str = "printed", drift_scale: float = 1.0) -> PlantSetup:
     """ACC (5.25): ``u_ref = F_r(v)`` (the force that holds the speed), ``θ = 0.7`` from 6 s;
-    ``drift`` one of :data:`ACC_DRIFTS`."""
+    ``drift`` one of :data:`ACC_DRIFTS`, ``drift_scale`` a factor on its Δf."""
     if drift not in ACC_DRIFTS:
         raise ValueError(f"drift must be one of {sorted(ACC_DRIFTS)}, got {drift!r}")
-    pm = acc_ch5(**ACC_DRIFTS[drift])
-    if drift != "printed":  # its own name: the exported FMU of the true plant is cached by name
-        pm = replace(pm, true=_renamed(pm.true, f"{pm.true.name}_{drift}"))
+    pm = _drift_scaled(acc_ch5, ACC_DRIFTS[drift], float(drift_scale))
+    suffix = _drift_name(drift, float(drift_scale))
+    if suffix:  # its own name: the exported FMU of the true plant is cached by name
+        pm = replace(pm, true=_renamed(pm.true, f"{pm.true.name}_{suffix}"))
     P = pm.nominal.params.as_dict()
 
     def drag(t: Any, x: Any) -> Any:  # generic arithmetic: also the compiled policy's reference
@@ -151,6 +187,7 @@ def acc_setup(gain: float = ACC_GAIN, drift: str = "printed") -> PlantSetup:
         # it learned as soon as the car drives past the collected positions): l = (∞, 1, 1)
         gp_length_scale=[P_IGNORED, 1.0, 1.0],
         x0_jitter=np.array([0.0, 1.0, 5.0]),
+        onset_jitter=0.5,
     )
 
 
@@ -169,11 +206,14 @@ def _renamed(system: ControlAffineSystem, name: str) -> ControlAffineSystem:
     )
 
 
-def robot_setup(gains: tuple[float, float] = ROBOT_GAINS) -> PlantSetup:
+def robot_setup(gains: tuple[float, float] = ROBOT_GAINS, drift_scale: float = 1.0) -> PlantSetup:
     """Mobile robot (5.26): ``u_ref = −K x`` with ``K = [[1,0,1,0],[0,1,0,1]]`` (printed transposed),
     the hybrid law ``sat(−K x)`` within 0.2 m of the target (``−K x`` alone cannot reach it under a
-    constant drift), ``Θ = diag(0.7, 0.6)`` from 2 s."""
-    pm = robot_ch5()
+    constant drift), ``Θ = diag(0.7, 0.6)`` from 2 s; ``drift_scale`` a factor on the drift error."""
+    pm = _drift_scaled(robot_ch5, {}, float(drift_scale))
+    suffix = _drift_name("printed", float(drift_scale))
+    if suffix:
+        pm = replace(pm, true=_renamed(pm.true, f"{pm.true.name}_{suffix}"))
     K = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0]])
     return PlantSetup(
         key="robot",
@@ -191,6 +231,7 @@ def robot_setup(gains: tuple[float, float] = ROBOT_GAINS) -> PlantSetup:
         goal=Goal([0.0, 0.0], 0.2, K, states=[0, 1]),
         drift_states=(2, 3),
         x0_jitter=np.array([0.1, 0.1, 0.0, 0.0]),
+        onset_jitter=0.2,
     )
 
 
@@ -239,14 +280,30 @@ class Settings:
 
     dt: float
     max_points: int
-    sweep: tuple[float, ...]  # class-K gains of the sweep besides the main one (ACC_GAIN, ROBOT_GAINS)
-    sweep_scenarios: tuple[str, ...]  # the scenarios the sweep repeats
+    sweep: tuple[float, ...]  # class-K gains k of the open-choice sweep (empty: not swept)
+    sweep_scenarios: tuple[str, ...]  # the plants the open-choice sweeps run on
 
 
 def settings(config: RunConfig) -> Settings:
     if config.quick:  # the printed-drift ACC never activates a barrier: swept in full mode only
-        return Settings(0.05, 200, (0.5,), ("acc-push", "robot"))
-    return Settings(0.01, 800, (0.25, 0.5, 2.0, 4.0), ("acc", "acc-push", "robot"))
+        return Settings(0.05, 200, (), ("acc-push", "robot"))
+    return Settings(0.01, 800, (0.25, 0.5, 1.0, 2.0, 4.0), ("acc", "acc-push", "robot"))
+
+
+def seed_variation(
+    setup: PlantSetup, seed: int, jitter: float = 1.0, dt: float | None = None
+) -> tuple[np.ndarray, float, int]:
+    """``(x0, fault onset, data noise seed)`` of ``seed``: with ``rng = default_rng([seed, 5])`` the
+    initial state ``x0 + jitter·U(−1, 1)·x0_jitter`` and the onset ``t_F + jitter·U(−1, 1)·onset_jitter``,
+    moved to the first control instant at or after it when ``dt`` is given (where the C++ episode's
+    fault starts, so the Python loop and the campaign see the same fault); the data noise seed is
+    ``seed`` (seed 0 without jitter is the main run)."""
+    rng = np.random.default_rng([int(seed), 5])
+    x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * setup.onset_jitter
+    if dt is not None:
+        onset = max(0, math.ceil(onset / dt - 1e-9)) * dt
+    return np.asarray(x0, dtype=float), float(onset), int(seed)
 
 
 def _barrier(setup: PlantSetup) -> HOCBF:
@@ -271,6 +328,22 @@ def collect_data(
         progress=False,
         config={"run_id": run_id, "scenario": f"{setup.key}-data", "method": method},
     )
+    ds, drift = datasets_of(setup, traj, st, seed)
+    ds.meta.update(run_id=run_id)
+    if path is not None:
+        atomic_write(path, ds.save)
+        for i, d in drift.items():
+            atomic_write(path.with_name(f"{path.stem}_drift_x{i}.npz"), d.save)
+    return ds, drift
+
+
+def datasets_of(
+    setup: PlantSetup, traj: Trajectory, st: Settings, seed: int
+) -> tuple[ResidualDataset, dict[int, ResidualDataset]]:
+    """The measurements of a data-collection run (the Python loop's or the C++ episode's): the
+    barrier residual with noise seed ``seed`` up to the first negative level, and the drift residual
+    of each uncertain state on the same samples (``default_rng([seed, 5])``), each thinned to
+    ``st.max_points``."""
     ds = residuals_from_trajectory(
         traj, ResidualTarget(_barrier(setup)), NOISE_STD, seed, stop_at_violation=True
     )
@@ -282,11 +355,7 @@ def collect_data(
         d = measure_residuals(traj.x[: n + 1], traj.u[:n], np.diff(traj.t[: n + 1]), target, NOISE_STD, rng)
         drift[i] = thin(d, st.max_points)
     ds = thin(ds, st.max_points)
-    ds.meta.update(run_id=run_id, plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
-    if path is not None:
-        atomic_write(path, ds.save)
-        for i, d in drift.items():
-            atomic_write(path.with_name(f"{path.stem}_drift_x{i}.npz"), d.save)
+    ds.meta.update(plant=setup.key, seed=seed, noise_variance=NOISE_STD**2)
     return ds, drift
 
 
@@ -372,14 +441,15 @@ def run_scenario(
     outdir: Path | None,
     extra_meta: dict[str, Any] | None = None,
 ) -> ScenarioRun:
-    """Every method of the plant under the gain fault ``Θ`` from ``onset`` (detection = onset)."""
+    """Every method of the plant under the gain fault ``Θ`` from ``onset`` (detection at the onset
+    plus ``setup.detection_delay``)."""
     fault = ActuatorFault(onset, gain=setup.theta, name=f"gain@{onset:g}")
     trajs, paths, mets = {}, {}, {}
     for method in setup.methods:
         path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
         traj = simulate(
             plant,
-            build(method, setup, gps, onset),
+            build(method, setup, gps, onset + setup.detection_delay),
             setup.t_final,
             st.dt,
             x0=x0,
@@ -592,11 +662,19 @@ def _choices(st: Settings, config: RunConfig) -> list[str]:
         f"mode {mode}: control period dt = {st.dt} s (data sampled at the same dt), at most {st.max_points} "
         "training points (uniform thinning); thesis horizons not printed: 20 s for both plants",
         f"class-K functions (not printed): α(h) = {ACC_GAIN} h (ACC, r = 1), α1 = α2 = {ROBOT_GAINS[0]} s (robot), "
-        "identical for every method; sweep over k ∈ "
-        + ", ".join(f"{g:g}" for g in st.sweep)
-        + " in the rows R5.x-k… (scenarios "
+        "identical for every method"
+        + (
+            "; swept over k ∈ "
+            + ", ".join(f"{g:g}" for g in st.sweep)
+            + " (open-choice sweep rows of each claim)"
+            if st.sweep
+            else ""
+        ),
+        "open-choice sweeps (campaign engine, C++ episodes on the native plant, seed 0 without jitter, the "
+        "printed methods, one choice at a time, plants "
         + ", ".join(st.sweep_scenarios)
-        + ")",
+        + "): "
+        + "; ".join(f"{sw.label} ∈ {{{', '.join(map(str, sw.values))}}}" for sw in _plan(config, st)),
         "estimator (5.15)-(5.16): update on Θ̂ (the thesis writes Θ̃'), Θ̂ projected on the known bounds, Q = ∫ωᵀω "
         "(m × m), started at the detection time (= the fault onset) with x̂ = x, ω = 0, ϑ = e = 0, Q = 0; integrated "
         "over each control interval by 4 RK4 substeps with the previous command held and x interpolated linearly",
@@ -618,8 +696,10 @@ def _choices(st: Settings, config: RunConfig) -> list[str]:
         "'safe' = every logged level and the true h ≥ −1e-6·|h(x0)|; 'conservative' = mean true h (time average); "
         "'θ̂ → θ' = final ‖Θ̂ − Θ‖ within 10 % of the initial error; 'reaches' = within 0.1 m of the target and "
         "stays; a stall = final distance > 0.1 m with speed < 0.05 m/s",
-        "seeds: data noise seed, x0 jitter U(±1 m/s, ±5 m) on (v, z) (ACC) / U(±0.1 m) on the position (robot), "
-        "fault onset jitter U(±0.5 s) (ACC) / U(±0.2 s) (robot); a violation = true h < 0 at some step",
+        "seeds (--seeds N, seeds 1..N): data noise seed s, with rng = default_rng([s, 5]) x0 jitter U(±1 m/s, ±5 m) "
+        "on (v, z) (ACC) / U(±0.1 m) on the position (robot), fault onset jitter U(±0.5 s) (ACC) / U(±0.2 s) "
+        "(robot); a violation = true h < 0 at some step; with --plant native on the campaign engine (C++ "
+        "episodes, <out>/ch5/campaign), else the Python loop",
     ]
 
 
@@ -659,21 +739,66 @@ def _setups(gain: float | None = None) -> list[tuple[PlantSetup, str]]:
     ]
 
 
-def _claims(runs: dict[str, ScenarioRun], suffix: str = "", note: str = "") -> list[Claim]:
-    """The claim rows of the scenarios in ``runs`` (R5.1 printed ACC, R5.1p pushing drift, R5.2 robot)."""
+#: every unprinted quantity each claim's verdict may depend on (swept ones get a sweep row)
+OPEN_CHOICES = {
+    "R5.1": [
+        "class-K gain k",
+        "fault size (gain loss 1 − θ)",
+        "detection time (= onset)",
+        "estimator gain η",
+        "drift error Δf (printed: more drag)",
+        "horizon 20 s",
+        "control period dt",
+    ],
+    "R5.1p": [
+        "class-K gain k",
+        "fault size (gain loss 1 − θ)",
+        "detection time (= onset)",
+        "estimator gain η",
+        "drift error Δf (sign flipped)",
+        "horizon 20 s",
+        "control period dt",
+    ],
+    "R5.2": [
+        "class-K gains α1 = α2 = k",
+        "fault size (gain loss 1 − θ)",
+        "detection time (= onset)",
+        "estimator gain η",
+        "drift error Δx (printed)",
+        "hybrid-law radius 0.2 m",
+        "horizon 20 s",
+        "control period dt",
+    ],
+}
+
+#: (claim id, claim function, scenario) of each claim row
+CLAIMS = (("R5.1", claim_r51, "acc"), ("R5.1p", claim_r51, "acc-push"), ("R5.2", claim_r52, "robot"))
+#: the methods each claim function reads
+CLAIM_METHODS = {claim_r51: ACC_METHODS, claim_r52: ROBOT_METHODS}
+
+
+def _claims(runs: dict[str, ScenarioRun]) -> list[Claim]:
+    """The claim rows of the scenarios in ``runs`` (R5.1 printed ACC, R5.1p pushing drift, R5.2
+    robot; a scenario whose run lacks a method the claim reads is left out), with their open choices."""
     push = " [drift sign flipped: pushes toward the boundary]"
-    rows = {
-        "acc": lambda r: claim_r51(r, "R5.1" + suffix, note),
-        "acc-push": lambda r: claim_r51(r, "R5.1p" + suffix, push + note),
-        "robot": lambda r: claim_r52(r, "R5.2" + suffix, note),
-    }
-    return [row(runs[key]) for key, row in rows.items() if key in runs]
+    out = []
+    for cid, fn, key in CLAIMS:
+        run = runs.get(key)
+        if run is None or any(m not in run.metrics for m in CLAIM_METHODS[fn]):
+            continue
+        claim = fn(run, cid, push if key == "acc-push" else "")
+        claim.open_choices = list(OPEN_CHOICES[cid])
+        out.append(claim)
+    return out
+
+
+claims_of = _claims
 
 
 def run(config: RunConfig, sweep: Sequence[float] | None = None) -> ChapterResult:
     """Run the Chapter 5 experiments (see module doc) and return the claims, figures and files;
-    ``sweep``: the class-K gains of the sweep rows (default: the mode's, :func:`settings`), on the
-    mode's ``sweep_scenarios``."""
+    ``sweep``: the class-K gains of the open-choice sweep (default: the mode's, :func:`settings`;
+    ``()``: no class-K sweep). ``config.sweeps = False`` skips every open-choice sweep."""
     st = settings(config)
     if sweep is not None:
         st.sweep = tuple(float(g) for g in sweep)
@@ -684,9 +809,8 @@ def run(config: RunConfig, sweep: Sequence[float] | None = None) -> ChapterResul
     runs: dict[str, ScenarioRun] = {}
     for setup, fig in _setups():
         plant = true_plant(setup.models.true, config)
-        r, ds = _pipeline(
-            setup, st, config, plant, 0, setup.models.x0.copy(), setup.fault_onset, traj_dir, fig
-        )
+        x0, onset, data_seed = seed_variation(setup, 0, 0.0)  # the thesis x0 and onset
+        r, ds = _pipeline(setup, st, config, plant, data_seed, x0, onset, traj_dir, fig)
         runs[setup.key] = r
         result.choices.append(
             f"{setup.key} data: {len(ds)} points, collection ended at t = {ds.meta.get('t_end'):.3g} s "
@@ -700,39 +824,81 @@ def run(config: RunConfig, sweep: Sequence[float] | None = None) -> ChapterResul
         result.figures.append(figure(r, out / f"{names[key]}.png"))
         for method, p in r.paths.items():
             result.trajectories[f"{key}/{method}"] = p
-    # the class-K gain sweep: the printed methods only, no files kept
-    for gain in st.sweep:
-        sweep_runs = {}
-        for setup, fig in _setups(gain):
-            if setup.key not in st.sweep_scenarios:
-                continue
-            plant = true_plant(setup.models.true, config)
-            methods = ACC_METHODS if setup.key.startswith("acc") else ROBOT_METHODS
-            sweep_runs[setup.key] = _pipeline(
-                setup, st, config, plant, 0, setup.models.x0.copy(), setup.fault_onset, None, fig, methods
-            )[0]
-        result.claims += _claims(sweep_runs, f"-k{gain:g}", f" (class-K gain k = {gain:g})")
+    if config.sweeps:
+        _open_choice_sweeps(config, st, result)
         if config.progress:
-            print(f"[ch5] sweep k = {gain:g} done, {time.perf_counter() - t0:.0f} s")
+            print(f"[ch5] open-choice sweeps done, {time.perf_counter() - t0:.0f} s")
     if config.seeds > 0:
-        result.seed_stats = seed_study(config, st)
+        result.seed_stats = _seed_stats(config, st)
     if config.progress:
         print(f"[ch5] done in {time.perf_counter() - t0:.0f} s")
     return result
 
 
+#: the campaign family of this chapter (the layer above the experiments, loaded by name when the
+#: open-choice sweeps or ``--seeds`` ask for it: experiments do not import the campaign package)
+ENGINE = "gpsafe.campaign.ch5"
+
+
+def _engine() -> Any:
+    """:mod:`gpsafe.campaign.ch5`, or ``None`` without the campaign extra (dask, pyarrow)."""
+    import importlib
+
+    try:
+        engine = importlib.import_module(ENGINE)
+        importlib.import_module("gpsafe.campaign.choices")
+        importlib.import_module("gpsafe.campaign.reproduce")
+    except ImportError:
+        return None
+    return engine
+
+
+def _plan(config: RunConfig, st: Settings) -> list[Any]:
+    """The open-choice sweeps of this mode (:func:`gpsafe.campaign.ch5.plan`; empty without the engine)."""
+    engine = _engine()
+    return [] if engine is None else engine.plan(config.quick, st.sweep, st.sweep_scenarios)
+
+
+def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) -> None:
+    """Each claim's verdict across the open choices of :func:`_plan`, on the campaign engine (seed 0
+    without jitter, every trajectory saved into ``<out>/ch5/open_choices``, the claims recomputed
+    from the files); recorded as not run without the campaign extra."""
+    engine = _engine()
+    if engine is None:
+        result.choices.append(
+            "open-choice sweeps not run: the campaign engine is unavailable (dask, pyarrow)"
+        )
+        return
+    sweeps = engine.sweep(
+        Path(config.outdir) / "ch5" / "open_choices",
+        engine.plan(config.quick, st.sweep, st.sweep_scenarios),
+        {"dt": st.dt, "max_points": st.max_points},
+        progress=print if config.progress else None,
+    )
+    for c in result.claims:
+        c.sweeps += sweeps.get(c.id, [])
+
+
+def _seed_stats(config: RunConfig, st: Settings) -> list[SeedStat]:
+    """``--seeds N``: with ``--plant native`` on the campaign engine (C++ episodes on a Dask
+    LocalCluster, rows streamed to ``<out>/ch5/campaign``, resumable) when dask and pyarrow are
+    installed; otherwise (FMU plant, or no campaign extra) the sequential :func:`seed_study`."""
+    engine = _engine() if config.plant == "native" else None
+    if engine is not None:
+        return engine.seed_stats(config, {"dt": st.dt, "max_points": st.max_points})
+    return seed_study(config, st)
+
+
 def seed_study(config: RunConfig, st: Settings) -> list[SeedStat]:
-    """Repeat the pipeline over ``config.seeds`` seeds (fresh data noise, jittered x0 and fault onset);
-    count true-h violations per method (the Python loop on the chosen plant)."""
+    """Repeat the pipeline over ``config.seeds`` seeds (:func:`seed_variation`: fresh data noise,
+    jittered x0 and fault onset); count true-h violations per method (the Python loop on the
+    chosen plant)."""
     counts: dict[tuple[str, str], list[int]] = {}
-    jit_onset = {"acc": 0.5, "acc-push": 0.5, "robot": 0.2}
     for setup, fig in _setups():
         plant = true_plant(setup.models.true, config)
         for s in range(1, config.seeds + 1):
-            rng = np.random.default_rng([s, 5])
-            x0 = setup.models.x0 + rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
-            onset = setup.fault_onset + rng.uniform(-1, 1) * jit_onset[setup.key]
-            r, _ = _pipeline(setup, st, config, plant, 1000 + s, x0, onset, None, fig)
+            x0, onset, data_seed = seed_variation(setup, s, dt=st.dt)
+            r, _ = _pipeline(setup, st, config, plant, data_seed, x0, onset, None, fig)
             for method, m in r.metrics.items():
                 c = counts.setdefault((r.scenario, method), [0, 0])
                 c[0] += 1
