@@ -10,9 +10,11 @@ namespace {
 
 // Forward substitution L X = B for P right-hand sides (column-major, leading dimension ldb),
 // W columns of L at a time: the W unknowns of a block are solved, then every row below is
-// updated for all P right-hand sides from one read of the W columns of L.
+// updated for all P right-hand sides from one read of the W columns of L. Rows at or past
+// end[c] are zero in column c, so a block's updates stop at the largest end of its columns, and
+// a block whose unknowns are all exactly zero changes nothing (L is finite) and is skipped.
 template <int P, int W>
-void forward_substitution(const double* L, Eigen::Index ld, int n, double* B, Eigen::Index ldb) {
+void forward_substitution(const double* L, Eigen::Index ld, int n, const int* end, double* B, Eigen::Index ldb) {
   double* b[P];
   for (int p = 0; p < P; ++p) b[p] = B + p * ldb;
   int c = 0;
@@ -20,18 +22,23 @@ void forward_substitution(const double* L, Eigen::Index ld, int n, double* B, Ei
     const double* l[W];
     for (int k = 0; k < W; ++k) l[k] = L + (c + k) * ld;
     double x[P][W];
+    bool any = false;
     for (int p = 0; p < P; ++p)
       for (int k = 0; k < W; ++k) {
         const double v = b[p][c + k] / l[k][c + k];
         b[p][c + k] = v;
         x[p][k] = v;
+        any = any || v != 0.0;
         for (int i = c + k + 1; i < c + W; ++i) b[p][i] -= l[k][i] * v;
       }
+    if (!any) continue;
+    int stop = c + W;
+    for (int k = 0; k < W; ++k) stop = std::max(stop, end[c + k]);
       // the right-hand sides never overlap L or each other: no loop-carried dependence (vectorise)
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC ivdep
 #endif
-    for (int i = c + W; i < n; ++i) {
+    for (int i = c + W; i < stop; ++i) {
       double li[W];
       for (int k = 0; k < W; ++k) li[k] = l[k][i];
       for (int p = 0; p < P; ++p) {
@@ -46,7 +53,8 @@ void forward_substitution(const double* L, Eigen::Index ld, int n, double* B, Ei
     for (int p = 0; p < P; ++p) {
       const double v = b[p][c] / l0[c];
       b[p][c] = v;
-      for (int i = c + 1; i < n; ++i) b[p][i] -= l0[i] * v;
+      if (v == 0.0) continue;
+      for (int i = c + 1; i < end[c]; ++i) b[p][i] -= l0[i] * v;
     }
   }
 }
@@ -57,23 +65,34 @@ void IncrementalCholesky::solve_lower_columns(Eigen::Ref<Eigen::MatrixXd> B) con
   if (B.rows() != n_)
     throw std::invalid_argument("IncrementalCholesky::solve_lower_columns: B has the wrong row count");
   const double* L = buf_.data();
+  const int* end = col_end_.data();
   const Eigen::Index ld = buf_.rows(), ldb = B.outerStride();
   constexpr int W = 8;
   Eigen::Index p = 0;
   // groups of up to 4 right-hand sides per pass (beyond that the accumulators spill)
-  for (; p + 4 <= B.cols(); p += 4) forward_substitution<4, W>(L, ld, n_, B.data() + p * ldb, ldb);
+  for (; p + 4 <= B.cols(); p += 4) forward_substitution<4, W>(L, ld, n_, end, B.data() + p * ldb, ldb);
   switch (B.cols() - p) {
     case 3:
-      forward_substitution<3, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      forward_substitution<3, W>(L, ld, n_, end, B.data() + p * ldb, ldb);
       break;
     case 2:
-      forward_substitution<2, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      forward_substitution<2, W>(L, ld, n_, end, B.data() + p * ldb, ldb);
       break;
     case 1:
-      forward_substitution<1, W>(L, ld, n_, B.data() + p * ldb, ldb);
+      forward_substitution<1, W>(L, ld, n_, end, B.data() + p * ldb, ldb);
       break;
     default:
       break;
+  }
+}
+
+void IncrementalCholesky::refresh_envelope() {
+  col_end_.assign(static_cast<size_t>(n_), 0);
+  for (int c = 0; c < n_; ++c) {
+    const double* col = buf_.col(c).data();
+    int e = n_;
+    while (e > c + 1 && col[e - 1] == 0.0) --e;  // the diagonal (> 0) always counts
+    col_end_[static_cast<size_t>(c)] = e;
   }
 }
 
@@ -87,7 +106,7 @@ void IncrementalCholesky::reserve(int n) {
 
 bool IncrementalCholesky::factor(const Eigen::Ref<const Eigen::MatrixXd>& A) {
   const int n = static_cast<int>(A.rows());
-  n_ = 0;
+  clear();
   reserve(n);
   auto block = buf_.topLeftCorner(n, n);
   block = A;
@@ -96,6 +115,7 @@ bool IncrementalCholesky::factor(const Eigen::Ref<const Eigen::MatrixXd>& A) {
   const auto d = block.diagonal();
   if (!d.allFinite() || (d.array() <= 0.0).any()) return false;
   n_ = n;
+  refresh_envelope();
   return true;
 }
 
@@ -107,6 +127,9 @@ bool IncrementalCholesky::append(const Eigen::Ref<const Eigen::VectorXd>& cross,
   if (!(pivot2 > min_pivot) || !l.allFinite()) return false;
   buf_.row(n_).head(n_) = l.transpose();
   buf_(n_, n_) = std::sqrt(pivot2);
+  for (int c = 0; c < n_; ++c)
+    if (l[c] != 0.0) col_end_[static_cast<size_t>(c)] = n_ + 1;
+  col_end_.push_back(n_ + 1);
   ++n_;
   return true;
 }
@@ -139,5 +162,6 @@ void IncrementalCholesky::remove(int i) {
     std::memmove(col + i, col + i + 1, sizeof(double) * t);
   }
   --n_;
+  refresh_envelope();  // the update fills the trailing block; O(n^2) like the update itself
 }
 }  // namespace gpsafe

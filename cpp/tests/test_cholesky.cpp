@@ -120,3 +120,84 @@ TEST_CASE("the one-pass solve of a few columns equals the solve of each column, 
   Eigen::MatrixXd wrong(5, 2);
   CHECK_THROWS_AS(c.solve_lower_columns(wrong), std::invalid_argument);
 }
+
+namespace {
+
+// A kernel matrix of points on a line far apart relative to the length scale: entries of far
+// pairs underflow to exact zeros, so K (and its factor) has an envelope. Order shuffled in blocks
+// so the envelope is ragged, not a clean band.
+Eigen::MatrixXd banded_kernel(int n, double spacing) {
+  std::vector<double> z(n);
+  for (int i = 0; i < n; ++i) z[i] = spacing * (i + ((i / 7) % 2 ? 3 : 0));
+  Eigen::MatrixXd K(n, n);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) K(i, j) = std::exp(-0.5 * (z[i] - z[j]) * (z[i] - z[j])) + (i == j ? 0.25 : 0.0);
+  return K;
+}
+
+std::vector<int> envelope_of(const IncrementalCholesky& c) {
+  std::vector<int> e(c.size());
+  const Eigen::MatrixXd L = lower(c);
+  for (int col = 0; col < c.size(); ++col) {
+    int end = c.size();
+    while (end > col + 1 && L(end - 1, col) == 0.0) --end;
+    e[col] = end;
+  }
+  return e;
+}
+
+std::vector<int> envelope_kept(const IncrementalCholesky& c) {
+  std::vector<int> e(c.size());
+  for (int col = 0; col < c.size(); ++col) e[col] = c.column_end(col);
+  return e;
+}
+
+}  // namespace
+
+TEST_CASE("the solve skips exact zeros of L's envelope and of the unknowns, to the bit") {
+  const int n = 90;
+  const Eigen::MatrixXd K = banded_kernel(n, 4.0);  // exp(-8 k^2): zero beyond ~10 neighbours
+  IncrementalCholesky c;
+  REQUIRE(c.factor(K));
+  const std::vector<int> env = envelope_kept(c);
+  CHECK(env == envelope_of(c));
+  long work = 0;
+  for (int col = 0; col < n; ++col) work += env[col] - col;
+  CHECK(work < n * (n + 1) / 4);  // the envelope really is sparse (else the test checks nothing)
+  for (int P = 1; P <= 6; ++P) {
+    Eigen::MatrixXd B = gpsafe_test::random_matrix(n, P, 31 + P);
+    for (int q = 0; q < P; ++q) B.col(q).head(q * 17).setZero();  // zero leading stretches
+    if (P == 3) B.bottomRows(n - 40).setZero();                   // zero trailing stretch
+    Eigen::MatrixXd X = B;
+    c.solve_lower_columns(X);
+    const Eigen::MatrixXd ref = lower(c).triangularView<Eigen::Lower>().solve(B);
+    CHECK((X - ref).cwiseAbs().maxCoeff() <= 1e-12 * (1.0 + ref.cwiseAbs().maxCoeff()));
+    // rows of a zero leading stretch stay exactly zero (those blocks are skipped)
+    for (int q = 0; q < P; ++q) CHECK((X.col(q).head(q * 17).array() == 0.0).all());
+  }
+}
+
+TEST_CASE("the envelope follows appends, removals and refactors") {
+  const int n = 60;
+  const Eigen::MatrixXd K = banded_kernel(n, 3.0);
+  IncrementalCholesky c;
+  for (int k = 0; k < n; ++k) {
+    REQUIRE(c.append(K.row(k).head(k).transpose(), K(k, k), 0.0));
+    REQUIRE(envelope_kept(c) == envelope_of(c));
+  }
+  for (int i : {0, 17, 30, -1, 5}) {
+    c.remove(i < 0 ? c.size() - 1 : i);
+    REQUIRE(envelope_kept(c) == envelope_of(c));
+    Eigen::VectorXd b = gpsafe_test::random_matrix(c.size(), 1, 7 + i);
+    Eigen::VectorXd x = b;
+    c.solve_lower_columns(x);
+    const Eigen::VectorXd ref = lower(c).triangularView<Eigen::Lower>().solve(b);
+    CHECK((x - ref).cwiseAbs().maxCoeff() <= 1e-12 * (1.0 + ref.cwiseAbs().maxCoeff()));
+  }
+  REQUIRE(c.factor(K));  // a refactor replaces the envelope
+  CHECK(envelope_kept(c) == envelope_of(c));
+  CHECK_FALSE(c.factor(-Eigen::MatrixXd::Identity(4, 4)));  // a failed factor leaves it empty
+  CHECK(c.size() == 0);
+  REQUIRE(c.append(Eigen::VectorXd::Zero(0), 2.0, 0.0));
+  CHECK(c.column_end(0) == 1);
+}

@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 #include <stdexcept>
+#include <vector>
 
 namespace gpsafe {
 
@@ -28,7 +29,10 @@ class IncrementalCholesky {
   bool append(const Eigen::Ref<const Eigen::VectorXd>& cross, double diag, double min_pivot);
   // Remove row/column i: the factor of A with row and column i deleted (a rank-1 update).
   void remove(int i);
-  void clear() { n_ = 0; }
+  void clear() {
+    n_ = 0;
+    col_end_.clear();
+  }
   // Storage for at least n rows/columns (kept across factor/append/remove), so appends up to n
   // never reallocate.
   void reserve(int n);
@@ -46,12 +50,21 @@ class IncrementalCholesky {
   // Solve L X = B in place for a few right-hand sides (the columns of B) in ONE pass over L:
   // the cost of a GP posterior at one point is this solve, and reading L once for all the parts
   // of a compound GP (instead of once per part, or Eigen's blocked solve, slow for few columns)
-  // is what makes it cheaper. Same arithmetic as a column-oriented forward substitution.
+  // is what makes it cheaper. Same arithmetic as a column-oriented forward substitution, except
+  // that updates which are exactly zero are skipped: rows below a column's envelope (its last
+  // nonzero entry: kernel values of far-apart points underflow to exact zeros, and a factor keeps
+  // the envelope of its matrix) and blocks whose solved unknowns are all exactly zero (right-hand
+  // sides that are zero on a leading stretch). The result is the same to the bit.
   void solve_lower_columns(Eigen::Ref<Eigen::MatrixXd> B) const;
+  // One past the last row with a nonzero entry in column c of L (c < size()).
+  int column_end(int c) const { return col_end_[static_cast<size_t>(c)]; }
   double log_det() const { return 2.0 * L().diagonal().array().log().sum(); }
 
  private:
+  void refresh_envelope();  // col_end_ from the active factor, O(n^2)
+
   Eigen::MatrixXd buf_;
+  std::vector<int> col_end_;  // envelope of L: column_end(c) for every active column
   int n_ = 0;
 };
 
