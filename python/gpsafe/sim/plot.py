@@ -13,14 +13,16 @@ One trajectory, one figure (what a control engineer looks at first):
 * :func:`save_all` — all of the above that have data, to files.
 
 Several trajectories (``{label: Trajectory}``), the building blocks of the experiment figures. Each
-``draw_*`` function fills one axes; trajectory ``i`` of the mapping is drawn in colour ``C<i>`` in
-every panel, so the panels of one figure share their colours and one legend explains them all:
+``draw_*`` function fills one axes; trajectory ``i`` of the mapping (or of ``order``) is drawn in
+:func:`line_style` ``(i)`` in every panel, so the panels of one figure share their styles and one
+legend explains them all:
 
 * :func:`figure_grid` — an Agg figure with a grid of axes;
 * :func:`draw_series` — one column against time (states, diagnostics), reference lines;
 * :func:`draw_levels` — barrier levels with the zero line (symlog axis), infeasible steps marked;
 * :func:`draw_inputs` — applied inputs (held) with the input box;
-* :func:`draw_paths` — XY paths with obstacle discs and targets;
+* :func:`draw_paths` — XY paths with obstacle discs, targets and the start;
+* :func:`draw_line` — one data line in a trajectory style (for figures drawn by hand);
 * :func:`plot_comparison` — a grid of levels, one column of panels per group of trajectories.
 
 The rules every multi-trajectory figure follows (the thesis's figures read that way):
@@ -29,9 +31,9 @@ The rules every multi-trajectory figure follows (the thesis's figures read that 
   ~1/12 of the samples, staggered per line), so lines lying on top of each other stay distinguishable;
 * :func:`figure_legend` — one legend per figure, below the panels, naming every labelled line of
   every panel once (reference lines, obstacles and targets included);
-* :func:`robust_ylim` — when a few samples (≤ 1 % of a panel's data) would squash the rest, the y
-  limits follow the bulk of the data and a note on the panel says what was clipped;
-* :func:`share_time_range` — every time axis of a figure shows the same range (the horizon);
+* :func:`robust_ylim` — when a few samples (≤ 1 % of a line's samples) would squash the rest, the
+  y limits follow the bulk of the data and a note on the panel says what was clipped;
+* :func:`share_time_range` — every time axis of a figure shows the same range (:func:`horizon`);
 * :func:`finish_figure` — all three at once; :func:`figure_problems` checks a figure against the
   rules (a unit in ``[..]`` on every axis label, one legend naming every line, distinct styles,
   consistent time ranges, no squashed axis).
@@ -82,7 +84,7 @@ __all__ = [
     "share_time_range",
 ]
 
-#: several trajectories by legend label (drawn in this order, trajectory i in colour ``C<i>``)
+#: several trajectories by legend label (drawn in this order, trajectory i in ``line_style(i)``)
 Trajectories = Mapping[str, Trajectory]
 
 
