@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import Claim, RunConfig, ch3, reproduce
+from gpsafe.experiments import RunConfig, ch3, reproduce
 from gpsafe.sim import Trajectory
 
 
@@ -110,29 +110,36 @@ def test_offline_datasets_measure_f(quick):
         assert abs(np.mean(res)) < 0.05
 
 
-def test_sweep_claim_rechecks_r31(tmp_path):
-    """The full mode's R3.1-sweep row (short runs here): one verdict per initial-gain pair, from
-    ultimate errors that match a direct run."""
-    from gpsafe.sim.native import NativePlant
+def test_sweep_verdicts_come_from_the_saved_runs(quick):
+    """The quick open-choice sweep (GP data size, campaign engine): each verdict is the claim
+    functions on the trajectories the engine saved (the campaigns resumed: nothing reruns), and the
+    run's own value gives the main run's verdict."""
+    from gpsafe.campaign import ch3 as fam
+    from gpsafe.campaign import choices
 
-    s = ch3.Settings(
-        dt=0.01, t_final=2.0, settle=1.0, delays=(0.01, 0.5), sweep_initial=((0.5, 0.1), (2.0, 1.0))
-    )
-    pm = ch3.pendulum()
-    config = RunConfig(tmp_path, plant="native", progress=False)
-    runner = ch3._Runner(pm, NativePlant(pm.true), s, config, tmp_path)
-    X, y, _ = ch3.collect_data(pm, runner.plant, s, 3, 4.0, seed=2)
-    gp = ch3.fit_gp(X, y, s)
-    claim = ch3._sweep_claim(runner, s, gp)
-    assert claim.id == "R3.1-sweep"
-    tr = runner.run("gp-aftc", "direct", False, gp=gp, alpha=0.5, k0=2.0, h0=1.0)
-    ult = claim.measured["k̂(0)=2, ĥ(0)=1: ultimate error per ᾱ [0.01, 0.5]"]
-    assert ult[1] == pytest.approx(_ult(tr, s), abs=5e-5)  # rounded to 4 digits in the report
-    verdicts = [claim.measured[f"k̂(0)={k:g}, ĥ(0)={h:g}: R3.1 holds"] for k, h in s.sweep_initial]
-    assert claim.holds == all(verdicts)
-    # the same verdicts as R3.1's open-choice sweep row, the main run's pair first
-    r31 = Claim("R3.1", "3.4", "", {}, True)
-    ch3.attach_initial_sweep(r31, claim, s)
-    (sw,) = r31.sweeps
-    assert sw.values == ["1/0.1", "0.5/0.1", "2/1"] and sw.used == "1/0.1"
-    assert sw.verdicts == ["holds"] + ["holds" if v else "does not hold" for v in verdicts]
+    config, _, res = quick
+    s = ch3.settings(config)
+    claims = {c.id: c for c in res.claims}
+    (sw,) = fam.plan(True, s)
+    out = config.outdir / "ch3" / "open_choices"
+    swept = {cid: [r for r in c.sweeps if r.choice == sw.label] for cid, c in claims.items()}
+    assert {cid for cid, rows in swept.items() if rows} == {"R3.1", "R3.3", "R3.4"}  # R3.2: no offline data
+    n_train = []
+    for i, v in enumerate(sw.values):
+        _, df = choices.run_option(
+            out,
+            "pendulum",
+            "max_points",
+            v,
+            fam.QUICK_METHODS,
+            fam.options_of(s),
+            scenarios_of=fam.scenarios_of,
+        )
+        assert df["error"].isna().all()
+        n_train.append(sorted(set(df["n_train"])))
+        again = {c.id: c for c in ch3.claims_of(fam.runs_of(df))}
+        for cid, (row,) in ((k, r) for k, r in swept.items() if r):
+            assert row.verdicts[i] == again[cid].verdict
+    assert n_train == [[60], [120]]  # the option reached the GPs
+    for cid, (row,) in ((k, r) for k, r in swept.items() if r):
+        assert row.verdicts[list(sw.values).index(sw.used)] == claims[cid].verdict

@@ -15,7 +15,12 @@ Pipeline:
 5. **Fig. 3.6**: (a,b) GP-AFTC, ET-DDAFTC, NN-FTAFTC [65], ET-DDC [29] at ``ᾱ = 0.01`` s;
    (c,d) GP-AFTC on the four offline datasets vs ET-DDAFTC.
 
-Every claim's verdict is computed from the trajectories of this run (saved with the run id).
+Every claim's verdict is computed from the trajectories of this run (saved with the run id). Each
+claim lists its open choices (:data:`OPEN_CHOICES`) and its verdict across a sweep of some of them
+(:func:`gpsafe.campaign.ch3.plan`: the GP data size in quick mode; also the initial gains, the
+trigger constant Z̃, the start spread and the control period in full mode), run on the campaign
+engine (C++ episodes, every trajectory saved, the claims recomputed from the files). ``--seeds N``
+runs on the engine with ``--plant native`` (the sequential loop otherwise).
 """
 
 from __future__ import annotations
@@ -23,10 +28,12 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from gpsafe.control import make
@@ -34,12 +41,10 @@ from gpsafe.control.adaptive_tracking import DesiredTrajectory, care_upsilon, em
 from gpsafe.experiments.common import true_plant
 from gpsafe.experiments.report import (
     ChapterResult,
-    ChoiceSweep,
     Claim,
     RunConfig,
     SeedStat,
     atomic_write,
-    verdict_word,
 )
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
@@ -85,25 +90,25 @@ class Settings:
     settle: float = 10.0  # s: the "ultimate" error is measured on [settle, t_final]
     tolerance: float = 0.2  # seeds: a run "fails to track" when max ‖ω‖ on [settle, t_final] exceeds it
     u_max: float = 100.0  # N m, input box of the law controllers (never active in these runs)
-    #: (k̂(0), ĥ(0)) pairs beyond the main one for which R3.1 is re-checked (the values are not printed)
-    sweep_initial: tuple[tuple[float, float], ...] = ()
+    start_spread: float = 5.0  # data collection: starts uniform on [−spread, spread]² (printed: 5)
+    max_points: int = 120  # at most this many offline points per dataset (uniform thinning; each has 120)
 
 
 def settings(config: RunConfig) -> Settings:
     """Quick mode: control period 0.01 s; full mode: 0.005 s (both represent every delay)."""
     if config.quick:
         return Settings(dt=0.01)
-    return Settings(dt=0.005, sweep_initial=((0.5, 0.1), (2.0, 0.1), (1.0, 1.0)))
+    return Settings(dt=0.005)
 
 
 def bias_fault() -> list[ActuatorFault]:
     """``Δh = 0.5 cos t`` on ``[1, 7.5)`` s and ``0.3 cos t`` on ``[7.5, 15)`` s (Section 3.5.1)."""
 
-    def b1(t: float) -> float:
-        return 0.5 * math.cos(t)
+    def b1(t: Any) -> Any:  # generic arithmetic: also the campaign's compiled fault
+        return 0.5 * (ca.cos(t) if isinstance(t, ca.MX | ca.SX) else math.cos(t))
 
-    def b2(t: float) -> float:
-        return 0.3 * math.cos(t)
+    def b2(t: Any) -> Any:
+        return 0.3 * (ca.cos(t) if isinstance(t, ca.MX | ca.SX) else math.cos(t))
 
     return [
         ActuatorFault(1.0, bias=b1, end=7.5, name="0.5 cos t"),
@@ -141,14 +146,20 @@ def measurements(
 
 
 def collect_data(
-    models: PlantModels, plant: Any, s: Settings, starts: int, duration: float, seed: int
+    models: PlantModels,
+    plant: Any,
+    s: Settings,
+    starts: int,
+    duration: float,
+    seed: int,
+    run: Callable[[np.ndarray, float], Trajectory] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[Trajectory]]:
-    """``starts`` PD runs of ``duration`` s from uniform random starts on ``[−5, 5]²`` (no fault)."""
-    rng = np.random.default_rng(seed)
-    X, Y, trajs = [], [], []
-    for _ in range(starts):
-        x0 = rng.uniform(-5.0, 5.0, size=2)
-        tr = simulate(
+    """``starts`` PD runs of ``duration`` s from uniform random starts on ``[−spread, spread]²`` (no
+    fault), thinned to ``s.max_points``; ``run(x0, duration)``: the PD run (default: the Python loop
+    on ``plant``; the campaign passes its C++ episode)."""
+
+    def python_run(x0: np.ndarray, duration: float) -> Trajectory:
+        return simulate(
             plant,
             PDCollector(s.kP, s.kD),
             duration,
@@ -157,11 +168,21 @@ def collect_data(
             progress=False,
             config={"role": "data collection"},
         )
+
+    rng = np.random.default_rng(seed)
+    X, Y, trajs = [], [], []
+    for _ in range(starts):
+        x0 = rng.uniform(-s.start_spread, s.start_spread, size=2)
+        tr = (run or python_run)(x0, duration)
         xm, ym = measurements(tr, models, s.sample, s.noise_std, rng)
         X.append(xm)
         Y.append(ym)
         trajs.append(tr)
-    return np.vstack(X), np.concatenate(Y), trajs
+    X_all, y_all = np.vstack(X), np.concatenate(Y)
+    if len(y_all) > s.max_points:  # uniformly over the collected points (as common.thin)
+        keep = np.unique(np.linspace(0, len(y_all) - 1, s.max_points).round().astype(int))
+        X_all, y_all = X_all[keep], y_all[keep]
+    return X_all, y_all, trajs
 
 
 def fit_gp(X: np.ndarray, y: np.ndarray, s: Settings) -> GaussianProcess:
@@ -298,64 +319,35 @@ def _r31(ult: list[float], e0: float) -> tuple[bool, bool]:
     return ult[0] < 0.1 * e0, all(b >= a * (1 - 1e-3) for a, b in itertools.pairwise(ult))
 
 
-#: the unprinted quantities each claim depends on (issue 16; swept ones get a sweep row in full mode)
+#: the unprinted quantities each claim depends on (issue 16; swept ones get a sweep row)
 OPEN_CHOICES = {
     "R3.1": [
         "initial gains k̂(0)/ĥ(0)",
+        "GP data size (offline points)",
+        "data start spread",
         "control period",
         "settle time of the ultimate error",
         "GP hyperparameters",
     ],
     "R3.2": ["trigger constants Z̃, Z̃_d*", "control period", "online measurement (commanded input)"],
-    "R3.3": ["baseline settings of NN-FTAFTC and ET-DDC", "initial gains k̂(0)/ĥ(0)", "control period"],
-    "R3.4": ["offline data (PD gains, sampling, starts)", "GP hyperparameters", "control period"],
+    "R3.3": [
+        "baseline settings of NN-FTAFTC and ET-DDC",
+        "initial gains k̂(0)/ĥ(0)",
+        "GP data size (offline points)",
+        "control period",
+    ],
+    "R3.4": [
+        "offline data (PD gains, sampling, starts)",
+        "GP data size (offline points)",
+        "data start spread",
+        "GP hyperparameters",
+        "control period",
+    ],
 }
 
 
-def attach_initial_sweep(r31: Claim, sweep: Claim, s: Settings) -> None:
-    """R3.1's verdict across the initial gains (the main run's pair first) as a sweep row of R3.1."""
-    r31.sweeps.append(
-        ChoiceSweep(
-            "initial gains k̂(0)/ĥ(0)",
-            [f"{s.k0:g}/{s.h0:g}", *(f"{k0:g}/{h0:g}" for k0, h0 in s.sweep_initial)],
-            [r31.verdict]
-            + [
-                verdict_word(bool(sweep.measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: R3.1 holds"]))
-                for k0, h0 in s.sweep_initial
-            ],
-            used=f"{s.k0:g}/{s.h0:g}",
-            where="Python loop, the main run's GP (row R3.1-sweep)",
-        )
-    )
-
-
-def _sweep_claim(runner: _Runner, s: Settings, gp: Any) -> Claim:
-    """R3.1 re-checked for other initial adaptive gains (not printed): the verdict across the sweep."""
-    e0 = float(np.linalg.norm(pendulum().x0 - np.array([0.0, 1.0])))
-    measured: dict[str, Any] = {}
-    verdicts = []
-    for k0, h0 in s.sweep_initial:
-        ult = []
-        for a in s.delays:
-            tr = runner.run("gp-aftc", f"sweep_k{k0:g}_h{h0:g}_a{a:g}", False, gp=gp, alpha=a, k0=k0, h0=h0)
-            ult.append(_metrics(tr, s)["e_ult"])
-        ok = all(_r31(ult, e0))
-        verdicts.append(ok)
-        measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: ultimate error per ᾱ {list(s.delays)}"] = [
-            round(u, 4) for u in ult
-        ]
-        measured[f"k̂(0)={k0:g}, ĥ(0)={h0:g}: R3.1 holds"] = ok
-    return Claim(
-        "R3.1-sweep",
-        "3.4",
-        "R3.1 across the unprinted initial gains k̂(0), ĥ(0)",
-        measured,
-        all(verdicts),
-        f"R3.1 holds for {sum(verdicts)} of {len(verdicts)} other initial-gain pairs",
-    )
-
-
-def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
+def _claim_r31(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
+    """R3.1 (Fig. 3.4) from the GP-AFTC runs at every delay."""
     L_f = lipschitz_pendulum()
     Q = 5 * np.eye(2)
     ds = s.delays
@@ -393,6 +385,12 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
             else "; final k̂, ĥ do NOT both increase with ᾱ"
         ),
     )
+    return r31
+
+
+def _claim_r32(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
+    """R3.2 (Fig. 3.5) from the ET-DDAFTC runs at every delay."""
+    ds = s.delays
     counts = [sm[f"et_ddaftc_a{a:g}"]["events"] for a in ds]
     measured2: dict[str, Any] = {}
     for a, c in zip(ds, counts, strict=True):
@@ -414,7 +412,12 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         + (", all below 120" if fewer else ", not all below 120")
         + f"; last event at {max(sm[f'et_ddaftc_a{a:g}']['last_event_t'] for a in ds):.2f} s (thesis: mainly before 12 s)",
     )
-    a0 = ds[0]
+    return r32
+
+
+def _claim_r33(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
+    """R3.3 (Fig. 3.6(a,b)) from the four methods at the smallest delay."""
+    a0 = s.delays[0]
     keys = {
         "gp-aftc": f"gp_aftc_a{a0:g}",
         "et-ddaftc": f"et_ddaftc_a{a0:g}",
@@ -436,6 +439,12 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         gp_worst < base_best,
         f"worst GP method {gp_worst:.3g} vs best baseline {base_best:.3g} (late mean ‖ω‖, ᾱ = {a0:g} s)",
     )
+    return r33
+
+
+def _claim_r34(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
+    """R3.4 (Fig. 3.6(c,d)) from GP-AFTC on the four offline datasets and ET-DDAFTC."""
+    a0 = s.delays[0]
     off = {k: sm[f"offline_d{k}"] for k in range(1, len(DATASETS) + 1)}
     online = sm[f"et_ddaftc_a{a0:g}"]
     measured4: dict[str, Any] = {
@@ -456,7 +465,39 @@ def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
         worst == 4 and online["e_mean"] < min(v["e_mean"] for v in off.values()),
         f"worst offline: dataset {worst}; online mean ‖ω‖ {online['e_mean']:.3g} vs best offline {min(v['e_mean'] for v in off.values()):.3g}",
     )
-    return [r31, r32, r33, r34]
+    return r34
+
+
+def claim_runs(s: Settings) -> dict[str, list[str]]:
+    """The run names (of :func:`_experiment`) each claim reads."""
+    a0 = s.delays[0]
+    return {
+        "R3.1": [f"gp_aftc_a{a:g}" for a in s.delays],
+        "R3.2": [f"et_ddaftc_a{a:g}" for a in s.delays],
+        "R3.3": [f"gp_aftc_a{a0:g}", f"et_ddaftc_a{a0:g}", "nn_ftaftc", "et_ddc"],
+        "R3.4": [f"offline_d{k}" for k in range(1, len(DATASETS) + 1)] + [f"et_ddaftc_a{a0:g}"],
+    }
+
+
+_CLAIMS = {"R3.1": _claim_r31, "R3.2": _claim_r32, "R3.3": _claim_r33, "R3.4": _claim_r34}
+
+
+def _claims(sm: dict[str, dict[str, float]], s: Settings) -> list[Claim]:
+    """Every claim whose runs are in ``sm`` (run name -> metrics), with its open choices."""
+    out = []
+    for cid, names in claim_runs(s).items():
+        if all(n in sm for n in names):
+            claim = _CLAIMS[cid](sm, s)
+            claim.open_choices = list(OPEN_CHOICES[cid])
+            out.append(claim)
+    return out
+
+
+def claims_of(runs: dict[str, Any]) -> list[Claim]:
+    """The claims on runs recomputed from saved files (``{"pendulum": ScenarioRun}`` whose metrics
+    are keyed by run name and whose ``setup`` is the :class:`Settings`; the sweeps' form)."""
+    run = runs.get("pendulum")
+    return [] if run is None else _claims(run.metrics, run.setup)
 
 
 # ---------------------------------------------------------------------- figures
@@ -639,19 +680,66 @@ def run(config: RunConfig) -> ChapterResult:
     paths = {name: outdir / "traj" / f"{tr.meta['experiment']}.npz" for name, tr in trajs.items()}
     figures = [*_figures(trajs, s, outdir), _data_figure(info, outdir)]
     claims = _claims(sm, s)
-    for c in claims:
-        c.open_choices = list(OPEN_CHOICES[c.id])
-    if s.sweep_initial:
-        sweep = _sweep_claim(runner, s, info["gp"])
-        claims.insert(1, sweep)
-        attach_initial_sweep(claims[0], sweep, s)
-    seed_stats = _seeds(runner, s, config) if config.seeds else []
     choices = _choices(s, config, info, sm)
+    if config.sweeps:
+        _open_choice_sweeps(config, s, claims, choices)
+    seed_stats = _seeds(runner, s, config) if config.seeds else []
     choices.append(f"wall time of this chapter: {time.perf_counter() - t_start:.1f} s")
     return ChapterResult("ch3", TITLE, claims, figures, paths, choices, seed_stats)
 
 
+#: the campaign family of this chapter (loaded by name: experiments do not import the campaign package)
+ENGINE = "gpsafe.campaign.ch3"
+
+
+def _engine() -> Any:
+    """:mod:`gpsafe.campaign.ch3`, or ``None`` without the campaign extra (dask, pyarrow)."""
+    import importlib
+
+    try:
+        engine = importlib.import_module(ENGINE)
+        importlib.import_module("gpsafe.campaign.choices")
+        importlib.import_module("gpsafe.campaign.reproduce")
+    except ImportError:
+        return None
+    return engine
+
+
+def _open_choice_sweeps(config: RunConfig, s: Settings, claims: list[Claim], choices: list[str]) -> None:
+    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.ch3.plan`, on the
+    campaign engine (every trajectory saved into ``<out>/ch3/open_choices``, the claims recomputed
+    from the files); recorded as not run without the campaign extra."""
+    engine = _engine()
+    if engine is None:
+        choices.append("open-choice sweeps not run: the campaign engine is unavailable (dask, pyarrow)")
+        return
+    plan = engine.plan(config.quick, s)
+    sweeps = engine.sweep(
+        Path(config.outdir) / "ch3" / "open_choices",
+        plan,
+        engine.options_of(s),
+        quick=config.quick,
+        progress=print if config.progress else None,
+    )
+    for c in claims:
+        c.sweeps += sweeps.get(c.id, [])
+    choices.append(
+        "open-choice sweeps (campaign engine, C++ episodes on the native plant, seed 0, one choice at a "
+        "time): " + "; ".join(f"{sw.label} ∈ {{{', '.join(map(str, sw.values))}}}" for sw in plan)
+    )
+
+
 def _seeds(runner: _Runner, s: Settings, config: RunConfig) -> list[SeedStat]:
+    """``--seeds N``: with ``--plant native`` on the campaign engine (C++ episodes on a Dask
+    LocalCluster, rows streamed to ``<out>/ch3/campaign``, resumable) when dask and pyarrow are
+    installed; otherwise (FMU plant, or no campaign extra) the sequential :func:`seed_study`."""
+    engine = _engine() if config.plant == "native" else None
+    if engine is not None:
+        return engine.seed_stats(config, engine.options_of(s))
+    return seed_study(runner, s, config)
+
+
+def seed_study(runner: _Runner, s: Settings, config: RunConfig) -> list[SeedStat]:
     """Repeat the pipeline over seeds (new random starts and noise); a run counts as a failure to
     track when max ‖ω‖ on [settle, t_final] exceeds ``tolerance``."""
     fails: dict[tuple[str, str], list[int]] = {}
