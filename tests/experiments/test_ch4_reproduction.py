@@ -15,15 +15,11 @@ from gpsafe.sim import Trajectory
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    from dataclasses import replace
-
-    mp = pytest.MonkeyPatch()  # quick mode, bias-unit sweep up to S only (CI time; same mechanism)
-    quick_settings = ch4.settings
-    mp.setattr(ch4, "settings", lambda config: replace(quick_settings(config), sweep=(0.125, 0.25)))
+    # the open-choice sweeps run on the campaign engine: tests/campaign/test_campaign_ch4.py and the
+    # FMU smoke test below
     out = tmp_path_factory.mktemp("ch4_quick")
-    config = RunConfig(out, quick=True, plant="native", progress=False, sweeps=False)  # gains: smoke test
+    config = RunConfig(out, quick=True, plant="native", progress=False, sweeps=False)
     path, results = reproduce(["ch4"], config)
-    mp.undo()
     return config, path, results[0]
 
 
@@ -72,7 +68,8 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
         assert c41.measured[f"{f}.levels"] == _outcome(tr)
     outs = {_outcome(trajs[f"gp_{f}"]) for f in ch4.FORMS}
     root = margins["sqrt"] > max(margins["linear"], margins["quadratic"])
-    assert not any(sw.choice.startswith("class-K") for c in res.claims for sw in c.sweeps)  # sweeps off
+    assert not any(c.sweeps for c in res.claims)  # sweeps off
+    assert all(c.open_choices for c in res.claims)
     assert (c41.holds, c41.touches) == (
         "negative" not in outs and root,
         "negative" not in outs and root and "touches" in outs,
@@ -90,6 +87,8 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
     assert c43.measured["base_half.min_beta_1"] == _levels(trajs["base_half"])[1]
     full, half = _outcome(trajs["base_full"]), _outcome(trajs["base_half"])
     assert c43.holds == (full == "negative" and half != "negative")
+    assert c43.measured["base_no_fault.min_level"] == min(_levels(trajs["base_x0"]))
+    assert "fault.bias.force" not in trajs["base_x0"].columns
     # the bias really was applied as recorded: S |sin t| from t_F
     tr = trajs["base_full"]
     S = c42.measured["bias_scale_N"]
@@ -103,56 +102,6 @@ def test_claims_are_the_numbers_of_the_saved_runs(quick):
     assert payload["run_id"] == config.run_id
     ch = next(c for c in payload["chapters"] if c["chapter"] == "ch4")
     assert ch["claims"][0]["measured"]["linear.min_beta_0"] == c41.measured["linear.min_beta_0"]
-
-
-def test_open_choice_sweeps_recomputed_from_the_saved_runs(quick):
-    """R4.3 per bias unit from the pair of baseline runs (u, u/2) (the class-K gain sweep: in the
-    smoke test, on a short horizon)."""
-    config, path, res = quick
-    s = ch4.settings(config)
-    trajs = {name: Trajectory.load(p) for name, p in res.trajectories.items()}
-    _, c42, c43 = res.claims
-    S = c42.measured["bias_scale_N"]
-    for kind, sw in zip(("base", "noft"), c43.sweeps[:2], strict=True):
-        assert sw.counts == (kind == "base")  # (4.14) without fault terms is shown, not an open choice
-        runs = {1.0: f"{kind}_full", 0.5: f"{kind}_half", **{m: f"{kind}_x{m:g}" for m in s.sweep}}
-        assert sw.values == ["0.025", "0.05", "0.1"] and sw.used == "0.1"
-        for value, verdict in zip(sw.values, sw.verdicts, strict=True):
-            u = round(float(value) / s.bias_fraction, 9)
-            full, half = trajs[runs[u]], trajs[runs[u / 2]]
-            assert full.meta["config"]["user"]["bias_N"] == pytest.approx(u * S)
-            on = full.t[:-1] >= 0.25
-            assert np.allclose(full["fault.bias.force"][:-1][on], u * S * np.abs(np.sin(full.t[:-1][on])))
-            holds = _outcome(full) == "negative" and _outcome(half) != "negative"
-            assert verdict == _word(holds, holds and _outcome(half) == "touches")
-    for c in res.claims:  # every claim lists its open choices; a verdict that moves reads "depends"
-        assert c.open_choices
-        assert c.depends == any(set(sw.verdicts) - {c.verdict} for sw in c.sweeps if sw.counts)
-        assert ("**depends**" in path.read_text().split(f"[{c.id}]")[1].split("\n")[0]) == c.depends
-
-
-def _check_gain_sweeps(res, trajs) -> None:
-    """The class-K gain sweep reran the pipeline with every gain doubled; its verdicts follow from
-    those files."""
-    c41, c42, _ = res.claims
-    (g41,) = [sw for sw in c41.sweeps if sw.choice.startswith("class-K")]
-    assert g41.values == ["×1", "×2"] and g41.used == "×1"
-    quad = trajs["gains_x2/gp_quadratic"].meta["config"]["controller"]["alphas"]
-    assert quad == ["quadratic(1.0, sign_preserving)"] * 2  # 0.5 x 2
-    for pre, verdict in zip(("", "gains_x2/"), g41.verdicts, strict=True):
-        outs = {_outcome(trajs[f"{pre}gp_{f}"]) for f in ch4.FORMS}
-        m = {f: trajs[f"{pre}gp_{f}"].mean_margin("true.distance") for f in ch4.FORMS}
-        root = m["sqrt"] > max(m["linear"], m["quadratic"])
-        assert verdict == _word("negative" not in outs and root, "touches" in outs)
-    (g42,) = [sw for sw in c42.sweeps if sw.choice.startswith("class-K")]
-    for pre, verdict in zip(("", "gains_x2/"), g42.verdicts, strict=True):
-        outs = {_outcome(trajs[f"{pre}ft_{f}"]) for f in ch4.FORMS}
-        assert verdict == _word("negative" not in outs, "touches" in outs)
-    (g43,) = [sw for sw in res.claims[2].sweeps if sw.choice.startswith("class-K")]
-    for pre, verdict in zip(("", "gains_x2/"), g43.verdicts, strict=True):
-        full, half = _outcome(trajs[f"{pre}base_full"]), _outcome(trajs[f"{pre}base_half"])
-        holds = full == "negative" and half != "negative"
-        assert verdict == _word(holds, half == "touches")
 
 
 def test_proposed_methods_keep_levels_nonnegative_on_their_scenarios(quick):
@@ -190,13 +139,17 @@ def test_datasets_and_figures_saved_with_the_run(quick):
 
 
 def test_fmu_smoke_with_seeds(tmp_path, monkeypatch):
-    """The default FMU plant end to end (short horizon) with one seed: seed statistics per method."""
+    """The default FMU plant end to end (short horizon) with one seed (the sequential seed study:
+    FMU plant), and one open choice swept on the campaign engine (GP-ADP ψ, two values)."""
+    from gpsafe.campaign import ch4 as engine
+    from gpsafe.campaign.choices import OptionSweep
+
     monkeypatch.setattr(
-        ch4,
-        "settings",
-        lambda config: ch4.Settings(
-            t_final=3.0, dt=0.05, max_points=30, n_restarts=0, sweep=(), gain_factors=(2.0,)
-        ),  # the bias-unit sweep is tested on the native quick run
+        ch4, "settings", lambda config: ch4.Settings(t_final=3.0, dt=0.05, max_points=30, n_restarts=0)
+    )
+    label = ch4.CHOICE_LABELS["adp_psi"]
+    monkeypatch.setattr(
+        engine, "plan", lambda quick: [OptionSweep("adp_psi", (1.2, 4.8), label, 1.2, ("acc",))]
     )
     config = RunConfig(tmp_path, quick=True, plant="fmu", seeds=1, progress=False)
     path, results = reproduce(["ch4"], config)
@@ -205,14 +158,19 @@ def test_fmu_smoke_with_seeds(tmp_path, monkeypatch):
     tr = Trajectory.load(res.trajectories["ft_linear"])
     assert tr.meta["run_id"] == config.run_id and "FMUPlant" in json.dumps(tr.meta["config"]["plant"])
     methods = {s.method for s in res.seed_stats}
-    assert methods == {
-        "clf-hocbf-qp",
-        "gp-clf-hocbf-qp",
-        "ft-gp-clf-hocbf-qp",
-        "gp-adp-ref38",
-        "gp-hocbf-no-ft",
-    }
+    assert methods == set(ch4.METHODS)
     assert all(s.runs == 1 and 0 <= s.violations <= 1 and s.nominal_safety is None for s in res.seed_stats)
     assert [c.id for c in res.claims] == ["R4.1", "R4.2", "R4.3"]
     assert all(math.isfinite(c.measured["linear.min_beta_0"]) for c in res.claims[:2])
-    _check_gain_sweeps(res, {name: Trajectory.load(p) for name, p in res.trajectories.items()})
+    # the sweep: R4.3 only (the ψ of the baseline), its own row and the (4.14)-baseline comparison
+    c41, c42, c43 = res.claims
+    assert not c41.sweeps and not c42.sweeps
+    assert [(sw.choice, sw.counts) for sw in c43.sweeps] == [
+        (label, True),
+        (f"{label} [baseline {ch4.BASELINE_LABELS['noft']}]", False),
+    ]
+    sw = c43.sweeps[0]
+    assert sw.values == ["1.2", "4.8"] and sw.used == "1.2" and len(sw.verdicts) == 2
+    assert c43.depends == (set(sw.verdicts) != {c43.verdict})
+    assert (tmp_path / "ch4" / "open_choices" / "adp_psi-acc" / "rows").is_dir()
+    assert label in path.read_text()

@@ -14,9 +14,11 @@ CARLA is replaced by our ACC plant (``gpsafe.systems.acc_ch4``: true rolling res
 5. **Fig. 4.5**: FT-GP-CLF-HOCBF vs the GP-HOCBF of [38] — the affine-dot-product GP cone
    ``gp-adp-ref38`` on the same data, hyperparameters by likelihood — (linear form) under
    ``S|sin t|`` and ``0.5 S|sin t|``; also (4.14) without fault terms (``gp-hocbf-no-ft``).
-6. **Open choices** (beyond the thesis): the bias unit ``S`` (baselines at ``S·{1/8, 1/4, 1/2, 1,
-   2, 4}``: the R4.3 verdict for each unit from the pair (unit, unit/2)) and the class-K gains
-   (everything of steps 1–5 again with every gain scaled, ``Settings.gain_factors``).
+6. **Open choices** (beyond the thesis), swept one at a time on the campaign engine
+   (:mod:`gpsafe.campaign.ch4`: C++ episodes, seed 0 without jitter, every trajectory saved, the
+   claims recomputed from the saved files): the class-K gains, the bias unit ``S`` (R4.2, and R4.3
+   from the pair of baseline runs (unit, unit/2)), the CLF rate ξ, the horizon, the detection
+   time, the GP-ADP ψ and its input unit.
 
 Level claims use the scale-aware tolerance of :func:`gpsafe.experiments.report.level_outcome`.
 Every claim's verdict is computed from the trajectories of this run (saved with the run id).
@@ -26,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +41,6 @@ from gpsafe.experiments.report import (
     NEGATIVE,
     TOUCHES,
     ChapterResult,
-    ChoiceSweep,
     Claim,
     RunConfig,
     SeedStat,
@@ -49,20 +50,31 @@ from gpsafe.experiments.report import (
     verdict_word,
 )
 from gpsafe.faults import ActuatorFault
-from gpsafe.learning import AffineDotProductGP, GaussianProcess
+from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
 from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
 from gpsafe.systems.plants import PlantModels, acc_ch4
 
 __all__ = [
     "BASELINES",
+    "CHOICE_LABELS",
     "FORMS",
+    "METHODS",
     "TITLE",
     "Settings",
+    "adp_hyper",
+    "bias_unit",
+    "build",
     "collect_data",
+    "data_seed",
     "fit_adp_gp",
+    "fit_form",
     "fit_residual_gp",
+    "main_hyper",
+    "nominal_filter",
+    "residual_datasets",
     "run",
+    "seed_variation",
     "settings",
     "summarize",
 ]
@@ -73,6 +85,14 @@ FORMS = ("linear", "quadratic", "sqrt")
 BASELINES = {"base": "gp-adp-ref38", "noft": "gp-hocbf-no-ft"}
 #: labels in figures and claims
 BASELINE_LABELS = {"base": "GP-ADP [38]", "noft": "GP-HOCBF (4.14) w/o FT"}
+#: the registry names Chapter 4 runs, with their labels
+METHODS = {
+    "clf-hocbf-qp": "CLF-HOCBF-QP (4.4)",
+    "gp-clf-hocbf-qp": "GP-CLF-HOCBF-QP (4.14)",
+    "ft-gp-clf-hocbf-qp": "FT-GP-CLF-HOCBF-QP (4.21)",
+    "gp-adp-ref38": BASELINE_LABELS["base"],
+    "gp-hocbf-no-ft": BASELINE_LABELS["noft"],
+}
 
 
 @dataclass
@@ -90,12 +110,10 @@ class Settings:
     xi: float = 1.0  # CLF rate xi(V) = xi * V (not printed: chosen)
     t_F: float = 0.25  # s, fault onset (thesis); detection at t_F (Algorithm 4.1, default)
     bias_fraction: float = 0.1  # one throttle unit = this fraction of the drive-force bound u_max
-    #: extra bias multiples of the baselines; with 0.5 and 1 a geometric grid of ratio 2, so every
-    #: unit u of {0.25, 0.5, 1, 2, 4}·S has its pair (u, u/2) for the R4.3 verdict
-    sweep: tuple[float, ...] = (0.125, 0.25, 2.0, 4.0)
-    #: class-K gain sweep: every gain (every form, both levels) times each factor, whole pipeline
-    gain_factors: tuple[float, ...] = (0.5, 2.0)
+    detection_delay: float = 0.0  # s, detection at t_F + this (Algorithm 4.1: at t_F; not printed)
     adp_psi: float = 1.2  # ψ of the GP-ADP [38] cone (not printed for Chapter 4: the thesis's ψ)
+    #: the input unit of the GP-ADP kernel k(x, x')(1 + (u/c)(u'/c)), in N (not printed)
+    adp_input_unit: float = 1.0
     x0_jitter: tuple[float, float] = (1.0, 2.0)  # seeds: v0 ~ U[0, 1] added, d0 ± 2 m
     onset_jitter: float = 0.1  # seeds: t_F ± 0.1 s
     extra: dict[str, Any] = field(default_factory=dict)
@@ -105,7 +123,7 @@ def settings(config: RunConfig) -> Settings:
     """Quick mode: 30 s at 50 Hz, 200 GP points; full mode: 40 s at 100 Hz, 400 points, 2 restarts."""
     if config.quick:
         return Settings(t_final=30.0, dt=0.02, max_points=200, n_restarts=0)
-    return Settings(t_final=40.0, dt=0.01, max_points=400, n_restarts=2, gain_factors=(0.25, 0.5, 2.0, 4.0))
+    return Settings(t_final=40.0, dt=0.01, max_points=400, n_restarts=2)
 
 
 # ---------------------------------------------------------------------- pieces
@@ -130,7 +148,7 @@ def collect_data(
 ) -> tuple[Trajectory, ResidualDataset, ResidualDataset]:
     """Run the nominal filter (4.4) of ``form`` on the true ``plant`` and measure ``Δh^r`` and ``ΔV``
     (4.9) until a level turns negative (noise ``N(0, noise_var)``, seeded)."""
-    ctrl = make("clf-hocbf-qp", models, form=form, gains=s.gains[form], xi=s.xi)
+    ctrl = nominal_filter(models, form, s)
     traj = simulate(
         plant,
         ctrl,
@@ -141,6 +159,24 @@ def collect_data(
         progress=False,
         config={"role": "data collection", "form": form, **(meta or {})},
     )
+    return (traj, *residual_datasets(traj, ctrl, form, s, seed, meta))
+
+
+def nominal_filter(models: PlantModels, form: str, s: Settings) -> SafeController:
+    """The nominal CLF-HOCBF-QP (4.4) of ``form`` (the data-collection filter)."""
+    return make("clf-hocbf-qp", models, form=form, gains=s.gains[form], xi=s.xi)
+
+
+def residual_datasets(
+    traj: Trajectory,
+    ctrl: SafeController,
+    form: str,
+    s: Settings,
+    seed: int,
+    meta: dict[str, Any] | None = None,
+) -> tuple[ResidualDataset, ResidualDataset]:
+    """The measurements (4.9) of ``Δh^r`` and ``ΔV`` along a run of the nominal filter ``ctrl``, up
+    to its first negative level (noise ``N(0, noise_var)`` from ``default_rng(seed)``)."""
     rng = np.random.default_rng(seed)
     std = math.sqrt(s.noise_var)
     assert ctrl.clf is not None
@@ -154,7 +190,7 @@ def collect_data(
         ds.meta.update(
             {"residual": what, "form": form, "seed": seed, "noise_var": s.noise_var, **(meta or {})}
         )
-    return traj, ds_h, ds_V
+    return ds_h, ds_V
 
 
 def fit_residual_gp(ds: ResidualDataset, s: Settings, seed: int, optimize: bool = True) -> GaussianProcess:
@@ -175,11 +211,17 @@ def fit_residual_gp(ds: ResidualDataset, s: Settings, seed: int, optimize: bool 
 
 def fit_adp_gp(
     ds: ResidualDataset, s: Settings, seed: int, optimize: bool = True, hyper: dict[str, Any] | None = None
-) -> AffineDotProductGP:
-    """The affine-dot-product GP of ref. [38] on ``(x, u) → Δh^r`` (inputs in N, as the plant's),
-    evenly subsampled like :func:`fit_residual_gp`; tied hyperparameters by likelihood (not printed),
-    or ``hyper`` (seeds: the main run's) without optimisation."""
+) -> AffineDotProductGP | CompoundGP:
+    """The affine-dot-product GP of ref. [38] on ``(x, u) → Δh^r``, evenly subsampled like
+    :func:`fit_residual_gp`; tied hyperparameters by likelihood (not printed), or ``hyper`` (seeds:
+    the main run's) without optimisation.
+
+    The kernel sees the input in units of ``s.adp_input_unit`` N (default 1: newtons, the plant's):
+    ``k(x, x')(1 + (u/c)(u'/c))``. For ``c ≠ 1`` the tied fit runs on ``u/c`` and the model is
+    returned in newtons as the equal :class:`CompoundGP` (gain part's signal std ``σ/c``), so the
+    controllers read it like the ``c = 1`` one."""
     idx = _idx(ds, s)
+    c = float(s.adp_input_unit)
     kw = hyper or dict(length_scale=[5.0, 20.0], signal_std=1e-3, noise_std=math.sqrt(s.noise_var))
     gp = AffineDotProductGP(
         n_inputs=1,
@@ -190,10 +232,27 @@ def fit_adp_gp(
         n_restarts=s.n_restarts,
         random_state=seed,
     )
-    return gp.fit(ds.X[idx], ds.U[idx], ds.y[idx], optimize=optimize and hyper is None)
+    gp.fit(ds.X[idx], ds.U[idx] / c, ds.y[idx], optimize=optimize and hyper is None)
+    if c == 1.0:
+        return gp
+    h = adp_hyper(gp)
+    same = CompoundGP(
+        n_inputs=1,
+        f_length_scale=h["length_scale"],
+        f_signal_std=h["signal_std"],
+        g_length_scale=h["length_scale"],
+        g_signal_std=h["signal_std"] / c,
+        noise_std=h["noise_std"],
+    )
+    same.fit(ds.X[idx], ds.U[idx], ds.y[idx], optimize=False)
+    same.adp_hyper_ = h  # the tied hyperparameters in the kernel's unit (what the seeds reuse)
+    return same
 
 
-def _adp_hyper(gp: AffineDotProductGP) -> dict[str, Any]:
+def adp_hyper(gp: AffineDotProductGP | CompoundGP) -> dict[str, Any]:
+    """The tied hyperparameters ``ℓ, σ, σ_n`` of a GP-ADP fit (in the kernel's input unit)."""
+    if hasattr(gp, "adp_hyper_"):
+        return dict(gp.adp_hyper_)
     theta = np.exp(np.asarray(gp._core.log_params(), dtype=float))  # [ℓ (d), σ_f] per part, σ_n; tied
     d = int(gp.n_features_in_)
     return {"length_scale": theta[:d].tolist(), "signal_std": float(theta[d]), "noise_std": float(theta[-1])}
@@ -325,14 +384,37 @@ def _fault(s: Settings, scale: float, onset: float) -> ActuatorFault:
     return ActuatorFault(onset, bias=bias_law(scale), name=f"bias {scale:g}|sin t| N")
 
 
-def _baseline(
-    models: PlantModels, kind: str, gps: dict[str, Any], s: Settings, common: dict[str, Any]
+def bias_unit(models: PlantModels, s: Settings) -> float:
+    """The bias unit ``S = bias_fraction · u_max`` [N] (``Δu_F = S|sin t|``, ``Δu_F^max = S``)."""
+    return s.bias_fraction * float(models.nominal.u_bounds[0, 1])
+
+
+def build(
+    method: str,
+    form: str,
+    models: PlantModels,
+    gps: dict[str, Any],
+    s: Settings,
+    detection_time: float | None = None,
 ) -> SafeController:
-    """A Fig. 4.5 baseline (``kind`` a key of :data:`BASELINES`) on the linear form's GPs."""
-    gp_h, gp_V = gps["linear"]
-    if kind == "base":
-        return make("gp-adp-ref38", models, gp=gps["adp"], form="linear", **{**common, "psi": s.adp_psi})
-    return make("gp-hocbf-no-ft", models, gp_h=gp_h, gp_V=gp_V, form="linear", **common)
+    """The controller of registry name ``method`` (:data:`METHODS`) for class-K ``form`` on the GPs
+    ``gps`` (``{"<form>_h", "<form>_V", "adp"}`` of :func:`fit_form`), with the settings' gains,
+    ξ and ψ; the FT method with ``Δu_F^max = S`` detecting at ``detection_time``. The one builder
+    of the experiments and of the campaign family (:mod:`gpsafe.campaign.ch4`)."""
+    if method not in METHODS:
+        raise ValueError(f"unknown Chapter 4 method {method!r}; known: {', '.join(METHODS)}")
+    if form not in FORMS:
+        raise ValueError(f"unknown class-K form {form!r}; known: {', '.join(FORMS)}")
+    if method == "clf-hocbf-qp":
+        return nominal_filter(models, form, s)
+    common: dict[str, Any] = {"form": form, "gains": s.gains[form], "xi": s.xi, "psi": s.psi}
+    if method == "gp-adp-ref38":
+        return make(method, models, gp=gps["adp"], **{**common, "psi": s.adp_psi})
+    learned = {"gp_h": gps[f"{form}_h"], "gp_V": gps[f"{form}_V"]}
+    if method == "ft-gp-clf-hocbf-qp":
+        ft = {"du_max": bias_unit(models, s), "detection_time": detection_time}
+        return make(method, models, **learned, **ft, **common)
+    return make(method, models, **learned, **common)
 
 
 def _experiment(
@@ -345,85 +427,99 @@ def _experiment(
     save: bool,
     optimize: bool = True,
     hyper: dict[str, Any] | None = None,
-    full: bool = True,
 ) -> tuple[dict[str, Trajectory], dict[str, Any]]:
-    """One pass: data + GPs per form, then every scenario. Returns trajectories and fit info.
-    ``full=False`` (a point of the gain sweep): only the runs the claims read."""
-    u_max = float(models.nominal.u_bounds[0, 1])
-    S = s.bias_fraction * u_max
+    """One pass: data + GPs per form, then every scenario. Returns trajectories and fit info."""
+    S = bias_unit(models, s)
     trajs: dict[str, Trajectory] = {}
     info: dict[str, Any] = {"bias_scale_N": S}
     gps: dict[str, Any] = {}
     for k, form in enumerate(FORMS):
         col, ds_h, ds_V = collect_data(
-            models, runner.plant, form, s, seed=1000 * seed + k, meta={"run_id": runner.config.run_id}
+            models, runner.plant, form, s, seed=data_seed(seed, k), meta={"run_id": runner.config.run_id}
         )
         col.meta["run_id"] = runner.config.run_id
         trajs[f"nominal_{form}"] = col
-        if hyper is not None:  # seeds: refit the data with the main run's hyperparameters
-            gp_h = GaussianProcess(**hyper[f"{form}_h"]).fit(*_sub(ds_h, s), optimize=False)
-            gp_V = GaussianProcess(**hyper[f"{form}_V"]).fit(*_sub(ds_V, s), optimize=False)
-        else:
-            gp_h = fit_residual_gp(ds_h, s, seed, optimize)
-            gp_V = fit_residual_gp(ds_V, s, seed, optimize)
-        gps[form] = (gp_h, gp_V)
-        info[form] = {
-            "n_data": len(ds_h),
-            "t_end_collection": ds_h.meta.get("t_end"),
-            "gp_h": _hyper(gp_h),
-            "gp_V": _hyper(gp_V),
-        }
-        if form == "linear":  # ref. [38]: the affine-dot-product GP of the same Δh^r data
-            gps["adp"] = fit_adp_gp(ds_h, s, seed, optimize, None if hyper is None else hyper["adp"])
-            info["adp"] = _adp_hyper(gps["adp"])
+        fitted, info[form] = fit_form(form, ds_h, ds_V, s, seed, optimize, hyper)
+        gps.update(fitted)
+        if "adp" in fitted:
+            info["adp"] = adp_hyper(gps["adp"])
         if save:
             atomic_write(runner.outdir / "data" / f"{form}_delta_h_r.npz", ds_h.save)
             atomic_write(runner.outdir / "data" / f"{form}_delta_V.npz", ds_V.save)
-    common = {"xi": s.xi, "psi": s.psi}
+    detect = onset + s.detection_delay
     for form in FORMS:
-        gp_h, gp_V = gps[form]
-        common["gains"] = s.gains[form]
-        ctrl = make("gp-clf-hocbf-qp", models, gp_h=gp_h, gp_V=gp_V, form=form, **common)
+        ctrl = build("gp-clf-hocbf-qp", form, models, gps, s)
         trajs[f"gp_{form}"] = runner.sim(ctrl, x0, name=f"gp_{form}", user={"form": form})
-        ctrl = make(
-            "ft-gp-clf-hocbf-qp",
-            models,
-            gp_h=gp_h,
-            gp_V=gp_V,
-            form=form,
-            du_max=S,
-            detection_time=onset,
-            **common,
-        )
+        ctrl = build("ft-gp-clf-hocbf-qp", form, models, gps, s, detect)
         trajs[f"ft_{form}"] = runner.sim(
             ctrl, x0, _fault(s, S, onset), name=f"ft_{form}", user={"form": form, "bias_N": S}
         )
-    gp_h, gp_V = gps["linear"]
-    common["gains"] = s.gains["linear"]
-    for kind in BASELINES if full else ("base",):
+    for kind, method in BASELINES.items():
         for label, mult in (("half", 0.5), ("full", 1.0)):
             trajs[f"{kind}_{label}"] = runner.sim(
-                _baseline(models, kind, gps, s, common),
+                build(method, "linear", models, gps, s),
                 x0,
                 _fault(s, mult * S, onset),
                 name=f"{kind}_{label}",
-                user={"bias_N": mult * S, "method": BASELINES[kind]},
+                user={"bias_N": mult * S, "method": method},
             )
-    if full:
-        ft = make(
-            "ft-gp-clf-hocbf-qp",
-            models,
-            gp_h=gp_h,
-            gp_V=gp_V,
-            form="linear",
-            du_max=S,
-            detection_time=onset,
-            **common,
-        )
-        trajs["ft_half"] = runner.sim(
-            ft, x0, _fault(s, 0.5 * S, onset), name="ft_half", user={"bias_N": 0.5 * S}
-        )
+    ft = build("ft-gp-clf-hocbf-qp", "linear", models, gps, s, detect)
+    trajs["ft_half"] = runner.sim(ft, x0, _fault(s, 0.5 * S, onset), name="ft_half", user={"bias_N": 0.5 * S})
     return trajs, {**info, "gps": gps}
+
+
+def data_seed(seed: int, k: int) -> int:
+    """The noise seed of the data of form number ``k`` in seed ``seed``'s pass."""
+    return 1000 * int(seed) + k
+
+
+def fit_form(
+    form: str,
+    ds_h: ResidualDataset,
+    ds_V: ResidualDataset,
+    s: Settings,
+    seed: int,
+    optimize: bool = True,
+    hyper: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The GPs of one form's data: ``({"<form>_h", "<form>_V"[, "adp"]: GP}, fit info)``; the
+    linear form also fits the GP-ADP of ref. [38] on the same ``Δh^r``. Hyperparameters by
+    likelihood, or ``hyper`` (``{"<form>_h": {...}, ..., "adp": {...}}``, seeds: the main run's)."""
+    if hyper is not None:  # seeds: refit the data with the main run's hyperparameters
+        gp_h = GaussianProcess(**hyper[f"{form}_h"]).fit(*_sub(ds_h, s), optimize=False)
+        gp_V = GaussianProcess(**hyper[f"{form}_V"]).fit(*_sub(ds_V, s), optimize=False)
+    else:
+        gp_h = fit_residual_gp(ds_h, s, seed, optimize)
+        gp_V = fit_residual_gp(ds_V, s, seed, optimize)
+    gps: dict[str, Any] = {f"{form}_h": gp_h, f"{form}_V": gp_V}
+    info = {
+        "n_data": len(ds_h),
+        "t_end_collection": ds_h.meta.get("t_end"),
+        "gp_h": _hyper(gp_h),
+        "gp_V": _hyper(gp_V),
+    }
+    if form == "linear":  # ref. [38]: the affine-dot-product GP of the same Δh^r data
+        gps["adp"] = fit_adp_gp(ds_h, s, seed, optimize, None if hyper is None else hyper["adp"])
+    return gps, info
+
+
+def main_hyper(info: dict[str, Any]) -> dict[str, Any]:
+    """The hyperparameters of a pass's fits (``_experiment``'s info) in :func:`fit_form`'s ``hyper`` form."""
+    hyper: dict[str, Any] = {f"{f}_{r}": _gp_kwargs(info[f][f"gp_{r}"]) for f in FORMS for r in ("h", "V")}
+    hyper["adp"] = dict(info["adp"])
+    return hyper
+
+
+def seed_variation(
+    models: PlantModels, s: Settings, seed: int, jitter: float = 1.0
+) -> tuple[np.ndarray, float]:
+    """``(x0, fault onset)`` of seed ``seed``: ``v(0) + U[0, 1]``, ``d(0) ± 2`` m, ``t_F ± 0.1`` s
+    (``Settings.x0_jitter``, ``onset_jitter``) from ``default_rng(10_000 + seed)``; ``jitter``
+    scales the draws (0: the thesis ``x0`` and ``t_F``)."""
+    rng = np.random.default_rng(10_000 + int(seed))
+    dx = np.array([rng.uniform(0, s.x0_jitter[0]), rng.uniform(-s.x0_jitter[1], s.x0_jitter[1])])
+    onset = max(0.01, s.t_F + jitter * rng.uniform(-s.onset_jitter, s.onset_jitter))
+    return models.x0 + jitter * dx, float(onset)
 
 
 def _idx(ds: ResidualDataset, s: Settings) -> np.ndarray:
@@ -465,27 +561,14 @@ def run(config: RunConfig) -> ChapterResult:
 
     trajs, info = _experiment(models, runner, s, seed=0, x0=models.x0, onset=s.t_F, save=True)
     gps = info.pop("gps")
-    # open choice: the bias unit — both baselines at every multiple of the unit S
-    common = {"xi": s.xi, "psi": s.psi, "gains": s.gains["linear"]}
-    for kind in BASELINES:
-        for mult in (0.0, *s.sweep):  # 0: the baseline without any fault (does it learn the residual?)
-            trajs[f"{kind}_x{mult:g}"] = runner.sim(
-                _baseline(models, kind, gps, s, common),
-                models.x0,
-                _fault(s, mult * S, s.t_F),
-                name=f"{kind}_x{mult:g}",
-                user={"bias_N": mult * S, "method": BASELINES[kind]},
-            )
-    # open choice: the class-K gains — the claims' runs again with every gain scaled
-    if config.sweeps:
-        for factor in s.gain_factors:
-            sg = replace(s, gains={f: g * factor for f, g in s.gains.items()})
-            more, _ = _experiment(
-                models, runner, sg, seed=0, x0=models.x0, onset=s.t_F, save=False, full=False
-            )
-            trajs.update(
-                {f"{_gain_prefix(factor)}{k}": v for k, v in more.items() if not k.startswith("nominal")}
-            )
+    # both baselines without any fault (does the GP learn the residual?)
+    for kind, method in BASELINES.items():
+        trajs[f"{kind}_x0"] = runner.sim(
+            build(method, "linear", models, gps, s),
+            models.x0,
+            name=f"{kind}_x0",
+            user={"bias_N": 0.0, "method": method},
+        )
     paths = {name: runner.save(tr, name) for name, tr in trajs.items()}
     sm = {name: summarize(tr) for name, tr in trajs.items()}
 
@@ -521,9 +604,11 @@ def run(config: RunConfig) -> ChapterResult:
         ),
     ]
 
-    claims = _claims(sm, s, S, config.sweeps)
-    seed_stats = _seeds(models, runner, s, info, config) if config.seeds else []
+    claims = _claims(sm, s, S)
     choices = _choices(s, S, u_max, config, info)
+    if config.sweeps:
+        _open_choice_sweeps(config, s, claims, choices)
+    seed_stats = _seed_stats(models, runner, s, info, config, choices) if config.seeds else []
     choices.append(f"wall time of this chapter: {time.perf_counter() - t_start:.1f} s")
     return ChapterResult(
         chapter="ch4",
@@ -534,10 +619,6 @@ def run(config: RunConfig) -> ChapterResult:
         choices=choices,
         seed_stats=seed_stats,
     )
-
-
-def _gain_prefix(factor: float) -> str:
-    return f"gains_x{factor:g}/"
 
 
 def verdict_r41(sm: dict[str, dict[str, Any]], prefix: str = "") -> tuple[bool, bool, bool]:
@@ -562,78 +643,33 @@ def verdict_r43(full: dict[str, Any], half: dict[str, Any]) -> tuple[bool, bool]
     return holds, holds and half["levels"] == TOUCHES
 
 
-def _unit_sweep(sm: dict[str, dict[str, Any]], s: Settings, kind: str) -> ChoiceSweep:
-    """R4.3 of baseline ``kind`` for every bias unit ``u`` whose pair (u, u/2) was run."""
-    runs = {1.0: f"{kind}_full", 0.5: f"{kind}_half", **{m: f"{kind}_x{m:g}" for m in s.sweep}}
-    units = sorted(m for m in runs if m > 0 and m / 2 in runs)
-    verdicts = [verdict_word(*verdict_r43(sm[runs[u]], sm[runs[u / 2]])) for u in units]
-    name = "bias unit S/u_max" + ("" if kind == "base" else f" [baseline {BASELINE_LABELS[kind]}]")
-    return ChoiceSweep(
-        name,
-        [f"{u * s.bias_fraction:g}" for u in units],
-        verdicts,
-        used=f"{s.bias_fraction:g}",
-        where="Python loop, the main run's GPs; one baseline run per unit multiple (pairs u, u/2)",
-        counts=kind == "base",
-        note="min level per multiple of S: "
-        + ", ".join(f"{m:g}S {_min_level(sm[runs[m]]):.3g}" for m in sorted(runs)),
-    )
-
-
-def _gain_sweep(sm: dict[str, dict[str, Any]], s: Settings, which: str) -> ChoiceSweep | None:
-    factors = [f for f in s.gain_factors if f"{_gain_prefix(f)}gp_linear" in sm]
-    if not factors:
-        return None
-    allf = sorted([1.0, *factors])
-    verdicts = []
-    for f in allf:
-        pre = "" if f == 1.0 else _gain_prefix(f)
-        if which == "R4.1":
-            v = verdict_r41(sm, pre)[:2]
-        elif which == "R4.2":
-            v = verdict_r42(sm, pre)
-        else:
-            v = verdict_r43(sm[f"{pre}base_full"], sm[f"{pre}base_half"])
-        verdicts.append(verdict_word(*v))
-    note = ""
-    if which == "R4.1":
-        note = "root form most conservative: " + ", ".join(
-            f"×{f:g} {'yes' if verdict_r41(sm, '' if f == 1.0 else _gain_prefix(f))[2] else 'no'}"
-            for f in allf
-        )
-    return ChoiceSweep(
-        "class-K gain factor (every gain × factor)",
-        [f"×{f:g}" for f in allf],
-        verdicts,
-        used="×1",
-        where="Python loop; data, GP fits and the claim's runs again for each factor",
-        note=note,
-    )
-
-
+#: the labels of the swept open choices (``gpsafe.campaign.ch4.plan``: one option each)
+CHOICE_LABELS = {
+    "gains": "class-K gain factor (every gain × factor)",
+    "bias_unit": "bias unit S/u_max (Δu_F = S|sin t|, Δu_F^max = S)",
+    "xi": "CLF rate ξ (ξ(V) = ξ·V)",
+    "t_final": "horizon [s] (data collection and every run)",
+    "detection_delay": "detection delay after t_F [s]",
+    "adp_psi": "GP-ADP [38] ψ",
+    "adp_input_unit": "GP-ADP [38] input unit [N] (kernel 1 + (u/c)(u'/c))",
+}
+_L = CHOICE_LABELS
 OPEN_CHOICES = {
-    "R4.1": [
-        "class-K gain factor (every gain × factor)",
-        "CLF rate ξ",
-        "horizon and control period",
-        "GP points and hyperparameter fit",
-    ],
-    "R4.2": [
-        "class-K gain factor (every gain × factor)",
-        "bias unit S/u_max (Δu_F^max = S)",
-        "detection time (= t_F)",
-        "CLF rate ξ",
-    ],
+    "R4.1": [_L["gains"], _L["xi"], _L["t_final"], "control period", "GP points and hyperparameter fit"],
+    "R4.2": [_L["gains"], _L["bias_unit"], _L["detection_delay"], _L["xi"], _L["t_final"]],
     "R4.3": [
-        "bias unit S/u_max",
-        "class-K gain factor (every gain × factor)",
-        "GP-ADP [38] hyperparameters (likelihood fit) and ψ",
-        "GP-ADP input unit (N: the kernel's 1 + u u' weighs the input part by u² ~ 1e6)",
+        _L["bias_unit"],
+        _L["gains"],
+        _L["adp_psi"],
+        _L["adp_input_unit"],
+        "GP-ADP [38] hyperparameters (likelihood fit)",
+        _L["xi"],
+        _L["t_final"],
     ],
 }
 
 
-def _claims(sm: dict[str, dict[str, Any]], s: Settings, S: float, sweeps: bool = True) -> list[Claim]:
+def _claims(sm: dict[str, dict[str, Any]], s: Settings, S: float) -> list[Claim]:
     # R4.1 -------------------------------------------------------------------------------------
     m41: dict[str, Any] = {}
     for f in FORMS:
@@ -700,11 +736,6 @@ def _claims(sm: dict[str, dict[str, Any]], s: Settings, S: float, sweeps: bool =
         "ft_full.min_level": _min_level(sm["ft_linear"]),
         "ft_half.min_level": _min_level(sm["ft_half"]),
     }
-    for kind in BASELINES:
-        for mult in s.sweep:
-            key = f"{kind}_x{mult:g}"
-            if key in sm:
-                m43[f"sweep.{key}.min_level"] = _min_level(sm[key])
     holds43, touch43 = verdict_r43(full, half)
     noft = verdict_word(*verdict_r43(sm["noft_full"], sm["noft_half"]))
     c43 = Claim(
@@ -721,38 +752,79 @@ def _claims(sm: dict[str, dict[str, Any]], s: Settings, S: float, sweeps: bool =
         touches=touch43,
         open_choices=list(OPEN_CHOICES["R4.3"]),
     )
-    c43.sweeps = [_unit_sweep(sm, s, "base"), _unit_sweep(sm, s, "noft")]
-    for c in (c41, c42, c43):
-        g = _gain_sweep(sm, s, c.id) if sweeps else None
-        if g is not None:
-            c.sweeps.append(g)
     return [c41, c42, c43]
+
+
+#: the campaign engine's Chapter 4 family (the layer above the experiments: loaded by name)
+ENGINE = "gpsafe.campaign.ch4"
+
+
+def _engine(choices: list[str], what: str) -> Any:
+    """The Chapter 4 campaign module, or None (recorded in ``choices``) without the campaign extra."""
+    import importlib
+
+    try:
+        return importlib.import_module(ENGINE)
+    except ImportError as exc:
+        choices.append(f"{what} not on the campaign engine: it is unavailable ({exc})")
+        return None
+
+
+def _open_choice_sweeps(config: RunConfig, s: Settings, claims: list[Claim], choices: list[str]) -> None:
+    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.ch4.plan`, on the
+    campaign engine (C++ episodes, seed 0 without jitter; needs dask and pyarrow)."""
+    engine = _engine(choices, "open-choice sweeps (not run)")
+    if engine is None:
+        return
+    sweeps = engine.open_choice_sweeps(
+        Path(config.outdir) / "ch4" / "open_choices",
+        config.quick,
+        s,
+        progress=print if config.progress else None,
+    )
+    for c in claims:
+        c.sweeps += sweeps.get(c.id, [])
+    choices.append(engine.plan_text(config.quick))
+
+
+def _seed_stats(
+    models: PlantModels,
+    runner: _Runner,
+    s: Settings,
+    info: dict[str, Any],
+    config: RunConfig,
+    choices: list[str],
+) -> list[SeedStat]:
+    """``--seeds N``: with ``--plant native`` on the campaign engine (C++ episodes on a Dask
+    LocalCluster, rows in ``<out>/ch4/campaign``, resumable) when dask and pyarrow are installed;
+    otherwise (FMU plant, or no campaign extra) the sequential :func:`_seeds`."""
+    if config.plant == "native":
+        engine = _engine(choices, "seed study (sequential instead)")
+        if engine is not None:
+            return engine.seed_stats(config, s, main_hyper(info))
+    return _seeds(models, runner, s, info, config)
 
 
 def _seeds(
     models: PlantModels, runner: _Runner, s: Settings, info: dict[str, Any], config: RunConfig
 ) -> list[SeedStat]:
     """Repeat every scenario over seeds: data noise, x0 jitter, fault-onset jitter. A run counts as
-    a violation when some β_i < 0 on it. GPs are refitted with the main run's hyperparameters."""
-    hyper: dict[str, Any] = {f"{f}_{r}": _gp_kwargs(info[f][f"gp_{r}"]) for f in FORMS for r in ("h", "V")}
-    hyper["adp"] = info["adp"]
+    a violation when some β_i < 0 on it. GPs are refitted with the main run's hyperparameters
+    (sequential: the Python loop on the configured plant)."""
+    hyper = main_hyper(info)
     counts: dict[tuple[str, str], list[int]] = {}
     for i in range(1, config.seeds + 1):
-        rng = np.random.default_rng(10_000 + i)
-        x0 = models.x0 + np.array(
-            [rng.uniform(0, s.x0_jitter[0]), rng.uniform(-s.x0_jitter[1], s.x0_jitter[1])]
-        )
-        onset = max(0.01, s.t_F + rng.uniform(-s.onset_jitter, s.onset_jitter))
+        x0, onset = seed_variation(models, s, i)
         trajs, _ = _experiment(models, runner, s, seed=i, x0=x0, onset=onset, save=False, hyper=hyper)
         for name, tr in trajs.items():
-            method, scenario = _label(name)
+            method, scenario = seed_label(name)
             counts.setdefault((method, scenario), []).append(int(_min_level(summarize(tr)) < 0))
     return [
         SeedStat(method, scenario, len(v), sum(v), None) for (method, scenario), v in sorted(counts.items())
     ]
 
 
-def _label(name: str) -> tuple[str, str]:
+def seed_label(name: str) -> tuple[str, str]:
     kind, _, rest = name.partition("_")
     method = {
         "nominal": "clf-hocbf-qp",
@@ -795,7 +867,8 @@ def _choices(s: Settings, S: float, u_max: float, config: RunConfig, info: dict[
         f"bias unit: one CARLA throttle unit = {s.bias_fraction:g}·u_max = {S:.1f} N (the thesis's unit is "
         "unknown; a full-throttle unit u_max would leave the FT filter no braking authority in the worst "
         f"case, since u ≥ −u_max and Δu_F^max = u_max), so Δu_F = {S:.1f}|sin t| N and Δu_F^max = {S:.1f} N",
-        f"fault at t_F = {s.t_F} s, detection at t_F (Algorithm 4.1; the detector is not modelled); "
+        f"fault at t_F = {s.t_F} s, detection at t_F + {s.detection_delay:g} s (Algorithm 4.1; the detector "
+        "is not modelled); "
         "no data is added after the fault (the GPs are offline, fitted before the test runs)",
         "baseline GP-HOCBF [38] = gp-adp-ref38: the affine-dot-product GP of ref. [38] (one SE kernel shared by "
         "the drift and the input part, k(x, x')(1 + u u'), u in N) fitted to the same Δh^r data as the linear "
@@ -804,9 +877,9 @@ def _choices(s: Settings, S: float, u_max: float, config: RunConfig, info: dict[
         "Also run: gp-hocbf-no-ft, (4.14) without fault terms (the package's baseline before issue 16)",
         f"level claims: a level whose minimum lies in [−{LEVEL_RTOL:g}·max|β|, 0] along the run touches zero "
         "within tolerance (not a violation); R4.3's 'negative' means below that",
-        "class-K gain sweep: every gain × "
-        + ", ".join(f"{f:g}" for f in s.gain_factors)
-        + (" (data, GP fits and the claims' runs again)" if config.sweeps else " (not run: sweeps off)"),
+        "open choices swept on the campaign engine (see the claims' sweep rows)"
+        if config.sweeps
+        else "open-choice sweeps not run (sweeps off)",
         "infeasible QP → hybrid braking law of Remark 4.5.1 (u = −u_max sign v), logged as fallback",
         "conservatism = time-average of the true distance margin d − 10 over the run (mean_margin)",
         "nominal 1 − ρ: none — ψ = 1.2 is below any value Lemma 2.1.1 gives (ψ² = 2B + 300γ ln³((N+1)/ρ) "
