@@ -171,6 +171,9 @@ PYBIND11_MODULE(_core, m) {
             return py::make_tuple(mean, cov);
           },
           py::arg("x"))
+      .def("same_posterior_covariance", &StructuredGP::same_posterior_covariance, py::arg("other"),
+           "Whether parts_posterior gives this GP and other the same covariance at every x, to the bit "
+           "(same kernels, inputs, weights and factor; the targets may differ): an episode shares the solve")
       .def("log_marginal_likelihood", &StructuredGP::log_marginal_likelihood)
       .def("lml_gradient", &StructuredGP::lml_gradient)
       .def(py::pickle(&gp_state, &gp_from_state));

@@ -94,6 +94,15 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
   Eigen::VectorXd xm(n), g(G), u(m), ua(m), d(D), mean, s = s0, s_next(S), flags(learn ? K : 0),
                                                         points(learn ? n_points : 0);
   Eigen::MatrixXd cov;
+  // GPs whose posterior covariance equals an earlier GP's at every x (one data set, other
+  // targets): their covariance is that GP's of the same step, only the mean is their own. Not in a
+  // learning episode (the learner may add to one GP and not the other).
+  std::vector<int> twin(gps.size(), -1);
+  std::vector<Eigen::MatrixXd> covs(gps.size());
+  if (!learn)
+    for (size_t j = 1; j < gps.size(); ++j)
+      for (size_t i = 0; i < j && twin[j] < 0; ++i)
+        if (twin[i] < 0 && gps[j]->same_posterior_covariance(*gps[i])) twin[j] = static_cast<int>(i);
   double t = t0;
   auto fail = [&](const std::string& what, int k, const char* detail = nullptr) {
     std::ostringstream msg;
@@ -137,8 +146,15 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
       }
     }
     long long o = 0;
-    for (const auto* gp : gps) {
-      gp->parts_posterior(xm, mean, cov);
+    for (size_t j = 0; j < gps.size(); ++j) {
+      const StructuredGP* gp = gps[j];
+      if (twin[j] >= 0) {
+        gp->parts_mean(xm, mean);
+        cov = covs[static_cast<size_t>(twin[j])];
+      } else {
+        gp->parts_posterior(xm, mean, cov);
+        covs[j] = cov;
+      }
       const int P = gp->n_parts();
       g.segment(o, P) = mean;
       g.segment(o + P, P * P) = Eigen::Map<const Eigen::VectorXd>(cov.data(), P * P);

@@ -510,19 +510,15 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
   var = posterior_variance(prior, prior - scratch_.squaredNorm(), "predict");
 }
 
-void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
-                                   Eigen::MatrixXd& cov) const {
-  const FlushSubnormals fp_mode;
-  const auto lease = guard_.shared("StructuredGP.parts_posterior");
+void StructuredGP::parts_cross(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::MatrixXd& C,
+                               Eigen::VectorXd& mean) const {
   const int P = n_parts();
   require(x.size() == dim(),
           "posterior: x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
   require(x.allFinite(), "posterior: x contains NaN or Inf");
-  cov = Eigen::MatrixXd::Zero(P, P);
-  for (int p = 0; p < P; ++p) cov(p, p) = parts_[p].variance();
   mean = Eigen::VectorXd::Zero(P);
   if (n_ == 0) return;
-  Eigen::MatrixXd C(n_, P);  // C(:, p) = cov(y, f_p(x)) = w_p(X) .* k_p(X, x)
+  C.resize(n_, P);
   for (int p = 0; p < P; ++p) {
     const Eigen::VectorXd qs = x.array() / parts_[p].length_scales().array();
     parts_[p].cross_scaled(Xs_[p].leftCols(n_), qs, C.col(p));
@@ -530,10 +526,49 @@ void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, E
   }
   mean = C.transpose() * alpha();
   require_finite(mean.allFinite(), "posterior: the posterior mean is not finite");
+}
+
+void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
+                                   Eigen::MatrixXd& cov) const {
+  const FlushSubnormals fp_mode;
+  const auto lease = guard_.shared("StructuredGP.parts_posterior");
+  const int P = n_parts();
+  Eigen::MatrixXd C;
+  parts_cross(x, C, mean);
+  cov = Eigen::MatrixXd::Zero(P, P);
+  for (int p = 0; p < P; ++p) cov(p, p) = parts_[p].variance();
+  if (n_ == 0) return;
   chol_.solve_lower_columns(C);
   cov.noalias() -= C.transpose() * C;
   for (int p = 0; p < P; ++p) cov(p, p) = posterior_variance(parts_[p].variance(), cov(p, p), "posterior");
   require_finite(cov.allFinite(), "posterior: the posterior covariance is not finite");
+}
+
+void StructuredGP::parts_mean(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean) const {
+  const FlushSubnormals fp_mode;
+  const auto lease = guard_.shared("StructuredGP.parts_mean");
+  Eigen::MatrixXd C;
+  parts_cross(x, C, mean);
+}
+
+bool StructuredGP::same_posterior_covariance(const StructuredGP& other) const {
+  if (&other == this) return true;
+  const auto mine = guard_.shared("StructuredGP.same_posterior_covariance");
+  const auto theirs = other.guard_.shared("StructuredGP.same_posterior_covariance");
+  if (n_ != other.n_ || weighted_ != other.weighted_ || n_parts() != other.n_parts() || dim() != other.dim())
+    return false;
+  for (int p = 0; p < n_parts(); ++p) {
+    const SEKernel &a = parts_[p], &b = other.parts_[p];
+    if (a.signal_std() != b.signal_std() || (a.length_scales().array() != b.length_scales().array()).any())
+      return false;
+    if ((Xs_[p].leftCols(n_).array() != other.Xs_[p].leftCols(n_).array()).any()) return false;
+  }
+  if (weighted_ && (W_.topRows(n_).array() != other.W_.topRows(n_).array()).any()) return false;
+  if (n_ == 0) return true;
+  const auto La = chol_.L(), Lb = other.chol_.L();
+  for (int c = 0; c < n_; ++c)
+    if ((La.col(c).tail(n_ - c).array() != Lb.col(c).tail(n_ - c).array()).any()) return false;
+  return true;
 }
 
 double StructuredGP::log_marginal_likelihood() const {

@@ -154,3 +154,36 @@ def test_the_same_policy_in_two_threads_gets_two_instances():
     assert got["a"] is not got["b"]
     load("main")
     assert episode.compile_function(fn) is got["main"]
+
+
+def test_twin_gps_share_the_covariance_and_keep_their_means():
+    """GPs of one data set with other targets (twins) get the covariance of the first one's solve;
+    every GP's mean and covariance still equal its own posterior at every step, to the bit — also
+    for near-twins the episode must not share with (another length scale, one point moved)."""
+    pm = plants.acc_ch6()
+    rng = np.random.default_rng(5)
+    X = rng.uniform([15, 20], [30, 120], size=(40, 2))
+    U = rng.uniform(-3000, 3000, size=(40, 1))
+    y1 = -0.05 * X[:, 0] + 1e-4 * U[:, 0] + 0.01 * rng.normal(size=40)
+    y2 = 0.02 * X[:, 1] + 0.01 * rng.normal(size=40)
+    kw = dict(n_inputs=1, f_length_scale=5.0, g_length_scale=5.0, g_signal_std=1e-3, optimize=False)
+    a = CompoundGP(**kw).fit(X, U, y1)
+    twin = CompoundGP(**kw).fit(X, U, y2)
+    other_scale = CompoundGP(**{**kw, "f_length_scale": 5.000001}).fit(X, U, y2)
+    X2 = X.copy()
+    X2[7, 0] += 1e-9
+    moved = CompoundGP(**kw).fit(X2, U, y2)
+    gps = [a, twin, other_scale, moved]
+    assert a.native.same_posterior_covariance(twin.native)
+    assert not a.native.same_posterior_covariance(other_scale.native)
+    assert not a.native.same_posterior_covariance(moved.native)
+    x, t, g = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", gp_input_size(gps))
+    probe = ca.Function("gp_probe", [x, t, g], [ca.DM([[0.0]]), g])  # u = 0, diagnostics = g
+    res = run_native_episode(
+        NativePlant(pm.true), probe, 1.0, 0.05, pm.x0, gps=gps, diagnostic_names=[f"g{i}" for i in range(g.numel())]
+    )
+    G = np.column_stack([res.diagnostics[f"g{i}"] for i in range(g.numel())])
+    for k in range(G.shape[0]):
+        np.testing.assert_array_equal(G[k], gp_input(gps, res.x_measured[k]))
+    assert np.ptp(G[:, 0]) > 0 and not np.array_equal(G[:, 0], G[:, 6])  # moving x, own means
+    np.testing.assert_array_equal(G[:, 2:6], G[:, 8:12])  # the twins' covariances agree

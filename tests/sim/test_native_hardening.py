@@ -151,11 +151,11 @@ def run(key):
 first = threading.Thread(target=run, args=("first",))
 first.start()
 wait_until_held(lambda: shared.x, first)
-run("second")  # same plant, from the main thread
-try:
+try:  # at once: the first episode is seen holding the plant (a later try races with its end)
     shared.advance([0.0], 0.01)
 except _core.ConcurrentUseError as e:
     print("advance REFUSED", e)
+run("second")  # same plant, from the main thread
 first.join()
 print("second", type(out["second"]).__name__, out["second"])
 np.testing.assert_array_equal(out["first"].x, reference.x)

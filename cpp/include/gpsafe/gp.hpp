@@ -117,6 +117,13 @@ class StructuredGP {
                    double& var) const;
   // Joint posterior of the parts (f_0(x), ..., f_{P-1}(x)) at one x: mean P, covariance P x P.
   void parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const;
+  // The mean of parts_posterior alone (no solve with the factor: O(n P)).
+  void parts_mean(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean) const;
+  // Whether parts_posterior gives this GP and `other` the same covariance at every x, to the bit:
+  // the same kernels, training inputs and weights, and the same factor (the targets may differ).
+  // Two GPs of one data set with different targets (a barrier's and a CLF's residuals) are such
+  // twins: an episode then solves with the factor once per step for both. O(n^2).
+  bool same_posterior_covariance(const StructuredGP& other) const;
 
   // log p(y | X, theta) of (2.6) (with the N/2 log 2 pi term the thesis prints as 1/2 log 2 pi).
   double log_marginal_likelihood() const;
@@ -139,6 +146,8 @@ class StructuredGP {
   void remove_at(int i);  // remove() without the lease (callers hold it)
   int eviction_index(const Eigen::Ref<const Eigen::VectorXd>& cross, double new_prior) const;
   void rescale_inputs();
+  // C(:, p) = cov(y, f_p(x)) = w_p(X) .* k_p(X, x) (checks x), and mean = C^T alpha.
+  void parts_cross(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::MatrixXd& C, Eigen::VectorXd& mean) const;
   // Cross-covariance between the training targets and the latent sum at (x, w), into out (n).
   void cross_sum(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w,
                  Eigen::Ref<Eigen::VectorXd> out) const;
