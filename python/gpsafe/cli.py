@@ -223,9 +223,36 @@ def _key_values(items: Sequence[str], what: str, many: bool) -> dict[str, Any]:
     return out
 
 
+def _list_families() -> int:
+    """``gpsafe campaign --list``: every scenario family with its scenarios, methods and options."""
+    from gpsafe.campaign.families import FAMILY_MODULES, get_family
+
+    for name in FAMILY_MODULES:
+        try:
+            fam = get_family(name)
+        except ValueError as exc:
+            print(f"{name}: not available ({exc})\n")
+            continue
+        scen = ", ".join(f"{sc}{' (faulted)' if f else ''}" for sc, (_, f) in fam.scenarios.items())
+        print(
+            f"{name}: scenarios {scen}"
+            + (" (and user plants 'package.module:factory[+fault]')" if name == "ch6" else "")
+        )
+        print("  methods: " + ", ".join(f"{m} ({lab})" if lab != m else m for m, lab in fam.labels.items()))
+        print("  options:")
+        for k, o in fam.all_options().items():
+            print(f"    {k} = {o.default!r}: {o.help}")
+        print()
+    return 0
+
+
 def _campaign(args: argparse.Namespace) -> int:
     from gpsafe.campaign import Campaign, run_campaign, write_report
 
+    if args.list:
+        return _list_families()
+    if not args.out:
+        raise ValueError("give the output folder OUT (or --list to see the scenarios)")
     methods: Any = None
     if args.methods:
         methods = list(args.methods)
@@ -270,18 +297,23 @@ def add_campaign(sub: Any) -> None:
         description="Run (or resume) a campaign into OUT: rows/*.parquet, report.md, figures. "
         "Rerunning the same command skips the finished tasks.",
     )
-    p.add_argument("out", help="output folder (rows/, report.md, figures)")
+    p.add_argument("out", nargs="?", help="output folder (rows/, report.md, figures)")
+    p.add_argument(
+        "--list",
+        action="store_true",
+        help="list the scenario families: scenarios, methods, options, defaults",
+    )
     p.add_argument("--name", default="campaign", help="campaign name (one per folder)")
     p.add_argument(
         "--scenarios",
         nargs="+",
         default=["acc", "acc-fault"],
         help="acc, acc-fault, robot, robot-fault, or a user plant 'package.module:factory' "
-        "(+fault for its faulted variant; factory() returns a gpsafe.experiments.ch6.PlantSetup) "
-        "(default: acc acc-fault)",
+        "(+fault for its faulted variant; factory() returns a gpsafe.experiments.ch6.PlantSetup), "
+        "or chN-... scenarios of another chapter (see --list) (default: acc acc-fault)",
     )
     p.add_argument(
-        "--methods", nargs="+", help="registry names (default: the Chapter 6 methods of each scenario)"
+        "--methods", nargs="+", help="registry names (default: the family's methods of each scenario)"
     )
     p.add_argument("--seeds", type=int, default=100, help="number of seeds (default 100)")
     p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
