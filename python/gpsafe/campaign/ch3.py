@@ -386,7 +386,7 @@ def plan(quick: bool, s: ch3.Settings | None = None) -> list[Any]:
         ),
         OptionSweep("Z_tilde", (1.0, s.Z_tilde, 20.0), "trigger constant Z̃", s.Z_tilde, pl),
         OptionSweep("start_spread", (2.5, s.start_spread, 7.5), "data start spread", s.start_spread, pl),
-        OptionSweep("dt", (s.dt, 0.01), "control period dt [s]", s.dt, pl),
+        OptionSweep("dt", (s.dt, 0.01), "control period", s.dt, pl),
     ]
 
 

@@ -329,7 +329,12 @@ OPEN_CHOICES = {
         "settle time of the ultimate error",
         "GP hyperparameters",
     ],
-    "R3.2": ["trigger constants Z̃, Z̃_d*", "control period", "online measurement (commanded input)"],
+    "R3.2": [
+        "trigger constant Z̃",
+        "bound Z̃_d* on ‖ż_d*‖ in (3.25)",
+        "control period",
+        "online measurement (commanded input)",
+    ],
     "R3.3": [
         "baseline settings of NN-FTAFTC and ET-DDC",
         "initial gains k̂(0)/ĥ(0)",
@@ -751,7 +756,10 @@ def seed_study(runner: _Runner, s: Settings, config: RunConfig) -> list[SeedStat
             fails.setdefault(_label(name, s), []).append(int(_metrics(tr, s)["e_ult"] > s.tolerance))
     return [
         SeedStat(
-            m, f"{sc} (failure: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s > {s.tolerance:g})", len(v), sum(v)
+            LABELS.get(m, m),
+            f"{sc} (failure: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s > {s.tolerance:g})",
+            len(v),
+            sum(v),
         )
         for (m, sc), v in sorted(fails.items())
     ]

@@ -739,32 +739,33 @@ def _setups(gain: float | None = None) -> list[tuple[PlantSetup, str]]:
     ]
 
 
-#: every unprinted quantity each claim's verdict may depend on (swept ones get a sweep row)
+#: every unprinted quantity each claim's verdict may depend on (an entry starting with a sweep's label
+#: is that sweep's choice: the report lists the others as not swept)
 OPEN_CHOICES = {
     "R5.1": [
-        "class-K gain k",
-        "fault size (gain loss 1 − θ)",
-        "detection time (= onset)",
-        "estimator gain η",
-        "drift error Δf (printed: more drag)",
+        "class-K gain k (α1 = α2 = k)",
+        "fault size (factor on the gain loss 1 − θ)",
+        "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator gain (factor on η)",
+        "drift error (factor on Δf), printed: more drag",
         "horizon 20 s",
         "control period dt",
     ],
     "R5.1p": [
-        "class-K gain k",
-        "fault size (gain loss 1 − θ)",
-        "detection time (= onset)",
-        "estimator gain η",
-        "drift error Δf (sign flipped)",
+        "class-K gain k (α1 = α2 = k)",
+        "fault size (factor on the gain loss 1 − θ)",
+        "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator gain (factor on η)",
+        "drift error (factor on Δf), sign flipped",
         "horizon 20 s",
         "control period dt",
     ],
     "R5.2": [
-        "class-K gains α1 = α2 = k",
-        "fault size (gain loss 1 − θ)",
-        "detection time (= onset)",
-        "estimator gain η",
-        "drift error Δx (printed)",
+        "class-K gain k (α1 = α2 = k)",
+        "fault size (factor on the gain loss 1 − θ)",
+        "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator gain (factor on η)",
+        "drift error (factor on Δf), printed Δx",
         "hybrid-law radius 0.2 m",
         "horizon 20 s",
         "control period dt",
