@@ -180,7 +180,13 @@ def test_twin_gps_share_the_covariance_and_keep_their_means():
     x, t, g = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", gp_input_size(gps))
     probe = ca.Function("gp_probe", [x, t, g], [ca.DM([[0.0]]), g])  # u = 0, diagnostics = g
     res = run_native_episode(
-        NativePlant(pm.true), probe, 1.0, 0.05, pm.x0, gps=gps, diagnostic_names=[f"g{i}" for i in range(g.numel())]
+        NativePlant(pm.true),
+        probe,
+        1.0,
+        0.05,
+        pm.x0,
+        gps=gps,
+        diagnostic_names=[f"g{i}" for i in range(g.numel())],
     )
     G = np.column_stack([res.diagnostics[f"g{i}"] for i in range(g.numel())])
     for k in range(G.shape[0]):
