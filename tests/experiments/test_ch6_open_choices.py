@@ -117,3 +117,16 @@ def test_level_tolerance_in_the_chapter6_claims():
     assert verdict(0.3) == "holds"
     assert verdict(-1e-5) == "touches"  # -1e-5 m on a level of scale 30 m: within 3e-5
     assert verdict(-1e-4) == "does not hold"
+
+
+def test_a_sweep_runs_only_the_methods_it_names(sweep):
+    from gpsafe.campaign import choices
+
+    out, _, options, _ = sweep
+    only = {"robot": ["ch6-nominal"]}
+    plan = [choices.OptionSweep("u_ref_clip", (False,), "clipped", False, ("robot",), methods=only)]
+    choices.sweep_claims(out / "only", plan, {"robot": ["egpbarrier", "gp-sk"]}, options, ch6.claims_of)
+    from gpsafe.campaign import ResultStore
+
+    rows = ResultStore(out / "only" / "u_ref_clip-robot").read()  # every row the sweep wrote
+    assert list(rows["method"]) == ["ch6-nominal"]

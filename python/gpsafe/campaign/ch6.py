@@ -84,16 +84,6 @@ def _barrier(setup: ch6.PlantSetup, alphas: Sequence[float]) -> Any:
     return HOCBF(pm.nominal, setup.h, tuple(alphas), params=pm.objective_params, name="safe")
 
 
-def _common(setup: ch6.PlantSetup, gps: Mapping[str, Any] | None, alphas: Sequence[float]) -> dict[str, Any]:
-    return dict(
-        alphas=tuple(alphas),
-        params=setup.models.objective_params,
-        reference=setup.reference(dict(gps) if gps else None),
-        goal=setup.goal,
-        cone_diagnostics=True,  # as ch6.build (Python-step diagnostics only; same program name)
-    )
-
-
 def build_controller(
     method: str,
     setup: ch6.PlantSetup,
@@ -105,27 +95,11 @@ def build_controller(
     for the default gains); ``method="collect"``: the data-collection filter (nominal reference)."""
     from gpsafe.control import make
 
-    pm = setup.models
     if method == "collect":
-        return make("ch6-nominal", pm.nominal, setup.h, **_common(setup, None, alphas))
+        return make("ch6-nominal", setup.models.nominal, setup.h, **ch6._common(setup, None, tuple(alphas)))
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
-    gps = dict(gps or {})
-    ft = dict(du_max=setup.du_max, fault_time=fault_time)
-    egp = dict(gp=gps.get("compound"), psi_f=setup.psi_f, psi_g=setup.psi_g)
-    extra: dict[str, dict[str, Any]] = {
-        "ch6-nominal": {},
-        "egpbarrier": egp,
-        "egpbarrier-joint": egp,
-        "ft-egpbarrier": {**egp, **ft},
-        "ft-egpbarrier-joint": {**egp, **ft},
-        "gp-sk": dict(gp=gps.get("sk"), psi=setup.psi_sk),
-        "gp-adp-l": dict(gp=gps.get("adp"), psi=setup.psi_l),
-        "gp-adp-h": dict(gp=gps.get("adp"), psi=setup.psi_h),
-        "ch6-robust": dict(true_system=pm.true, intervals=setup.intervals),
-        "ch6-ft-robust": dict(true_system=pm.true, intervals=setup.intervals, **ft),
-    }
-    return make(method, pm.nominal, setup.h, **_common(setup, gps, alphas), **extra[method])
+    return ch6.build(method, setup, dict(gps or {}), fault_time, tuple(float(a) for a in alphas))
 
 
 def _policy(method: str, setup: ch6.PlantSetup, gps: Mapping[str, Any], alphas: Sequence[float]) -> Policy:

@@ -51,13 +51,15 @@ QUICK_METHODS = {
 
 @dataclass(frozen=True)
 class OptionSweep:
-    """One open choice: a campaign option, its values, its label and the main run's value."""
+    """One open choice: a campaign option, its values, its label and the main run's value;
+    ``methods``: the methods this choice can move (scenario -> methods; default: the sweep's)."""
 
     option: str
     values: tuple[Any, ...]
     label: str
     used: Any
     plants: tuple[str, ...]
+    methods: Mapping[str, Sequence[str]] | None = None
 
 
 def plan(quick: bool) -> list[OptionSweep]:
@@ -199,6 +201,7 @@ def _sweep(
     """The sweep of one open choice over its plants: a ChoiceSweep per claim into ``result``."""
     seeds = list(seeds)
     draws = "seed 0" if seeds == [0] else f"data draws {'/'.join(map(str, seeds))}"
+    methods = sw.methods if sw.methods is not None else methods
     for plant in sw.plants:
         verdicts: dict[str, list[str]] = {}
         notes: dict[str, list[str]] = {}

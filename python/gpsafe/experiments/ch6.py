@@ -229,9 +229,11 @@ def _clf(setup: PlantSetup) -> CLF:
     return CLF(pm.nominal, setup.clf, CLF_RATE, params=pm.objective_params, name="clf")
 
 
-def _common(setup: PlantSetup, gps: dict[str, Any] | None = None) -> dict[str, Any]:
+def _common(
+    setup: PlantSetup, gps: dict[str, Any] | None = None, alphas: tuple[float, ...] = ALPHA_GAINS
+) -> dict[str, Any]:
     return dict(
-        alphas=ALPHA_GAINS,
+        alphas=tuple(alphas),
         params=setup.models.objective_params,
         reference=setup.reference(gps),
         goal=setup.goal,
@@ -315,10 +317,16 @@ def fit_gps(setup: PlantSetup, ds: ResidualDataset, clf_ds: ResidualDataset | No
     return gps
 
 
-def build(method: str, setup: PlantSetup, gps: dict[str, Any], fault_time: float | None) -> Any:
-    """One controller by registry name with this plant's settings."""
+def build(
+    method: str,
+    setup: PlantSetup,
+    gps: dict[str, Any],
+    fault_time: float | None,
+    alphas: tuple[float, ...] = ALPHA_GAINS,
+) -> Any:
+    """One controller by registry name with this plant's settings (``alphas``: the class-K gains)."""
     pm = setup.models
-    kw = _common(setup, gps)
+    kw = _common(setup, gps, alphas)
     ft = dict(du_max=setup.du_max, fault_time=fault_time)
     egp = dict(gp=gps.get("compound"), psi_f=setup.psi_f, psi_g=setup.psi_g)
     extra: dict[str, dict[str, Any]] = {
