@@ -86,6 +86,9 @@ def test_unknown_scenario_and_method_are_refused():
         Campaign("t", ["ch5-truck"], ["hocbf"], seeds=1)
     with pytest.raises(ValueError, match="unknown method"):
         Campaign("t", ["ch5-robot"], ["egpbarrier"], seeds=1)
+    # a Chapter 5 method of the other plant (relative degree 2 on the r = 1 ACC): refused up front
+    with pytest.raises(ValueError, match="method 'hocbf' does not run on ch5-acc"):
+        Campaign("t", ["ch5-acc"], ["hocbf"], seeds=1)
 
 
 def test_seed_study_on_the_engine(tmp_path):

@@ -181,12 +181,6 @@ def _pd_policy(s: Setup) -> ca.Function:
     return _cached(("pd", s.s.kP, s.s.kD), make)
 
 
-def _episode_trajectory(res: Any) -> Any:
-    """The episode as a Trajectory (state names with commas, e.g. ``et.data[0,0]``, made legal)."""
-    res.controller_state_names = tuple(n.replace(",", ";") for n in res.controller_state_names)
-    return res.to_trajectory()
-
-
 def collect_offline(s: Setup, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Offline dataset ``s.dataset`` of ``seed`` (as the chapter's ``_experiment``), the PD runs in C++."""
     from gpsafe.sim.episode import run_native_episode
@@ -194,7 +188,7 @@ def collect_offline(s: Setup, seed: int) -> tuple[np.ndarray, np.ndarray]:
     pol = _pd_policy(s)
 
     def run(x0: np.ndarray, duration: float) -> Any:
-        return _episode_trajectory(run_native_episode(_plant(s), pol, duration, s.s.dt, x0))
+        return run_native_episode(_plant(s), pol, duration, s.s.dt, x0).to_trajectory()
 
     starts, duration = ch3.DATASETS[s.dataset - 1]
     X, y, _ = ch3.collect_data(s.models, None, s.s, starts, duration, 1000 * seed + s.dataset, run)
@@ -328,7 +322,7 @@ class Chapter3(Family):
                 lambda: pipeline.compile_policy(build(setup, method, gps.get("offline")), gps),
             )
             res = pipeline.run_episode(plant, pol, gps, data.x0, st.t_final, st.dt, None, fault)
-        return _episode_trajectory(res), float(res.seconds)
+        return res.to_trajectory(), float(res.seconds)
 
     def metrics(self, traj: Any, setup: Setup, options: Mapping[str, Any]) -> dict[str, Any]:
         met = ch3._metrics(traj, setup.s)

@@ -215,6 +215,12 @@ class Chapter5(Family):
         plant = self.scenario_info(scenario)[0]
         return list(make_setup(plant, {k: o.default for k, o in OPTIONS.items()}).setup.methods)
 
+    def check_method(self, scenario: str, method: str) -> None:
+        super().check_method(scenario, method)
+        runs = self.default_methods(scenario)
+        if method not in runs:
+            raise ValueError(f"method {method!r} does not run on {scenario}; known: {', '.join(runs)}")
+
     def setup(self, plant: str, options: Mapping[str, Any]) -> Setup:
         return make_setup(plant, options)
 

@@ -192,6 +192,12 @@ class Family:
     def default_methods(self, scenario: str) -> list[str]:
         return list(self.labels)
 
+    def check_method(self, scenario: str, method: str) -> None:
+        """``ValueError`` unless ``method`` can run on ``scenario`` (checked when a campaign is
+        defined, not on a worker)."""
+        if method not in self.labels:
+            raise ValueError(f"unknown method {method!r}; known: {', '.join(self.labels)}")
+
     def label(self, method: str) -> str:
         return self.labels.get(method, method)
 

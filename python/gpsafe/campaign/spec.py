@@ -215,8 +215,7 @@ class Campaign:
         self.option_sets()  # every value checked now, not on a worker
         for sc in self.scenarios:
             for m in self.methods_for(sc):
-                if m not in self.family.labels:
-                    raise ValueError(f"unknown method {m!r}; known: {', '.join(self.family.labels)}")
+                self.family.check_method(sc, m)
 
     def methods_for(self, scenario: str) -> list[str]:
         if self.methods is None:

@@ -273,7 +273,7 @@ class EventTrigger:
         out[f"{p}.N"] = float(self.X0.shape[0])
         for j in range(self.capacity):
             for i in range(n):
-                out[f"{p}.data[{j},{i}]"] = float(self.X0[j, i]) if j < self.X0.shape[0] else 0.0
+                out[f"{p}.data[{j}][{i}]"] = float(self.X0[j, i]) if j < self.X0.shape[0] else 0.0
         return out
 
     def next_state(self, ctx: StepContext) -> dict[str, Any]:
@@ -323,10 +323,10 @@ class EventTrigger:
         mid, _ = self._measurement(ctx)
         slots, nxt = [], {}
         for j in range(self.capacity):
-            old = ca.vertcat(*[ctx.state(f"{p}.data[{j},{i}]") for i in range(n)])
+            old = ca.vertcat(*[ctx.state(f"{p}.data[{j}][{i}]") for i in range(n)])
             new = ca.if_else(ca.logic_and(fired > 0.5, ca.fabs(N - j) < 0.5), mid, old)
             slots.append(new)
-            nxt.update({f"{p}.data[{j},{i}]": new[i] for i in range(n)})
+            nxt.update({f"{p}.data[{j}][{i}]": new[i] for i in range(n)})
         N1 = N + ca.if_else(fired > 0.5, 1.0, 0.0)
         nxt[f"{p}.N"] = N1
         return slots, N1, fired, nxt

@@ -22,6 +22,7 @@ otherwise); a seed's variation is :func:`seed_variation`.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -34,7 +35,7 @@ import numpy as np
 from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
 from gpsafe.control.laws import Goal, linear_feedback
-from gpsafe.experiments.common import ScenarioRun, pick, reached, thin, true_plant
+from gpsafe.experiments.common import ScenarioRun, pick, reached, run_methods, thin, true_plant
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
@@ -44,7 +45,7 @@ from gpsafe.learning.datasets import (
     measure_residuals,
     residuals_from_trajectory,
 )
-from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
+from gpsafe.sim import Trajectory, plot, simulate
 from gpsafe.systems import ControlAffineSystem, PlantModels, acc_ch5, robot_ch5
 
 TITLE = "Adaptive fault-tolerant GP-CBF/HOCBF under actuator gain faults (Figures 5.2–5.3)"
@@ -444,31 +445,22 @@ def run_scenario(
     """Every method of the plant under the gain fault ``Θ`` from ``onset`` (detection at the onset
     plus ``setup.detection_delay``)."""
     fault = ActuatorFault(onset, gain=setup.theta, name=f"gain@{onset:g}")
-    trajs, paths, mets = {}, {}, {}
-    for method in setup.methods:
-        path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
-        traj = simulate(
-            plant,
-            build(method, setup, gps, onset + setup.detection_delay),
-            setup.t_final,
-            st.dt,
-            x0=x0,
-            faults=fault,
-            monitors=safety_monitors(setup.models),
-            progress=False,
-            path=path,
-            config={
-                "run_id": config.run_id,
-                "scenario": scenario,
-                "method": method,
-                "alpha_gains": list(setup.gains),
-                **(extra_meta or {}),
-            },
-        )
-        trajs[method], mets[method] = traj, run_metrics(traj, setup)
-        if path is not None:
-            paths[method] = path
-    return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
+    t_fault = onset + setup.detection_delay
+    return run_methods(
+        scenario,
+        figure,
+        setup,
+        {m: functools.partial(build, m, setup, gps, t_fault) for m in setup.methods},
+        plant,
+        setup.t_final,
+        st.dt,
+        config,
+        x0,
+        fault,
+        outdir,
+        lambda traj: run_metrics(traj, setup),
+        {"alpha_gains": list(setup.gains), **(extra_meta or {})},
+    )
 
 
 # ------------------------------------------------------------------------------------ claims

@@ -22,6 +22,7 @@ initial state and a jittered fault onset, and each method's empirical violation 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -34,7 +35,7 @@ import numpy as np
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import SafeController, Status, make
 from gpsafe.control.laws import Goal, linear_feedback
-from gpsafe.experiments.common import ScenarioRun, pick, true_plant
+from gpsafe.experiments.common import ScenarioRun, pick, run_methods, true_plant
 from gpsafe.experiments.common import reached as _reached
 from gpsafe.experiments.common import thin as _thin
 from gpsafe.experiments.report import LEVEL_RTOL, ChapterResult, Claim, RunConfig, SeedStat, atomic_write
@@ -403,33 +404,21 @@ def run_scenario(
     faults = None
     if fault_onset is not None:
         faults = ActuatorFault(fault_onset, bias=setup.fault_bias, name=f"bias@{fault_onset:g}")
-    trajs, paths, mets = {}, {}, {}
-    for method in methods:
-        ctrl = build(method, setup, gps, fault_onset)
-        path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
-        traj = simulate(
-            plant,
-            ctrl,
-            setup.t_final,
-            st.dt,
-            x0=x0,
-            faults=faults,
-            monitors=safety_monitors(setup.models),
-            progress=False,
-            path=path,
-            config={
-                "run_id": config.run_id,
-                "scenario": scenario,
-                "method": method,
-                "alpha_gains": list(ALPHA_GAINS),
-                **(extra_meta or {}),
-            },
-        )
-        trajs[method] = traj
-        mets[method] = run_metrics(traj, setup.key)
-        if path is not None:
-            paths[method] = path
-    return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
+    return run_methods(
+        scenario,
+        figure,
+        setup,
+        {m: functools.partial(build, m, setup, gps, fault_onset) for m in methods},
+        plant,
+        setup.t_final,
+        st.dt,
+        config,
+        x0,
+        faults,
+        outdir,
+        lambda traj: run_metrics(traj, setup.key),
+        {"alpha_gains": list(ALPHA_GAINS), **(extra_meta or {})},
+    )
 
 
 # ------------------------------------------------------------------------------------ claims

@@ -62,3 +62,45 @@ def pick(
 ) -> dict[str, float]:
     """The measured numbers of a claim: ``"<label>: <metric>"`` for each method present and metric it has."""
     return {f"{labels[m]}: {k}": mets[m][k] for m in methods if m in mets for k in keys if k in mets[m]}
+
+
+def run_methods(
+    scenario: str,
+    figure: str,
+    setup: Any,
+    builds: dict[str, Any],
+    plant: Any,
+    t_final: float,
+    dt: float,
+    config: RunConfig,
+    x0: np.ndarray,
+    faults: Any,
+    outdir: Path | None,
+    metrics: Any,
+    meta: dict[str, Any],
+) -> ScenarioRun:
+    """Run every controller of ``builds`` (method -> zero-argument builder) from ``x0`` on the true
+    plant with the monitors of ``setup.models``, save each trajectory (``<outdir>/<scenario>__<method>.npz``
+    with the run id, scenario, method and ``meta``) and compute ``metrics(traj)`` — the scenario loop
+    the chapter modules share."""
+    from gpsafe.sim import safety_monitors, simulate
+
+    trajs, paths, mets = {}, {}, {}
+    for method, build in builds.items():
+        path = None if outdir is None else outdir / f"{scenario}__{method}.npz"
+        traj = simulate(
+            plant,
+            build(),
+            t_final,
+            dt,
+            x0=x0,
+            faults=faults,
+            monitors=safety_monitors(setup.models),
+            progress=False,
+            path=path,
+            config={"run_id": config.run_id, "scenario": scenario, "method": method, **meta},
+        )
+        trajs[method], mets[method] = traj, metrics(traj)
+        if path is not None:
+            paths[method] = path
+    return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
