@@ -317,7 +317,13 @@ def add_campaign(sub: Any) -> None:
     )
     p.add_argument("--seeds", type=int, default=100, help="number of seeds (default 100)")
     p.add_argument("--seed-start", type=int, default=0, help="first seed (default 0)")
-    p.add_argument("--rho", type=float, default=0.05, help="target violation probability (default 0.05)")
+    p.add_argument(
+        "--rho",
+        type=float,
+        default=None,
+        help="target violation probability (default: the one each method's psi implies, Lemma 2.1.1, "
+        "where defined, else 0.05)",
+    )
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="fixed option (dt, t_final, ...)"
     )

@@ -4,6 +4,11 @@ exact 95 % Clopper–Pearson interval, compared with the target violation probab
 Verdicts: **certified** (upper bound < ρ: the violation probability is below ρ at 95 %
 confidence), **refuted** (lower bound > ρ), **undecided** (the interval contains ρ: more seeds).
 
+The target of a cell (:func:`cell_target`) is the ``ρ`` the user states; if none is stated, the
+``ρ`` the method's ``ψ`` implies (Lemma 2.1.1 as a lower bound: ``B = 0`` and the information gain
+of each seed's data, :mod:`gpsafe.learning.bounds`; the largest over the cell's seeds), where it
+is defined, else :data:`DEFAULT_RHO`.
+
 The sequential mode of the engine stops a cell once it is decided (:func:`decided`). Looking at
 the interval after every seed is a form of optional stopping: the stopped cells' 95 % intervals
 are then not exact 95 % intervals any more (their coverage is lower); a certificate meant to be
@@ -12,15 +17,40 @@ quoted should come from a fixed number of seeds, or use a smaller per-look level
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from gpsafe.experiments.report import clopper_pearson
 
-__all__ = ["Certificate", "certificates", "decided", "verdict"]
+__all__ = ["DEFAULT_RHO", "Certificate", "cell_target", "certificates", "decided", "implied_of", "verdict"]
 
 CONFIDENCE = 0.95
+#: the target of a cell when no rho is stated and the method's psi implies none
+DEFAULT_RHO = 0.05
+STATED, IMPLIED, FALLBACK = "stated", "implied by ψ (Lemma 2.1.1)", "default: ψ implies no ρ"
+
+
+def implied_of(metrics: Any) -> float:
+    """The ``rho_implied`` entry of a row's metrics (a dict, or its JSON in a stored table); NaN
+    when the method's ψ implies none (or it has no GP bound)."""
+    if isinstance(metrics, str):
+        metrics = json.loads(metrics) if metrics else {}
+    v = (metrics or {}).get("rho_implied", math.nan)
+    return float(v) if v is not None else math.nan
+
+
+def cell_target(rho: float | None, implied: Iterable[float]) -> tuple[float, str]:
+    """``(target ρ, where it comes from)`` of a cell: the stated ``rho``; else the largest implied
+    ``ρ`` of its runs if every run has one; else :data:`DEFAULT_RHO`."""
+    if rho is not None:
+        return float(rho), STATED
+    vals = [float(v) for v in implied]
+    if vals and all(math.isfinite(v) for v in vals):
+        return max(vals), IMPLIED
+    return DEFAULT_RHO, FALLBACK
 
 
 def verdict(k: int, n: int, rho: float, confidence: float = CONFIDENCE) -> str:
@@ -54,6 +84,7 @@ class Certificate:
     time_to_target_median: float
     reached: float  # fraction of runs that reached the target
     mean_margin: float
+    rho_source: str = STATED  # where the target rho comes from (cell_target)
 
     @property
     def rate(self) -> float:
@@ -68,8 +99,9 @@ class Certificate:
         return verdict(self.violations, self.runs, self.rho)
 
 
-def certificates(df: Any, rho: float) -> list[Certificate]:
-    """One :class:`Certificate` per (scenario, method, options) of a result table (pandas)."""
+def certificates(df: Any, rho: float | None) -> list[Certificate]:
+    """One :class:`Certificate` per (scenario, method, options) of a result table (pandas);
+    ``rho=None``: each cell's target from :func:`cell_target`."""
     import numpy as np
 
     out = []
@@ -77,6 +109,7 @@ def certificates(df: Any, rho: float) -> list[Certificate]:
         return out
     for (sc, method, opts), cell in df.groupby(["scenario", "method", "options"], sort=False):
         ok = cell[cell["error"].isna()]
+        target, source = cell_target(rho, (implied_of(m) for m in ok["metrics"]))
         ttt = ok["time_to_target"].to_numpy(dtype=float)
         reached = np.isfinite(ttt)
         out.append(
@@ -88,12 +121,13 @@ def certificates(df: Any, rho: float) -> list[Certificate]:
                 runs=len(ok),
                 violations=int(ok["violation"].astype(bool).sum()),
                 errors=len(cell) - len(ok),
-                rho=float(rho),
+                rho=target,
                 min_h_mean=float(ok["min_h_true"].mean()) if len(ok) else math.nan,
                 min_h_min=float(ok["min_h_true"].min()) if len(ok) else math.nan,
                 time_to_target_median=float(np.median(ttt[reached])) if reached.any() else math.nan,
                 reached=float(reached.mean()) if len(ok) else math.nan,
                 mean_margin=float(ok["mean_margin"].mean()) if len(ok) else math.nan,
+                rho_source=source,
             )
         )
     return out

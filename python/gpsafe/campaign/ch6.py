@@ -169,9 +169,42 @@ def collect(
     return ch6.fit_gps(setup, ds, clf_ds), len(ds), x0, onset
 
 
+def safety_bounds(method: str, setup: ch6.PlantSetup) -> tuple[str, list[float]] | None:
+    """``(GP role, its ψ's)`` of a method's probabilistic safety bound (``None``: no GP bound —
+    Nominal, Robust). EGPBarrier bounds the drift and the input part with ψ_f and ψ_g."""
+    if "egpbarrier" in method:
+        return "compound", [setup.psi_f, setup.psi_g]
+    return {
+        "gp-sk": ("sk", [setup.psi_sk]),
+        "gp-adp-l": ("adp", [setup.psi_l]),
+        "gp-adp-h": ("adp", [setup.psi_h]),
+    }.get(method)
+
+
+def bound_metrics(method: str, setup: ch6.PlantSetup, data: GroupData) -> dict[str, float]:
+    """What Lemma 2.1.1 says about the method's ψ on this seed's data (:mod:`gpsafe.learning.bounds`,
+    ``B = 0``): the ρ it implies (NaN: none), the information gain and the ψ that ρ = 0.05 needs."""
+    from gpsafe.campaign.certify import DEFAULT_RHO
+    from gpsafe.learning.bounds import implied_rho, lemma_psi
+
+    nan = math.nan
+    bound = safety_bounds(method, setup)
+    if bound is None or bound[0] not in data.gps:
+        return {"rho_implied": nan}
+    role, psis = bound
+    gain, n = data.extra["info_gain"][role], int(data.gps[role].n_train_)
+    rho = implied_rho(psis, gain, n)
+    return {
+        "rho_implied": nan if rho is None else rho,
+        "info_gain": gain,
+        "psi_for_default": lemma_psi(DEFAULT_RHO / len(psis), 0.0, gain, n),  # per bound (union)
+    }
+
+
 def metrics_row(traj: Any, setup: ch6.PlantSetup) -> dict[str, Any]:
-    """The row columns of one run (:func:`~gpsafe.campaign.families.row_metrics` of ch6's metrics)."""
-    met = ch6.run_metrics(traj, setup.key)
+    """The row columns of one run (:func:`~gpsafe.campaign.families.row_metrics` of ch6's metrics,
+    with the episode's :func:`bound_metrics` from ``traj.meta["bound"]``)."""
+    met = {**ch6.run_metrics(traj, setup.key), **traj.meta.get("bound", {})}
     if setup.key == "acc":
         ttt = traj.time_to_target([ACC_SPEED], ACC_SPEED_TOL, states=["v"], stay=True)
     else:  # the robot's distance to its target; a user plant has none
@@ -231,8 +264,11 @@ class Chapter6(Family):
         return setup_for(plant, options)
 
     def collect(self, setup: ch6.PlantSetup, options: Mapping[str, Any], seed: int) -> GroupData:
+        from gpsafe.learning.bounds import information_gain
+
         gps, n, x0, onset = collect(setup, options, seed)
-        return GroupData(gps, n, x0, onset)
+        gains = {role: information_gain(gp) for role, gp in gps.items()}
+        return GroupData(gps, n, x0, onset, {"info_gain": gains})
 
     def episode(
         self, setup: ch6.PlantSetup, method: str, faulted: bool, data: GroupData, options: Mapping[str, Any]
@@ -242,7 +278,9 @@ class Chapter6(Family):
         pol = _policy(method, setup, data.gps, options["alpha_gains"])
         fault = compiled_fault(setup, data.onset, dt, float(options["bias_scale"])) if faulted else None
         res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, data.onset if faulted else None, fault)
-        return pipeline.with_monitors(res.to_trajectory(), setup.models), float(res.seconds)
+        traj = pipeline.with_monitors(res.to_trajectory(), setup.models)
+        traj.meta["bound"] = bound_metrics(method, setup, data)
+        return traj, float(res.seconds)
 
     def metrics(self, traj: Any, setup: ch6.PlantSetup, options: Mapping[str, Any]) -> dict[str, Any]:
         return metrics_row(traj, setup)

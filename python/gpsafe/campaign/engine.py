@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from gpsafe.campaign.certify import decided
+from gpsafe.campaign.certify import cell_target, decided, implied_of
 from gpsafe.campaign.spec import Campaign, Group, cell_of
 from gpsafe.campaign.store import ResultStore
 
@@ -97,13 +97,18 @@ def run_campaign(
     pending = [g.only(k for k in g.keys if k not in done) for g in groups]
     pending = [g for g in pending if g.tasks]
     skipped = total - sum(len(g.tasks) for g in pending)
-    counts: dict[tuple[str, str, str], list[int]] = {}
+    counts: dict[tuple[str, str, str], list[Any]] = {}  # cell -> [runs, violations, implied rhos]
+
+    def count(r: Any) -> None:
+        c = counts.setdefault((r["scenario"], r["method"], r["options"]), [0, 0, []])
+        c[0] += 1
+        c[1] += int(bool(r["violation"]))
+        c[2].append(implied_of(r["metrics"]))
+
     if sequential and done:
         df = store.read()
         for _, r in df[df["error"].isna()].iterrows():
-            c = counts.setdefault((r["scenario"], r["method"], r["options"]), [0, 0])
-            c[0] += 1
-            c[1] += int(bool(r["violation"]))
+            count(r)
     traj_dir = str(out / "trajectories") if trajectory_fraction > 0 else None
 
     own_client = client is None
@@ -134,7 +139,11 @@ def run_campaign(
         def undecided(g: Group) -> Group:
             if not sequential:
                 return g
-            keep = [t["key"] for t in g.tasks if not decided(*counts.get(cell_of(t), [0, 0]), campaign.rho)]
+            keep = []
+            for t in g.tasks:
+                n, k, implied = counts.get(cell_of(t), [0, 0, []])
+                if not decided(n, k, cell_target(campaign.rho, implied)[0]):
+                    keep.append(t["key"])
             return g.only(keep)
 
         def submit_next() -> bool:
@@ -166,9 +175,7 @@ def run_campaign(
                 if r["error"] is not None:
                     errors += 1
                     continue
-                c = counts.setdefault((r["scenario"], r["method"], r["options"]), [0, 0])
-                c[0] += 1
-                c[1] += int(bool(r["violation"]))
+                count(r)
             say(f"[{skipped + ran}/{total}] seed {rows[0]['seed']} {rows[0]['plant']}: {len(rows)} rows")
             if submit_next():
                 in_flight += 1

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from gpsafe.campaign.certify import CONFIDENCE, Certificate, certificates
+from gpsafe.campaign.certify import CONFIDENCE, DEFAULT_RHO, Certificate, certificates
 from gpsafe.campaign.spec import Campaign
 from gpsafe.campaign.store import ResultStore
 
@@ -35,7 +35,7 @@ def _opts_label(opts: str, defaults: dict[str, Any]) -> str:
 
 
 def figures(
-    out: Path, certs: list[Certificate], df: Any, rho: float, defaults: dict[str, Any] | None = None
+    out: Path, certs: list[Certificate], df: Any, rho: float | None, defaults: dict[str, Any] | None = None
 ) -> list[Path]:
     """Violation rate with its interval per method, min-h distribution, conservativeness
     (``defaults``: the family's option defaults, to label cells by what differs); units on every
@@ -75,7 +75,10 @@ def figures(
         )
         for part in bars.get_children():
             part.set_gid("part")  # named by the container's legend entry
-        a.axhline(rho, color="r", ls="--", lw=1, label=f"ρ = {rho:g}")
+        if rho is not None:
+            a.axhline(rho, color="r", ls="--", lw=1, label=f"target ρ = {rho:g}")
+        else:  # each cell's own target (implied by its ψ, or the default)
+            a.scatter(pos, [c.rho for c in cs], marker="_", s=300, color="r", label="target ρ of the cell")
         a.set_xticks(pos, labels, rotation=30, ha="right", fontsize=8)
         a.set_ylim(-0.02, 1.02)
         _categorical(a)
@@ -173,8 +176,13 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     lines = [
         f"# Campaign `{campaign.name}`: Monte-Carlo safety certificates",
         "",
-        f"{when} · {len(df)}/{total} tasks in the table · target ρ = {campaign.rho:g} · "
-        f"{int(CONFIDENCE * 100)} % Clopper–Pearson intervals",
+        f"{when} · {len(df)}/{total} tasks in the table · "
+        + (
+            f"target ρ = {campaign.rho:g}"
+            if campaign.rho is not None
+            else f"target ρ: the one each method's ψ implies where defined, else {DEFAULT_RHO:g}"
+        )
+        + f" · {int(CONFIDENCE * 100)} % Clopper–Pearson intervals",
         "",
     ]
     if run is not None:
@@ -191,19 +199,35 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "**certified**: the upper bound is below ρ; **refuted**: the lower bound is above ρ; "
         "**undecided**: the interval contains ρ.",
         "",
-        "| scenario | method | options | runs | violations | rate | 95 % interval | verdict vs ρ | "
+        "| scenario | method | options | runs | violations | rate | 95 % interval | target ρ | verdict vs ρ | "
         "mean min h | worst min h | reached target | median time to target [s] | mean h | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in certs:
         lo, hi = c.interval
         lines.append(
             f"| {c.scenario} | {c.label} | {_opts_label(c.options, defaults)} | {c.runs} | {c.violations} | "
-            f"{_fmt(c.rate)} | [{_fmt(lo)}, {_fmt(hi)}] | **{c.verdict}** | {_fmt(c.min_h_mean)} | "
+            f"{_fmt(c.rate)} | [{_fmt(lo)}, {_fmt(hi)}] | {c.rho:.3g} ({c.rho_source}) | **{c.verdict}** | "
+            f"{_fmt(c.min_h_mean)} | "
             f"{_fmt(c.min_h_min)} | {_fmt(c.reached)} | {_fmt(c.time_to_target_median)} | "
             f"{_fmt(c.mean_margin)} | {c.errors} |"
         )
-    lines += ["", "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs), ""]
+    lines += [
+        "",
+        "Target ρ: "
+        + (
+            "stated for the campaign."
+            if campaign.rho is not None
+            else "the ρ a method's ψ implies by Lemma 2.1.1, ψ² = 2B + 300 γ ln³((N+1)/ρ), taken as "
+            "a lower bound (B = 0, γ = the information gain of each seed's data, a lower bound of the "
+            "maximum gain; the largest over the cell's seeds), where every seed has one; otherwise "
+            f"{DEFAULT_RHO:g}. A ψ of a few units implies none on data of hundreds of points: the ψ "
+            "the lemma needs for ρ = 0.05 is each row's `psi_for_default` (metrics column)."
+        ),
+        "",
+        "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs),
+        "",
+    ]
     lines += ["## Options", ""]
     lines += [f"* `{k}` (default `{o.default}`): {o.help}" for k, o in campaign.family.all_options().items()]
     lines += [

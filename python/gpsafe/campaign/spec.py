@@ -170,7 +170,9 @@ class Campaign:
     defaults (clean: every method of Fig. 6.2/6.4, faulted: those of Fig. 6.3/6.5).
     ``seeds``: an int N (seeds 0..N-1) or explicit seeds. ``options``: fixed option values;
     ``grid``: option -> list of values swept (each combination is a separate cell).
-    ``rho``: the violation probability to certify against (per method × scenario cell).
+    ``rho``: the violation probability to certify against (per method × scenario cell); ``None``
+    (default): the ``ρ`` each method's ``ψ`` implies where defined, else 0.05
+    (:func:`gpsafe.campaign.certify.cell_target`).
     """
 
     name: str = "campaign"
@@ -179,7 +181,7 @@ class Campaign:
     seeds: int | Sequence[int] = 10
     options: Mapping[str, Any] = field(default_factory=dict)
     grid: Mapping[str, Sequence[Any]] = field(default_factory=dict)
-    rho: float = 0.05
+    rho: float | None = None
 
     def __post_init__(self) -> None:
         from gpsafe.campaign.families import family_name, get_family
@@ -202,9 +204,10 @@ class Campaign:
             self.seeds = [int(s) for s in self.seeds]
             if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
                 raise ValueError("seeds must be distinct integers >= 0")
-        if not (0.0 < float(self.rho) < 1.0):
-            raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
-        self.rho = float(self.rho)
+        if self.rho is not None:
+            if isinstance(self.rho, bool) or not (0.0 < float(self.rho) < 1.0):
+                raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
+            self.rho = float(self.rho)
         known = self.family.all_options()
         for k in list(self.options) + list(self.grid):
             if k not in known:
