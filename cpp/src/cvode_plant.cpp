@@ -186,13 +186,15 @@ void CvodePlant::reset(const Eigen::VectorXd& x0, double t0) {
 }
 
 Eigen::VectorXd CvodePlant::advance(const Eigen::VectorXd& u, double dt) {
+  // the lease first: another thread's episode may hold the plant before its reset, and the
+  // state below is theirs to write
+  const auto held = lease("advance");
   if (!impl_->initialised) throw std::logic_error("advance: call reset(x0) first");
   if (u.size() != m_)
     throw std::invalid_argument("advance: u has " + std::to_string(u.size()) + " entries, expected " +
                                 std::to_string(m_));
   if (!u.allFinite()) throw std::invalid_argument("advance: u contains NaN or Inf");
   if (!(dt > 0) || !std::isfinite(dt)) throw std::invalid_argument("advance: dt must be finite and > 0");
-  const auto held = lease("advance");
   Impl& s = *impl_;
   const double t_end = t_ + dt;
   if (!(t_end > t_) || !std::isfinite(t_end)) {

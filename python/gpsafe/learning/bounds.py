@@ -74,9 +74,9 @@ def information_gain(gp: object) -> float:
     """``½ log det(I + K/σ²)`` over a GP's training points (``K`` its prior covariance, ``σ²`` its
     noise variance with the model's jitter): the information the data carry about the function,
     a lower bound of the maximum gain ``γ`` over as many points."""
-    from gpsafe.sim.episode import _native_gp
+    from gpsafe import _core
 
-    core = _native_gp(gp)
+    core = gp if isinstance(gp, _core.StructuredGP) else gp.native  # type: ignore[attr-defined]
     X = np.asarray(core.X, dtype=float)
     n = X.shape[0]
     if n == 0:
