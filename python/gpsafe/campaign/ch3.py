@@ -441,8 +441,7 @@ def seed_stats(
     failure is a failure to track (the ``violation`` column, see the module doc)."""
     from gpsafe.campaign.reproduce import run_seed_campaign, seed_stats_from_table
 
-    meth = {sc: list((methods or {}).get(sc) or FAMILY.default_methods(sc)) for sc in scenarios}
-    c, df = run_seed_campaign(config, "ch3", list(scenarios), meth, options, client)
+    c, df = run_seed_campaign(config, "ch3", list(scenarios), methods, options, client)
     s = settings_of({**{k: o.default for k, o in OPTIONS.items()}, **options})
     failure = f" (failure: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s > {s.tolerance:g})"
 

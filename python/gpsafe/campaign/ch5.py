@@ -364,6 +364,5 @@ def seed_stats(
     into ``<out>/ch5/campaign``; a violation is true ``h < 0``."""
     from gpsafe.campaign.reproduce import run_seed_campaign, seed_stats_from_table
 
-    meth = {sc: list((methods or {}).get(sc) or FAMILY.default_methods(sc)) for sc in scenarios}
-    c, df = run_seed_campaign(config, "ch5", list(scenarios), meth, options, client)
+    c, df = run_seed_campaign(config, "ch5", list(scenarios), methods, options, client)
     return seed_stats_from_table(c, df, scenario_label=lambda sc: SCENARIOS[sc][0])

@@ -19,6 +19,7 @@ from __future__ import annotations
 import importlib
 import math
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -161,7 +162,7 @@ class GroupData:
     extra: dict[str, Any] = field(default_factory=dict)  # family-specific (hyperparameters, ...)
 
 
-class Family:
+class Family(ABC):
     """One chapter's scenarios for the campaign engine (subclass; see the module doc).
 
     ``options``: the family's options and their defaults, all part of every task's key;
@@ -211,23 +212,23 @@ class Family:
         return opts[name].normalise(name, value)
 
     # ------------------------------------------------------------------ run on a worker
+    @abstractmethod
     def setup(self, plant: str, options: Mapping[str, Any]) -> Any:
         """The plant's models and settings for these options (cached per process by the caller)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def collect(self, setup: Any, options: Mapping[str, Any], seed: int) -> GroupData:
         """The seed's data collection and GP fit."""
-        raise NotImplementedError
 
+    @abstractmethod
     def episode(
         self, setup: Any, method: str, faulted: bool, data: GroupData, options: Mapping[str, Any]
     ) -> tuple[Any, float]:
         """One closed-loop run: ``(trajectory with the true.<h> columns, episode seconds)``."""
-        raise NotImplementedError
 
+    @abstractmethod
     def metrics(self, traj: Any, setup: Any, options: Mapping[str, Any]) -> dict[str, Any]:
         """The row's metrics: :func:`row_metrics` of the trajectory (plus family columns)."""
-        raise NotImplementedError
 
 
 _LOADED: dict[str, Family] = {}

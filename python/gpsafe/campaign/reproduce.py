@@ -25,16 +25,20 @@ def run_seed_campaign(
     config: Any,
     chapter: str,
     scenarios: Sequence[str],
-    methods: Mapping[str, Sequence[str]],
+    methods: Mapping[str, Sequence[str]] | None,
     options: Mapping[str, Any],
     client: Any = None,
 ) -> tuple[Campaign, Any]:
-    """Seeds 1..``config.seeds`` of ``scenarios`` × ``methods`` with ``options``, run (or resumed)
-    into ``<config.outdir>/<chapter>/campaign``; returns the campaign and its table."""
+    """Seeds 1..``config.seeds`` of ``scenarios`` × ``methods`` (a scenario not in ``methods``: its
+    family's default methods) with ``options``, run (or resumed) into
+    ``<config.outdir>/<chapter>/campaign``; returns the campaign and its table."""
+    from gpsafe.campaign.families import family_of
+
+    chosen = methods or {}
     c = Campaign(
         f"reproduce-{chapter}",
         list(scenarios),
-        {sc: list(methods[sc]) for sc in scenarios},
+        {sc: list(chosen.get(sc) or family_of(sc).default_methods(sc)) for sc in scenarios},
         seeds=list(range(1, int(config.seeds) + 1)),
         options=dict(options),
     )

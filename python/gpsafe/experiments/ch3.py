@@ -38,7 +38,7 @@ import numpy as np
 
 from gpsafe.control import make
 from gpsafe.control.adaptive_tracking import DesiredTrajectory, care_upsilon, empty_gp, lipschitz_pendulum
-from gpsafe.experiments.common import true_plant
+from gpsafe.experiments.common import campaign_engine, true_plant
 from gpsafe.experiments.report import (
     ChapterResult,
     Claim,
@@ -699,15 +699,7 @@ ENGINE = "gpsafe.campaign.ch3"
 
 def _engine() -> Any:
     """:mod:`gpsafe.campaign.ch3`, or ``None`` without the campaign extra (dask, pyarrow)."""
-    import importlib
-
-    try:
-        engine = importlib.import_module(ENGINE)
-        importlib.import_module("gpsafe.campaign.choices")
-        importlib.import_module("gpsafe.campaign.reproduce")
-    except ImportError:
-        return None
-    return engine
+    return campaign_engine(ENGINE)
 
 
 def _open_choice_sweeps(config: RunConfig, s: Settings, claims: list[Claim], choices: list[str]) -> None:

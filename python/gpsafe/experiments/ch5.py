@@ -35,7 +35,15 @@ import numpy as np
 from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
 from gpsafe.control.laws import Goal, linear_feedback
-from gpsafe.experiments.common import ScenarioRun, pick, reached, run_methods, thin, true_plant
+from gpsafe.experiments.common import (
+    ScenarioRun,
+    campaign_engine,
+    pick,
+    reached,
+    run_methods,
+    thin,
+    true_plant,
+)
 from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
@@ -835,15 +843,7 @@ ENGINE = "gpsafe.campaign.ch5"
 
 def _engine() -> Any:
     """:mod:`gpsafe.campaign.ch5`, or ``None`` without the campaign extra (dask, pyarrow)."""
-    import importlib
-
-    try:
-        engine = importlib.import_module(ENGINE)
-        importlib.import_module("gpsafe.campaign.choices")
-        importlib.import_module("gpsafe.campaign.reproduce")
-    except ImportError:
-        return None
-    return engine
+    return campaign_engine(ENGINE)
 
 
 def _plan(config: RunConfig, st: Settings) -> list[Any]:

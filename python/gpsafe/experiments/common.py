@@ -104,3 +104,17 @@ def run_methods(
         if path is not None:
             paths[method] = path
     return ScenarioRun(scenario, figure, setup, trajs, paths, mets)
+
+
+def campaign_engine(module: str) -> Any:
+    """A chapter's campaign family module (``gpsafe.campaign.chN``, loaded by name: experiments do not
+    import the campaign package), or ``None`` without the campaign extra (dask, pyarrow)."""
+    import importlib
+
+    try:
+        engine = importlib.import_module(module)
+        importlib.import_module("gpsafe.campaign.choices")
+        importlib.import_module("gpsafe.campaign.reproduce")
+    except ImportError:
+        return None
+    return engine
