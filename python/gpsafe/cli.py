@@ -281,6 +281,8 @@ def _campaign(args: argparse.Namespace) -> int:
         trajectory_fraction=args.trajectories,
         progress=say,
     )
+    for name, reason in run.corrupt:
+        print(f"row file {name} failed its checks ({reason}): moved to rows/corrupt/, its tasks re-run")
     print(
         f"{run.out / 'report.md'}  ({run.ran} tasks run, {run.skipped} already done, {run.errors} errors, "
         f"{run.seconds:.1f} s; run id {run.run_id})"

@@ -162,3 +162,32 @@ def test_sequential_mode_stops_a_decided_cell_and_sampled_trajectories_are_the_r
     for _, row in df.iterrows():
         traj = Trajectory.load(row["trajectory"])
         assert float(np.min(traj[traj.group("true")[0]])) == pytest.approx(row["min_h_true"], rel=1e-12)
+
+
+def test_resume_reruns_a_row_file_whose_bytes_changed(two_workers, tmp_path):
+    """8 bytes flipped inside a row file's ``min_h_true`` values: the rerun does not read them as
+    data — it moves the file to rows/corrupt/, runs its tasks again, says so, and the table equals
+    the uninterrupted run's."""
+    import shutil
+
+    from row_damage import flip_column_bytes
+
+    ref, _ = two_workers
+    out = tmp_path / "corrupted"
+    shutil.copytree(ref / "rows", out / "rows")
+    shutil.copy(ref / "campaign.json", out / "campaign.json")
+    victim = ResultStore(out).files()[0]
+    n_rows = len(pq_keys(victim))
+    flip_column_bytes(victim, "min_h_true")
+    run = run_campaign(small(), out, n_workers=1)
+    assert [name for name, _ in run.corrupt] == [victim.name]
+    assert run.ran == n_rows and run.skipped == len(small().tasks()) - n_rows and run.errors == 0
+    assert (out / "rows" / "corrupt" / victim.name).exists()
+    assert f"row file `{victim.name}` failed its checks" in (out / "report.md").read_text()
+    assert_same_tables(table(out), table(ref))
+
+
+def pq_keys(path):
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path, columns=["key"]).column("key").to_pylist()

@@ -7,7 +7,8 @@
   thread); each finished group's rows go to the Parquet dataset at once
   (:class:`~gpsafe.campaign.store.ResultStore`), one atomically written file per group.
 * **Resume**: keys already in the dataset are not run again; a killed run loses only its in-flight
-  groups.
+  groups. A row file that fails its checksums (or cannot be read whole) is moved to
+  ``rows/corrupt/`` and its tasks run again (``CampaignRun.corrupt``; the report names the files).
 * **Sequential mode**: a certificate cell (scenario × method × options) stops receiving seeds as
   soon as its 95 % Clopper–Pearson interval lies entirely below or above ``rho``.
 """
@@ -46,6 +47,7 @@ class CampaignRun:
     workers: int
     scheduler: str
     files: list[Path] = field(default_factory=list)
+    corrupt: list[tuple[str, str]] = field(default_factory=list)  # (row file, reason): moved, re-run
 
 
 def local_cluster(n_workers: int | None = None) -> Any:
@@ -91,6 +93,7 @@ def run_campaign(
     _write_manifest(out, campaign)
     run_id = uuid.uuid4().hex
     t0 = time.perf_counter()
+    corrupt = store.quarantine_corrupt()
     done = store.finished_keys()
     groups = campaign.groups()
     total = sum(len(g.tasks) for g in groups)
@@ -197,6 +200,7 @@ def run_campaign(
         workers=threads,
         scheduler=scheduler_address,
         files=written,
+        corrupt=corrupt,
     )
     if report:
         from gpsafe.campaign.report import write_report

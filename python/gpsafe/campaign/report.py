@@ -192,6 +192,12 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
             + f", {run.seconds:.1f} s on {run.workers} worker thread(s) ({run.scheduler}).",
             "",
         ]
+        for name, reason in getattr(run, "corrupt", []):
+            lines += [
+                f"**Re-run**: row file `{name}` failed its checks ({reason}); it was moved to "
+                "`rows/corrupt/` and its tasks were run again.",
+                "",
+            ]
     if len(df) < total:
         lines += [f"**Incomplete**: {total - len(df)} tasks have no row yet (rerun to resume).", ""]
     lines += [

@@ -6,6 +6,12 @@ task). It is written to ``.part-<digest>.parquet.tmp`` in the same directory and
 none: a finished row is never lost or half-written, an in-flight one is simply not there. A rerun
 reads the keys already written and runs only the others, so a key is never written twice
 (:meth:`ResultStore.read` still keeps the first row of a key, and :meth:`duplicates` reports any).
+
+Every file is written with Parquet page checksums (CRC-32 per page) and every read verifies them,
+so bytes changed on disk are an error naming the file (:class:`CorruptRowFile`), never data. A
+resumed run moves a file that fails (checksum, truncation, unreadable header or schema) to
+``rows/corrupt/`` and runs its tasks again (:meth:`ResultStore.quarantine_corrupt`; the report
+says which files). A file written without checksums (before they were added) is read unverified.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-__all__ = ["SCHEMA", "ResultStore"]
+__all__ = ["SCHEMA", "CorruptRowFile", "ResultStore"]
 
 _F = pa.float64()
 SCHEMA = pa.schema(
@@ -67,6 +73,23 @@ SCHEMA = pa.schema(
 VOLATILE = ("episode_seconds", "task_seconds", "data_seconds", "run_id", "worker", "trajectory")
 
 
+class CorruptRowFile(ValueError):
+    """A row file that cannot be read whole and verified (checksum, truncation, schema)."""
+
+    def __init__(self, path: Path, reason: BaseException | str) -> None:
+        self.path = Path(path)
+        self.reason = str(reason).strip().splitlines()[0] if str(reason).strip() else type(reason).__name__
+        super().__init__(f"row file {self.path}: corrupt or unreadable ({self.reason})")
+
+
+def read_row_file(path: Path, columns: Sequence[str] | None = None) -> pa.Table:
+    """One row file with its page checksums verified (:class:`CorruptRowFile` naming it if it fails)."""
+    try:
+        return pq.read_table(path, columns=columns, schema=SCHEMA, page_checksum_verification=True)
+    except (OSError, ValueError, pa.ArrowException) as exc:  # ArrowInvalid, thrift, UnicodeDecodeError
+        raise CorruptRowFile(path, exc) from exc
+
+
 class ResultStore:
     """The rows of one campaign output folder (see the module doc)."""
 
@@ -86,10 +109,27 @@ class ResultStore:
             n += 1
         return n
 
+    def quarantine_corrupt(self) -> list[tuple[str, str]]:
+        """Read every file whole with its checksums; move each one that fails to ``rows/corrupt/``
+        (its tasks then count as not run); ``[(file name, reason)]`` of the files moved."""
+        moved = []
+        for p in self.files():
+            try:
+                read_row_file(p)
+            except CorruptRowFile as exc:
+                bad = self.rows_dir / "corrupt"
+                bad.mkdir(exist_ok=True)
+                dest, n = bad / p.name, 1
+                while dest.exists():
+                    dest, n = bad / f"{p.name}.{n}", n + 1
+                os.replace(p, dest)
+                moved.append((p.name, exc.reason))
+        return moved
+
     def finished_keys(self) -> set[str]:
         keys: set[str] = set()
         for p in self.files():
-            keys.update(pq.read_table(p, columns=["key"]).column("key").to_pylist())
+            keys.update(read_row_file(p, ["key"]).column("key").to_pylist())
         return keys
 
     def write(self, rows: Sequence[dict[str, Any]]) -> Path | None:
@@ -101,7 +141,7 @@ class ResultStore:
         final = self.rows_dir / f"part-{digest}.parquet"
         tmp = self.rows_dir / f".part-{digest}.parquet.tmp"
         try:
-            pq.write_table(table, tmp)
+            pq.write_table(table, tmp, write_page_checksum=True)
             with open(tmp, "rb") as fh:
                 os.fsync(fh.fileno())
             os.replace(tmp, final)
@@ -114,7 +154,7 @@ class ResultStore:
         files = self.files()
         if not files:
             return SCHEMA.empty_table()
-        return pa.concat_tables([pq.read_table(p, schema=SCHEMA) for p in files])
+        return pa.concat_tables([read_row_file(p) for p in files])
 
     def read(self, dedupe: bool = True) -> Any:
         """Every row as a pandas DataFrame sorted by key (first row of a key if ``dedupe``)."""
