@@ -9,9 +9,9 @@ __version__ = "0.1.0"
 
 #: the short path, importable from the top level (loaded on first use: ``import gpsafe`` stays light)
 _LAZY = {
-    "safety_filter": "gpsafe.control.quick",
-    "Barrier": "gpsafe.control.quick",
-    "BarrierFilter": "gpsafe.control.quick",
+    "safety_filter": "gpsafe.control.methods.short_path",
+    "Barrier": "gpsafe.control.methods.short_path",
+    "BarrierFilter": "gpsafe.control.methods.short_path",
     "ControlAffineSystem": "gpsafe.systems",
 }
 

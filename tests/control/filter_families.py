@@ -7,7 +7,7 @@ Families: ``coef_range`` (coefficients 1e-12…1e9 per row/cone, log-uniform), `
 (``lb = ub`` on some inputs), ``apex`` (cone optimum at or next to ``Mu + c = 0``), ``parallel``
 (two rows at an angle 1e-10…1e-6, both active), ``infeasible`` (``t*`` in [−5e-2, −1e-4]),
 ``far_uref`` (``u_ref``/``F`` 1e2…1e6 box sizes outside), ``thesis`` (rows and cones from
-:mod:`gpsafe.control.forms`).  Every family mixes m = 1, 2, 3, tracking/quadratic cost and an
+:mod:`forms` (tests/support/forms.py, the numeric oracle of the blocks)).  Every family mixes m = 1, 2, 3, tracking/quadratic cost and an
 optional CLF row with a slack.
 """
 
@@ -17,10 +17,11 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cache
 
+import forms
 import numpy as np
 from conic_reference import cone_sup
 
-from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter, Slack, forms
+from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter, Slack
 
 __all__ = [
     "FAMILIES",
@@ -371,7 +372,7 @@ def fam_far_uref(rng):
 
 
 def fam_thesis(rng):
-    """Rows and cones from :mod:`gpsafe.control.forms` with plausible posterior numbers:
+    """Rows and cones from :mod:`forms` (tests/support/forms.py, the numeric oracle of the blocks) with plausible posterior numbers:
     ``hocbf_row``, ``clf_row`` (with slack), ``gain_fault_cone``, ``egp_cone``, ``joint_cone``."""
     st = _structure(rng)
     m = st.m

@@ -11,7 +11,7 @@ import pytest
 from method_contract import check_contract
 
 from gpsafe.control import make
-from gpsafe.control.adaptive_tracking import (
+from gpsafe.control.methods.adaptive_tracking import (
     DelayedPrediction,
     EventTrigger,
     care_upsilon,
@@ -253,7 +253,7 @@ def test_bad_inputs_are_refused(pm, offline_gp):
     with pytest.raises(ValueError, match="k1"):
         make("gp-aftc", pm, gp=offline_gp, k1=-1.0)
     with pytest.raises(ValueError, match="n = 2"):
-        from gpsafe.control.adaptive_tracking import NNFiniteTimeLaw
+        from gpsafe.control.methods.adaptive_tracking import NNFiniteTimeLaw
         from gpsafe.systems.control_affine import ControlAffineSystem
 
         z, v = ca.SX.sym("z", 3), ca.SX.sym("u")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpsafe.control import BiasMargin, GPResidual, SafeController, Status, available, make
-from gpsafe.control.recipes import class_k_form
+from gpsafe.control.methods.recipes import class_k_form
 from gpsafe.experiments.ch4 import Settings, bias_law, collect_data, fit_residual_gp
 from gpsafe.faults import ActuatorFault
 from gpsafe.sim import safety_monitors, simulate

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import forms
 import numpy as np
 import pytest
 
-from gpsafe.control import Goal, SafeController, available, forms, make
-from gpsafe.control.filter import LinearConstraint, SafetyFilter, Slack
+from gpsafe.control import Goal, SafeController, available, make
+from gpsafe.control.program.filter import LinearConstraint, SafetyFilter, Slack
 from gpsafe.experiments import RunConfig, ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.sim import safety_monitors, simulate

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from forms import braking_law
 
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter, Tolerances
-from gpsafe.control.forms import braking_law
 
 
 def _infeasible(f):

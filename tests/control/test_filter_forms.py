@@ -1,10 +1,11 @@
 """The thesis constraint forms produce the data whose cone/row equals the printed inequality."""
 
+import forms
 import numpy as np
 import pytest
 from conic_reference import conic_reference
 
-from gpsafe.control import LinearConstraint, SafetyFilter, Slack, forms
+from gpsafe.control import LinearConstraint, SafetyFilter, Slack
 
 rng = np.random.default_rng(11)
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from gpsafe.control import make
-from gpsafe.control.gain_fault import GainFaultEstimator, lambda_min_lower, theta_error_bound
+from gpsafe.control.methods.gain_fault import GainFaultEstimator, lambda_min_lower, theta_error_bound
 from gpsafe.experiments import ch5
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess

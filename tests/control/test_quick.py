@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gpsafe import Barrier, ControlAffineSystem, safety_filter
-from gpsafe.control.quick import METHODS
+from gpsafe.control.methods.short_path import METHODS
 
 
 def _cart(bounds=(-2.0, 2.0)) -> ControlAffineSystem:

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import pytest
 
-from gpsafe.control import registry
+from gpsafe.control.methods import registry
 
 
 def test_register_make_and_defaults(monkeypatch):
+    registry.available()  # the method modules register into the real registry, not the empty one below
     monkeypatch.setattr(registry, "_REGISTRY", {})
 
     @registry.register("toy-method", "test", "a toy", defaults={"gain": 2.0, "name": "toy"})

@@ -9,10 +9,11 @@
 from __future__ import annotations
 
 import casadi as ca
+import forms
 import numpy as np
 
 from gpsafe.barriers import HOCBF, compile_terms, linear
-from gpsafe.control import LinearConstraint, SafetyFilter, forms
+from gpsafe.control import LinearConstraint, SafetyFilter
 from gpsafe.fmu import FMUPlant
 from gpsafe.learning import GaussianProcess
 from gpsafe.learning.datasets import ResidualTarget, residuals_from_trajectory

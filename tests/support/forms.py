@@ -1,15 +1,15 @@
-"""The thesis constraints as numbers for a hand-built :class:`~gpsafe.control.SafetyFilter`.
+"""Test oracle: the thesis constraints as numbers for a hand-built :class:`~gpsafe.control.SafetyFilter`.
 
 Each ``*_row``/``*_cone`` function turns one step's numbers (barrier terms, GP posterior, fault
-bounds) into the data of one :class:`~gpsafe.control.filter.LinearConstraint` (``a``, ``b``) or
-:class:`~gpsafe.control.filter.ConeConstraint` (``a``, ``b``, ``M``, ``c``), all in the filter's
+bounds) into the data of one :class:`~gpsafe.control.program.filter.LinearConstraint` (``a``, ``b``) or
+:class:`~gpsafe.control.program.filter.ConeConstraint` (``a``, ``b``, ``M``, ``c``), all in the filter's
 convention ``a + bᵀu (+ δ) ≥ 0`` and ``‖M u + c‖ ≤ a + bᵀu``.  Here ``a_x``, ``b_x`` are the HOCBF
 terms ``a(x) = L_f β_{r−1} + α_r(β_{r−1})`` and ``b(x) = L_g L_f^{r−1} h`` of
 :class:`gpsafe.barriers.HOCBF`.
 
 These are the formulas of the thesis for users who write their own filter step; the composed
 controllers (:class:`~gpsafe.control.SafeController`) write the same data once, symbolically,
-through their constraint blocks (:mod:`gpsafe.control.blocks`), which also run in the C++ episode.
+through their constraint blocks (:mod:`gpsafe.control.composition.blocks`), which also run in the C++ episode.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def clf_row(
     du_max: float = 0.0,
 ) -> tuple[float, np.ndarray]:
     """(4.14b), (4.17): ``L_fV + L_gV u + m_V + ψσ_V + ξ(V) ≤ δ − ‖L_gV‖Δu_F^max`` as the row
-    ``a + bᵀu + δ ≥ 0`` (use it with a :class:`~gpsafe.control.filter.Slack`)."""
+    ``a + bᵀu + δ ≥ 0`` (use it with a :class:`~gpsafe.control.program.filter.Slack`)."""
     g = _vec(LgV)
     return float(-(LfV + m_V + psi * sigma_V + xi + np.linalg.norm(g) * du_max)), -g
 
@@ -150,8 +150,8 @@ def set_cone(filt: Any, name: str, cone: tuple[float, np.ndarray, np.ndarray, np
 def braking_law(u_max: Any, velocity: int | Sequence[int] = 0) -> Callable[[Any], Any]:
     """Hybrid braking law of Remark 4.5.1 as a backup controller ``backup(state) -> u``:
     ``u = −u_max v/‖v‖`` if ``v ≠ 0`` else ``0``, with ``v`` the state entries ``velocity``, one per
-    input (:class:`gpsafe.control.laws.BrakingLaw`, also usable on CasADi symbols).  The state must
+    input (:class:`gpsafe.control.composition.laws.BrakingLaw`, also usable on CasADi symbols).  The state must
     be passed to :meth:`SafetyFilter.solve`."""
-    from gpsafe.control.laws import BrakingLaw
+    from gpsafe.control.composition.laws import BrakingLaw
 
     return BrakingLaw(u_max, velocity)

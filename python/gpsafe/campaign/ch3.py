@@ -267,7 +267,7 @@ def _online(s: Setup, method: str) -> _Online:
 
 
 def _fresh_gp(s: Setup) -> Any:
-    from gpsafe.control.adaptive_tracking import empty_gp
+    from gpsafe.control.methods.adaptive_tracking import empty_gp
 
     return empty_gp(2, **{k: s.s.gp[k] for k in ("length_scale", "signal_std", "noise_std")})
 

@@ -1,16 +1,16 @@
 """Safe controllers: constraint blocks composed into one verified QP/SOCP filter, run in Python or C++.
 
 * :class:`SafetyFilter` — the parametric program (QP/SOCP, verified statuses and fallbacks);
-* :mod:`~gpsafe.control.blocks` — one constraint block per concept (HOCBF row, CLF row, GP
+* :mod:`~gpsafe.control.composition.blocks` — one constraint block per concept (HOCBF row, CLF row, GP
   residual, compound-GP cone, bias-fault margin, robust vertices);
 * :class:`SafeController` — blocks + reference + cost + goal, compiled once: ``step`` in Python,
   ``policy()`` for the C++ episode;
-* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.recipes`);
+* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.methods.recipes`);
 * :func:`safety_filter` — the short path: a model and ``h(x)`` (one or several) → ``u = safe(x, u_ref)``
-  (:mod:`~gpsafe.control.quick`).
+  (:mod:`~gpsafe.control.methods.short_path`).
 """
 
-from gpsafe.control.blocks import (
+from gpsafe.control.composition.blocks import (
     BiasMargin,
     Block,
     CLFRow,
@@ -21,9 +21,12 @@ from gpsafe.control.blocks import (
     Modifier,
     RobustVertices,
 )
-from gpsafe.control.controller import SafeController
-from gpsafe.control.diagnostics import ConeDiagnostics, cone_diagnostics
-from gpsafe.control.filter import (
+from gpsafe.control.composition.controller import SafeController
+from gpsafe.control.composition.laws import BrakingLaw, Goal, QuadraticCost, linear_feedback
+from gpsafe.control.methods.registry import MethodInfo, available, make, register
+from gpsafe.control.methods.short_path import Barrier, BarrierFilter, safety_filter
+from gpsafe.control.program.diagnostics import ConeDiagnostics, cone_diagnostics
+from gpsafe.control.program.filter import (
     INFEASIBLE_FALLBACK,
     OPTIMAL,
     RELAXED,
@@ -37,9 +40,6 @@ from gpsafe.control.filter import (
     Slack,
     Tolerances,
 )
-from gpsafe.control.laws import BrakingLaw, Goal, QuadraticCost, linear_feedback
-from gpsafe.control.quick import Barrier, BarrierFilter, safety_filter
-from gpsafe.control.registry import MethodInfo, available, make, register
 from gpsafe.status import Status
 
 __all__ = [

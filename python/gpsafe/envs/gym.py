@@ -160,8 +160,8 @@ class SafetyFilterWrapper(gym.Wrapper):
         dt: float | None = None,
     ) -> None:
         super().__init__(env)
-        from gpsafe.control.controller import SafeController
-        from gpsafe.control.quick import BarrierFilter
+        from gpsafe.control.composition.controller import SafeController
+        from gpsafe.control.methods.short_path import BarrierFilter
 
         if isinstance(safe, SafeController):
             safe = BarrierFilter(safe, {b.name: b for b in safe.barriers})

@@ -37,7 +37,12 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.control import make
-from gpsafe.control.adaptive_tracking import DesiredTrajectory, care_upsilon, empty_gp, lipschitz_pendulum
+from gpsafe.control.methods.adaptive_tracking import (
+    DesiredTrajectory,
+    care_upsilon,
+    empty_gp,
+    lipschitz_pendulum,
+)
 from gpsafe.experiments.common import campaign_engine, true_plant
 from gpsafe.experiments.report import (
     ChapterResult,

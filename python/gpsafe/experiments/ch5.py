@@ -34,7 +34,7 @@ import numpy as np
 
 from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
-from gpsafe.control.laws import Goal, linear_feedback
+from gpsafe.control.composition.laws import Goal, linear_feedback
 from gpsafe.experiments.common import (
     ScenarioRun,
     campaign_engine,

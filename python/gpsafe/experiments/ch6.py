@@ -34,7 +34,7 @@ import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import SafeController, Status, make
-from gpsafe.control.laws import Goal, linear_feedback
+from gpsafe.control.composition.laws import Goal, linear_feedback
 from gpsafe.experiments.common import ScenarioRun, pick, run_methods, true_plant
 from gpsafe.experiments.common import reached as _reached
 from gpsafe.experiments.common import thin as _thin

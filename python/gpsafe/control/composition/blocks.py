@@ -1,8 +1,8 @@
 """Constraint blocks: one class per concept of the thesis, each written once as CasADi expressions.
 
-A method is a list of blocks (see :mod:`gpsafe.control.recipes`).  A *constraint* block adds rows
+A method is a list of blocks (see :mod:`gpsafe.control.methods.recipes`).  A *constraint* block adds rows
 or cones to the safety program and writes their data from a
-:class:`~gpsafe.control.context.StepContext`; a *modifier* changes the data of another block's
+:class:`~gpsafe.control.composition.context.StepContext`; a *modifier* changes the data of another block's
 constraints (``on=``).  All data are in the filter's convention ``a + bᵀu (+ δ) ≥ 0`` and
 ``‖M u + c‖ ≤ a + bᵀu`` in the plant's input units: the controller applies the input scaling.
 
@@ -34,8 +34,8 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF, compile_true_terms
-from gpsafe.control.context import StepContext, learner_of, nonneg_sqrt
-from gpsafe.control.filter import ConeConstraint, LinearConstraint, Slack
+from gpsafe.control.composition.context import StepContext, learner_of, nonneg_sqrt
+from gpsafe.control.program.filter import ConeConstraint, LinearConstraint, Slack
 
 __all__ = [
     "BiasMargin",

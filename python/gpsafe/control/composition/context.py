@@ -1,6 +1,6 @@
 """The symbols of one control step, and what constraint blocks read from them.
 
-A :class:`StepContext` is built once by :class:`~gpsafe.control.controller.SafeController` and
+A :class:`StepContext` is built once by :class:`~gpsafe.control.composition.controller.SafeController` and
 handed to every block, which writes its data as CasADi ``SX`` expressions of it.  The same
 expressions are evaluated numerically by the Python step and compiled into the C++ episode policy:
 

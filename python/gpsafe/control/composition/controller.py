@@ -1,11 +1,11 @@
 """``SafeController``: a safety filter composed of blocks, written once, run in Python or in C++.
 
 One control step is three parts, built once from the blocks as CasADi ``SX`` Functions of the
-:class:`~gpsafe.control.context.StepContext` symbols ``(x, t, g, s, k)`` and the reference ``r``:
+:class:`~gpsafe.control.composition.context.StepContext` symbols ``(x, t, g, s, k)`` and the reference ``r``:
 
 1. ``pre`` → the filter's packed parameters (every block's data, scaled inputs), the backup input,
    the goal flag and the step's diagnostics;
-2. the :class:`~gpsafe.control.filter.SafetyFilter` program (``solve`` in Python with its full
+2. the :class:`~gpsafe.control.program.filter.SafetyFilter` program (``solve`` in Python with its full
    recovery chain, :meth:`SafetyFilter.symbolic` in a compiled policy);
 3. ``post`` → the input (the program's, or the goal's hybrid law), diagnostics, the next
    controller state.
@@ -29,10 +29,10 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF, compile_terms
-from gpsafe.control.blocks import Block, Modifier
-from gpsafe.control.context import Learner, StepContext, learner_of
-from gpsafe.control.filter import ConeConstraint, FilterResult, SafetyFilter, Tolerances
-from gpsafe.control.laws import Goal, QuadraticCost
+from gpsafe.control.composition.blocks import Block, Modifier
+from gpsafe.control.composition.context import Learner, StepContext, learner_of
+from gpsafe.control.composition.laws import Goal, QuadraticCost
+from gpsafe.control.program.filter import ConeConstraint, FilterResult, SafetyFilter, Tolerances
 from gpsafe.protocols import ControlOutput
 from gpsafe.status import Status
 
@@ -54,9 +54,9 @@ class SafeController:
         The nominal :class:`~gpsafe.systems.ControlAffineSystem` (what the controller knows);
         its input box must be finite.
     blocks:
-        Constraint blocks and modifiers (:mod:`gpsafe.control.blocks`). At most one may be a *law
+        Constraint blocks and modifiers (:mod:`gpsafe.control.composition.blocks`). At most one may be a *law
         block* (a ``law(ctx) -> (u, diagnostics)`` method, e.g. the Chapter 3 tracking laws of
-        :mod:`gpsafe.control.adaptive_tracking`): its law, a function of the whole context
+        :mod:`gpsafe.control.methods.adaptive_tracking`): its law, a function of the whole context
         (state, time, posteriors, controller state), is the reference, and a law block may stand
         alone (the program is then the input box: ``u = sat(law)``).
     reference:
@@ -64,15 +64,15 @@ class SafeController:
         :class:`SafeController` (e.g. the CLF-QP reference of Chapter 6), or ``None`` (``u_ref = 0``).
         With the default tracking cost the program is ``min ‖u − u_ref‖²``.
     cost:
-        ``None`` (tracking) or a :class:`~gpsafe.control.laws.QuadraticCost` over ``w = [u; δ]``.
+        ``None`` (tracking) or a :class:`~gpsafe.control.composition.laws.QuadraticCost` over ``w = [u; δ]``.
     goal:
-        :class:`~gpsafe.control.laws.Goal` of the hybrid law (status ``hybrid`` inside).
+        :class:`~gpsafe.control.composition.laws.Goal` of the hybrid law (status ``hybrid`` inside).
     backup:
         Backup law ``backup(x) -> u`` in generic arithmetic (e.g.
-        :class:`~gpsafe.control.laws.BrakingLaw`): applied when the program is infeasible (status
+        :class:`~gpsafe.control.composition.laws.BrakingLaw`): applied when the program is infeasible (status
         ``infeasible-fallback``) or unverified.  ``None``: the least-violation relaxation (``relaxed``).
     fault_time:
-        Fault detection time: the fault-tolerance terms (:class:`~gpsafe.control.blocks.BiasMargin`)
+        Fault detection time: the fault-tolerance terms (:class:`~gpsafe.control.composition.blocks.BiasMargin`)
         are on for ``t ≥ fault_time`` (``-inf``: from the start; ``None``: only after :meth:`detect`).
     fault_time_tol:
         Absolute tolerance of that comparison (for detection times on the sampling grid).
@@ -83,7 +83,7 @@ class SafeController:
     cone_diagnostics:
         Report Theorem 6.4.1 / Lemmas 6.4.2–6.4.3 for every cone in the Python step (slower).
     learning:
-        Online learning (:class:`~gpsafe.control.online.OnlineResiduals`): points added each
+        Online learning (:class:`~gpsafe.control.composition.online.OnlineResiduals`): points added each
         interval, by :meth:`observe` in the Python loop (``simulate(..., learner=ctrl)``) and by
         the C++ episode (:meth:`native_episode_args`).
 

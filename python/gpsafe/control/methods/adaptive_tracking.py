@@ -48,10 +48,10 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from gpsafe.control.blocks import Block
-from gpsafe.control.context import StepContext, finite_or_raise, learner_of, nonneg_sqrt
-from gpsafe.control.controller import SafeController
-from gpsafe.control.registry import register
+from gpsafe.control.composition.blocks import Block
+from gpsafe.control.composition.context import StepContext, finite_or_raise, learner_of, nonneg_sqrt
+from gpsafe.control.composition.controller import SafeController
+from gpsafe.control.methods.registry import register
 
 __all__ = [
     "DelayedPrediction",

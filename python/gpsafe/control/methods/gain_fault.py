@@ -34,11 +34,11 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
-from gpsafe.control.blocks import Block, GPResidual, _barrier_row
-from gpsafe.control.context import StepContext, learner_of, nonneg_sqrt
-from gpsafe.control.controller import SafeController, _finite_time
-from gpsafe.control.filter import ConeConstraint, LinearConstraint
-from gpsafe.control.recipes import _UNSET, _fault_time, compose, make_gp_hocbf, make_hocbf, recipe
+from gpsafe.control.composition.blocks import Block, GPResidual, _barrier_row
+from gpsafe.control.composition.context import StepContext, learner_of, nonneg_sqrt
+from gpsafe.control.composition.controller import SafeController, _finite_time
+from gpsafe.control.methods.recipes import _UNSET, _fault_time, compose, make_gp_hocbf, make_hocbf, recipe
+from gpsafe.control.program.filter import ConeConstraint, LinearConstraint
 
 __all__ = ["GainEstimateCone", "GainFaultEstimator", "GainVertices", "lambda_min_lower"]
 
@@ -318,7 +318,7 @@ class GainEstimateCone(Block):
         a(x) + b(x) Θ̂ u ≥ ‖b(x)‖ v_max ‖u‖                       (bound="thesis")
 
     ``a = L_f β_{r−1} + α_r(β_{r−1})`` (which holds ``S(h)``), ``b = L_g L_f^{r−1} h``; a
-    :class:`~gpsafe.control.blocks.GPResidual` on this block adds ``m_h − ψσ_h``.
+    :class:`~gpsafe.control.composition.blocks.GPResidual` on this block adds ``m_h − ψσ_h``.
     ``bound="bounds"`` intersects the error set with the known bounds: ``θ̃_i ∈ [max(θ_low − θ̂_i,
     −v), min(θ_high − θ̂_i, v)] = c_i ± r_i`` gives ``a + b (Θ̂ + diag c) u ≥ ‖b ∘ r‖ ‖u‖`` (Cauchy–
     Schwarz on ``Σ r_i |b_i u_i|``; never looser than the thesis cone).  Before the detection time

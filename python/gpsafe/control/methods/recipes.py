@@ -42,7 +42,7 @@ import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.barriers.class_k import ClassK, linear, quadratic, sqrt
-from gpsafe.control.blocks import (
+from gpsafe.control.composition.blocks import (
     BiasMargin,
     Block,
     CLFRow,
@@ -52,9 +52,9 @@ from gpsafe.control.blocks import (
     HOCBFRow,
     RobustVertices,
 )
-from gpsafe.control.controller import SafeController
-from gpsafe.control.laws import BrakingLaw, QuadraticCost
-from gpsafe.control.registry import register
+from gpsafe.control.composition.controller import SafeController
+from gpsafe.control.composition.laws import BrakingLaw, QuadraticCost
+from gpsafe.control.methods.registry import register
 
 __all__ = ["FORMS", "acc_cost", "class_k_form", "compose", "plant_options", "recipe"]
 
@@ -213,7 +213,7 @@ def compose(
                 blocks.append(BiasMargin(du_max, on, psi_g_hat=psi_g_hat, form=fault_form))
     learning = None
     if online:
-        from gpsafe.control.online import OnlineResiduals
+        from gpsafe.control.composition.online import OnlineResiduals
 
         pairs = [(b.gp, barrier if b.on == "hocbf" else clf_obj) for b in blocks if isinstance(b, GPResidual)]
         learning = OnlineResiduals(pairs)
@@ -550,7 +550,7 @@ def make_clf_qp(
     name: str | None = None,
 ) -> SafeController:
     """``min ‖u − u_nom(x)‖² + w δ²`` s.t. ``L_f V + L_g V u + ξ(V) ≤ δ`` inside the box (nominal
-    model); with ``gp=`` the GP-CLF of Chapter 6 (:class:`~gpsafe.control.blocks.CompoundGPRows`).
+    model); with ``gp=`` the GP-CLF of Chapter 6 (:class:`~gpsafe.control.composition.blocks.CompoundGPRows`).
 
     For one input this two-stage design gives exactly the joint CLF-HOCBF program of (6.3): after
     minimising out ``δ`` the cost is convex in the scalar ``u`` and the barrier and the box cut an

@@ -13,7 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 #: modules that register methods when imported
-METHOD_MODULES = ("gpsafe.control.recipes", "gpsafe.control.gain_fault", "gpsafe.control.adaptive_tracking")
+METHOD_MODULES = (
+    "gpsafe.control.methods.recipes",
+    "gpsafe.control.methods.gain_fault",
+    "gpsafe.control.methods.adaptive_tracking",
+)
 
 
 @dataclass(frozen=True)

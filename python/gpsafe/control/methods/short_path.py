@@ -1,6 +1,6 @@
 """The short path: a model and safety functions ``h(x)`` → a filter called as ``u = safe(x, u_ref)``.
 
-:func:`safety_filter` composes the blocks of :mod:`gpsafe.control.blocks` for one or several
+:func:`safety_filter` composes the blocks of :mod:`gpsafe.control.composition.blocks` for one or several
 barriers (each its own relative degree, class-K functions and GP) into one
 :class:`~gpsafe.control.SafeController` and wraps it in a :class:`BarrierFilter`::
 
@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
-from gpsafe.control.blocks import (
+from gpsafe.control.composition.blocks import (
     BiasMargin,
     Block,
     CLFRow,
@@ -34,7 +34,7 @@ from gpsafe.control.blocks import (
     HOCBFRow,
     RobustVertices,
 )
-from gpsafe.control.controller import SafeController
+from gpsafe.control.composition.controller import SafeController
 from gpsafe.protocols import ControlOutput
 from gpsafe.status import Status
 

@@ -31,7 +31,7 @@ _INSTANCES: dict[str, str] = {}  # external name -> its C source (core + wrapper
 
 def ipm_core_source() -> str:
     """The solver core (``conic_ipm.c``), shipped inside the package."""
-    return resources.files("gpsafe.control").joinpath("conic_ipm.c").read_text()
+    return resources.files("gpsafe.control.program").joinpath("conic_ipm.c").read_text()
 
 
 def _dense(n: int) -> str:

@@ -3,7 +3,7 @@
 Decision variables ``w = [u (m); δ (one per slack)]``.  Constraints, all written ``≥ 0``:
 
 * linear rows ``a + bᵀu (+ δ_j) ≥ 0`` — CBF/HOCBF rows (4.3), (4.14c), (4.19) and CLF rows
-  (4.14b), (4.17) written with their slack ``δ_j`` (see :mod:`gpsafe.control.forms`);
+  (4.14b), (4.17) written with their slack ``δ_j`` (the blocks of :mod:`gpsafe.control.composition.blocks` build them);
 * cones ``a + bᵀu − ‖M u + c‖₂ ≥ 0`` — (5.21), (5.24), (6.19), (6.30), the joint form;
 * the input box ``lb ≤ u ≤ ub`` (finite; the slacks are free).
 
@@ -11,7 +11,7 @@ Cost: ``"tracking"`` ``‖u − u_ref‖² + Σ_j w_j δ_j²`` or ``"quadratic"`
 
 The program is formulated once in CasADi with *all* numbers in one packed parameter vector
 :attr:`SafetyFilter.p` (named views via :meth:`SafetyFilter.view`); each step is one call.  The
-default backend (``"ipm"``: a dense conic interior-point method in C, :mod:`gpsafe.control.conic`)
+default backend (``"ipm"``: a dense conic interior-point method in C, :mod:`gpsafe.control.program.conic`)
 is generated as C together with the data preparation and the verification, compiled once and
 called through CasADi's ``FunctionBuffer``.
 
@@ -38,9 +38,9 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from gpsafe.control._codegen import CompileError, compile_functions
-from gpsafe.control.conic import conic_solver
-from gpsafe.control.diagnostics import ConeDiagnostics, cone_diagnostics
+from gpsafe.control.program._codegen import CompileError, compile_functions
+from gpsafe.control.program.conic import conic_solver
+from gpsafe.control.program.diagnostics import ConeDiagnostics, cone_diagnostics
 from gpsafe.status import Status
 
 __all__ = [
@@ -250,7 +250,7 @@ class SafetyFilter:
         What to return when the program is infeasible: ``"relax"`` (least-violation relaxation,
         status ``relaxed``) or ``"backup"`` (the ``backup`` law, status ``infeasible-fallback``).
     backup:
-        ``backup(state) -> u``, e.g. :func:`gpsafe.control.forms.braking_law` (Remark 4.5.1). Also
+        ``backup(state) -> u``, e.g. :class:`gpsafe.control.BrakingLaw` (Remark 4.5.1). Also
         used whenever no verified solution exists (``solver-error``).
     retry_with_reference:
         When the fast backend gives no verified answer, retry with Ipopt before giving up.
