@@ -223,6 +223,17 @@ def _key_values(items: Sequence[str], what: str, many: bool) -> dict[str, Any]:
     return out
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"needs an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"needs an integer >= 1, got {n}")
+    return n
+
+
 def _list_families() -> int:
     """``gpsafe campaign --list``: every scenario family with its scenarios, methods and options."""
     from gpsafe.campaign.families import FAMILY_MODULES, get_family
@@ -332,7 +343,9 @@ def add_campaign(sub: Any) -> None:
     p.add_argument(
         "--grid", action="append", default=[], metavar="KEY=V1,V2", help="option swept over values"
     )
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    p.add_argument(
+        "--workers", type=_positive_int, help="LocalCluster worker processes, >= 1 (default: the cores)"
+    )
     p.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
     p.add_argument("--sequential", action="store_true", help="stop a cell once its interval decides")
     p.add_argument("--trajectories", type=float, default=0.0, help="fraction of trajectories to save")

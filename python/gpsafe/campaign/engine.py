@@ -15,8 +15,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
+import math
+import operator
 import os
 import time
 import uuid
@@ -65,6 +68,27 @@ def local_cluster(n_workers: int | None = None) -> Any:
     )
 
 
+def positive_int(value: Any, what: str) -> int:
+    """``value`` as an int >= 1 (``ValueError`` naming ``what`` for a float, a string, 0 or less)."""
+    if isinstance(value, (bool, str, bytes)) or not hasattr(value, "__index__"):
+        raise ValueError(f"{what} must be an integer >= 1, got {value!r}")
+    n = operator.index(value)
+    if n < 1:
+        raise ValueError(f"{what} must be an integer >= 1, got {n}")
+    return int(n)
+
+
+def _wait_for_workers(client: Any, timeout: float) -> None:
+    """Return once the cluster has a worker; ``RuntimeError`` after ``timeout`` seconds without one."""
+    try:
+        client.wait_for_workers(1, timeout=timeout)
+    except (TimeoutError, asyncio.TimeoutError) as exc:
+        raise RuntimeError(
+            f"no Dask worker joined the scheduler {client.scheduler.address} within {timeout:g} s "
+            "(start workers with `dask worker ADDRESS`, or drop --scheduler for a local cluster)"
+        ) from exc
+
+
 def _worker_threads(client: Any) -> int:
     info = client.scheduler_info()
     return max(1, sum(int(w.get("nthreads", 1)) for w in info.get("workers", {}).values()))
@@ -82,11 +106,18 @@ def run_campaign(
     trajectory_fraction: float = 0.0,
     progress: Callable[[str], None] | None = None,
     report: bool = True,
+    worker_timeout: float = 60.0,
 ) -> CampaignRun:
     """Run every unfinished task of ``campaign`` into ``out`` (see the module doc); with ``report``
-    write ``report.md`` and the figures from the whole table at the end."""
+    write ``report.md`` and the figures from the whole table at the end. ``n_workers`` (an integer
+    >= 1) sizes the LocalCluster; a cluster (``client``, ``scheduler``) with no worker after
+    ``worker_timeout`` seconds is a ``RuntimeError``, not a wait for ever."""
     from dask.distributed import Client
 
+    if n_workers is not None:
+        n_workers = positive_int(n_workers, "n_workers")
+    if isinstance(worker_timeout, bool) or not 0 < float(worker_timeout) < math.inf:
+        raise ValueError(f"worker_timeout must be a positive number of seconds, got {worker_timeout!r}")
     out = Path(out)
     store = ResultStore(out)
     store.clean_partial()
@@ -125,6 +156,7 @@ def run_campaign(
     written: list[Path] = []
     ran = errors = stopped = 0
     try:
+        _wait_for_workers(client, float(worker_timeout))
         threads = _worker_threads(client)
         limit = max_in_flight or 2 * threads
         say = progress or (lambda s: None)

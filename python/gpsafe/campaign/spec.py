@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import operator
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ __all__ = [
     "SCENARIOS",
     "Campaign",
     "Group",
+    "campaign_seeds",
     "canonical_json",
     "load_user_setup",
     "scenario_info",
@@ -168,7 +170,9 @@ class Campaign:
 
     ``methods``: one list for every scenario, or a dict scenario -> list; ``None`` = the Chapter 6
     defaults (clean: every method of Fig. 6.2/6.4, faulted: those of Fig. 6.3/6.5).
-    ``seeds``: an int N (seeds 0..N-1) or explicit seeds. ``options``: fixed option values;
+    ``seeds``: an int N (seeds 0..N-1) or explicit distinct seeds, integers in ``[0, 2**31 - 1]``.
+    A scenario, a method of a scenario or a seed given twice is refused (it would run the same tasks
+    again), as is a methods dict leaving a scenario without a method. ``options``: fixed option values;
     ``grid``: option -> list of values swept (each combination is a separate cell).
     ``rho``: the violation probability to certify against (per method × scenario cell); ``None``
     (default): the ``ρ`` each method's ``ψ`` implies where defined, else 0.05
@@ -186,9 +190,12 @@ class Campaign:
     def __post_init__(self) -> None:
         from gpsafe.campaign.families import family_name, get_family
 
+        if isinstance(self.scenarios, (str, bytes)):
+            raise ValueError(f"scenarios must be a list of scenario names, got the string {self.scenarios!r}")
         self.scenarios = list(self.scenarios)
         if not self.scenarios:
             raise ValueError("a campaign needs at least one scenario")
+        _refuse_repeats("scenarios", self.scenarios)
         names = sorted({family_name(sc) for sc in self.scenarios})
         if len(names) > 1:
             raise ValueError(f"one campaign runs scenarios of one family, got {', '.join(names)}")
@@ -196,14 +203,7 @@ class Campaign:
         for sc in self.scenarios:
             self.family.scenario_info(sc)  # ValueError for an unknown one
             self.family.check_scenario(sc)  # e.g. a user plant importable: here, not on a worker
-        if isinstance(self.seeds, int):
-            if self.seeds < 1:
-                raise ValueError(f"seeds must be >= 1, got {self.seeds}")
-            self.seeds = list(range(self.seeds))
-        else:
-            self.seeds = [int(s) for s in self.seeds]
-            if not self.seeds or min(self.seeds) < 0 or len(set(self.seeds)) != len(self.seeds):
-                raise ValueError("seeds must be distinct integers >= 0")
+        self.seeds = campaign_seeds(self.seeds)
         if self.rho is not None:
             if isinstance(self.rho, bool) or not (0.0 < float(self.rho) < 1.0):
                 raise ValueError(f"rho must be in (0, 1), got {self.rho!r}")
@@ -216,8 +216,25 @@ class Campaign:
             if isinstance(vals, (str, bytes)) or not list(vals):
                 raise ValueError(f"grid option {k!r} needs a non-empty list of values")
         self.option_sets()  # every value checked now, not on a worker
+        self._check_methods()
+
+    def _check_methods(self) -> None:
+        """Every scenario has at least one method, none twice, each one runnable there."""
+        if isinstance(self.methods, (str, bytes)):
+            raise ValueError(f"methods must be a list of method names, got the string {self.methods!r}")
+        if isinstance(self.methods, Mapping):
+            extra = [sc for sc in self.methods if sc not in self.scenarios]
+            if extra:
+                raise ValueError(
+                    f"methods names scenario(s) not in the campaign: {', '.join(map(repr, extra))} "
+                    f"(scenarios: {', '.join(self.scenarios)})"
+                )
         for sc in self.scenarios:
-            for m in self.methods_for(sc):
+            methods = self.methods_for(sc)
+            if not methods:
+                raise ValueError(f"methods: scenario {sc!r} has no method (give at least one)")
+            _refuse_repeats(f"methods of scenario {sc!r}", methods)
+            for m in methods:
                 self.family.check_method(sc, m)
 
     def methods_for(self, scenario: str) -> list[str]:
@@ -289,6 +306,48 @@ class Campaign:
             "grid": {k: list(v) for k, v in self.grid.items()},
             "rho": self.rho,
         }
+
+
+#: seeds are integers in [0, MAX_SEED]: a family derives other seeds from them (``1000 + seed``,
+#: ``10_000 + seed``) and every one of those must stay a 32-bit unsigned integer
+MAX_SEED = 2**31 - 1
+
+
+def _seed(value: Any, what: str) -> int:
+    if isinstance(value, (bool, str, bytes)) or not hasattr(value, "__index__"):
+        raise ValueError(f"{what} must be an integer, got {value!r} ({type(value).__name__})")
+    seed = operator.index(value)  # int, numpy integers; never a float (1.5 is not truncated)
+    if not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{what} must be in [0, {MAX_SEED}], got {seed}")
+    return int(seed)
+
+
+def campaign_seeds(seeds: Any) -> list[int]:
+    """The seed list of ``seeds``: a count N (seeds 0..N-1) or distinct integers in [0, MAX_SEED]
+    (``ValueError`` naming the bad entry otherwise: a float, a string, NaN, a negative or huge one)."""
+    if isinstance(seeds, (str, bytes)):
+        raise ValueError(f"seeds must be a count or a list of integers, got the string {seeds!r}")
+    if not isinstance(seeds, Iterable):
+        n = _seed(seeds, "seeds (a count)")
+        if n < 1:
+            raise ValueError(f"seeds must be >= 1, got {n}")
+        return list(range(n))
+    out = [_seed(s, f"seeds[{i}]") for i, s in enumerate(seeds)]
+    if not out:
+        raise ValueError("seeds must not be empty")
+    _refuse_repeats("seeds", out)
+    return out
+
+
+def _refuse_repeats(what: str, items: Sequence[Any]) -> None:
+    """``ValueError`` naming the entries of ``items`` that occur more than once."""
+    seen: set[Any] = set()
+    twice = [x for x in items if x in seen or seen.add(x)]  # type: ignore[func-returns-value]
+    if twice:
+        raise ValueError(
+            f"{what}: {', '.join(map(repr, dict.fromkeys(twice)))} given more than once "
+            "(each would run its tasks again under the same keys)"
+        )
 
 
 def cell_of(task: Mapping[str, Any]) -> tuple[str, str, str]:
