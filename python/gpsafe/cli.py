@@ -45,34 +45,13 @@ def user_model(spec: str, which: str | None = None) -> tuple[Any, Any, dict[str,
     """``(system, x0, units)`` of ``--model package.module:factory`` (or ``path/to/file.py:factory``):
     ``factory()`` returns a :class:`~gpsafe.systems.ControlAffineSystem` or a
     :class:`~gpsafe.systems.PlantModels` (``which`` picks its true or nominal model)."""
-    import importlib
-    import importlib.util
-    import os
-    from pathlib import Path
-
+    from gpsafe._factory import FactoryError, call_factory
     from gpsafe.systems import ControlAffineSystem, PlantModels
 
-    target, sep, attr = spec.rpartition(":")
-    if not sep or not target or not attr.isidentifier():
-        raise SystemExit(f"--model needs package.module:factory (or file.py:factory), got {spec!r}")
     try:
-        if target.endswith(".py"):
-            path = Path(target)
-            if not path.is_file():
-                raise SystemExit(f"--model: no file {target!r}")
-            module_spec = importlib.util.spec_from_file_location(path.stem, path)
-            module = importlib.util.module_from_spec(module_spec)  # type: ignore[arg-type]
-            module_spec.loader.exec_module(module)  # type: ignore[union-attr]
-        else:
-            if os.getcwd() not in sys.path and "" not in sys.path:
-                sys.path.insert(0, os.getcwd())  # modules next to the user, as `python -m` finds them
-            module = importlib.import_module(target)
-    except ImportError as exc:
-        raise SystemExit(f"--model: cannot import {target!r}: {exc}") from exc
-    factory = getattr(module, attr, None)
-    if not callable(factory):
-        raise SystemExit(f"--model: {target!r} has no callable {attr!r}")
-    made = factory()
+        made = call_factory(spec, "--model")
+    except FactoryError as exc:
+        raise SystemExit(str(exc)) from exc
     if isinstance(made, PlantModels):
         system = made.true if which in (None, "true") else made.nominal
         return system, made.x0, {}

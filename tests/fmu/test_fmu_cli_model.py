@@ -102,3 +102,16 @@ def test_model_errors_are_clear(user_module, tmp_path):
             main(["export-fmu", *argv])
     with pytest.raises(SystemExit, match="output file"):
         main(["export-fmu", "pendulum"])
+
+
+def test_a_factory_that_raises_or_needs_an_argument_is_a_one_line_error(tmp_path, capsys):
+    """Not a traceback: the message names the factory (the same lookup as the campaign's)."""
+    path = tmp_path / "bad_factories.py"
+    path.write_text("def needs(k):\n    return k\n\n\ndef raises():\n    raise KeyError('k')\n")
+    out = str(tmp_path / "x.fmu")
+    with pytest.raises(
+        SystemExit, match=r"--model: .*bad_factories\.py:needs must be callable without arguments"
+    ):
+        main(["export-fmu", "--model", f"{path}:needs", out])
+    with pytest.raises(SystemExit, match=r"--model: .*bad_factories\.py:raises\(\) raised KeyError: 'k'"):
+        main(["export-fmu", "--model", f"{path}:raises", out])

@@ -15,7 +15,6 @@ import hashlib
 import itertools
 import json
 import operator
-import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,7 +44,6 @@ SCENARIOS: dict[str, tuple[str, bool]] = {
 
 #: a user scenario's faulted variant: ``"package.module:factory+fault"``
 FAULT_SUFFIX = "+fault"
-_FACTORY = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 
 def scenario_info(name: str) -> tuple[str, bool]:
@@ -63,12 +61,15 @@ def scenario_info(name: str) -> tuple[str, bool]:
 
 def user_scenario_info(name: str) -> tuple[str, bool]:
     """``(plant, faulted)`` of a user plant scenario (``ValueError`` if ``name`` is not one)."""
+    from gpsafe._factory import is_factory_spec
+
     base, faulted = (name[: -len(FAULT_SUFFIX)], True) if name.endswith(FAULT_SUFFIX) else (name, False)
-    if _FACTORY.match(base):
+    if is_factory_spec(base):
         return base, faulted
     raise ValueError(
         f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, a user plant "
-        "'package.module:factory' (add '+fault' for its faulted variant), or 'chN-...' of another chapter"
+        "'package.module:factory' or 'path/to/file.py:factory' (add '+fault' for its faulted variant), "
+        "or 'chN-...' of another chapter"
     )
 
 
@@ -78,18 +79,17 @@ def is_user_plant(plant: str) -> bool:
 
 def load_user_setup(plant: str) -> Any:
     """The :class:`~gpsafe.experiments.ch6.PlantSetup` of a user plant ``"package.module:factory"``
-    (its ``key`` set to that name, so caches and task keys never mix it with another plant)."""
+    or ``"path/to/file.py:factory"`` (found as ``export-fmu --model`` finds it,
+    :func:`gpsafe._factory.call_factory`: the working directory first; a factory that cannot be
+    found, needs arguments or raises is a one-line ``ValueError``), its ``key`` set to that name so
+    caches and task keys never mix it with another plant."""
     import dataclasses
-    import importlib
 
+    from gpsafe._factory import call_factory
     from gpsafe.experiments.ch6 import PlantSetup
 
-    module, _, attr = plant.partition(":")
-    try:
-        factory = getattr(importlib.import_module(module), attr)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"user plant {plant!r}: cannot import {attr} from {module} ({exc})") from exc
-    setup = factory()
+    attr = plant.rpartition(":")[2]
+    setup = call_factory(plant, f"user plant {plant!r}")
     if not isinstance(setup, PlantSetup):
         raise TypeError(
             f"user plant {plant!r}: {attr}() must return a gpsafe.experiments.ch6.PlantSetup, "
