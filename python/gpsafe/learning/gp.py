@@ -49,6 +49,11 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         Bounded-cost online learning: keep at most this many training points; an ``add`` at the
         budget first drops one (``budget_policy``), so each add and each prediction costs
         O(budget²) however long the run (``None``: unbounded, exact over everything added).
+        The storage of the whole budget is reserved at ``fit``: the ``budget × budget`` Cholesky
+        factor (8·budget² bytes: 80 MB at 3,162, 8 GB at 31,623) plus the points; a budget whose
+        reservation exceeds the available memory is refused with the sizes (not ``bad_alloc``).
+        ``set_params(budget=B)`` on a fitted GP applies ``B`` at once (refused if the GP holds
+        more than ``B`` points: refit).
     budget_policy : ``"oldest"`` or ``"nearest"``
         What an add at the budget drops: the oldest point, or the stored point most correlated
         with the new one under the kernel (the most redundant: keeps coverage of the state space
@@ -107,13 +112,29 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         return self
 
     def _budget(self) -> int:
-        if self.budget_policy not in ("oldest", "nearest"):
-            raise ValueError(f"budget_policy must be 'oldest' or 'nearest', got {self.budget_policy!r}")
-        if self.budget is None:
-            return 0
-        if isinstance(self.budget, bool) or not isinstance(self.budget, (int, np.integer)) or self.budget < 1:
-            raise ValueError(f"budget must be a positive integer or None, got {self.budget!r}")
-        return int(self.budget)
+        return _checked_budget(self.budget, self.budget_policy, getattr(self, "n_features_in_", 1))
+
+    def _fitted(self) -> bool:
+        return getattr(self, "_core", None) is not None
+
+    def set_params(self, **params: object) -> GaussianProcess:
+        """scikit-learn's ``set_params``; on a fitted GP a new ``budget``/``budget_policy`` applies
+        at once to the points it holds (a budget below them is refused: refit to apply it)."""
+        if self._fitted() and ("budget" in params or "budget_policy" in params):
+            budget = params.get("budget", self.budget)
+            policy = params.get("budget_policy", self.budget_policy)
+            b = _checked_budget(budget, policy, self.n_features_in_)
+            held = self.n_train_
+            if b and b < held:
+                raise ValueError(
+                    f"set_params(budget={budget!r}): this fitted GP holds {held} points, more than the "
+                    f"budget; refit (fit) with at most {b} points to apply it"
+                )
+            super().set_params(**params)
+            self._core.set_budget(b, str(policy))
+            return self
+        super().set_params(**params)
+        return self
 
     def _optimize(self, d: int, isotropic: bool) -> None:
         n_ell = 1 if isotropic else d
@@ -172,8 +193,12 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
 
     def reserve(self, n: int) -> GaussianProcess:
         """Storage for ``n`` training points now, so an online loop adding up to ``n`` never
-        reallocates (a reallocation copies the factor: a spike of milliseconds at large N)."""
+        reallocates (a reallocation copies the factor: a spike of milliseconds at large N). The
+        ``n × n`` factor is 8·n² bytes: more than the available memory is refused."""
         self._check_fitted()
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n <= _MAX_POINTS:
+            raise ValueError(f"reserve: n must be an integer in [0, {_MAX_POINTS}], got {n!r}")
+        _check_reservation(int(n), self.n_features_in_, f"reserve({n})")
         self._core.reserve(int(n))
         return self
 
@@ -192,3 +217,64 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
     def signal_std_(self) -> float:
         self._check_fitted()
         return self._core.parts[0].signal_std
+
+
+#: the C++ core counts points in a 32-bit int
+_MAX_POINTS = 2**31 - 1
+
+
+def _checked_budget(budget: object, policy: object, d: int) -> int:
+    """The budget as an int (0: none), or ``ValueError`` naming the argument: a budget must be a
+    positive integer whose reserved storage (:func:`_check_reservation`) fits in memory."""
+    if policy not in ("oldest", "nearest"):
+        raise ValueError(f"budget_policy must be 'oldest' or 'nearest', got {policy!r}")
+    if budget is None:
+        return 0
+    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
+        raise ValueError(f"budget must be a positive integer or None, got {budget!r}")
+    if budget > _MAX_POINTS:
+        raise ValueError(
+            f"budget must be at most {_MAX_POINTS} (the core counts points in 32 bits), got {budget}"
+        )
+    _check_reservation(int(budget), d, f"budget={budget}")
+    return int(budget)
+
+
+def _available_bytes() -> int | None:
+    """Memory available to a new allocation (``MemAvailable``), or ``None`` if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _reserved_bytes(n: int, d: int) -> int:
+    """What the core allocates for ``n`` points of dimension ``d``: the ``n × n`` Cholesky buffer
+    and, per point, its inputs, weight, target and whitened target."""
+    return 8 * n * n + 8 * n * (d + 3)
+
+
+def _check_reservation(n: int, d: int, what: str) -> None:
+    need, have = _reserved_bytes(n, d), _available_bytes()
+    if have is not None and need > have:
+        raise ValueError(
+            f"{what} reserves its whole storage up front — the {n} x {n} Cholesky factor, "
+            f"{_size(need)} — but {_size(have)} of memory is available; use a smaller budget"
+        )
+
+
+def _size(b: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if b < 1000 or unit == "PB":
+            return f"{b:.3g} {unit}"
+        b /= 1000
+    return f"{b:.3g} PB"
