@@ -4,6 +4,7 @@
 parameters; :mod:`~gpsafe.systems.plants` builds the nominal and true models of every thesis
 experiment.  Inside the package the layers are :mod:`~gpsafe.systems.symbolic` (parameters, SX
 checks) < :mod:`~gpsafe.systems.lie` (Lie derivatives, relative degree) <
+:mod:`~gpsafe.systems.modelica` (Modelica models to SX, via pymoca) <
 :mod:`~gpsafe.systems.control_affine` < :mod:`~gpsafe.systems.plants`.
 """
 
@@ -14,11 +15,14 @@ from gpsafe.systems.control_affine import (
     Parameter,
     ParameterSet,
 )
+from gpsafe.systems.modelica import ModelicaError, ModelicaModel
 from gpsafe.systems.plants import PlantModels, acc_ch4, acc_ch5, acc_ch6, pendulum, robot_ch5, robot_ch6
 
 __all__ = [
     "CodegenResult",
     "ControlAffineSystem",
+    "ModelicaError",
+    "ModelicaModel",
     "NotControlAffineError",
     "Parameter",
     "ParameterSet",

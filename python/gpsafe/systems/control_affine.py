@@ -27,7 +27,9 @@ import numpy as np
 
 from gpsafe.systems.lie import lie_derivative
 from gpsafe.systems.lie import relative_degree as _relative_degree
+from gpsafe.systems.modelica import ModelicaModel, translate
 from gpsafe.systems.symbolic import (
+    NotControlAffineError,
     Parameter,
     ParameterSet,
     as_box,
@@ -49,10 +51,6 @@ __all__ = [
     "check_symbols",
     "nonfinite_constants",
 ]
-
-
-class NotControlAffineError(ValueError):
-    """Raised when ``F(x, u)`` is not affine in ``u`` (its Jacobian in ``u`` depends on ``u``)."""
 
 
 @dataclass(frozen=True)
@@ -81,6 +79,10 @@ class ControlAffineSystem:
         Optional ``(lower, upper)`` box of the operating region; used to sample states for the
         numeric relative-degree check (default ``[-1, 1]^n`` when not given).
     """
+
+    #: the Modelica import record (units, outputs, start values) of a system made by
+    #: :meth:`from_modelica`; ``None`` otherwise
+    modelica: ModelicaModel | None = None
 
     def __init__(
         self,
@@ -244,6 +246,33 @@ class ControlAffineSystem:
         f = ca.substitute(F, u, zero_u)
         return cls(x, u, f, g, pset, **kwargs)
 
+    @classmethod
+    def from_modelica(cls, path: str | os.PathLike[str], model: str, **kwargs: Any) -> ControlAffineSystem:
+        """Import the Modelica ``model`` of ``path`` (a ``.mo`` file or a folder of them) through
+        pymoca (the ``modelica`` extra): ``der(x) = F(x, u)`` split into ``f = F(x, 0)`` and
+        ``g = dF/du`` as :meth:`from_dynamics` does (a :class:`NotControlAffineError` names the
+        input and the equations).  ``inputs``, ``states``, ``outputs``, ``parameters`` (which
+        become run-time parameters), ``values``, ``u_bounds``, ``x_region``, ``name``: see
+        :func:`gpsafe.systems.modelica.translate`.  The result's :attr:`modelica` keeps the
+        units, descriptions, start values and outputs (SX of ``x``, for barriers)."""
+        mo = translate(path, model, **kwargs)
+        try:
+            system = cls.from_dynamics(
+                mo.x,
+                mo.u,
+                mo.F,
+                mo.params,
+                u_bounds=mo.u_bounds,
+                x_region=mo.x_region,
+                name=mo.name,
+                state_names=mo.state_names,
+                input_names=mo.input_names,
+            )
+        except NotControlAffineError as exc:
+            raise NotControlAffineError(mo.not_affine_message()) from exc
+        system.modelica = mo
+        return system
+
     # -- basic properties -----------------------------------------------------------------------
     @property
     def n(self) -> int:
@@ -272,7 +301,7 @@ class ControlAffineSystem:
 
     def with_params(self, **overrides: float) -> ControlAffineSystem:
         """Same symbols and expressions, different parameter defaults."""
-        return ControlAffineSystem(
+        out = ControlAffineSystem(
             self.x,
             self.u,
             self.f,
@@ -284,6 +313,8 @@ class ControlAffineSystem:
             name=self.name,
             x_region=self.x_region,
         )
+        out.modelica = self.modelica
+        return out
 
     # -- Lie derivatives (thin wrappers over gpsafe.systems.lie) --------------------------------
     def lie(self, h: Any, field: str | ca.SX = "f") -> ca.SX:

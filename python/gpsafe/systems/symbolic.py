@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 __all__ = [
+    "NotControlAffineError",
     "Parameter",
     "ParameterSet",
     "as_box",
@@ -30,6 +31,10 @@ __all__ = [
     "nonfinite_constants",
     "symbol_ids",
 ]
+
+
+class NotControlAffineError(ValueError):
+    """Raised when ``F(x, u)`` is not affine in ``u`` (its Jacobian in ``u`` depends on ``u``)."""
 
 
 @dataclass(frozen=True)
