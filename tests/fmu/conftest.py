@@ -173,6 +173,10 @@ TEST_MODELS: dict[str, dict] = {
         ),
         "indicators": (),
     },
+    "counter": {  # no continuous state (like the reference FMUs Stair and Feedthrough)
+        "vars": (Var("counter", "output", "discrete", "exact", 1.0),),
+        "indicators": (),
+    },
     "discrete_input": {
         "vars": (
             Var("u", "input", "discrete", None, 0.0),
@@ -210,7 +214,9 @@ def model_description(model: str, version: int, ident: str, guid: str, sources: 
                 f"<Real{start}{der}/></ScalarVariable>"
             )
         unk = lambda vv: "".join(f'<Unknown index="{vr[v.name] + 1}"/>' for v in vv)  # noqa: E731
-        structure = f"<Outputs>{unk(outputs)}</Outputs><Derivatives>{unk(ders)}</Derivatives>"
+        structure = f"<Outputs>{unk(outputs)}</Outputs>"
+        if ders:  # an empty <Derivatives/> is invalid FMI 2.0
+            structure += f"<Derivatives>{unk(ders)}</Derivatives>"
         if init_unknowns:
             structure += f"<InitialUnknowns>{unk(init_unknowns)}</InitialUnknowns>"
         return (

@@ -59,3 +59,17 @@ def test_fmi3_variable_errors(test_fmu):
         FMUPlant(fmu, inputs=["uu"], outputs=["x"])
     with pytest.raises(FMUError, match=r"causality='independent'"):
         FMUPlant(fmu, inputs=["time"], outputs=["x"])
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("mode", ["ME", "CS"])
+def test_an_fmu_without_continuous_states_runs(test_fmu, version, mode):
+    """A Model-Exchange FMU with no continuous state (the reference FMUs Stair and Feedthrough) runs:
+    the importer never asks it for states or derivatives (FMI 3.0 refused that with status 3 at t = 0).
+    Closed form: the counter is 1 + floor(t) (time events at t = 1, 2, 3, ...)."""
+    with FMUPlant(test_fmu("counter", version), inputs=[], outputs=["counter"], mode=mode) as p:
+        assert p.reset().tolist() == [1.0]
+        dt = 0.25
+        xs = [float(p.advance([], dt)[0]) for _ in range(14)]
+    expected = [1.0 + np.floor((k + 1) * dt + 1e-12) for k in range(14)]
+    assert xs == expected

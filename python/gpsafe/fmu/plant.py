@@ -402,10 +402,14 @@ class FMUPlant:
         return x
 
     def _cont_states(self) -> np.ndarray:
+        if not self._nx:  # an FMU without continuous states may refuse the call (FMI 3.0 Stair, Feedthrough)
+            return np.zeros(0)
         self._fmi_inst.get_states(self._xbuf, self._nx)
         return np.array(self._xbuf[: self._nx], dtype=float)
 
     def _set_cont_states(self, x: np.ndarray) -> None:
+        if not self._nx:
+            return
         self._xbuf[: self._nx] = [float(v) for v in x]
         self._fmi_inst.set_states(self._xbuf, self._nx)
 

@@ -67,6 +67,8 @@ const char *core_set(Model *m, int continuous_time_mode, const unsigned vr[], si
 }
 
 const char *core_states(Model *m, double x[], size_t nx, int set) {
+  /* as the reference FMUs (Stair, Feedthrough): a model without states refuses the call */
+  if (N_STATES == 0) return "the model has no continuous states";
   if (nx != N_STATES) return "wrong number of states";
   for (size_t i = 0; i < nx; i++) {
     if (set)
@@ -78,6 +80,7 @@ const char *core_states(Model *m, double x[], size_t nx, int set) {
 }
 
 const char *core_derivatives(Model *m, double dx[], size_t nx) {
+  if (N_STATES == 0) return "the model has no continuous states";
   if (nx != N_STATES) return "wrong number of states";
   model_derivatives(m);
   for (size_t i = 0; i < nx; i++) dx[i] = m->v[DER_VR[i]];
