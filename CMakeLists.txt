@@ -38,7 +38,7 @@ if(SKBUILD OR GPSAFE_BUILD_PYTHON)
   pybind11_add_module(_core cpp/bindings/module.cpp)
   target_link_libraries(_core PRIVATE gpsafe_core)
   install(TARGETS _core LIBRARY DESTINATION gpsafe)
-  install(FILES fmus/fmi2_wrapper.c DESTINATION gpsafe/fmu/c)  # FMU export works from an installed wheel
+  install(FILES fmus/fmi2_wrapper.c fmus/fmi2_common.h fmus/fmi2_controller.c DESTINATION gpsafe/fmu/c)  # FMU export works from an installed wheel
   # provenance: the source commit and dirty flag of this build (gpsafe.provenance reads them)
   find_package(Git QUIET)
   set(GPSAFE_COMMIT "unknown")

@@ -25,6 +25,7 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "fmi2_common.h"
 #include "gpsafe_model.h"
 
 #define NX GPS_NX
@@ -48,29 +49,9 @@ typedef int (*casadi_fn)(const casadi_real** arg, casadi_real** res, casadi_int*
 typedef int (*casadi_work_fn)(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
 typedef const casadi_int* (*casadi_sp_fn)(casadi_int i);
 
-typedef enum {
-  ST_INSTANTIATED = 1 << 0,
-  ST_INIT = 1 << 1,
-  ST_EVENT = 1 << 2,
-  ST_CONT = 1 << 3,
-  ST_STEP = 1 << 4,
-  ST_TERMINATED = 1 << 5,
-  ST_ERROR = 1 << 6
-} ModelState;
-
-#define ST_RUNNING (ST_INIT | ST_EVENT | ST_CONT | ST_STEP)
-#define ST_ANY (ST_INSTANTIATED | ST_RUNNING | ST_TERMINATED | ST_ERROR)
-
-enum { LOG_WARNING = 0, LOG_ERROR = 1, LOG_ALL = 2, N_LOG = 3 };
-static const char* LOG_NAMES[N_LOG] = {"logStatusWarning", "logStatusError", "logAll"};
-
 typedef struct {
-  char* name;
+  FmuBase base; /* first: an instance is an FmuBase */
   fmi2Type type;
-  fmi2CallbackFunctions cb;
-  int logging_on;
-  int log_enabled[N_LOG];
-  ModelState state;
   double t;
   double r[NVR];
   int dirty; /* derivatives out of date */
@@ -86,56 +67,6 @@ typedef struct {
   double jac_p[NX * (NP > 0 ? NP : 1)];
   double out[NX * (NX > NU ? (NX > NP ? NX : NP) : (NU > NP ? NU : NP)) + 1];
 } Model;
-
-/* ---- logging -------------------------------------------------------------------------------------------- */
-
-/* Format the message here and hand the logger a plain string (every '%' doubled, since the FMI message is a
- * printf format): no variadic arguments, so a logger that does not format (a ctypes callback without fmpy's
- * proxy) still receives the text. */
-static void vlog_to(const fmi2CallbackFunctions* cb, fmi2String name, fmi2Status status, const char* category,
-                    const char* fmt, va_list ap) {
-  char buf[512], esc[2 * sizeof buf];
-  size_t i, k = 0;
-  vsnprintf(buf, sizeof buf, fmt, ap);
-  for (i = 0; buf[i] && k + 2 < sizeof esc; ++i) {
-    if (buf[i] == '%') esc[k++] = '%';
-    esc[k++] = buf[i];
-  }
-  esc[k] = '\0';
-  cb->logger(cb->componentEnvironment, name, status, category, esc);
-}
-
-static void log_to(const fmi2CallbackFunctions* cb, fmi2String name, const char* fmt, ...) {
-  va_list ap;
-  if (!cb || !cb->logger) return;
-  va_start(ap, fmt);
-  vlog_to(cb, name ? name : "?", fmi2Error, "logStatusError", fmt, ap);
-  va_end(ap);
-}
-
-static void log_msg(Model* m, fmi2Status status, int category, const char* fmt, ...) {
-  va_list ap;
-  if (!m || !m->cb.logger || !m->log_enabled[category]) return;
-  if (category == LOG_ALL && !m->logging_on) return;
-  va_start(ap, fmt);
-  vlog_to(&m->cb, m->name, status, LOG_NAMES[category], fmt, ap);
-  va_end(ap);
-}
-
-#define FAIL(m, ...)                                 \
-  do {                                               \
-    log_msg((m), fmi2Error, LOG_ERROR, __VA_ARGS__); \
-    return fmi2Error;                                \
-  } while (0)
-
-static int allowed(Model* m, const char* fn, int states) {
-  if (!m) return 0;
-  log_msg(m, fmi2OK, LOG_ALL, "%s", fn);
-  if (m->state & states) return 1;
-  log_msg(m, fmi2Error, LOG_ERROR, "%s: not allowed in the current state (%d)", fn, (int)m->state);
-  m->state = ST_ERROR;
-  return 0;
-}
 
 /* ---- model evaluation ------------------------------------------------------------------------------------ */
 
@@ -204,67 +135,15 @@ static void reset_values(Model* m) {
   m->dirty = 1;
 }
 
-/* ---- common functions ------------------------------------------------------------------------------------ */
-
-const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char* fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-  Model* m = (Model*)c;
-  size_t i;
-  int k, found;
-  if (!allowed(m, "fmi2SetDebugLogging", ST_ANY)) return fmi2Error;
-  m->logging_on = loggingOn ? 1 : 0;
-  if (nCategories == 0) {
-    for (k = 0; k < N_LOG; ++k) m->log_enabled[k] = loggingOn ? 1 : 0;
-    m->log_enabled[LOG_ERROR] = 1;
-    return fmi2OK;
-  }
-  for (i = 0; i < nCategories; ++i) {
-    found = 0;
-    for (k = 0; k < N_LOG; ++k) {
-      if (categories[i] && strcmp(categories[i], LOG_NAMES[k]) == 0) {
-        m->log_enabled[k] = loggingOn ? 1 : 0;
-        found = 1;
-      }
-    }
-    if (!found) FAIL(m, "fmi2SetDebugLogging: unknown log category '%s'", categories[i] ? categories[i] : "(null)");
-  }
-  return fmi2OK;
-}
-
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
                               fmi2Boolean visible, fmi2Boolean loggingOn) {
   Model* m;
   casadi_int sa = 3, sr = 1, si = 0, sw = 0;
-  size_t len;
-  int k;
   (void)fmuResourceLocation;
   (void)visible;
-  if (!functions || !functions->allocateMemory || !functions->freeMemory) {
-    log_to(functions, instanceName, "fmi2Instantiate: allocateMemory and freeMemory callbacks are required");
-    return NULL;
-  }
-  if (!instanceName || !instanceName[0]) {
-    log_to(functions, "?", "fmi2Instantiate: missing instance name");
-    return NULL;
-  }
-  if (!fmuGUID || strcmp(fmuGUID, GPS_GUID) != 0) {
-    log_to(functions, instanceName, "fmi2Instantiate: GUID '%s' does not match the FMU's GUID '%s'",
-           fmuGUID ? fmuGUID : "(null)", GPS_GUID);
-    return NULL;
-  }
-  if (fmuType != fmi2ModelExchange && fmuType != fmi2CoSimulation) {
-    log_to(functions, instanceName, "fmi2Instantiate: unknown fmuType %d", (int)fmuType);
-    return NULL;
-  }
-  m = (Model*)functions->allocateMemory(1, sizeof(Model));
+  m = (Model*)base_instantiate(instanceName, fmuType, fmuGUID, GPS_GUID, functions, loggingOn, sizeof(Model));
   if (!m) return NULL;
-  m->cb = *functions;
-  len = strlen(instanceName) + 1;
-  m->name = (char*)functions->allocateMemory(len, 1);
   work_size(GPS_RHS_WORK, &sa, &sr, &si, &sw);
   work_size(GPS_G_WORK, &sa, &sr, &si, &sw);
   work_size(GPS_JAC_X_WORK, &sa, &sr, &si, &sw);
@@ -273,20 +152,15 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
   m->res = (casadi_real**)functions->allocateMemory((size_t)sr, sizeof(casadi_real*));
   m->iw = (casadi_int*)functions->allocateMemory((size_t)si + 1, sizeof(casadi_int));
   m->w = (casadi_real*)functions->allocateMemory((size_t)sw + 1, sizeof(casadi_real));
-  if (!m->name || !m->arg || !m->res || !m->iw || !m->w) {
-    if (m->name) functions->freeMemory(m->name);
+  if (!m->arg || !m->res || !m->iw || !m->w) {
     if (m->arg) functions->freeMemory((void*)m->arg);
     if (m->res) functions->freeMemory(m->res);
     if (m->iw) functions->freeMemory(m->iw);
     if (m->w) functions->freeMemory(m->w);
-    functions->freeMemory(m);
+    base_free(&m->base);
     return NULL;
   }
-  memcpy(m->name, instanceName, len);
   m->type = fmuType;
-  m->logging_on = loggingOn ? 1 : 0;
-  for (k = 0; k < N_LOG; ++k) m->log_enabled[k] = 1;
-  m->state = ST_INSTANTIATED;
   reset_values(m);
   log_msg(m, fmi2OK, LOG_ALL, "fmi2Instantiate: %s as %s", GPS_MODEL_IDENTIFIER,
           fmuType == fmi2ModelExchange ? "ModelExchange" : "CoSimulation");
@@ -298,13 +172,12 @@ void fmi2FreeInstance(fmi2Component c) {
   fmi2CallbackFreeMemory freeMemory;
   if (!m) return;
   log_msg(m, fmi2OK, LOG_ALL, "fmi2FreeInstance");
-  freeMemory = m->cb.freeMemory;
-  freeMemory(m->name);
+  freeMemory = m->base.cb.freeMemory;
   freeMemory((void*)m->arg);
   freeMemory(m->res);
   freeMemory(m->iw);
   freeMemory(m->w);
-  freeMemory(m);
+  base_free(&m->base);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
@@ -321,7 +194,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
-  m->state = ST_INIT;
+  m->base.state = ST_INIT;
   m->dirty = 1;
   return fmi2OK;
 }
@@ -332,14 +205,14 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
   if (!(m->r[VR_H] >= GPS_CS_MIN_STEP) || !isfinite(m->r[VR_H]))
     FAIL(m, "cs_max_step must be at least %g, got %g", GPS_CS_MIN_STEP, m->r[VR_H]);
   if (update_derivatives(m)) FAIL(m, "fmi2ExitInitializationMode: the right-hand side is not finite at start");
-  m->state = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP;
+  m->base.state = m->type == fmi2ModelExchange ? ST_EVENT : ST_STEP;
   return fmi2OK;
 }
 
 fmi2Status fmi2Terminate(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2Terminate", ST_EVENT | ST_CONT | ST_STEP)) return fmi2Error;
-  m->state = ST_TERMINATED;
+  m->base.state = ST_TERMINATED;
   return fmi2OK;
 }
 
@@ -347,7 +220,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2Reset", ST_ANY)) return fmi2Error;
   reset_values(m);
-  m->state = ST_INSTANTIATED;
+  m->base.state = ST_INSTANTIATED;
   return fmi2OK;
 }
 
@@ -381,15 +254,15 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     v = vr[i];
     if (v >= NVR) FAIL(m, "fmi2SetReal: unknown value reference %u", (unsigned)v);
     if (v < VR_DX) { /* state, initial="exact": before initialization is finished */
-      ok = (m->state & (ST_INSTANTIATED | ST_INIT)) != 0;
+      ok = (m->base.state & (ST_INSTANTIATED | ST_INIT)) != 0;
     } else if (v < VR_U) {
       ok = 0;                                                  /* derivatives are calculated */
     } else if (v < VR_F || (GPS_FAULT_IS_INPUT && v < VR_P)) { /* inputs */
       ok = 1;
     } else if (v < VR_H) { /* tunable parameters */
-      ok = (m->state & (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_STEP)) != 0;
+      ok = (m->base.state & (ST_INSTANTIATED | ST_INIT | ST_EVENT | ST_STEP)) != 0;
     } else { /* cs_max_step: fixed */
-      ok = (m->state & (ST_INSTANTIATED | ST_INIT)) != 0;
+      ok = (m->base.state & (ST_INSTANTIATED | ST_INIT)) != 0;
     }
     if (!ok) FAIL(m, "fmi2SetReal: value reference %u cannot be set in the current state", (unsigned)v);
     if (!isfinite(value[i])) FAIL(m, "fmi2SetReal: value for reference %u is not finite", (unsigned)v);
@@ -401,15 +274,6 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
   return fmi2OK;
 }
 
-#define NO_VARIABLES(FN, T)                                                                         \
-  fmi2Status FN(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, T value[]) {            \
-    Model* m = (Model*)c;                                                                           \
-    (void)vr;                                                                                       \
-    (void)value;                                                                                    \
-    if (!allowed(m, #FN, ST_ANY & ~ST_ERROR)) return fmi2Error;                                     \
-    if (nvr > 0) FAIL(m, #FN ": the model has no variables of this type (vr %u)", (unsigned)vr[0]); \
-    return fmi2OK;                                                                                  \
-  }
 NO_VARIABLES(fmi2GetInteger, fmi2Integer)
 NO_VARIABLES(fmi2GetBoolean, fmi2Boolean)
 NO_VARIABLES(fmi2GetString, fmi2String)
@@ -520,7 +384,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2EnterEventMode", ST_EVENT | ST_CONT)) return fmi2Error;
-  m->state = ST_EVENT;
+  m->base.state = ST_EVENT;
   return fmi2OK;
 }
 
@@ -540,7 +404,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo* info) {
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2EnterContinuousTimeMode", ST_EVENT)) return fmi2Error;
-  m->state = ST_CONT;
+  m->base.state = ST_CONT;
   return fmi2OK;
 }
 
@@ -625,15 +489,6 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
   FAIL((Model*)c, "fmi2SetRealInputDerivatives: inputs are held constant (canInterpolateInputs=\"false\")");
 }
 
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-  (void)vr;
-  (void)nvr;
-  (void)order;
-  (void)value;
-  FAIL((Model*)c, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder=\"0\")");
-}
-
 /* k = xdot(x0 + a * kin) evaluated into kout */
 static int stage(Model* m, const double* x0, const double* kin, double a, double* kout) {
   int i;
@@ -671,7 +526,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
         stage(m, x0, k3, h, k4)) {
       for (i = 0; i < NX; ++i) m->r[VR_X + i] = x0[i];
       m->dirty = 1;
-      m->state = ST_ERROR;
+      m->base.state = ST_ERROR;
       FAIL(m, "fmi2DoStep: the right-hand side is not finite at t = %g", t0 + (double)s * h);
     }
     for (i = 0; i < NX; ++i) m->r[VR_X + i] = x0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
@@ -679,14 +534,6 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
   }
   m->t = t0 + communicationStepSize;
   return fmi2OK;
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) { FAIL((Model*)c, "fmi2CancelStep: fmi2DoStep never returns fmi2Pending"); }
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value) {
-  (void)s;
-  (void)value;
-  FAIL((Model*)c, "fmi2GetStatus: fmi2DoStep never returns fmi2Pending");
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value) {
@@ -697,22 +544,10 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* 
   return fmi2OK;
 }
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value) {
-  (void)s;
-  (void)value;
-  FAIL((Model*)c, "fmi2GetIntegerStatus: no integer status is provided");
-}
-
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value) {
   Model* m = (Model*)c;
   if (!allowed(m, "fmi2GetBooleanStatus", ST_STEP | ST_TERMINATED)) return fmi2Error;
   if (s != fmi2Terminated || !value) FAIL(m, "fmi2GetBooleanStatus: only fmi2Terminated is provided");
   *value = fmi2False;
   return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* value) {
-  (void)s;
-  (void)value;
-  FAIL((Model*)c, "fmi2GetStringStatus: no string status is provided");
 }

@@ -121,6 +121,9 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("X", &StructuredGP::X)
       .def_property_readonly("W", &StructuredGP::W)
       .def_property_readonly("y", &StructuredGP::y)
+      .def_property_readonly("factor", &StructuredGP::factor,
+                             "Lower Cholesky factor L of K + (noise^2 + jitter) I, as the posterior uses it")
+      .def_property_readonly("alpha", &StructuredGP::alpha_vector, "K^-1 y, as the posterior mean uses it")
       .def_property_readonly("n_params", &StructuredGP::n_params)
       .def("log_params", &StructuredGP::log_params)
       .def("set_log_params", &StructuredGP::set_log_params, py::arg("theta"))

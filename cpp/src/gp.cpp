@@ -551,6 +551,18 @@ void StructuredGP::parts_mean(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen:
   parts_cross(x, C, mean);
 }
 
+Eigen::MatrixXd StructuredGP::factor() const {
+  const auto lease = guard_.shared("StructuredGP.factor");
+  if (n_ == 0) return Eigen::MatrixXd(0, 0);
+  return chol_.L().triangularView<Eigen::Lower>();
+}
+
+Eigen::VectorXd StructuredGP::alpha_vector() const {
+  const auto lease = guard_.shared("StructuredGP.alpha");
+  if (n_ == 0) return Eigen::VectorXd(0);
+  return alpha();
+}
+
 bool StructuredGP::same_posterior_covariance(const StructuredGP& other) const {
   if (&other == this) return true;
   const auto mine = guard_.shared("StructuredGP.same_posterior_covariance");

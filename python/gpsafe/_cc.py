@@ -111,9 +111,9 @@ def register_external_source(symbol: str, source: str) -> None:
     _EXTERNAL_SOURCES[symbol] = source
 
 
-def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
-    """Generate C for CasADi ``functions`` (one file, with everything they call, including the
-    registered sources of external functions they call) and compile it."""
+def casadi_source(functions: Sequence[ca.Function]) -> str:
+    """C for CasADi ``functions``: one file with everything they call, including the registered
+    sources of the external functions they call (compilable on its own, no CasADi needed)."""
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("gen.c", {"with_header": False})
         for fn in functions:
@@ -121,4 +121,9 @@ def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
         gen.generate(tmp + os.sep)
         source = (Path(tmp) / "gen.c").read_text()
     extra = [src for sym, src in _EXTERNAL_SOURCES.items() if f"{sym}(" in source]
-    return shared_library(source + "".join(extra), stem=stem, flags=GENERATED_FLAGS)
+    return source + "".join(extra)
+
+
+def casadi_library(functions: Sequence[ca.Function], stem: str) -> Path:
+    """Generate C for CasADi ``functions`` (:func:`casadi_source`) and compile it."""
+    return shared_library(casadi_source(functions), stem=stem, flags=GENERATED_FLAGS)

@@ -124,6 +124,10 @@ class StructuredGP {
   // Two GPs of one data set with different targets (a barrier's and a CLF's residuals) are such
   // twins: an episode then solves with the factor once per step for both. O(n^2).
   bool same_posterior_covariance(const StructuredGP& other) const;
+  // What the posterior is computed from: the lower Cholesky factor L of K + (sn^2 + jitter) I (n x n)
+  // and alpha = K^-1 y. An exported controller (gpsafe.deploy) embeds them to give this posterior.
+  Eigen::MatrixXd factor() const;
+  Eigen::VectorXd alpha_vector() const;
 
   // log p(y | X, theta) of (2.6) (with the N/2 log 2 pi term the thesis prints as 1/2 log 2 pi).
   double log_marginal_likelihood() const;

@@ -39,10 +39,20 @@ from gpsafe.fmu._common import (
 )
 from gpsafe.systems import ControlAffineSystem
 
-__all__ = ["CS_MIN_STEP", "DEFAULT_STOP_TIME", "MAX_SUBSTEPS", "build_binary", "export_fmu"]
+__all__ = [
+    "CS_MIN_STEP",
+    "DEFAULT_STOP_TIME",
+    "MAX_SUBSTEPS",
+    "build_binary",
+    "content_guid",
+    "copy_runtime",
+    "export_fmu",
+    "write_archive",
+]
 
 _PREFIX = "model"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+RUNTIME_HEADER = "fmi2_common.h"  # fmus/: the part of the C runtime every gpsafe FMU shares
 SOURCE_FILES = ("fmi2_wrapper.c", f"{_PREFIX}.c", f"{_PREFIX}_jac_p.c")
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared", "-std=c99", "-fvisibility=hidden", "-DCASADI_SYMBOL_EXPORT=")
 #: the model's time scale: the length of the FMU's default experiment [s]
@@ -127,6 +137,12 @@ def _write_sources(system: ControlAffineSystem, src: Path) -> None:
     gen.add(fn)
     gen.generate(str(src) + os.sep)
     shutil.copy2(template_dir() / "fmi2_wrapper.c", src / "fmi2_wrapper.c")
+    copy_runtime(src)
+
+
+def copy_runtime(src: Path) -> None:
+    """The FMI 2.0 headers and the runtime every gpsafe FMU shares (``fmi2_common.h``) into ``src``."""
+    shutil.copy2(template_dir() / RUNTIME_HEADER, src / RUNTIME_HEADER)
     hdr = fmi2_headers_dir()
     for name in FMI_HEADERS:
         shutil.copy2(hdr / name, src / name)
@@ -297,10 +313,12 @@ def _xml_bytes(root: ET.Element) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
 
-def build_binary(sources: Path, out: Path, cc: str | None = None) -> Path:
-    """Compile the FMU ``sources`` folder (our layout) into the shared library ``out``."""
+def build_binary(
+    sources: Path, out: Path, cc: str | None = None, source_files: Sequence[str] = SOURCE_FILES
+) -> Path:
+    """Compile the FMU ``sources`` folder (our layout: ``source_files``) into the shared library ``out``."""
     cc = cc or compiler()
-    files = [str(sources / f) for f in SOURCE_FILES]
+    files = [str(sources / f) for f in source_files]
     missing = [f for f in files if not Path(f).is_file()]
     if missing:
         raise FMUBuildError(f"cannot build the FMU binary: missing source file(s) {missing}")
@@ -376,12 +394,8 @@ def export_fmu(
         src = root_dir / "sources"
         src.mkdir()
         _write_sources(system, src)
-        # deterministic GUID: hash of the generated sources and of the description without the GUID
         md0 = _xml_bytes(_model_description(system, identifier, "", x0v, fault, unit_map, h, desc))
-        digest = hashlib.sha256(md0)
-        for name in sorted(os.listdir(src)):
-            digest.update(name.encode() + b"\0" + (src / name).read_bytes())
-        guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "gpsafe:" + digest.hexdigest())) + "}"
+        guid = content_guid(md0, src)
         (src / "gpsafe_model.h").write_text(
             _config_header(system, guid, identifier, x0v, nf, fault == "inputs", h)
         )
@@ -389,12 +403,28 @@ def export_fmu(
         (root_dir / "modelDescription.xml").write_bytes(md)
         binary = root_dir / "binaries" / platform / f"{identifier}{sharedLibraryExtension}"
         build_binary(src, binary)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        part = out.with_name(out.name + ".part")
-        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.write(root_dir / "modelDescription.xml", "modelDescription.xml")
-            zf.write(binary, f"binaries/{platform}/{binary.name}")
-            for name in sorted(os.listdir(src)):
-                zf.write(src / name, f"sources/{name}")
-        os.replace(part, out)
+        write_archive(root_dir, binary, out)
     return out
+
+
+def content_guid(description: bytes, src: Path) -> str:
+    """A deterministic GUID: the hash of the generated sources and of the description without it."""
+    digest = hashlib.sha256(description)
+    for name in sorted(os.listdir(src)):
+        digest.update(name.encode() + b"\0" + (src / name).read_bytes())
+    return "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "gpsafe:" + digest.hexdigest())) + "}"
+
+
+def write_archive(root_dir: Path, binary: Path, out: Path) -> None:
+    """Zip ``root_dir``'s modelDescription.xml, the binary and ``sources/`` into ``out`` (atomically)."""
+    from fmpy import platform
+
+    src = root_dir / "sources"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    part = out.with_name(out.name + ".part")
+    with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.write(root_dir / "modelDescription.xml", "modelDescription.xml")
+        zf.write(binary, f"binaries/{platform}/{binary.name}")
+        for name in sorted(os.listdir(src)):
+            zf.write(src / name, f"sources/{name}")
+    os.replace(part, out)
