@@ -34,6 +34,7 @@ raise too. Ctrl-C stops an episode run from the main thread within 64 steps (``K
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -171,6 +172,27 @@ def _controller_state(policy: ca.Function, s0: object, state_names: Sequence[str
     return s, names
 
 
+def _initial_state(x0: object, n: int) -> np.ndarray:
+    """``x0`` as ``n`` finite floats, or ``ValueError`` naming it (a string, complex, wrong size)."""
+    a = np.asarray(x0)
+    if a.dtype.kind not in "iuf" or a.size != n:
+        raise ValueError(f"x0 must be {n} real numbers (the plant's states), got {x0!r}")
+    a = a.astype(float).reshape(-1)
+    if not np.isfinite(a).all():
+        raise ValueError(f"x0 must be finite, got {a.tolist()}")
+    return a
+
+
+def _seconds(value: object, name: str) -> float:
+    """``value`` as a float, or ``ValueError`` naming ``name`` (a string, a complex, an array)."""
+    if isinstance(value, (str, bytes, bool, complex)) or np.ndim(value) != 0:
+        raise ValueError(f"{name} must be a real number of seconds, got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real number of seconds, got {value!r}") from exc
+
+
 def run_native_episode(
     plant: NativePlant,
     policy: ca.Function,
@@ -200,12 +222,17 @@ def run_native_episode(
     non-finite input or state from the policy, a non-finite flag or a point that cannot be added
     is a ``RuntimeError`` naming the step. See the module docstring for the threading contract.
     """
-    if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
-        raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
-    steps = round(t_final / dt)
-    if steps >= _MAX_STEPS:
-        raise ValueError(f"t_final / dt = {t_final / dt:.3g} steps; at most {_MAX_STEPS - 1} in one episode")
+    dt, t_final = _seconds(dt, "dt"), _seconds(t_final, "t_final")
+    if not (math.isfinite(dt) and dt > 0 and math.isfinite(t_final) and t_final >= 0):
+        raise ValueError(f"need dt > 0 and t_final >= 0, both finite, got dt={dt!r}, t_final={t_final!r}")
+    ratio = t_final / dt  # inf for t_final = 1e300, dt = 1e-300: a count of steps, never int(inf)
+    if not ratio < _MAX_STEPS - 0.5:
+        raise ValueError(
+            f"t_final / dt = {t_final!r} / {dt!r} = {ratio:.3g} steps; at most {_MAX_STEPS - 1} in one episode"
+        )
+    steps = round(ratio)
     n = plant.n_states
+    x0 = _initial_state(x0, n)
     s_init, s_names = _controller_state(policy, s0, state_names)
     noise = np.zeros((0, 0))
     if noise_std is not None:

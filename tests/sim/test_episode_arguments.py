@@ -1,0 +1,52 @@
+"""run_native_episode's arguments (issue 24): a horizon or period that cannot be counted in steps,
+a string or complex where seconds or a state are meant — ValueErrors naming the argument."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gpsafe.sim.episode import run_native_episode
+from gpsafe.sim.native import NativePlant
+from gpsafe.systems import plants
+
+
+@pytest.fixture(scope="module")
+def setup():
+    pm = plants.acc_ch6()
+    x, t, g = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", 0)
+    policy = ca.Function("lin", [x, t, g], [-300.0 * (x[0] - 24.0), t])
+    return NativePlant(pm.true), policy, pm.x0
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        (dict(t_final=1e300, dt=1e-300), r"t_final / dt = 1e\+300 / 1e-300 = inf steps; at most 2147483646"),
+        (dict(t_final=1e12, dt=1e-3), r"= 1e\+15 steps; at most"),
+        (dict(t_final="0"), r"t_final must be a real number of seconds, got '0'"),
+        (dict(dt="0.1"), r"dt must be a real number of seconds, got '0.1'"),
+        (dict(dt=1j), r"dt must be a real number of seconds"),
+        (dict(dt=[0.1, 0.2]), r"dt must be a real number of seconds"),
+        (dict(dt=float("nan")), r"need dt > 0 and t_final >= 0, both finite, got dt=nan"),
+        (dict(t_final=-1.0), r"need dt > 0 and t_final >= 0"),
+        (dict(x0="ab"), r"x0 must be 2 real numbers \(the plant's states\), got 'ab'"),
+        (dict(x0=[1 + 1j, 2.0]), r"x0 must be 2 real numbers"),
+        (dict(x0=[1.0, 2.0, 3.0]), r"x0 must be 2 real numbers"),
+        (dict(x0=[np.inf, 2.0]), r"x0 must be finite"),
+    ],
+)
+def test_bad_arguments_are_value_errors_naming_them(setup, kw, match):
+    plant, policy, x0 = setup
+    args = {"t_final": 1.0, "dt": 0.1, "x0": x0, **kw}
+    with pytest.raises(ValueError, match=match):
+        run_native_episode(plant, policy, args["t_final"], args["dt"], args["x0"])
+
+
+def test_numpy_scalars_and_integers_are_seconds(setup):
+    plant, policy, x0 = setup
+    a = run_native_episode(plant, policy, np.float32(1.0), np.float64(0.1), x0)
+    b = run_native_episode(plant, policy, 1, 0.1, np.asarray(x0, dtype=np.float32).astype(float))
+    assert a.t.size == b.t.size == 11
+    np.testing.assert_array_equal(a.x, b.x)
