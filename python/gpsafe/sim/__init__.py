@@ -3,6 +3,7 @@
 * :class:`Plant`, :class:`Controller`, :class:`Learner`, :class:`ControlOutput` — the protocols;
 * :class:`ScipyPlant` — ``solve_ivp`` plant, the independent check of ``NativePlant`` (CVODE in the
   C++ core);
+* :class:`MuJoCoPlant` — a MuJoCo model (``mujoco``, the ``mujoco`` extra; Python loop only);
 * :func:`simulate` — the loop with faults, noise, computation delay and learning;
 * :class:`Trajectory` — named columns, CSV/NPZ with metadata, metrics;
 * :mod:`gpsafe.sim.plot` — the one plotting module: figures of a trajectory and the building blocks of
@@ -11,6 +12,7 @@
 
 from typing import Any
 
+from gpsafe.sim.mujoco_plant import MuJoCoPlant
 from gpsafe.sim.protocols import Controller, ControlOutput, Learner, Plant, PlantError, SimulationError
 from gpsafe.sim.scipy_plant import ScipyPlant
 from gpsafe.sim.simulate import package_versions, run_many, safety_monitors, simulate
@@ -20,6 +22,7 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "Learner",
+    "MuJoCoPlant",
     "Plant",
     "PlantError",
     "ScipyPlant",
