@@ -1,7 +1,7 @@
 """Chapter 6 ACC seed study: today's sequential ``seed_study`` path vs the campaign engine on 1 and
 2 Dask workers (every method, clean and faulted: 7 + 4 episodes per seed plus the data collection).
 
-* sequential: ``gpsafe.experiments.ch6.seed_study`` with ``--plant native`` (today's path: the
+* sequential: ``gpsafe.thesis.ch6.runs.seed_study`` with ``--plant native`` (today's path: the
   Python loop over the CVODE plant, a controller built per method and seed, one core);
 * campaign: ``gpsafe.campaign.run_campaign`` on a LocalCluster, in steady state: the cluster is
   started and warmed by one seed per worker (policy builds, compiles — printed as "start") before
@@ -24,8 +24,8 @@ from pathlib import Path
 
 
 def sequential(n: int) -> tuple[float, int]:
-    from gpsafe.experiments import ch6
-    from gpsafe.experiments.report import RunConfig
+    from gpsafe.thesis.ch6 import runs as ch6
+    from gpsafe.thesis.report import RunConfig
 
     with tempfile.TemporaryDirectory() as tmp:
         config = RunConfig(outdir=Path(tmp), quick=True, plant="native", seeds=n, progress=False)
@@ -42,6 +42,7 @@ def campaign(n: int, workers: int) -> dict[str, float]:
     warmed by one seed, then ``n`` other seeds: what a long campaign runs at)."""
     from dask.distributed import Client
 
+    import gpsafe.thesis.families  # noqa: F401  (registers the thesis scenarios)
     from gpsafe.campaign import Campaign, ResultStore, local_cluster, run_campaign
 
     scen = ["acc", "acc-fault"]

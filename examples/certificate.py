@@ -19,6 +19,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import gpsafe.thesis.families  # noqa: F401  (registers the thesis scenarios: robot, acc, ...)
 from gpsafe.campaign import Campaign, ResultStore, certificates, run_campaign
 
 METHODS = ["ch6-nominal", "egpbarrier"]

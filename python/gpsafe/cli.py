@@ -140,7 +140,7 @@ def add_export_modelica(sub: Any) -> None:
 def _reproduce(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from gpsafe.experiments import RunConfig, reproduce
+    from gpsafe.thesis import RunConfig, reproduce
 
     modes = [True] if not args.full else ([False] if args.full_only else [True, False])
     for quick in modes:  # --full: the quick pass first (into OUT/quick), so the full report shows both
@@ -215,14 +215,9 @@ def _positive_int(text: str) -> int:
 
 def _list_families() -> int:
     """``gpsafe campaign --list``: every scenario family with its scenarios, methods and options."""
-    from gpsafe.campaign.families import FAMILY_MODULES, get_family
+    from gpsafe.campaign import registered_families
 
-    for name in FAMILY_MODULES:
-        try:
-            fam = get_family(name)
-        except ValueError as exc:
-            print(f"{name}: not available ({exc})\n")
-            continue
+    for name, fam in registered_families().items():
         scen = ", ".join(f"{sc}{' (faulted)' if f else ''}" for sc, (_, f) in fam.scenarios.items())
         print(
             f"{name}: scenarios {scen}"
@@ -237,6 +232,7 @@ def _list_families() -> int:
 
 
 def _campaign(args: argparse.Namespace) -> int:
+    import gpsafe.thesis.families  # noqa: F401  (registers the thesis's scenario families)
     from gpsafe.campaign import Campaign, run_campaign, write_report
 
     if args.list:
@@ -301,7 +297,7 @@ def add_campaign(sub: Any) -> None:
         nargs="+",
         default=["acc", "acc-fault"],
         help="acc, acc-fault, robot, robot-fault, or a user plant 'package.module:factory' "
-        "(+fault for its faulted variant; factory() returns a gpsafe.experiments.ch6.PlantSetup), "
+        "(+fault for its faulted variant; factory() returns a gpsafe.thesis.ch6.runs.PlantSetup), "
         "or chN-... scenarios of another chapter (see --list) (default: acc acc-fault)",
     )
     p.add_argument(

@@ -12,9 +12,9 @@ SCRIPT = r"""
 import sys, time
 import numpy as np
 start = float(sys.argv[1])
-from gpsafe.campaign import ch6 as chapter6
+from gpsafe.thesis.ch6 import family as chapter6
 from gpsafe.campaign import pipeline
-from gpsafe.campaign.spec import DEFAULT_OPTIONS
+from gpsafe.thesis.ch6.family import DEFAULT_OPTIONS
 opts = {**DEFAULT_OPTIONS, "dt": 0.05, "t_final": 1.0}
 setup = chapter6.setup_for("robot", opts)
 ctrl = chapter6.build_controller("collect", setup, {}, None)

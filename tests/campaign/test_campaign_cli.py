@@ -3,14 +3,14 @@ without an output folder is refused with a clear message."""
 
 from __future__ import annotations
 
-from gpsafe.campaign.families import FAMILY_MODULES, get_family
+from gpsafe.campaign.families import get_family, registered_families
 from gpsafe.cli import main
 
 
 def test_list_names_every_scenario_method_and_option(capsys):
     assert main(["campaign", "--list"]) == 0
     out = capsys.readouterr().out
-    for name in FAMILY_MODULES:
+    for name in registered_families():
         fam = get_family(name)  # every registered family is importable
         assert f"{name}: scenarios" in out
         for sc in fam.scenarios:

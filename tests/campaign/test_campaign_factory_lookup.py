@@ -15,7 +15,7 @@ from gpsafe.campaign.spec import scenario_info
 OPTIONS = {"t_final": 4.0, "dt": 0.05, "max_points": 100}  # the engine tests' programs (shared compiles)
 
 MODULE = """
-from gpsafe.experiments import ch6
+from gpsafe.thesis.ch6 import runs as ch6
 
 
 def my_acc():

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gpsafe.campaign import ch6 as chapter6
 from gpsafe.campaign import pipeline
-from gpsafe.campaign.spec import DEFAULT_OPTIONS
 from gpsafe.sim.episode import run_native_episode
+from gpsafe.thesis.ch6 import family as chapter6
+from gpsafe.thesis.ch6.family import DEFAULT_OPTIONS
 
 OPTS = {**DEFAULT_OPTIONS, "t_final": 8.0, "dt": 0.05, "max_points": 120}
 
@@ -65,7 +65,7 @@ def test_policy_built_on_seed0_gps_equals_a_fresh_build_on_seed1(acc, method):
 
 def test_the_reused_policy_matches_ch6_build(acc):
     """The campaign's controller table is ch6.build's (default gains): same program, same run."""
-    from gpsafe.experiments import ch6
+    from gpsafe.thesis.ch6 import runs as ch6
 
     setup, seeds = acc
     gps, _, x0, _ = seeds[1]

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from gpsafe.experiments import ch6
-from gpsafe.experiments.report import RunConfig
+from gpsafe.thesis.ch6 import runs as ch6
+from gpsafe.thesis.report import RunConfig
 
 
 def test_seed_study_on_the_campaign_engine(tmp_path):

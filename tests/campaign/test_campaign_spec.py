@@ -7,9 +7,10 @@ import json
 
 import pytest
 
-from gpsafe.campaign import DEFAULT_OPTIONS, Campaign, canonical_json, task_key, verdict
+from gpsafe.campaign import Campaign, canonical_json, task_key, verdict
 from gpsafe.campaign.certify import decided
-from gpsafe.experiments.report import clopper_pearson
+from gpsafe.thesis.ch6.family import DEFAULT_OPTIONS
+from gpsafe.thesis.report import clopper_pearson
 
 
 def test_key_is_sha256_of_the_canonical_full_spec():
@@ -111,7 +112,7 @@ def test_scenarios_say_their_family():
     from gpsafe.campaign.families import family_name, family_of, get_family
 
     assert family_name("acc") == family_name("robot-fault") == family_name("pkg.mod:f+fault") == "ch6"
-    assert family_name("ch4-acc") == "ch4" and family_name("ch12-x") == "ch12"
+    assert family_name("ch4-acc") == "ch4" and family_name("ch12-x") == "ch6"  # ch12: not registered
     assert family_of("acc").name == "ch6"
     with pytest.raises(ValueError, match="unknown scenario family 'ch99'"):
         get_family("ch99")

@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 
 from gpsafe.campaign import Campaign, certificates, pipeline
-from gpsafe.campaign import ch6 as chapter6
 from gpsafe.campaign.certify import DEFAULT_RHO, FALLBACK, IMPLIED, STATED, cell_target
 from gpsafe.learning.bounds import information_gain, lemma_psi
+from gpsafe.thesis.ch6 import family as chapter6
 
 OPTIONS = {"t_final": 4.0, "dt": 0.05, "max_points": 100}  # the engine tests' programs (shared compiles)
 

@@ -7,11 +7,11 @@ import pytest
 
 from gpsafe.control import BiasMargin, GPResidual, SafeController, Status, available, make
 from gpsafe.control.methods.recipes import class_k_form
-from gpsafe.experiments.ch4 import Settings, bias_law, collect_data, fit_residual_gp
 from gpsafe.faults import ActuatorFault
 from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch4
+from gpsafe.thesis.ch4.runs import Settings, bias_law, collect_data, fit_residual_gp
 
 CH4 = ("clf-hocbf-qp", "gp-clf-hocbf-qp", "ft-gp-clf-hocbf-qp", "gp-hocbf-no-ft")
 T_FINAL, DT = 30.0, 0.02  # the approach to the leader and the steady following

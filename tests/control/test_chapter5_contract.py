@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from method_contract import chapters_of, check_contract, methods_of
 
-from gpsafe.experiments import ch5
 from gpsafe.learning import GaussianProcess
+from gpsafe.thesis.ch5 import runs as ch5
 
 DETECT = 0.5  # inside the contract horizon (1 s)
 

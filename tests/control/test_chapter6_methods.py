@@ -8,11 +8,12 @@ import pytest
 
 from gpsafe.control import Goal, SafeController, available, make
 from gpsafe.control.program.filter import LinearConstraint, SafetyFilter, Slack
-from gpsafe.experiments import RunConfig, ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant
 from gpsafe.sim.protocols import ControlOutput
+from gpsafe.thesis import RunConfig
+from gpsafe.thesis.ch6 import runs as ch6
 
 CH6_NAMES = {
     "ch6-nominal",

@@ -15,12 +15,12 @@ import pytest
 
 from gpsafe.control import make
 from gpsafe.control.methods.gain_fault import GainFaultEstimator, lambda_min_lower, theta_error_bound
-from gpsafe.experiments import ch5
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
 from gpsafe.sim import simulate
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch5, robot_ch5
+from gpsafe.thesis.ch5 import runs as ch5
 
 T_F, DT = 1.0, 0.02
 

@@ -20,12 +20,12 @@ from method_contract import (
 )
 
 from gpsafe.control import SafeController, available, make
-from gpsafe.experiments import ch6
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.sim import simulate
 from gpsafe.sim.episode import run_native_episode
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch4
+from gpsafe.thesis.ch6 import runs as ch6
 
 
 def _robot_gps(rng):

@@ -71,7 +71,7 @@ def test_robot_fault_ft_vs_nominal(tmp_path):
 
 
 def test_certificate_on_dask(tmp_path):
-    from gpsafe.experiments.report import clopper_pearson
+    from gpsafe.thesis.report import clopper_pearson
 
     res = load("certificate").main(quick=True, out=tmp_path)
     assert res["ran"] == 6 and res["errors"] == 0 and res["report"].is_file()

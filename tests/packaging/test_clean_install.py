@@ -2,7 +2,7 @@
 
 `gpsafe reproduce` records "open-choice sweeps not run: the campaign engine is unavailable" when a
 chapter's probe (``importlib.import_module`` of its campaign module: ``ENGINE``, ``CHOICE_ENGINE``,
-``SEED_ENGINE``, plus ``gpsafe.campaign.choices``/``reproduce``) raises ImportError. A clean install
+``SEED_ENGINE``, plus ``gpsafe.thesis.choices``/``reproduce``) raises ImportError. A clean install
 has the runtime dependencies of pyproject.toml and nothing of the extras: the probes run here in a
 subprocess where every module that only an *extra* brings in (pytest, hypothesis, cvxpy, gymnasium,
 pymoca, mujoco, ... and, before this issue, dask and pyarrow) is made unimportable. The whole
@@ -85,9 +85,9 @@ try:
     import pytest  # noqa: F401
 except ModuleNotFoundError:
     out["blocked_works"] = True
-home = "gpsafe.thesis" if importlib.util.find_spec("gpsafe.thesis") else "gpsafe.experiments"
+home = "gpsafe.thesis" if importlib.util.find_spec("gpsafe.thesis") else "gpsafe.thesis"
 chapters = importlib.import_module(home).CHAPTERS
-probes = {"gpsafe.campaign.choices", "gpsafe.campaign.reproduce"}
+probes = {"gpsafe.thesis.choices", "gpsafe.thesis.seeds"}
 for chapter, module in chapters.items():
     mod = importlib.import_module(module)
     names = sorted(v for k, v in vars(mod).items() if k.endswith("ENGINE") and isinstance(v, str))

@@ -10,33 +10,69 @@ that ``A`` imports the gpsafe module ``B``:
 * imports inside functions and methods count as well: a deferred import is still a dependency,
   and moving one side of a circle into a function body does not remove the circle.
 
+* a module named by a string is an edge too (``importlib.import_module("gpsafe.x")``,
+  ``__import__``, a lazy-import table, ``"gpsafe.x:factory"``): any string constant that is a
+  gpsafe module path, docstrings excepted. These *string edges* count for the layering, not for
+  circles (a lazy loader is how a registry avoids one).
+
 Imports under ``if TYPE_CHECKING:`` are never executed: they are left out of the circle check (an
 annotation may name a class of a module above) but kept in the layering check (a layer must not
 even name the layers above it).  Importing ``gpsafe.a.b`` also runs ``gpsafe/a/__init__.py``; that
 implicit edge to the parent package is not drawn (else every submodule would be in a circle with
-its own package).  Modules loaded by name at run time (``importlib.import_module(variable)``, the
-method registry) are not seen.
+its own package).  Modules loaded by a name computed at run time (``importlib.import_module(variable)``)
+are not seen.
 
-Layers, bottom up: ``gpsafe.systems`` < ``gpsafe.barriers`` < ``gpsafe.control``; ``gpsafe.learning``
-beside the barriers; ``gpsafe.sim`` and ``gpsafe.experiments`` above the controllers.
+Layers, bottom up (:data:`LAYERS`; a package imports only packages of lower floors, never one on
+its own floor): the ground floor (status, protocols, provenance, files, the C core and compiler
+glue), ``systems``, then ``barriers | learning | faults | fmu``, then ``control | sim``, then
+``campaign | envs | deploy``, then ``thesis`` (the thesis as a client), then ``cli``. The root
+``gpsafe/__init__`` (a lazy re-export table of the short path) is exempt from the floors but not
+from the thesis rule: nothing outside ``gpsafe.thesis`` and ``gpsafe.cli`` names the thesis.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "python"
 
-#: package -> packages it must not import (directly, deferred, or for annotations)
-FORBIDDEN = {
-    "gpsafe.systems": ("gpsafe.barriers", "gpsafe.control", "gpsafe.sim", "gpsafe.experiments", "gpsafe.fmu"),
-    "gpsafe.barriers": ("gpsafe.control", "gpsafe.sim", "gpsafe.experiments"),
-    "gpsafe.learning": ("gpsafe.control", "gpsafe.sim", "gpsafe.experiments"),
-    "gpsafe.control": ("gpsafe.sim", "gpsafe.experiments"),
-}
+#: the floors, bottom up: a package may import (directly, deferred, for annotations or by a
+#: string) only packages of lower floors
+LAYERS: tuple[tuple[str, ...], ...] = (
+    (
+        "gpsafe._core",
+        "gpsafe._cc",
+        "gpsafe._factory",
+        "gpsafe.status",
+        "gpsafe.protocols",
+        "gpsafe.provenance",
+        "gpsafe.files",
+    ),
+    ("gpsafe.systems",),
+    ("gpsafe.barriers", "gpsafe.learning", "gpsafe.faults", "gpsafe.fmu"),
+    ("gpsafe.control", "gpsafe.sim"),
+    ("gpsafe.campaign", "gpsafe.envs", "gpsafe.deploy"),
+    ("gpsafe.thesis",),
+    ("gpsafe.cli",),
+)
+#: only these may name the thesis (by import or by string)
+THESIS_CLIENTS = ("gpsafe.thesis", "gpsafe.cli")
+
+
+def floor_of(module: str) -> int | None:
+    """The floor of a module (``None``: the root package ``gpsafe`` itself, exempt)."""
+    for i, floor in enumerate(LAYERS):
+        if any(module == p or module.startswith(p + ".") for p in floor):
+            return i
+    return None
+
+
+def package_of(module: str) -> str:
+    return ".".join(module.split(".")[:2])
 
 #: known violations waiting for a fix (each entry must still occur: see test_pending_entries_still_occur)
 PENDING_IN_REWRITE: set[str] = set()
@@ -48,6 +84,30 @@ class Edge:
     target: str
     where: str  # file:line, relative to the source root
     typing_only: bool
+    by_string: bool = False
+
+
+_MODULE_STRING = re.compile(r"^(gpsafe(?:\.[A-Za-z_]\w*)*)(?::[A-Za-z_]\w*)?$")
+
+
+def _docstrings(tree: ast.Module) -> set[int]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                out.add(id(body[0].value))
+    return out
+
+
+def _module_strings(tree: ast.Module) -> Iterable[tuple[str, int]]:
+    """Every string constant naming a gpsafe module (``"gpsafe.a.b"``, ``"gpsafe.a:f"``), docstrings excepted."""
+    skip = _docstrings(tree)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip:
+            m = _MODULE_STRING.match(node.value.strip())
+            if m and "." in m.group(1):
+                yield m.group(1), node.lineno
 
 
 def modules(root: Path, package: str) -> dict[str, tuple[Path, bool]]:
@@ -119,6 +179,15 @@ def edges(root: Path, package: str) -> list[Edge]:
                 if resolved is not None and resolved != name:
                     where = f"{path.relative_to(root).as_posix()}:{node.lineno}"
                     out.append(Edge(name, resolved, where, typing_only))
+        for target, line in _module_strings(tree):
+            if not target.startswith(package + "."):
+                continue
+            resolved = known(target) if target in mods or not target.rpartition(".")[2] else known(target)
+            # a module that is not a .py file (the C core gpsafe._core) keeps its own name
+            resolved = target if resolved == package else resolved
+            if resolved is not None and resolved != name:
+                where = f"{path.relative_to(root).as_posix()}:{line}"
+                out.append(Edge(name, resolved, where, False, by_string=True))
     return out
 
 
@@ -144,18 +213,25 @@ def problems(root: Path = ROOT, package: str = "gpsafe") -> dict[str, str]:
     all_edges = edges(root, package)
     graph: dict[str, set[str]] = {}
     for e in all_edges:
-        if not e.typing_only:
+        if not e.typing_only and not e.by_string:
             graph.setdefault(e.source, set()).add(e.target)
     out: dict[str, str] = {}
     for circle in cycles(graph):
         out["cycle: " + " -> ".join(circle)] = "circle"
     for e in all_edges:
-        for layer, banned in FORBIDDEN.items():
-            if e.source != layer and not e.source.startswith(layer + "."):
-                continue
-            if any(e.target == b or e.target.startswith(b + ".") for b in banned):
-                key = f"layer: {e.source} -> {e.target}"
-                out[key] = f"{out[key]}, {e.where}" if key in out else e.where
+        src, dst = floor_of(e.source), floor_of(e.target)
+        thesis = floor_of("gpsafe.thesis")
+        names_thesis = dst == thesis and not any(
+            e.source == c or e.source.startswith(c + ".") for c in THESIS_CLIENTS
+        )
+        if src is None and not names_thesis:
+            continue  # the root package's lazy table
+        if dst is None:
+            continue  # ``from gpsafe import __version__``: the root package
+        same_package = package_of(e.source) == package_of(e.target)
+        if names_thesis or (not same_package and (src is None or dst >= src)):
+            key = f"layer: {e.source} -> {e.target}"
+            out[key] = f"{out[key]}, {e.where}" if key in out else e.where
     return out
 
 
@@ -198,6 +274,15 @@ def test_the_analysis_sees_every_kind_of_import(tmp_path):
         "gpsafe/barriers/__init__.py": "",
         "gpsafe/barriers/a.py": "import gpsafe.barriers.b\n",
         "gpsafe/barriers/b.py": "from gpsafe.barriers import a\n",
+        "gpsafe/thesis/__init__.py": "",
+        "gpsafe/thesis/ch1.py": "from gpsafe.control import Law\n",
+        "gpsafe/sim/__init__.py": "",
+        "gpsafe/sim/loop.py": (
+            '"""Docstrings may name gpsafe.thesis.ch1."""\nimport importlib\n'
+            'def f():\n    return importlib.import_module("gpsafe.thesis.ch1")\n'
+        ),
+        "gpsafe/learning/__init__.py": "",
+        "gpsafe/learning/gp.py": "LAZY = {'x': 'gpsafe.barriers.a'}\n",
     }
     for rel, text in files.items():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
@@ -207,5 +292,7 @@ def test_the_analysis_sees_every_kind_of_import(tmp_path):
         "cycle: gpsafe.barriers.a -> gpsafe.barriers.b -> gpsafe.barriers.a",
         "cycle: gpsafe.control.law -> gpsafe.control.table -> gpsafe.control.law",
         "layer: gpsafe.systems.model -> gpsafe.control.law",
+        "layer: gpsafe.sim.loop -> gpsafe.thesis.ch1",  # by string, inside a function
+        "layer: gpsafe.learning.gp -> gpsafe.barriers.a",  # a string naming a module of the same floor
     }
     assert found["layer: gpsafe.systems.model -> gpsafe.control.law"] == "gpsafe/systems/model.py:3"

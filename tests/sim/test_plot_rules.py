@@ -12,9 +12,9 @@ import pytest
 
 from gpsafe.barriers import linear
 from gpsafe.control import make
-from gpsafe.experiments.common import ScenarioRun
 from gpsafe.sim import Trajectory, plot, simulate
 from gpsafe.sim.native import NativePlant
+from gpsafe.thesis.common import ScenarioRun
 
 N = 301
 T = np.linspace(0.0, 20.0, N)
@@ -261,7 +261,7 @@ def _real_acc6(gains=(0.5, 1.0), t_final=4.0):
 
 
 def _real_robot6(gain=1.0, t_final=3.0):
-    from gpsafe.experiments import ch6
+    from gpsafe.thesis.ch6 import runs as ch6
 
     setup = ch6.robot_setup()
     pm = setup.models
@@ -287,7 +287,7 @@ def real():
 
 @pytest.mark.parametrize("key", ["acc", "robot"])
 def test_ch6_figures_follow_the_rules_on_real_runs(captured, real, key, tmp_path):
-    from gpsafe.experiments import ch6
+    from gpsafe.thesis.ch6 import runs as ch6
 
     setup = ch6.acc_setup() if key == "acc" else ch6.robot_setup()
     ch6.figure(ch6.ScenarioRun(key, "6.2", setup, real[key], {}, {}), tmp_path / "f.png")
@@ -301,8 +301,8 @@ def test_ch6_figures_follow_the_rules_on_real_runs(captured, real, key, tmp_path
 
 
 def test_ch4_figures_follow_the_rules(captured, tmp_path):
-    from gpsafe.experiments import ch4
     from gpsafe.systems.plants import acc_ch4
+    from gpsafe.thesis.ch4 import runs as ch4
 
     runs = {}
     for k, f in ((1.0, "linear"), (1.5, "quadratic"), (2.0, "sqrt")):
@@ -317,7 +317,7 @@ def test_ch4_figures_follow_the_rules(captured, tmp_path):
 
 @pytest.mark.parametrize("key", ["acc", "robot"])
 def test_ch5_figures_follow_the_rules(captured, key, tmp_path):
-    from gpsafe.experiments import ch5
+    from gpsafe.thesis.ch5 import runs as ch5
 
     setup = ch5.acc_setup() if key == "acc" else ch5.robot_setup()
     trajs = {}
@@ -341,7 +341,7 @@ def test_ch5_figures_follow_the_rules(captured, key, tmp_path):
 
 
 def test_ch3_figures_follow_the_rules(captured, tmp_path):
-    from gpsafe.experiments import ch3
+    from gpsafe.thesis.ch3 import runs as ch3
 
     s = ch3.settings(ch3.RunConfig(outdir=str(tmp_path)))
     names = [f"{m}_a{a:g}" for m in ("gp_aftc", "et_ddaftc") for a in s.delays]

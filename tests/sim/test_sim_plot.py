@@ -312,8 +312,8 @@ def _lines(ax, label=None):
 
 
 def test_ch4_state_figure(tmp_path, captured):
-    from gpsafe.experiments import ch4
     from gpsafe.systems.plants import acc_ch4
+    from gpsafe.thesis.ch4 import runs as ch4
 
     runs = {"linear": _run(1.0), "sqrt": _run(2.0)}
     path = ch4._plot_states(runs, acc_ch4(), "Fig. 4.3", tmp_path / "fig4_3_gp_clf_hocbf.png")
@@ -337,7 +337,7 @@ def test_ch4_state_figure(tmp_path, captured):
 
 
 def test_ch4_comparison_figure(tmp_path, captured):
-    from gpsafe.experiments import ch4
+    from gpsafe.thesis.ch4 import runs as ch4
 
     groups = {
         "(a) bias": {"FT": _run(1.0), "[38]": _run(3.0)},
@@ -357,7 +357,7 @@ def test_ch4_comparison_figure(tmp_path, captured):
 
 @pytest.mark.parametrize("key", ["acc", "robot"])
 def test_ch6_figure(tmp_path, captured, key):
-    from gpsafe.experiments import ch6
+    from gpsafe.thesis.ch6 import runs as ch6
 
     setup = ch6.acc_setup() if key == "acc" else ch6.robot_setup()
     trajs = {"ch6-nominal": _run(1.0), "egpbarrier": _run(2.0, feasible=(1, 0, 1, 1, np.nan), lemma=False)}

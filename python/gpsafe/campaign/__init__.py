@@ -9,29 +9,35 @@ previous run stopped, and writes ``report.md`` with the per-cell certificates (e
 rate, 95 % Clopper–Pearson interval, verdict against ``rho``) and the figures.
 
     from gpsafe.campaign import Campaign, run_campaign
+    import gpsafe.thesis.families  # registers the thesis's scenario families (acc, robot, chN-...)
     run = run_campaign(Campaign("acc", ["acc", "acc-fault"], seeds=1000, rho=0.05), "out/acc")
+
+The engine knows no scenario itself: a :class:`Family` serves scenarios and registers itself
+(:func:`register_family`) when the module defining it is imported.
 
 See ``docs/campaigns.md``.
 """
 
 from gpsafe.campaign.certify import Certificate, certificates, verdict
 from gpsafe.campaign.engine import CampaignRun, local_cluster, run_campaign
+from gpsafe.campaign.families import Family, register_family, registered_families
 from gpsafe.campaign.report import campaign_table, write_report
-from gpsafe.campaign.spec import DEFAULT_OPTIONS, SCENARIOS, Campaign, Group, canonical_json, task_key
+from gpsafe.campaign.spec import Campaign, Group, canonical_json, task_key
 from gpsafe.campaign.store import ResultStore
 
 __all__ = [
-    "DEFAULT_OPTIONS",
-    "SCENARIOS",
     "Campaign",
     "CampaignRun",
     "Certificate",
+    "Family",
     "Group",
     "ResultStore",
     "campaign_table",
     "canonical_json",
     "certificates",
     "local_cluster",
+    "register_family",
+    "registered_families",
     "run_campaign",
     "task_key",
     "verdict",

@@ -23,14 +23,35 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from gpsafe.experiments.report import clopper_pearson
+from scipy.stats import beta as _beta
 
-__all__ = ["DEFAULT_RHO", "Certificate", "cell_target", "certificates", "decided", "implied_of", "verdict"]
+__all__ = [
+    "DEFAULT_RHO",
+    "Certificate",
+    "cell_target",
+    "certificates",
+    "clopper_pearson",
+    "decided",
+    "implied_of",
+    "verdict",
+]
 
 CONFIDENCE = 0.95
 #: the target of a cell when no rho is stated and the method's psi implies none
 DEFAULT_RHO = 0.05
 STATED, IMPLIED, FALLBACK = "stated", "implied by ψ (Lemma 2.1.1)", "default: ψ implies no ρ"
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper–Pearson) confidence interval of a binomial proportion k/n."""
+    if n <= 0:
+        return (math.nan, math.nan)
+    if not 0 <= k <= n:
+        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(_beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(_beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
 
 
 def implied_of(metrics: Any) -> float:

@@ -189,7 +189,9 @@ def run_campaign(
                 stopped += len(g.tasks) - len(g2.tasks)
                 if g2.tasks:
                     key = f"group-{g2.keys[0][:16]}-{run_id[:8]}"
-                    fut = client.submit(run_group, g2, run_id, traj_dir, trajectory_fraction, key=key)
+                    fut = client.submit(
+                        run_group, g2, run_id, traj_dir, trajectory_fraction, family=campaign.family, key=key
+                    )
                     futures.add(fut)
                     return True
             return False
@@ -243,7 +245,7 @@ def run_campaign(
 
 def _write_manifest(out: Path, campaign: Campaign) -> None:
     """``campaign.json``: what the folder holds (a different campaign in the same folder is refused)."""
-    from gpsafe.experiments.report import atomic_write
+    from gpsafe.files import atomic_write
 
     path = out / "campaign.json"
     desc = campaign.describe()

@@ -8,10 +8,11 @@ data and GP fit, once per group) and then, per task, :meth:`Family.episode` and
 :meth:`Family.metrics`; the row around those metrics (key, spec, timings, errors, trajectory
 sampling) is written by :func:`gpsafe.campaign.pipeline.run_group`.
 
-Scenario names say their family: ``"chN-..."`` belongs to family ``chN`` (module
-:data:`FAMILY_MODULES`); every other name (``acc``, ``robot-fault``, a user plant
-``"package.module:factory"``) to Chapter 6, the first family (its task keys predate families).
-One campaign runs scenarios of one family.
+Families are **registered** (:func:`register_family`) by the module that defines them, when it is
+imported; the engine names none. A scenario ``"<family>-..."`` belongs to the registered family of
+that name; every other name to the *default* family (registered with ``default=True``), if any.
+One campaign runs scenarios of one family. A family travels to a Dask worker as its name and
+module (:meth:`Family.__reduce__`): unpickling it imports that module, which registers it there.
 """
 
 from __future__ import annotations
@@ -28,22 +29,16 @@ import numpy as np
 
 __all__ = [
     "COMMON_OPTIONS",
-    "FAMILY_MODULES",
     "Family",
     "GroupData",
     "Option",
     "family_of",
+    "register_family",
+    "registered_families",
     "row_metrics",
 ]
 
-#: family name -> module exposing ``FAMILY`` (imported on first use)
-FAMILY_MODULES: dict[str, str] = {
-    "ch6": "gpsafe.campaign.ch6",
-    "ch4": "gpsafe.campaign.ch4",
-    "ch5": "gpsafe.campaign.ch5",
-    "ch3": "gpsafe.campaign.ch3",
-}
-_PREFIX = re.compile(r"^(ch\d+)-")
+_PREFIX = re.compile(r"^([A-Za-z]\w*)-")
 
 
 @dataclass(frozen=True)
@@ -230,27 +225,63 @@ class Family(ABC):
     def metrics(self, traj: Any, setup: Any, options: Mapping[str, Any]) -> dict[str, Any]:
         """The row's metrics: :func:`row_metrics` of the trajectory (plus family columns)."""
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # by reference: the worker imports the defining module (which registers the family)
+        return (_registered, (self.name, type(self).__module__))
 
-_LOADED: dict[str, Family] = {}
+
+_FAMILIES: dict[str, Family] = {}
+_DEFAULT: list[str] = []
+
+
+def register_family(family: Family, *, default: bool = False) -> Family:
+    """Make ``family`` known to campaigns under ``family.name`` (``default``: it also serves the
+    scenario names no other family claims by prefix). Called by the module defining it."""
+    if not isinstance(family, Family) or not family.name or not _PREFIX.match(family.name + "-"):
+        raise ValueError(
+            f"a family needs a name of letters, digits and _, got {getattr(family, 'name', family)!r}"
+        )
+    known = _FAMILIES.get(family.name)
+    if known is not None and type(known) is not type(family):
+        raise ValueError(f"scenario family {family.name!r} is already registered ({type(known).__module__})")
+    _FAMILIES[family.name] = family
+    if default and family.name not in _DEFAULT:
+        _DEFAULT.append(family.name)
+    return family
+
+
+def registered_families() -> dict[str, Family]:
+    """Every registered family, by name."""
+    return dict(_FAMILIES)
+
+
+def _registered(name: str, module: str) -> Family:
+    if name not in _FAMILIES:
+        importlib.import_module(module)
+    return get_family(name)
 
 
 def family_name(scenario: str) -> str:
+    """The family a scenario name belongs to: its registered prefix, else the default family."""
     m = _PREFIX.match(scenario)
-    return m.group(1) if m else "ch6"
+    if m and m.group(1) in _FAMILIES:
+        return m.group(1)
+    if _DEFAULT:
+        return _DEFAULT[0]
+    raise ValueError(
+        f"no scenario family serves {scenario!r}; registered: {', '.join(_FAMILIES) or 'none'} "
+        "(a family registers when the module defining it is imported)"
+    )
 
 
 def get_family(name: str) -> Family:
-    if name not in _LOADED:
-        if name not in FAMILY_MODULES:
-            raise ValueError(f"unknown scenario family {name!r}; known: {', '.join(FAMILY_MODULES)}")
-        try:
-            module = importlib.import_module(FAMILY_MODULES[name])
-        except ModuleNotFoundError as exc:
-            if exc.name != FAMILY_MODULES[name]:
-                raise
-            raise ValueError(f"scenario family {name!r} is not available ({FAMILY_MODULES[name]})") from exc
-        _LOADED[name] = module.FAMILY
-    return _LOADED[name]
+    """The registered family ``name`` (``ValueError`` naming the registered ones otherwise)."""
+    if name not in _FAMILIES:
+        raise ValueError(
+            f"unknown scenario family {name!r}; registered: {', '.join(_FAMILIES) or 'none'} "
+            "(a family registers when the module defining it is imported)"
+        )
+    return _FAMILIES[name]
 
 
 def family_of(scenario: str) -> Family:

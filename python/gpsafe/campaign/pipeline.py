@@ -220,7 +220,7 @@ def with_monitors(traj: Any, models: Any) -> Any:
 
 # ------------------------------------------------------------------------------------ rows
 def _save_trajectory(traj: Any, directory: Path, key: str, spec: Mapping[str, Any]) -> str:
-    from gpsafe.experiments.report import atomic_write
+    from gpsafe.files import atomic_write
 
     traj.meta.update(task=dict(spec))
     path = directory / f"{key}.npz"
@@ -238,14 +238,17 @@ def run_group(
     run_id: str = "",
     trajectory_dir: str | None = None,
     trajectory_fraction: float = 0.0,
+    family: Family | None = None,
 ) -> list[dict[str, Any]]:
     """Run one :class:`~gpsafe.campaign.spec.Group` (on a Dask worker or here): one row per task.
+    ``family``: the campaign's (sent to a worker by reference, which registers it there); default:
+    the registered family of the group's scenario.
 
     A task that fails (a non-finite input, an episode error) gives a row with ``error`` set and
     NaN metrics; the other tasks of the group still run."""
     t0 = time.perf_counter()
     opts = group.options
-    family = family_of(group.tasks[0]["scenario"])
+    family = family if family is not None else family_of(group.tasks[0]["scenario"])
     worker = f"{socket.gethostname()}:{os.getpid()}"
     base_error = None
     setup = data = None

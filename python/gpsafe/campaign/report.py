@@ -158,7 +158,7 @@ def _boxes(ax: Any, data: list[Any], labels: list[str]) -> None:
 
 def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     """``report.md`` (and ``certificates.json``) in ``out`` from every row of the campaign there."""
-    from gpsafe.experiments.report import atomic_write
+    from gpsafe.files import atomic_write
 
     out = Path(out)
     df = campaign_table(out, campaign)

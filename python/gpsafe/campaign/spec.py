@@ -1,7 +1,7 @@
 """What a campaign is: a grid of tasks, each with a stable key.
 
 A **task** is one closed-loop episode of one method on one scenario for one seed with one set of
-open-choice values (:data:`DEFAULT_OPTIONS`). Its spec is a JSON object; its **key** is the sha256
+open-choice values (the options of its scenario family, :mod:`gpsafe.campaign.families`). Its spec is a JSON object; its **key** is the sha256
 of the canonical JSON (sorted keys, no spaces) of the full spec, package version included, so the
 same task always has the same key and a changed option or a new release is a new task.
 
@@ -20,113 +20,21 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
-    "ADDED_OPTIONS",
-    "ALL_DEFAULTS",
-    "DEFAULT_OPTIONS",
-    "OPTION_HELP",
-    "SCENARIOS",
     "Campaign",
     "Group",
     "campaign_seeds",
     "canonical_json",
-    "load_user_setup",
     "scenario_info",
     "task_key",
 ]
 
-#: scenario -> (plant, faulted, default methods); the Chapter 6 experiments (Figs 6.2–6.5)
-SCENARIOS: dict[str, tuple[str, bool]] = {
-    "acc": ("acc", False),
-    "acc-fault": ("acc", True),
-    "robot": ("robot", False),
-    "robot-fault": ("robot", True),
-}
-
-#: a user scenario's faulted variant: ``"package.module:factory+fault"``
-FAULT_SUFFIX = "+fault"
-
 
 def scenario_info(name: str) -> tuple[str, bool]:
-    """``(plant, faulted)`` of a scenario, from its family (:mod:`gpsafe.campaign.families`):
-    a Chapter 6 one (:data:`SCENARIOS`), a **user plant** ``"package.module:factory"`` (clean) /
-    ``"package.module:factory+fault"`` (with its fault), where ``factory()`` returns a
-    :class:`gpsafe.experiments.ch6.PlantSetup` (the plant models, ``h``, ``x0``, the fault, the GP
-    settings of the Chapter 6 methods; importable on every worker), or ``"chN-..."`` of family chN."""
-    from gpsafe.campaign.families import family_name, get_family
+    """``(plant, faulted)`` of a scenario, from the registered family serving it (``ValueError``
+    for a scenario no registered family serves)."""
+    from gpsafe.campaign.families import family_of
 
-    if family_name(name) == "ch6":  # no import of the Chapter 6 family for a name check
-        return SCENARIOS[name] if name in SCENARIOS else user_scenario_info(name)
-    return get_family(family_name(name)).scenario_info(name)
-
-
-def user_scenario_info(name: str) -> tuple[str, bool]:
-    """``(plant, faulted)`` of a user plant scenario (``ValueError`` if ``name`` is not one)."""
-    from gpsafe._factory import is_factory_spec
-
-    base, faulted = (name[: -len(FAULT_SUFFIX)], True) if name.endswith(FAULT_SUFFIX) else (name, False)
-    if is_factory_spec(base):
-        return base, faulted
-    raise ValueError(
-        f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, a user plant "
-        "'package.module:factory' or 'path/to/file.py:factory' (add '+fault' for its faulted variant), "
-        "or 'chN-...' of another chapter"
-    )
-
-
-def is_user_plant(plant: str) -> bool:
-    return plant not in {p for p, _ in SCENARIOS.values()}
-
-
-def load_user_setup(plant: str) -> Any:
-    """The :class:`~gpsafe.experiments.ch6.PlantSetup` of a user plant ``"package.module:factory"``
-    or ``"path/to/file.py:factory"`` (found as ``export-fmu --model`` finds it,
-    :func:`gpsafe._factory.call_factory`: the working directory first; a factory that cannot be
-    found, needs arguments or raises is a one-line ``ValueError``), its ``key`` set to that name so
-    caches and task keys never mix it with another plant."""
-    import dataclasses
-
-    from gpsafe._factory import call_factory
-    from gpsafe.experiments.ch6 import PlantSetup
-
-    attr = plant.rpartition(":")[2]
-    setup = call_factory(plant, f"user plant {plant!r}")
-    if not isinstance(setup, PlantSetup):
-        raise TypeError(
-            f"user plant {plant!r}: {attr}() must return a gpsafe.experiments.ch6.PlantSetup, "
-            f"got {type(setup).__name__}"
-        )
-    return dataclasses.replace(setup, key=plant)
-
-
-#: open choices of one task and their defaults (the Chapter 6 quick mode); ``None`` = the
-#: plant's own value (``t_final``: ACC 30 s, robot 20 s)
-DEFAULT_OPTIONS: dict[str, Any] = {
-    "dt": 0.02,
-    "t_final": None,
-    "max_points": 300,
-    "alpha_gains": [1.0, 1.0],
-    "acc_reference": "gp",
-    "bias_scale": 1.0,
-}
-
-#: options added after the first campaigns (issue 16): valid everywhere, but left out of a task's
-#: spec — and so of its key — while at their default, so the tasks of earlier campaigns keep their keys
-ADDED_OPTIONS: dict[str, Any] = {
-    "u_ref_clip": False,
-    "seed_jitter": 1.0,
-}
-ALL_DEFAULTS: dict[str, Any] = {**DEFAULT_OPTIONS, **ADDED_OPTIONS}
-
-OPTION_HELP: dict[str, str] = {
-    "dt": "control period [s] (data sampled at the same period)",
-    "t_final": "horizon [s] (default: the plant's, ACC 30 s, robot 20 s)",
-    "max_points": "at most this many GP training points (uniform thinning)",
-    "alpha_gains": "linear class-K gains of alpha_1, alpha_2 (every method, and the residual target)",
-    "acc_reference": "ACC reference: 'gp' (GP-CLF, thesis) or 'nominal' (nominal CLF-QP)",
-    "bias_scale": "factor on the true fault bias (the controllers' bound du_max is unchanged)",
-    "u_ref_clip": "robot: u_ref = -K x clipped to the input box before the program (false: as (6.19a) reads)",
-    "seed_jitter": "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
-}
+    return family_of(name).scenario_info(name)
 
 
 def canonical_json(obj: Any) -> str:
@@ -180,7 +88,7 @@ class Campaign:
     """
 
     name: str = "campaign"
-    scenarios: Sequence[str] = ("acc", "acc-fault")
+    scenarios: Sequence[str] = ()
     methods: Sequence[str] | Mapping[str, Sequence[str]] | None = None
     seeds: int | Sequence[int] = 10
     options: Mapping[str, Any] = field(default_factory=dict)

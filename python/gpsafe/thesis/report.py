@@ -14,29 +14,13 @@ import datetime as _dt
 import json
 import math
 import uuid
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scipy.stats import beta as _beta
-
-
-def atomic_write(path: Path, write: Callable[[Path], object]) -> Path:
-    """Call ``write(tmp)`` on ``<stem>.part<suffix>`` next to ``path`` and rename it to ``path``: an
-    interrupted write (Ctrl-C) never leaves a truncated file under the final name, and the partial
-    file is removed. The temporary name keeps the suffix, so writers that infer the format from it
-    (``savefig``, ``numpy.savez``) still work."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.stem}.part{path.suffix}")
-    try:
-        write(tmp)
-        tmp.replace(path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+from gpsafe.campaign.certify import clopper_pearson
+from gpsafe.files import atomic_write
 
 
 @dataclass
@@ -184,18 +168,6 @@ class ChapterResult:
     trajectories: dict[str, Path] = field(default_factory=dict)
     choices: list[str] = field(default_factory=list)  # choices the thesis left open, recorded
     seed_stats: list[SeedStat] = field(default_factory=list)
-
-
-def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Exact (Clopper–Pearson) confidence interval of a binomial proportion k/n."""
-    if n <= 0:
-        return (math.nan, math.nan)
-    if not 0 <= k <= n:
-        raise ValueError(f"need 0 <= k <= n, got k={k}, n={n}")
-    a = 1.0 - confidence
-    lo = 0.0 if k == 0 else float(_beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(_beta.ppf(1 - a / 2, k + 1, n - k))
-    return lo, hi
 
 
 def _fmt(v: Any) -> str:

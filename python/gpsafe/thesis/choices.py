@@ -10,7 +10,7 @@ of (6.19a), the class-K gains, the ACC reference. Each is swept one at a time, t
 main run's value: for each value one small campaign (both scenarios of the plant, seed 0 without
 jitter — the thesis's ``x0`` and fault onset, data noise seed 1000 — and the mode's ``dt`` and
 training-point cap) runs as C++ episodes on the native plant, every trajectory is saved, and the
-claim functions of :mod:`gpsafe.experiments.ch6` are applied to the metrics recomputed from those
+claim functions of :mod:`gpsafe.thesis.ch6.runs` are applied to the metrics recomputed from those
 files. The campaign folder is resumable: rerunning reuses the finished tasks.
 """
 
@@ -25,9 +25,9 @@ from typing import Any
 from gpsafe.campaign.engine import run_campaign
 from gpsafe.campaign.report import campaign_table
 from gpsafe.campaign.spec import Campaign
-from gpsafe.experiments import ch6
-from gpsafe.experiments.common import ScenarioRun
-from gpsafe.experiments.report import ChoiceSweep, Claim
+from gpsafe.thesis.ch6 import runs as ch6
+from gpsafe.thesis.common import ScenarioRun
+from gpsafe.thesis.report import ChoiceSweep, Claim
 
 __all__ = ["OptionSweep", "plan", "run_option", "runs_from_table", "sweep_claims"]
 

@@ -15,12 +15,12 @@ CARLA is replaced by our ACC plant (``gpsafe.systems.acc_ch4``: true rolling res
    ``gp-adp-ref38`` on the same data, hyperparameters by likelihood — (linear form) under
    ``S|sin t|`` and ``0.5 S|sin t|``; also (4.14) without fault terms (``gp-hocbf-no-ft``).
 6. **Open choices** (beyond the thesis), swept one at a time on the campaign engine
-   (:mod:`gpsafe.campaign.ch4`: C++ episodes, seed 0 without jitter, every trajectory saved, the
+   (:mod:`gpsafe.thesis.ch4.family`: C++ episodes, seed 0 without jitter, every trajectory saved, the
    claims recomputed from the saved files): the class-K gains, the bias unit ``S`` (R4.2, and R4.3
    from the pair of baseline runs (unit, unit/2)), the CLF rate ξ, the horizon, the detection
    time, the GP-ADP ψ and its input unit.
 
-Level claims use the scale-aware tolerance of :func:`gpsafe.experiments.report.level_outcome`.
+Level claims use the scale-aware tolerance of :func:`gpsafe.thesis.report.level_outcome`.
 Every claim's verdict is computed from the trajectories of this run (saved with the run id).
 """
 
@@ -35,8 +35,13 @@ from typing import Any
 import numpy as np
 
 from gpsafe.control import SafeController, make
-from gpsafe.experiments.common import true_plant
-from gpsafe.experiments.report import (
+from gpsafe.faults import ActuatorFault
+from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
+from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
+from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
+from gpsafe.systems.plants import PlantModels, acc_ch4
+from gpsafe.thesis.common import true_plant
+from gpsafe.thesis.report import (
     LEVEL_RTOL,
     NEGATIVE,
     TOUCHES,
@@ -49,11 +54,6 @@ from gpsafe.experiments.report import (
     level_outcome,
     verdict_word,
 )
-from gpsafe.faults import ActuatorFault
-from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
-from gpsafe.learning.datasets import ResidualDataset, ResidualTarget, residuals_from_trajectory
-from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
-from gpsafe.systems.plants import PlantModels, acc_ch4
 
 __all__ = [
     "BASELINES",
@@ -259,7 +259,7 @@ def adp_hyper(gp: AffineDotProductGP | CompoundGP) -> dict[str, Any]:
 
 
 def level_result(traj: Trajectory) -> str:
-    """The worst :func:`~gpsafe.experiments.report.level_outcome` of β0, β1 along a run."""
+    """The worst :func:`~gpsafe.thesis.report.level_outcome` of β0, β1 along a run."""
     return combine_outcomes([level_outcome(traj.diag(f"beta_{i}")[:-1]) for i in (0, 1)])
 
 
@@ -400,7 +400,7 @@ def build(
     """The controller of registry name ``method`` (:data:`METHODS`) for class-K ``form`` on the GPs
     ``gps`` (``{"<form>_h", "<form>_V", "adp"}`` of :func:`fit_form`), with the settings' gains,
     ξ and ψ; the FT method with ``Δu_F^max = S`` detecting at ``detection_time``. The one builder
-    of the experiments and of the campaign family (:mod:`gpsafe.campaign.ch4`)."""
+    of the experiments and of the campaign family (:mod:`gpsafe.thesis.ch4.family`)."""
     if method not in METHODS:
         raise ValueError(f"unknown Chapter 4 method {method!r}; known: {', '.join(METHODS)}")
     if form not in FORMS:
@@ -643,7 +643,7 @@ def verdict_r43(full: dict[str, Any], half: dict[str, Any]) -> tuple[bool, bool]
     return holds, holds and half["levels"] == TOUCHES
 
 
-#: the labels of the swept open choices (``gpsafe.campaign.ch4.plan``: one option each)
+#: the labels of the swept open choices (``gpsafe.thesis.ch4.family.plan``: one option each)
 CHOICE_LABELS = {
     "gains": "class-K gain factor (every gain × factor)",
     "bias_unit": "bias unit S/u_max (Δu_F = S|sin t|, Δu_F^max = S)",
@@ -756,7 +756,7 @@ def _claims(sm: dict[str, dict[str, Any]], s: Settings, S: float) -> list[Claim]
 
 
 #: the campaign engine's Chapter 4 family (the layer above the experiments: loaded by name)
-ENGINE = "gpsafe.campaign.ch4"
+ENGINE = "gpsafe.thesis.ch4.family"
 
 
 def _engine(choices: list[str], what: str) -> Any:
@@ -771,7 +771,7 @@ def _engine(choices: list[str], what: str) -> Any:
 
 
 def _open_choice_sweeps(config: RunConfig, s: Settings, claims: list[Claim], choices: list[str]) -> None:
-    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.ch4.plan`, on the
+    """Each claim's verdict across the open choices of :func:`gpsafe.thesis.ch4.family.plan`, on the
     campaign engine (C++ episodes, seed 0 without jitter; needs dask and pyarrow)."""
     engine = _engine(choices, "open-choice sweeps (not run)")
     if engine is None:

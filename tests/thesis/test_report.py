@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from gpsafe.experiments import ChapterResult, Claim, RunConfig, SeedStat, clopper_pearson, write_report
+from gpsafe.thesis import ChapterResult, Claim, RunConfig, SeedStat, clopper_pearson, write_report
 
 
 @pytest.mark.parametrize(("k", "n"), [(0, 10), (3, 10), (10, 10), (17, 250)])
@@ -58,7 +58,7 @@ def test_run_config_validation(tmp_path):
 
 
 def test_level_outcome_is_scale_aware():
-    from gpsafe.experiments.report import LEVEL_RTOL, level_outcome
+    from gpsafe.thesis.report import LEVEL_RTOL, level_outcome
 
     assert level_outcome([3.0, 0.5, 1e-9]) == "positive"
     # a metre-scale level parked on the boundary: −0.5 µm is a touch, −0.5 mm a violation
@@ -73,7 +73,7 @@ def test_level_outcome_is_scale_aware():
 
 
 def test_verdicts_touches_depends_and_the_other_modes_column(tmp_path):
-    from gpsafe.experiments.report import ChoiceSweep
+    from gpsafe.thesis.report import ChoiceSweep
 
     sweep = ChoiceSweep("bias unit", ["0.025", "0.1"], ["holds", "does not hold"], used="0.1")
     shown = ChoiceSweep("other baseline", ["0.1"], ["holds"], used="0.1", counts=False)
@@ -145,7 +145,7 @@ def test_provenance_is_the_packages_not_the_working_directorys(tmp_path, monkeyp
 def test_reproduce_full_runs_the_quick_pass_first(tmp_path, monkeypatch):
     """`gpsafe reproduce --full` runs quick into OUT/quick, then full into OUT (so the full report
     carries the quick verdicts); --full-only and the default run one mode."""
-    import gpsafe.experiments as experiments
+    import gpsafe.thesis as experiments
     from gpsafe.cli import main
 
     calls = []

@@ -10,12 +10,12 @@ import pathlib
 import numpy as np
 import pytest
 
-from gpsafe.campaign import ch3 as fam
 from gpsafe.campaign import pipeline
 from gpsafe.campaign.spec import Campaign
-from gpsafe.experiments import ch3
-from gpsafe.experiments.report import RunConfig
 from gpsafe.sim.native import NativePlant
+from gpsafe.thesis.ch3 import family as fam
+from gpsafe.thesis.ch3 import runs as ch3
+from gpsafe.thesis.report import RunConfig
 
 OPTS = {"t_final": 12.0, "settle": 8.0}
 #: tracking numbers agree to this relative tolerance: the compiled and the interpreted adaptive law
@@ -100,7 +100,7 @@ def test_a_settle_time_beyond_the_horizon_is_refused():
 
 def test_seed_study_on_the_engine(tmp_path):
     pytest.importorskip("dask.distributed")
-    from gpsafe.campaign.choices import local_client
+    from gpsafe.thesis.choices import local_client
 
     config = RunConfig(tmp_path, quick=True, plant="native", seeds=2, progress=False)  # policies above reused
     methods = {"ch3-a0.1": ["gp-aftc", "et-ddaftc"]}

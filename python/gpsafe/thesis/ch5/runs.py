@@ -13,7 +13,7 @@ Pipeline per plant (ACC (5.25), robot (5.26)):
 4. **Claims** from the metrics of those runs (:func:`run_metrics`), never stored; each claim lists
    its open choices (:data:`OPEN_CHOICES`) and its verdict across a sweep of each (:func:`plan`: the
    fault size and the detection time in quick mode, also the class-K gains, the estimator gain and
-   the drift error in full mode), run on the campaign engine (:mod:`gpsafe.campaign.ch5`: C++
+   the drift error in full mode), run on the campaign engine (:mod:`gpsafe.thesis.ch5.family`: C++
    episodes, seed 0 without jitter, every trajectory saved, the verdicts recomputed from the files).
 
 ``--seeds N`` runs seeds 1..N on the campaign engine with ``--plant native`` (the sequential loop
@@ -35,16 +35,6 @@ import numpy as np
 from gpsafe.barriers import HOCBF
 from gpsafe.control import SafeController, make
 from gpsafe.control.composition.laws import Goal, linear_feedback
-from gpsafe.experiments.common import (
-    ScenarioRun,
-    campaign_engine,
-    pick,
-    reached,
-    run_methods,
-    thin,
-    true_plant,
-)
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import GaussianProcess
 from gpsafe.learning.datasets import (
@@ -55,6 +45,16 @@ from gpsafe.learning.datasets import (
 )
 from gpsafe.sim import Trajectory, plot, simulate
 from gpsafe.systems import ControlAffineSystem, PlantModels, acc_ch5, robot_ch5
+from gpsafe.thesis.common import (
+    ScenarioRun,
+    campaign_engine,
+    pick,
+    reached,
+    run_methods,
+    thin,
+    true_plant,
+)
+from gpsafe.thesis.report import ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 
 TITLE = "Adaptive fault-tolerant GP-CBF/HOCBF under actuator gain faults (Figures 5.2–5.3)"
 
@@ -838,16 +838,16 @@ def run(config: RunConfig, sweep: Sequence[float] | None = None) -> ChapterResul
 
 #: the campaign family of this chapter (the layer above the experiments, loaded by name when the
 #: open-choice sweeps or ``--seeds`` ask for it: experiments do not import the campaign package)
-ENGINE = "gpsafe.campaign.ch5"
+ENGINE = "gpsafe.thesis.ch5.family"
 
 
 def _engine() -> Any:
-    """:mod:`gpsafe.campaign.ch5`, or ``None`` without the campaign extra (dask, pyarrow)."""
+    """:mod:`gpsafe.thesis.ch5.family`, or ``None`` without the campaign extra (dask, pyarrow)."""
     return campaign_engine(ENGINE)
 
 
 def _plan(config: RunConfig, st: Settings) -> list[Any]:
-    """The open-choice sweeps of this mode (:func:`gpsafe.campaign.ch5.plan`; empty without the engine)."""
+    """The open-choice sweeps of this mode (:func:`gpsafe.thesis.ch5.family.plan`; empty without the engine)."""
     engine = _engine()
     return [] if engine is None else engine.plan(config.quick, st.sweep, st.sweep_scenarios)
 

@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch3, reproduce
 from gpsafe.sim import Trajectory
+from gpsafe.thesis import RunConfig, reproduce
+from gpsafe.thesis.ch3 import runs as ch3
 
 
 @pytest.fixture(scope="module")
@@ -114,8 +115,8 @@ def test_sweep_verdicts_come_from_the_saved_runs(quick):
     """The quick open-choice sweep (GP data size, campaign engine): each verdict is the claim
     functions on the trajectories the engine saved (the campaigns resumed: nothing reruns), and the
     run's own value gives the main run's verdict."""
-    from gpsafe.campaign import ch3 as fam
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
+    from gpsafe.thesis.ch3 import family as fam
 
     config, _, res = quick
     s = ch3.settings(config)

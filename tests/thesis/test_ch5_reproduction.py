@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch5, write_report
 from gpsafe.sim import Trajectory
+from gpsafe.thesis import RunConfig, write_report
+from gpsafe.thesis.ch5 import runs as ch5
 
 SWEEP = ()  # no class-K sweep here (CI time); the quick sweeps (fault size, detection delay) run
 
@@ -116,8 +117,8 @@ def test_sweep_verdicts_come_from_the_saved_runs(quick_run):
     """Each sweep row's verdicts are the claim functions on the trajectories the engine saved (the
     campaigns resumed: nothing reruns), the run's own value gives the main run's verdict, and the
     option reached the runs."""
-    from gpsafe.campaign import ch5 as fam
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
+    from gpsafe.thesis.ch5 import family as fam
 
     config, res = quick_run
     claims = {c.id: c for c in res.claims}

@@ -11,16 +11,17 @@ import json
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch4
 from gpsafe.sim import Trajectory
+from gpsafe.thesis import RunConfig
+from gpsafe.thesis.ch4 import runs as ch4
 
 pytest.importorskip("dask.distributed")
 pytest.importorskip("pyarrow")
 
 from gpsafe.campaign import Campaign, run_campaign
-from gpsafe.campaign import ch4 as fam
-from gpsafe.campaign.choices import OptionSweep, local_client, run_option
 from gpsafe.campaign.report import campaign_table
+from gpsafe.thesis.ch4 import family as fam
+from gpsafe.thesis.choices import OptionSweep, local_client, run_option
 
 SHORT = {"t_final": 10.0, "dt": 0.05, "max_points": 60}
 U_MAX = 0.3 * 1650 * 9.81  # acc_ch4: u in ±0.3 m g [N] (checked below)

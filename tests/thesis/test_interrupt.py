@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 from gpsafe import cli
-from gpsafe.experiments import CHAPTERS, ChapterResult, Claim
 from gpsafe.learning.datasets import ResidualDataset
 from gpsafe.sim import ControlOutput, ScipyPlant, Trajectory, simulate
 from gpsafe.systems import ControlAffineSystem
+from gpsafe.thesis import CHAPTERS, ChapterResult, Claim
 
 
 def _integrator() -> ControlAffineSystem:

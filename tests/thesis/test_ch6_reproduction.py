@@ -7,10 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch6, write_report
 from gpsafe.learning.datasets import ResidualDataset
 from gpsafe.sim import Trajectory, simulate
 from gpsafe.sim.native import NativePlant
+from gpsafe.thesis import RunConfig, write_report
+from gpsafe.thesis.ch6 import runs as ch6
 
 PROPOSED = {
     "acc": ["egpbarrier", "egpbarrier-joint"],
@@ -110,7 +111,7 @@ def test_datasets_figures_and_report(quick_run):
 
 def test_fmu_smoke_matches_native(tmp_path):
     """The default FMU plant runs the Chapter 6 nominal filter like the native plant."""
-    from gpsafe.experiments.common import true_plant
+    from gpsafe.thesis.common import true_plant
 
     setup = ch6.acc_setup()
     st = ch6.settings(RunConfig(outdir=tmp_path, quick=True))

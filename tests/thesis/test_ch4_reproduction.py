@@ -8,9 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.experiments import RunConfig, ch4, reproduce
 from gpsafe.learning.datasets import ResidualDataset
 from gpsafe.sim import Trajectory
+from gpsafe.thesis import RunConfig, reproduce
+from gpsafe.thesis.ch4 import runs as ch4
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +142,8 @@ def test_datasets_and_figures_saved_with_the_run(quick):
 def test_fmu_smoke_with_seeds(tmp_path, monkeypatch):
     """The default FMU plant end to end (short horizon) with one seed (the sequential seed study:
     FMU plant), and one open choice swept on the campaign engine (GP-ADP ψ, two values)."""
-    from gpsafe.campaign import ch4 as engine
-    from gpsafe.campaign.choices import OptionSweep
+    from gpsafe.thesis.ch4 import family as engine
+    from gpsafe.thesis.choices import OptionSweep
 
     monkeypatch.setattr(
         ch4, "settings", lambda config: ch4.Settings(t_final=3.0, dt=0.05, max_points=30, n_restarts=0)

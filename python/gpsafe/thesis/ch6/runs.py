@@ -35,10 +35,6 @@ import numpy as np
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control import SafeController, Status, make
 from gpsafe.control.composition.laws import Goal, linear_feedback
-from gpsafe.experiments.common import ScenarioRun, pick, run_methods, true_plant
-from gpsafe.experiments.common import reached as _reached
-from gpsafe.experiments.common import thin as _thin
-from gpsafe.experiments.report import LEVEL_RTOL, ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 from gpsafe.faults import ActuatorFault
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
 from gpsafe.learning.datasets import (
@@ -49,6 +45,10 @@ from gpsafe.learning.datasets import (
 )
 from gpsafe.sim import Trajectory, plot, safety_monitors, simulate
 from gpsafe.systems import PlantModels, acc_ch6, robot_ch6
+from gpsafe.thesis.common import ScenarioRun, pick, run_methods, true_plant
+from gpsafe.thesis.common import reached as _reached
+from gpsafe.thesis.common import thin as _thin
+from gpsafe.thesis.report import LEVEL_RTOL, ChapterResult, Claim, RunConfig, SeedStat, atomic_write
 
 TITLE = "Compound-kernel GP HOCBF (EGPBarrier) and fault-tolerant EGPBarrier (Figures 6.2–6.5)"
 
@@ -862,13 +862,13 @@ def claims_of(runs: dict[str, ScenarioRun]) -> list[Claim]:
 
 
 #: the open-choice sweeps (campaign engine), loaded by name like the seed engine
-CHOICE_ENGINE = "gpsafe.campaign.choices"
+CHOICE_ENGINE = "gpsafe.thesis.choices"
 #: the data draws of each swept value (quick mode: one, full mode: three)
 SWEEP_DRAWS = {True: (0,), False: (0, 1, 2)}
 
 
 def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) -> None:
-    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.choices.plan`, on the
+    """Each claim's verdict across the open choices of :func:`gpsafe.thesis.choices.plan`, on the
     campaign engine (needs the campaign extra: dask, pyarrow; otherwise recorded as not run)."""
     import importlib
 
@@ -896,7 +896,7 @@ def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) 
 
 
 #: the campaign engine (the layer above the experiments, loaded by name when ``--seeds`` asks for it)
-SEED_ENGINE = "gpsafe.campaign.reproduce"
+SEED_ENGINE = "gpsafe.thesis.seeds"
 
 
 def _seed_stats(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> list[SeedStat]:

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from gpsafe.experiments.report import RunConfig
 from gpsafe.learning.datasets import ResidualDataset
 from gpsafe.systems import ControlAffineSystem
+from gpsafe.thesis.report import RunConfig
 
 
 def true_plant(system: ControlAffineSystem, config: RunConfig, units: dict[str, str] | None = None) -> Any:
@@ -113,8 +113,8 @@ def campaign_engine(module: str) -> Any:
 
     try:
         engine = importlib.import_module(module)
-        importlib.import_module("gpsafe.campaign.choices")
-        importlib.import_module("gpsafe.campaign.reproduce")
+        importlib.import_module("gpsafe.thesis.choices")
+        importlib.import_module("gpsafe.thesis.seeds")
     except ImportError:
         return None
     return engine

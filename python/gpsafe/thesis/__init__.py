@@ -1,6 +1,6 @@
 """Reproduction of the thesis experiments: one module per chapter, one report for all.
 
-A chapter module ``gpsafe.experiments.chN`` exposes ``TITLE`` and ``run(config: RunConfig) ->
+A chapter module ``gpsafe.thesis.chN`` exposes ``TITLE`` and ``run(config: RunConfig) ->
 ChapterResult``; :func:`reproduce` runs the requested chapters and writes ``report.md``.
 """
 
@@ -16,14 +16,14 @@ import types
 from collections.abc import Sequence
 from pathlib import Path
 
-from gpsafe.experiments.report import ChapterResult, Claim, RunConfig, SeedStat, clopper_pearson, write_report
+from gpsafe.thesis.report import ChapterResult, Claim, RunConfig, SeedStat, clopper_pearson, write_report
 
 #: chapter name -> module; a chapter is "available" when its module imports
 CHAPTERS = {
-    "ch3": "gpsafe.experiments.ch3",
-    "ch4": "gpsafe.experiments.ch4",
-    "ch5": "gpsafe.experiments.ch5",
-    "ch6": "gpsafe.experiments.ch6",
+    "ch3": "gpsafe.thesis.ch3.runs",
+    "ch4": "gpsafe.thesis.ch4.runs",
+    "ch5": "gpsafe.thesis.ch5.runs",
+    "ch6": "gpsafe.thesis.ch6.runs",
 }
 
 __all__ = [
@@ -108,7 +108,7 @@ def reproduce(chapters: Sequence[str] | None, config: RunConfig) -> tuple[Path, 
 
     Ctrl-C raises :class:`ReproductionInterrupted` (a ``KeyboardInterrupt``) after writing
     ``report.interrupted.md`` for the chapters that finished; nothing under a final name is
-    truncated (see :func:`gpsafe.experiments.report.atomic_write`)."""
+    truncated (see :func:`gpsafe.thesis.report.atomic_write`)."""
     from gpsafe.sim.simulate import interrupt_cause, package_versions
 
     names = list(chapters) if chapters else available_chapters()

@@ -2,12 +2,12 @@
 
 Scenarios ``ch5-acc`` (the printed drift), ``ch5-acc-push`` (its sign flipped) and ``ch5-robot``,
 all with the gain fault ``u_F = Θ u`` from ``t_F`` (Figs 5.2–5.3); methods: every method of
-:data:`gpsafe.experiments.ch5.LABELS` (the printed ones and the ``(f+μ)``/``(θ-bounds cone)``
+:data:`gpsafe.thesis.ch5.runs.LABELS` (the printed ones and the ``(f+μ)``/``(θ-bounds cone)``
 variants). The options are the chapter's open choices, at defaults that give the quick run's
 numbers: ``seed 0`` with ``seed_jitter = 0`` is the chapter's main run (the same data, GP and
 trajectory to ~1e-9, tested).
 
-What a **seed** varies (:func:`gpsafe.experiments.ch5.seed_variation`, also the sequential
+What a **seed** varies (:func:`gpsafe.thesis.ch5.runs.seed_variation`, also the sequential
 ``seed_study``): the data noise seed is the seed; with ``rng = default_rng([seed, 5])`` the initial
 state (ACC ±1 m/s on v, ±5 m on z; robot ±0.1 m on the position) and the fault onset (ACC ±0.5 s,
 robot ±0.2 s, then moved to the first control instant at or after it), both times
@@ -43,15 +43,16 @@ from gpsafe.campaign.families import (
     Option,
     nonnegative,
     positive,
+    register_family,
     row_metrics,
 )
-from gpsafe.experiments import ch5
-from gpsafe.experiments.common import ScenarioRun
-from gpsafe.experiments.report import ChoiceSweep, SeedStat
+from gpsafe.thesis.ch5 import runs as ch5
+from gpsafe.thesis.common import ScenarioRun
+from gpsafe.thesis.report import ChoiceSweep, SeedStat
 
 __all__ = ["FAMILY", "SCENARIOS", "Chapter5", "Setup", "plan", "runs_of", "seed_stats", "sweep"]
 
-#: scenario -> (plant, faulted): the three experiments of :func:`gpsafe.experiments.ch5.run`
+#: scenario -> (plant, faulted): the three experiments of :func:`gpsafe.thesis.ch5.runs.run`
 SCENARIOS: dict[str, tuple[str, bool]] = {
     "ch5-acc": ("acc", True),
     "ch5-acc-push": ("acc-push", True),
@@ -117,7 +118,7 @@ class Setup:
 
 
 def make_setup(plant: str, options: Mapping[str, Any]) -> Setup:
-    """The chapter's :class:`~gpsafe.experiments.ch5.PlantSetup` of ``plant`` with ``options``."""
+    """The chapter's :class:`~gpsafe.thesis.ch5.runs.PlantSetup` of ``plant`` with ``options``."""
     k = [float(g) for g in options["alpha_gains"]]
     drift = float(options["drift_scale"])
     if plant == "robot":
@@ -259,7 +260,7 @@ class Chapter5(Family):
         )
 
 
-FAMILY = Chapter5()
+FAMILY = register_family(Chapter5())
 
 
 # ------------------------------------------------------------------------------------ sweeps
@@ -282,7 +283,7 @@ def plan(
     """The open-choice sweeps: quick mode the fault size and the detection delay (neither changes a
     compiled policy); full mode wider grids and the estimator gain and drift error; the class-K gain
     ``k`` (α1 = α2 = k) over ``gains`` when given."""
-    from gpsafe.campaign.choices import OptionSweep
+    from gpsafe.thesis.choices import OptionSweep
 
     pl = tuple(plants)
     loss = (0.5, 1.0, 1.5) if quick else (0.0, 0.5, 1.0, 1.5, 2.0)
@@ -336,9 +337,9 @@ def sweep(
     progress: Callable[[str], None] | None = None,
     methods: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, list[ChoiceSweep]]:
-    """claim id -> its :class:`ChoiceSweep` rows (:func:`gpsafe.campaign.choices.sweep_claims` with
+    """claim id -> its :class:`ChoiceSweep` rows (:func:`gpsafe.thesis.choices.sweep_claims` with
     this family's scenarios, runs and claims)."""
-    from gpsafe.campaign.choices import sweep_claims
+    from gpsafe.thesis.choices import sweep_claims
 
     return sweep_claims(
         out,
@@ -362,7 +363,7 @@ def seed_stats(
 ) -> list[SeedStat]:
     """``gpsafe reproduce ch5 --seeds N`` on the engine: seeds 1..N of every scenario and method
     into ``<out>/ch5/campaign``; a violation is true ``h < 0``."""
-    from gpsafe.campaign.reproduce import run_seed_campaign, seed_stats_from_table
+    from gpsafe.thesis.seeds import run_seed_campaign, seed_stats_from_table
 
     c, df = run_seed_campaign(config, "ch5", list(scenarios), methods, options, client)
     return seed_stats_from_table(c, df, scenario_label=lambda sc: SCENARIOS[sc][0])

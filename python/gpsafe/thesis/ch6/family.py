@@ -1,6 +1,6 @@
 """The Chapter 6 scenarios (ACC and robot, clean and faulted; user plants) as a campaign family.
 
-What a **seed** varies (as in :func:`gpsafe.experiments.ch6.seed_study`): with
+What a **seed** varies (as in :func:`gpsafe.thesis.ch6.runs.seed_study`): with
 ``rng = numpy.random.default_rng([seed, 6])`` the initial state ``x0 + U(−1, 1)·jitter``
 (ACC ±0.5 m/s, ±2 m; robot ±0.1 m on the position) and the fault onset ``t_F + U(−1, 1)·j``
 (ACC ±0.5 s, robot ±0.2 s); the data noise seed is ``1000 + seed``. Nothing reads global random
@@ -26,20 +26,102 @@ from typing import Any, ClassVar
 import numpy as np
 
 from gpsafe.campaign import pipeline
-from gpsafe.campaign.families import COMMON_OPTIONS, Family, GroupData, Option, flag, one_of, row_metrics
-from gpsafe.campaign.pipeline import Policy, compile_policy
-from gpsafe.campaign.spec import (
-    ADDED_OPTIONS,
-    DEFAULT_OPTIONS,
-    OPTION_HELP,
-    SCENARIOS,
-    is_user_plant,
-    load_user_setup,
-    user_scenario_info,
+from gpsafe.campaign.families import (
+    COMMON_OPTIONS,
+    Family,
+    GroupData,
+    Option,
+    flag,
+    one_of,
+    register_family,
+    row_metrics,
 )
-from gpsafe.experiments import ch6
+from gpsafe.campaign.pipeline import Policy, compile_policy
+from gpsafe.thesis.ch6 import runs as ch6
 
 __all__ = ["FAMILY", "METHODS", "build_controller", "collect", "seed_variation", "setup_for"]
+
+#: scenario -> (plant, faulted, default methods); the Chapter 6 experiments (Figs 6.2–6.5)
+SCENARIOS: dict[str, tuple[str, bool]] = {
+    "acc": ("acc", False),
+    "acc-fault": ("acc", True),
+    "robot": ("robot", False),
+    "robot-fault": ("robot", True),
+}
+
+#: a user scenario's faulted variant: ``"package.module:factory+fault"``
+FAULT_SUFFIX = "+fault"
+
+
+def user_scenario_info(name: str) -> tuple[str, bool]:
+    """``(plant, faulted)`` of a user plant scenario (``ValueError`` if ``name`` is not one)."""
+    from gpsafe._factory import is_factory_spec
+
+    base, faulted = (name[: -len(FAULT_SUFFIX)], True) if name.endswith(FAULT_SUFFIX) else (name, False)
+    if is_factory_spec(base):
+        return base, faulted
+    raise ValueError(
+        f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}, a user plant "
+        "'package.module:factory' or 'path/to/file.py:factory' (add '+fault' for its faulted variant), "
+        "or 'chN-...' of another chapter"
+    )
+
+
+def is_user_plant(plant: str) -> bool:
+    return plant not in {p for p, _ in SCENARIOS.values()}
+
+
+def load_user_setup(plant: str) -> Any:
+    """The :class:`~gpsafe.thesis.ch6.runs.PlantSetup` of a user plant ``"package.module:factory"``
+    or ``"path/to/file.py:factory"`` (found as ``export-fmu --model`` finds it,
+    :func:`gpsafe._factory.call_factory`: the working directory first; a factory that cannot be
+    found, needs arguments or raises is a one-line ``ValueError``), its ``key`` set to that name so
+    caches and task keys never mix it with another plant."""
+    import dataclasses
+
+    from gpsafe._factory import call_factory
+    from gpsafe.thesis.ch6.runs import PlantSetup
+
+    attr = plant.rpartition(":")[2]
+    setup = call_factory(plant, f"user plant {plant!r}")
+    if not isinstance(setup, PlantSetup):
+        raise TypeError(
+            f"user plant {plant!r}: {attr}() must return a gpsafe.thesis.ch6.runs.PlantSetup, "
+            f"got {type(setup).__name__}"
+        )
+    return dataclasses.replace(setup, key=plant)
+
+
+#: open choices of one task and their defaults (the Chapter 6 quick mode); ``None`` = the
+#: plant's own value (``t_final``: ACC 30 s, robot 20 s)
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "dt": 0.02,
+    "t_final": None,
+    "max_points": 300,
+    "alpha_gains": [1.0, 1.0],
+    "acc_reference": "gp",
+    "bias_scale": 1.0,
+}
+
+#: options added after the first campaigns (issue 16): valid everywhere, but left out of a task's
+#: spec — and so of its key — while at their default, so the tasks of earlier campaigns keep their keys
+ADDED_OPTIONS: dict[str, Any] = {
+    "u_ref_clip": False,
+    "seed_jitter": 1.0,
+}
+ALL_DEFAULTS: dict[str, Any] = {**DEFAULT_OPTIONS, **ADDED_OPTIONS}
+
+OPTION_HELP: dict[str, str] = {
+    "dt": "control period [s] (data sampled at the same period)",
+    "t_final": "horizon [s] (default: the plant's, ACC 30 s, robot 20 s)",
+    "max_points": "at most this many GP training points (uniform thinning)",
+    "alpha_gains": "linear class-K gains of alpha_1, alpha_2 (every method, and the residual target)",
+    "acc_reference": "ACC reference: 'gp' (GP-CLF, thesis) or 'nominal' (nominal CLF-QP)",
+    "bias_scale": "factor on the true fault bias (the controllers' bound du_max is unchanged)",
+    "u_ref_clip": "robot: u_ref = -K x clipped to the input box before the program (false: as (6.19a) reads)",
+    "seed_jitter": "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
+}
+
 
 #: methods a campaign can run (the Chapter 6 registry names)
 METHODS: tuple[str, ...] = tuple(ch6.LABELS)
@@ -91,7 +173,7 @@ def build_controller(
     fault_time: float | None,
     alphas: Sequence[float] = ch6.ALPHA_GAINS,
 ) -> Any:
-    """:func:`gpsafe.experiments.ch6.build` with the class-K gains as an option (same controller
+    """:func:`gpsafe.thesis.ch6.runs.build` with the class-K gains as an option (same controller
     for the default gains); ``method="collect"``: the data-collection filter (nominal reference)."""
     from gpsafe.control import make
 
@@ -286,4 +368,4 @@ class Chapter6(Family):
         return metrics_row(traj, setup)
 
 
-FAMILY = Chapter6()
+FAMILY = register_family(Chapter6(), default=True)

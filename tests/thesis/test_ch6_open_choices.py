@@ -8,8 +8,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from gpsafe.experiments import ch6
 from gpsafe.sim import Trajectory
+from gpsafe.thesis.ch6 import runs as ch6
 
 pytest.importorskip("dask.distributed")
 pytest.importorskip("pyarrow")
@@ -31,7 +31,7 @@ def test_clipped_reference_is_the_literal_one_projected_on_the_box():
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
 
     out = tmp_path_factory.mktemp("open_choices")
     plan = [
@@ -43,7 +43,7 @@ def sweep(tmp_path_factory):
 
 
 def test_sweep_verdicts_come_from_the_saved_runs(sweep):
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
 
     out, methods, options, res = sweep
     assert set(res) == {"R6.3"}  # only the clean robot scenario ran
@@ -72,7 +72,7 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
 def test_over_several_data_draws_a_value_says_how_many_agree(sweep):
     """seeds=(0, 1): each value's verdict is recomputed per draw from the saved runs and combined
     (the draws of seed 0 are the single-draw sweep's runs, resumed, not rerun)."""
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
 
     out, methods, options, _ = sweep
     plan = [choices.OptionSweep("u_ref_clip", (False, True), "clipped", False, ("robot",))]
@@ -120,7 +120,7 @@ def test_level_tolerance_in_the_chapter6_claims():
 
 
 def test_a_sweep_runs_only_the_methods_it_names(sweep):
-    from gpsafe.campaign import choices
+    from gpsafe.thesis import choices
 
     out, _, options, _ = sweep
     only = {"robot": ["ch6-nominal"]}

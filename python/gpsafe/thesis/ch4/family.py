@@ -11,13 +11,13 @@ where the engine reads "faulted".
 ``clf-hocbf-qp-<form>`` (4.4), ``gp-clf-hocbf-qp-<form>`` (4.14), ``ft-gp-clf-hocbf-qp-<form>``
 (4.21) for ``<form>`` in linear, quadratic, sqrt — and the Fig. 4.5 baselines on the linear form,
 ``gp-adp-ref38`` (ref. [38]) and ``gp-hocbf-no-ft``. Controllers come from
-:func:`gpsafe.experiments.ch4.build`, the chapter's own builder.
+:func:`gpsafe.thesis.ch4.runs.build`, the chapter's own builder.
 
-**A seed** (as :func:`gpsafe.experiments.ch4._seeds`): ``x0`` and onset from
-:func:`~gpsafe.experiments.ch4.seed_variation` (``default_rng(10_000 + s)``, scaled by
+**A seed** (as :func:`gpsafe.thesis.ch4.runs._seeds`): ``x0`` and onset from
+:func:`~gpsafe.thesis.ch4.runs.seed_variation` (``default_rng(10_000 + s)``, scaled by
 ``seed_jitter``), data noise of form ``k`` from ``default_rng(1000 s + k)``. Per group (seed,
 options) the three nominal filters run on the true plant, the (4.9) measurements up to the first
-negative level are fitted (:func:`~gpsafe.experiments.ch4.fit_form`: SE-ARD per residual and form,
+negative level are fitted (:func:`~gpsafe.thesis.ch4.runs.fit_form`: SE-ARD per residual and form,
 the GP-ADP on the linear form's ``Δh^r``; likelihood, or the fixed ``hyperparameters`` option).
 Seed 0 with ``seed_jitter = 0`` and the default options is the main quick run.
 
@@ -25,7 +25,7 @@ Seed 0 with ``seed_jitter = 0`` and the default options is the main quick run.
 worker process (key: method, form, gains, ξ, ψ, the FT bound ``S``, the GP-ADP ψ and model class)
 and reused across seeds with the seed's GPs and detection time. The bias is applied by the episode
 at the control instants from the first one ``≥ t_F`` (zero-order hold); the Python loop of
-:mod:`gpsafe.experiments.ch4` also holds it over the piece ``[t_F, next instant)``, so a row
+:mod:`gpsafe.thesis.ch4.runs` also holds it over the piece ``[t_F, next instant)``, so a row
 equals the chapter's own run to a tolerance (tested), not bit for bit.
 
 A row's ``violation`` is Chapter 4's seed criterion: some ``β_i < 0`` (strict) along the run.
@@ -50,11 +50,12 @@ from gpsafe.campaign.families import (
     gains,
     nonnegative,
     positive,
+    register_family,
     row_metrics,
 )
-from gpsafe.experiments import ch4
-from gpsafe.experiments.common import ScenarioRun
-from gpsafe.experiments.report import ChoiceSweep, Claim, RunConfig, SeedStat
+from gpsafe.thesis.ch4 import runs as ch4
+from gpsafe.thesis.common import ScenarioRun
+from gpsafe.thesis.report import ChoiceSweep, Claim, RunConfig, SeedStat
 
 __all__ = [
     "FAMILY",
@@ -163,7 +164,7 @@ def _options() -> dict[str, Option]:
 
 
 def settings_of(options: Mapping[str, Any]) -> ch4.Settings:
-    """The :class:`~gpsafe.experiments.ch4.Settings` of a task's options."""
+    """The :class:`~gpsafe.thesis.ch4.runs.Settings` of a task's options."""
     return dataclasses.replace(
         _QUICK,
         t_final=float(options["t_final"]),
@@ -181,7 +182,7 @@ def settings_of(options: Mapping[str, Any]) -> ch4.Settings:
 
 
 def options_of(s: ch4.Settings) -> dict[str, Any]:
-    """The campaign options of a :class:`~gpsafe.experiments.ch4.Settings` (inverse of :func:`settings_of`)."""
+    """The campaign options of a :class:`~gpsafe.thesis.ch4.runs.Settings` (inverse of :func:`settings_of`)."""
     return {
         "dt": s.dt,
         "t_final": s.t_final,
@@ -239,7 +240,7 @@ def _episode(
 
 
 def run_metrics(traj: Any) -> dict[str, float]:
-    """The numbers of one run (:func:`gpsafe.experiments.ch4.summarize`) as floats, with
+    """The numbers of one run (:func:`gpsafe.thesis.ch4.runs.summarize`) as floats, with
     ``min_beta = min(β0, β1)``."""
     sm = ch4.summarize(traj)
     met = {k: float(v) for k, v in sm.items() if k != "levels"}
@@ -317,7 +318,7 @@ class Chapter4(Family):
         )
 
 
-FAMILY = Chapter4()
+FAMILY = register_family(Chapter4())
 
 
 # ------------------------------------------------------------------------------------ seeds
@@ -351,7 +352,7 @@ def seed_stats(
     """``gpsafe reproduce ch4 --seeds N`` on the engine: seeds 1..N of one pass of the pipeline
     (:data:`SEED_METHODS`) with the mode's settings and the main run's ``hyper``; a run fails when
     some ``β_i < 0``. Rows in ``<out>/ch4/campaign`` (resumable)."""
-    from gpsafe.campaign.reproduce import run_seed_campaign, seed_stats_from_table
+    from gpsafe.thesis.seeds import run_seed_campaign, seed_stats_from_table
 
     opts = {**options_of(s), "hyperparameters": _hyperparameters(hyper)}
     c, df = run_seed_campaign(config, "ch4", list(SEED_METHODS), SEED_METHODS, opts, client)
@@ -394,7 +395,7 @@ def plan(quick: bool) -> list[Any]:
     """The open-choice sweeps (one option at a time, the others at the mode's values): small grids
     in quick mode (each value that changes a policy compiles it once: ~3 s each, cached on disk),
     larger ones in full mode."""
-    from gpsafe.campaign.choices import OptionSweep
+    from gpsafe.thesis.choices import OptionSweep
 
     L = ch4.CHOICE_LABELS
     q = quick
@@ -433,7 +434,7 @@ def scenarios_of(plant: str) -> list[str]:
 
 def runs_of(df: Any, plant: str) -> dict[str, ScenarioRun]:
     """The runs of a campaign table, metrics recomputed from the saved trajectories."""
-    from gpsafe.campaign.choices import saved_runs
+    from gpsafe.thesis.choices import saved_runs
 
     return saved_runs(df, scenarios_of(plant), lambda traj, sc: {**ch4.summarize(traj)})
 
@@ -486,7 +487,7 @@ def open_choice_sweeps(
     """claim id -> its :class:`ChoiceSweep` per open choice of :func:`plan` (``R4.3`` also the
     comparison row with (4.14) without fault terms, ``counts=False``). The mode's settings ``s``
     are every other option; each choice runs only the methods of the claims it is swept for."""
-    from gpsafe.campaign.choices import sweep_claims
+    from gpsafe.thesis.choices import sweep_claims
 
     base = options_of(s)
     result: dict[str, list[ChoiceSweep]] = {}

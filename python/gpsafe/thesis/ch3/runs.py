@@ -17,7 +17,7 @@ Pipeline:
 
 Every claim's verdict is computed from the trajectories of this run (saved with the run id). Each
 claim lists its open choices (:data:`OPEN_CHOICES`) and its verdict across a sweep of some of them
-(:func:`gpsafe.campaign.ch3.plan`: the GP data size in quick mode; also the initial gains, the
+(:func:`gpsafe.thesis.ch3.family.plan`: the GP data size in quick mode; also the initial gains, the
 trigger constant Z̃, the start spread and the control period in full mode), run on the campaign
 engine (C++ episodes, every trajectory saved, the claims recomputed from the files). ``--seeds N``
 runs on the engine with ``--plant native`` (the sequential loop otherwise).
@@ -43,19 +43,19 @@ from gpsafe.control.methods.adaptive_tracking import (
     empty_gp,
     lipschitz_pendulum,
 )
-from gpsafe.experiments.common import campaign_engine, true_plant
-from gpsafe.experiments.report import (
+from gpsafe.faults import ActuatorFault
+from gpsafe.learning import GaussianProcess
+from gpsafe.protocols import ControlOutput
+from gpsafe.sim import Trajectory, plot, simulate
+from gpsafe.systems.plants import PlantModels, pendulum
+from gpsafe.thesis.common import campaign_engine, true_plant
+from gpsafe.thesis.report import (
     ChapterResult,
     Claim,
     RunConfig,
     SeedStat,
     atomic_write,
 )
-from gpsafe.faults import ActuatorFault
-from gpsafe.learning import GaussianProcess
-from gpsafe.protocols import ControlOutput
-from gpsafe.sim import Trajectory, plot, simulate
-from gpsafe.systems.plants import PlantModels, pendulum
 
 __all__ = ["DATASETS", "TITLE", "PDCollector", "Settings", "collect_data", "run", "settings"]
 
@@ -699,16 +699,16 @@ def run(config: RunConfig) -> ChapterResult:
 
 
 #: the campaign family of this chapter (loaded by name: experiments do not import the campaign package)
-ENGINE = "gpsafe.campaign.ch3"
+ENGINE = "gpsafe.thesis.ch3.family"
 
 
 def _engine() -> Any:
-    """:mod:`gpsafe.campaign.ch3`, or ``None`` without the campaign extra (dask, pyarrow)."""
+    """:mod:`gpsafe.thesis.ch3.family`, or ``None`` without the campaign extra (dask, pyarrow)."""
     return campaign_engine(ENGINE)
 
 
 def _open_choice_sweeps(config: RunConfig, s: Settings, claims: list[Claim], choices: list[str]) -> None:
-    """Each claim's verdict across the open choices of :func:`gpsafe.campaign.ch3.plan`, on the
+    """Each claim's verdict across the open choices of :func:`gpsafe.thesis.ch3.family.plan`, on the
     campaign engine (every trajectory saved into ``<out>/ch3/open_choices``, the claims recomputed
     from the files); recorded as not run without the campaign extra."""
     engine = _engine()

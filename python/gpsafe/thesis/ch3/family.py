@@ -7,7 +7,7 @@ offline dataset 2 and ET-DDAFTC; at 0.01 s also NN-FTAFTC and ET-DDC: Figs 3.4�
 delay and the dataset are part of the plant name (``pendulum-a<ᾱ>-d<k>``), since they decide the
 compiled law and the data of a group. Options: the chapter's open choices at its quick-run values.
 
-What a **seed** varies (as :func:`gpsafe.experiments.ch3._experiment`): the random starts and the
+What a **seed** varies (as :func:`gpsafe.thesis.ch3.runs._experiment`): the random starts and the
 noise of offline dataset k are drawn with ``default_rng(1000·seed + k)``; the tracking run starts
 at the printed ``z0`` (nothing else is random). The online methods start with an empty GP, so
 their runs do not depend on the seed.
@@ -23,7 +23,7 @@ empty). The bias is a CasADi Function ``(t, u) -> u + Δh(t)`` evaluated at the 
 
 A task **fails** when it does not track: ``max ‖ω‖`` on ``[settle, t_final]`` exceeds
 ``tolerance`` (the row's ``violation``; there is no safety function, ``min_h_true`` is NaN); the
-metrics column holds the tracking numbers of :func:`gpsafe.experiments.ch3._metrics`.
+metrics column holds the tracking numbers of :func:`gpsafe.thesis.ch3.runs._metrics`.
 """
 
 from __future__ import annotations
@@ -49,11 +49,12 @@ from gpsafe.campaign.families import (
     count,
     gains,
     positive,
+    register_family,
     row_metrics,
 )
-from gpsafe.experiments import ch3
-from gpsafe.experiments.common import ScenarioRun
-from gpsafe.experiments.report import ChoiceSweep, SeedStat
+from gpsafe.thesis.ch3 import runs as ch3
+from gpsafe.thesis.common import ScenarioRun
+from gpsafe.thesis.report import ChoiceSweep, SeedStat
 
 __all__ = ["FAMILY", "SCENARIOS", "Chapter3", "options_of", "plan", "runs_of", "seed_stats", "sweep"]
 
@@ -101,7 +102,7 @@ OPTIONS: dict[str, Option] = {
 
 @dataclass
 class Setup:
-    """The pendulum, the chapter's :class:`~gpsafe.experiments.ch3.Settings` for these options, the
+    """The pendulum, the chapter's :class:`~gpsafe.thesis.ch3.runs.Settings` for these options, the
     delay ᾱ and the offline dataset of this plant."""
 
     plant: str
@@ -334,7 +335,7 @@ class Chapter3(Family):
         )
 
 
-FAMILY = Chapter3()
+FAMILY = register_family(Chapter3())
 
 
 # ------------------------------------------------------------------------------------ sweeps
@@ -360,7 +361,7 @@ FULL_METHODS = {sc: FAMILY.default_methods(sc) for sc in SCENARIOS}
 def plan(quick: bool, s: ch3.Settings | None = None) -> list[Any]:
     """The open-choice sweeps: quick mode the GP data size; full mode also the initial gains, the
     trigger constant Z̃, the start spread and the control period."""
-    from gpsafe.campaign.choices import OptionSweep
+    from gpsafe.thesis.choices import OptionSweep
 
     s = s or ch3.Settings(dt=0.01)
     pl = ("pendulum",)
@@ -420,8 +421,8 @@ def sweep(
     progress: Callable[[str], None] | None = None,
     methods: Mapping[str, Sequence[str]] | None = None,
 ) -> dict[str, list[ChoiceSweep]]:
-    """claim id -> its :class:`ChoiceSweep` rows (:func:`gpsafe.campaign.choices.sweep_claims`)."""
-    from gpsafe.campaign.choices import sweep_claims
+    """claim id -> its :class:`ChoiceSweep` rows (:func:`gpsafe.thesis.choices.sweep_claims`)."""
+    from gpsafe.thesis.choices import sweep_claims
 
     meth = dict(methods or (QUICK_METHODS if quick else FULL_METHODS))
     return sweep_claims(
@@ -439,7 +440,7 @@ def seed_stats(
 ) -> list[SeedStat]:
     """``gpsafe reproduce ch3 --seeds N`` on the engine: seeds 1..N into ``<out>/ch3/campaign``; a
     failure is a failure to track (the ``violation`` column, see the module doc)."""
-    from gpsafe.campaign.reproduce import run_seed_campaign, seed_stats_from_table
+    from gpsafe.thesis.seeds import run_seed_campaign, seed_stats_from_table
 
     c, df = run_seed_campaign(config, "ch3", list(scenarios), methods, options, client)
     s = settings_of({**{k: o.default for k, o in OPTIONS.items()}, **options})

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from gpsafe import _cc, cli
-from gpsafe.experiments import CHAPTERS, ChapterResult, Claim, ReproductionInterrupted, RunConfig, reproduce
+from gpsafe.thesis import CHAPTERS, ChapterResult, Claim, ReproductionInterrupted, RunConfig, reproduce
 
 pytestmark = pytest.mark.skipif(
     signal.getsignal(signal.SIGINT) is not signal.default_int_handler, reason="needs Python's SIGINT handler"

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from gpsafe.campaign import ch5 as fam
 from gpsafe.campaign import pipeline
 from gpsafe.campaign.spec import Campaign
-from gpsafe.experiments import ch5
-from gpsafe.experiments.report import RunConfig
 from gpsafe.sim.native import NativePlant
+from gpsafe.thesis.ch5 import family as fam
+from gpsafe.thesis.ch5 import runs as ch5
+from gpsafe.thesis.report import RunConfig
 
 METHODS = ["cbf", "robust-gp-cbf", "haft-gp-cbf", "laft-gp-cbf-mu"]
 T_FINAL = 10.0
@@ -95,7 +95,7 @@ def test_seed_study_on_the_engine(tmp_path):
     pytest.importorskip("dask.distributed")
     config = RunConfig(tmp_path, quick=True, plant="native", seeds=2, progress=False)
     methods = {"ch5-acc-push": ["cbf", "haft-gp-cbf"]}
-    from gpsafe.campaign.choices import local_client
+    from gpsafe.thesis.choices import local_client
 
     with local_client() as client:  # in-process: the policies compiled above are reused
         stats = fam.seed_stats(config, {"t_final": T_FINAL}, ["ch5-acc-push"], methods, client)

@@ -1,0 +1,3 @@
+"""The campaign engine's tests run on the thesis's scenario families (registered on import)."""
+
+import gpsafe.thesis.families  # noqa: F401
