@@ -11,6 +11,7 @@ from typing import Any
 
 import casadi as ca
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.barriers.class_k import ClassK, as_class_k
 from gpsafe.systems.control_affine import ControlAffineSystem
 from gpsafe.systems.lie import lie_derivative, scalar_function
@@ -22,6 +23,7 @@ __all__ = ["CLF"]
 class CLF:
     """CLF ``V`` for ``system`` with rate ``xi`` (class-K; a number means ``xi(V) = k V``)."""
 
+    @interrupt_safe  # building the terms is CasADi graph work: a Ctrl-C there is not lost
     def __init__(
         self,
         system: ControlAffineSystem,

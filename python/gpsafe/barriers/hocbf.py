@@ -31,6 +31,7 @@ from typing import Any
 
 import casadi as ca
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.barriers.class_k import ClassK, as_class_k
 from gpsafe.systems.control_affine import ControlAffineSystem
 from gpsafe.systems.lie import lie_derivative, lie_f_chain, scalar_function
@@ -40,20 +41,39 @@ from gpsafe.systems.symbolic import ParameterSet, check_finite_expression, check
 __all__ = ["HOCBF"]
 
 
+_ALPHAS_HELP = (
+    "a number (the gain of a linear class-K function), a ClassK (gpsafe.barriers.class_k.linear(k), "
+    "quadratic(k), sqrt(k), custom(fn)), a callable on SX, or a sequence of these, one per level"
+)
+
+
 def _as_alphas(alphas: Any, r: int) -> tuple[ClassK, ...]:
     if alphas is None:
         return tuple(as_class_k(1.0) for _ in range(r))
+    if isinstance(alphas, (str, bytes, bool)):
+        raise TypeError(f"alphas must be {_ALPHAS_HELP}; got {alphas!r}")
     if isinstance(alphas, (ClassK, int, float, ca.SX)) or (
         callable(alphas) and not isinstance(alphas, Sequence)
     ):
         one = as_class_k(alphas)
         return tuple(one for _ in range(r))
-    alphas = list(alphas)
+    try:
+        alphas = list(alphas)
+    except TypeError:
+        raise TypeError(f"alphas must be {_ALPHAS_HELP}; got {alphas!r}") from None
     if len(alphas) != r:
         raise ValueError(
             f"alphas has {len(alphas)} entries but h has relative degree {r} (need one per level)"
         )
-    return tuple(as_class_k(a) for a in alphas)
+    out = []
+    for i, a in enumerate(alphas):
+        if isinstance(a, (str, bytes, bool)):
+            raise TypeError(f"alphas[{i}] must be {_ALPHAS_HELP}; got {a!r}")
+        try:
+            out.append(as_class_k(a))
+        except TypeError as exc:
+            raise TypeError(f"alphas[{i}]: {exc} (use {_ALPHAS_HELP})") from exc
+    return tuple(out)
 
 
 class HOCBF:
@@ -79,6 +99,7 @@ class HOCBF:
         Keyword arguments for :func:`gpsafe.systems.lie.relative_degree` (``region``, ``samples``, ``seed``, ``rtol``, ``atol``, ``max_order``).
     """
 
+    @interrupt_safe  # building the terms is CasADi graph work: a Ctrl-C there is not lost
     def __init__(
         self,
         system: ControlAffineSystem,

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from gpsafe._interrupt import interrupt_cause
 from gpsafe.faults.actuator import ActuatorFault, FaultModel, as_fault_model
 from gpsafe.faults.delay import ComputationDelay
 from gpsafe.faults.noise import MeasurementNoise
@@ -61,20 +62,6 @@ def interrupted_path(path: str | Path) -> Path:
     or a failure record with ``meta['status']``)."""
     path = Path(path)
     return path.with_name(f"{path.stem}.interrupted{path.suffix}")
-
-
-def interrupt_cause(exc: BaseException) -> KeyboardInterrupt | None:
-    """The ``KeyboardInterrupt`` behind ``exc``, if any: Ctrl-C inside a C extension can surface as
-    ``SystemError: <built-in function ...> returned a result with an exception set`` (or another
-    wrapper) whose cause/context is the interrupt; it must stop the run, not read as a failure."""
-    seen: set[int] = set()
-    cur: BaseException | None = exc
-    while cur is not None and id(cur) not in seen:
-        if isinstance(cur, KeyboardInterrupt):
-            return cur
-        seen.add(id(cur))
-        cur = cur.__cause__ or cur.__context__
-    return None
 
 
 def _raise_if_interrupt(exc: BaseException) -> None:
