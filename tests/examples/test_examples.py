@@ -83,3 +83,14 @@ def test_certificate_on_dask(tmp_path):
     assert egp.verdict == "undecided" and egp.interval == clopper_pearson(
         0, 3, 0.95
     )  # 3 seeds certify nothing
+
+
+def test_mujoco_residual():
+    pytest.importorskip("mujoco", reason="the example's plant needs the mujoco package (the mujoco extra)")
+    res = load("mujoco_residual").main(quick=True)
+    # the nominal model's damping is 10x MuJoCo's: its filter brakes too late and the cart hits the wall
+    assert res["h_min"]["hocbf"] < -0.1
+    # the GP of the residual, learned from that MuJoCo run, keeps it off the wall and still near it
+    assert 0.0 <= res["h_min"]["gp-hocbf"] and res["final_p"]["gp-hocbf"] > 0.5
+    assert res["gp_fit_rms"] < 0.1 * res["residual_rms"]  # the GP explains the residual it was given
+    assert res["physics_steps"] == 2 * 300 * 10  # two runs, 300 control periods of 10 MuJoCo steps
