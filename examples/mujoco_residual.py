@@ -84,7 +84,7 @@ def main(quick: bool = False) -> dict[str, Any]:
 
     data = residuals_from_trajectory(run, ResidualTarget(nominal.barriers["h"]), stop_at_violation=False)
     gp = GaussianProcess(length_scale=[2.0, 2.0], signal_std=0.5, noise_std=1e-3).fit(data.X, data.y)
-    learned = safety_filter(cart, h=h, method="gp-hocbf", gp=gp, alphas=alphas, reference=push)
+    learned = safety_filter(cart, h=h, method="gp-hocbf", gp=gp, psi=1.2, alphas=alphas, reference=push)
     again = simulate(plant, learned, t_final, dt, x0=[0.0, 0.0], progress=False)
     h_learned = float(np.min(WALL - again.x[:, 0]))
 

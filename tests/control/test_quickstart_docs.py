@@ -14,3 +14,9 @@ def test_quickstart_blocks_run():
     for code in blocks:
         exec(compile(code, str(DOC), "exec"), scope)
     assert scope["again"].min_beta()["diag.beta_0"] >= 0.0
+    # "Your Modelica model" and "Your MuJoCo model" ran (issue 27): a filter on the imported model, a MuJoCo plant
+    assert (
+        scope["rail_model"].modelica.source[1] == "Rail"
+        and scope["rail_run"].min_beta()["diag.beta_0"] >= 0.0
+    )
+    assert scope["on_mujoco"].meta["config"]["plant"]["class"] == "MuJoCoPlant"
