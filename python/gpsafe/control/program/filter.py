@@ -540,16 +540,15 @@ class SafetyFilter:
         # the penalty must exceed the multipliers (exact relaxation): relax_weight × the largest
         # cost curvature in normalised units (a CLF slack can dominate the cost by orders)
         rho = self.relax_weight * ca.fmax(1.0, ca.mmax(ca.diag(Pn)))
-        Gr = ca.horzcat(G, ca.SX(G.shape[0], nh)) if nh else G
-        k = 0
-        for i in hard_rows:
-            Gr[i, nw + k] = -1.0
-            k += 1
+        # each relaxation amount enters one row (a hard row, or a cone's t-row): a separable variable
+        # of the conic solver, so the Newton system stays the size of w however many rows there are
+        srows = [*hard_rows]
         off = nl
         for dim in cone_dims:
-            Gr[off, nw + k] = -1.0
+            srows.append(off)
             off += dim
-            k += 1
+        E = ca.DM(ca.Sparsity.triplet(G.shape[0], nh, srows, list(range(nh))), -1.0)
+        Gr = ca.horzcat(G, E) if nh else G
         relaxed = {
             "P": ca.diagcat(Pn, rho * ca.DM.eye(nh)) if nh else Pn,
             "q": ca.vertcat(qn, rho * ca.DM.ones(nh)),
@@ -558,6 +557,8 @@ class SafetyFilter:
             "lbx": ca.vertcat(lbx, ca.DM.zeros(nh)),
             "ubx": ca.vertcat(ubx, inf * ca.DM.ones(nh)),
             "n": nw + nh,
+            # the same program in the solver's structured form
+            "sep": (Pn, rho * ca.DM.ones(nh), G, -ca.DM.ones(nh), tuple(srows)),
         }
         self._n_relax = nh
         self._progs = {"main": main, "relaxed": relaxed}
@@ -629,11 +630,16 @@ class SafetyFilter:
         nan_guard = ca.if_else(_n_nonfinite(ca.vertcat(x, z, zl, zu)) == 0, 0, math.nan)
         return ca.Function("verify", [x, z, zl, zu, p], [xs, ca.vertcat(viol + nan_guard, kkt + nan_guard)])
 
-    def _data_fn(self, prog: dict[str, Any]) -> ca.Function:
+    def _data_fn(self, prog: dict[str, Any], structured: bool = False) -> ca.Function:
+        """The solver's data from ``p``: ``[vec(P); q; vec(G); h; lb; ub]``, or with ``structured``
+        the conic solver's form with the separable relaxation amounts (:func:`conic_solver`)."""
         p = self._sx["p"]
-        data = ca.vertcat(
-            ca.vec(prog["P"]), prog["q"], ca.vec(prog["G"]), prog["h"], prog["lbx"], prog["ubx"]
-        )
+        if structured and "sep" in prog:
+            Pd, ps, Gd, gs, _ = prog["sep"]
+            parts = [ca.vec(Pd), ps, prog["q"], ca.vec(Gd), gs]
+        else:
+            parts = [ca.vec(prog["P"]), prog["q"], ca.vec(prog["G"])]
+        data = ca.vertcat(*parts, prog["h"], prog["lbx"], prog["ubx"])
         return ca.Function("data", [p], [data])
 
     def _ipopt(self, prog: dict[str, Any], label: str) -> ca.Function:
@@ -702,10 +708,15 @@ class SafetyFilter:
         main = self._progs["main"]
         nw, n = self.n_w, prog["n"]
         P = ca.MX.sym("p", self._layout.size)
-        data = self._data_fn(prog)(P)
+        data = self._data_fn(prog, structured=backend == "ipm")(P)
         if backend == "ipm":
             solver = conic_solver(
-                n, len(self.rows), self._cone_dims, max_iter=self.tol.max_iter, tol=self.tol.solver
+                n,
+                len(self.rows),
+                self._cone_dims,
+                separable_rows=prog["sep"][4] if "sep" in prog else (),
+                max_iter=self.tol.max_iter,
+                tol=self.tol.solver,
             )
         else:
             solver = self._ipopt(prog, kind)
