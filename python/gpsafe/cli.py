@@ -256,7 +256,7 @@ def _campaign(args: argparse.Namespace) -> int:
     )
     if args.report_only:
         print(write_report(args.out, campaign))
-        return 0
+        return _campaign_errors(args.out, campaign)
     say = None if args.no_progress else (lambda s: print(s, flush=True))
     run = run_campaign(
         campaign,
@@ -273,7 +273,21 @@ def _campaign(args: argparse.Namespace) -> int:
         f"{run.out / 'report.md'}  ({run.ran} tasks run, {run.skipped} already done, {run.errors} errors, "
         f"{run.seconds:.1f} s; run id {run.run_id})"
     )
-    return 0
+    return _campaign_errors(args.out, campaign)
+
+
+def _campaign_errors(out: str, campaign: Any) -> int:
+    """1 (with each kind of failure on stderr) if a task of ``campaign`` failed, else 0: a campaign
+    whose tasks fail is not a result."""
+    from gpsafe.campaign.report import campaign_table, error_kinds
+
+    kinds = error_kinds(campaign_table(out, campaign))
+    for kind, count, first, _cells in kinds:
+        print(
+            f"gpsafe campaign: {count} task(s) failed with {kind}; first: {' '.join(first.split())[:300]}",
+            file=sys.stderr,
+        )
+    return 1 if kinds else 0
 
 
 def add_campaign(sub: Any) -> None:

@@ -2,7 +2,9 @@
 exact 95 % Clopper–Pearson interval, compared with the target violation probability ``rho``.
 
 Verdicts: **certified** (upper bound < ρ: the violation probability is below ρ at 95 %
-confidence), **refuted** (lower bound > ρ), **undecided** (the interval contains ρ: more seeds).
+confidence), **refuted** (lower bound > ρ), **undecided** (the interval contains ρ: more seeds),
+**error** (a task of the cell failed: the runs that did not fail are no certificate — a failure
+may hide exactly the unsafe case — so the cell has none until its errors are fixed).
 
 The target of a cell (:func:`cell_target`) is the ``ρ`` the user states; if none is stated, the
 ``ρ`` the method's ``ψ`` implies (Lemma 2.1.1 as a lower bound: ``B = 0`` and the information gain
@@ -117,6 +119,8 @@ class Certificate:
 
     @property
     def verdict(self) -> str:
+        if self.errors:
+            return "error"
         return verdict(self.violations, self.runs, self.rho)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -203,7 +204,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     lines += [
         f"A violation is {campaign.family.violation_text}. "
         "**certified**: the upper bound is below ρ; **refuted**: the lower bound is above ρ; "
-        "**undecided**: the interval contains ρ.",
+        "**undecided**: the interval contains ρ; **error**: a task of the cell failed (no certificate).",
         "",
         "| scenario | method | options | runs | violations | rate | 95 % interval | target ρ | verdict vs ρ | "
         "mean min h | worst min h | reached target | median time to target [s] | mean h | errors |",
@@ -234,6 +235,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs),
         "",
     ]
+    lines += error_lines(df)
     lines += ["## Options", ""]
     lines += [f"* `{k}` (default `{o.default}`): {o.help}" for k, o in campaign.family.all_options().items()]
     lines += [
@@ -248,5 +250,59 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     payload = [
         {**c.__dict__, "rate": c.rate, "interval": list(c.interval), "verdict": c.verdict} for c in certs
     ]
-    atomic_write(out / "certificates.json", lambda p: p.write_text(json.dumps(payload, indent=2)))
+    text = json.dumps(strict_json(payload), indent=2, allow_nan=False)  # null, never a bare NaN
+    atomic_write(out / "certificates.json", lambda p: p.write_text(text))
     return path
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, ±inf) as ``None``: strict JSON parsers reject
+    the bare ``NaN``/``Infinity`` Python's ``json`` writes by default."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return strict_json(obj.item())
+    return obj
+
+
+def error_kinds(df: Any) -> list[tuple[str, int, str, list[str]]]:
+    """``[(kind, tasks, first message, cells)]`` of the failed rows, in task-key order: the kind is
+    the exception's name (with its stage, e.g. ``data: ValueError``); the first message is the
+    first row's of that kind."""
+    if len(df) == 0:
+        return []
+    bad = df[df["error"].notna()].sort_values("key", kind="stable")
+    out: dict[str, list[Any]] = {}
+    for _, r in bad.iterrows():
+        msg = str(r["error"])
+        m = re.match(r"^((?:\w+: )?[A-Za-z_][\w.]*)(?::|$)", msg)
+        kind = m.group(1) if m else msg.split(":", 1)[0]
+        entry = out.setdefault(kind, [kind, 0, msg, []])
+        entry[1] += 1
+        cell = f"{r['scenario']} / {r['method']}"
+        if cell not in entry[3]:
+            entry[3].append(cell)
+    return [tuple(e) for e in out.values()]  # type: ignore[misc]
+
+
+def error_lines(df: Any) -> list[str]:
+    """The report's ``## Errors`` section: each kind of failure once, with its first message."""
+    kinds = error_kinds(df)
+    if not kinds:
+        return []
+    n = sum(k[1] for k in kinds)
+    lines = [
+        "## Errors",
+        "",
+        f"**{n} task(s) failed** (their cells have verdict **error**); the first message of each kind:",
+        "",
+    ]
+    for kind, count, first, cells in kinds:
+        shown = ", ".join(cells[:5]) + (f", … ({len(cells)} cells)" if len(cells) > 5 else "")
+        one_line = " ".join(first.split())
+        lines.append(f"* `{kind}` — {count} task(s), in {shown}: {one_line[:500]}")
+    return [*lines, ""]
