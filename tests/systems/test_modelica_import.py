@@ -258,3 +258,18 @@ def test_modelica_system_keeps_its_metadata_through_with_params():
     assert heavier.modelica is msd.modelica
     assert heavier.params.as_dict()["m"] == 3.0
     assert ca.depends_on(heavier.modelica.outputs["gap"], heavier.x)
+
+
+def test_modelica_model_in_a_package_folder(tmp_path):
+    """``Pkg.Model`` in a folder of .mo files; state min/max become the operating region."""
+    (tmp_path / "Lib.mo").write_text(
+        'package Lib\n  model Tank\n    parameter Real A(unit = "m2") = 2.0;\n    parameter Real k = 0.5;\n'
+        '    input Real q(min = 0, max = 1);\n    Real level(start = 1.0, min = 0, max = 3, unit = "m");\n'
+        "  equation\n    A * der(level) = q - k * sqrt(level);\n  end Tank;\nend Lib;\n"
+    )
+    tank = ControlAffineSystem.from_modelica(tmp_path, "Lib.Tank")
+    assert tank.name == "Lib_Tank" and tank.modelica.units == {"A": "m2", "level": "m"}
+    np.testing.assert_array_equal(tank.u_bounds, [[0.0, 1.0]])
+    np.testing.assert_array_equal(tank.x_region, [[0.0, 3.0]])
+    for level in (0.3, 1.0, 2.5):
+        assert tank.xdot([level], [0.4])[0] == pytest.approx((0.4 - 0.5 * np.sqrt(level)) / 2.0, rel=1e-15)

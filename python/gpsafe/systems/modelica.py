@@ -175,18 +175,13 @@ def _parse(files: list[Path], parser: Any) -> Any:
     return tree
 
 
-def _primary(node: Any) -> Any:
-    value = getattr(node, "value", node)
-    return value
-
-
 def _metadata(tree: Any, model: str, ast: Any, ptree: Any) -> dict[str, dict[str, Any]]:
     """Per variable of the flattened model: ``unit``, ``comment`` (strings, maybe empty)."""
     flat = ptree.flatten(tree, ast.ComponentRef.from_string(model))
     cls = next(iter(flat.classes.values()))
     out: dict[str, dict[str, Any]] = {}
     for name, sym in cls.symbols.items():
-        unit = _primary(sym.unit)
+        unit = getattr(sym.unit, "value", sym.unit)  # a Primary
         out[name] = {
             "unit": unit if isinstance(unit, str) else "",
             "comment": sym.comment if isinstance(sym.comment, str) else "",
@@ -252,6 +247,11 @@ def _solve_unknowns(
             rest = [j for j in range(len(w)) if j not in solved]
             block = ca.vertcat(*[eqs[i] for i in open_eqs])
             Wr = ca.vertcat(*[w[j] for j in rest])
+            if block.numel() != Wr.numel():
+                raise ModelicaError(
+                    f"model {model!r}: {block.numel()} equations left for {Wr.numel()} unknowns "
+                    f"({', '.join(labels[j] for j in rest)}): the model is structurally singular"
+                )
             A = ca.jacobian(block, Wr)
             b = -ca.substitute(block, Wr, ca.SX.zeros(Wr.shape))
             sol = ca.solve(A, b)
