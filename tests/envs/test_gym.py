@@ -104,3 +104,22 @@ def test_bad_setup_is_refused(acc):
     thesis = make("clf-hocbf-qp", pm, alphas=None)  # the thesis ACC: its own cost (4.22), no u_ref
     with pytest.raises(ValueError, match="cannot be called as safe"):
         SafetyFilterWrapper(_env(pm), thesis)
+
+
+@pytest.mark.parametrize("penalty", [0.0, 1e-4])
+def test_a_huge_action_is_clipped_and_the_reward_stays_finite(acc, penalty):
+    """Action 1e300 (was: reward NaN, 0 x an overflowed intervention): the agent's action is clipped
+    to the action space first, so the step equals the step with the box's bound (the reference)."""
+    pm, safe = acc
+    out = {}
+    for name, action in (("huge", 1e300), ("bound", None)):
+        env = SafetyFilterWrapper(_env(pm), safe, penalty=penalty)
+        env.reset(seed=5)
+        a = np.array([action if action is not None else env.action_space.high[0]])
+        out[name] = env.step(a)
+    (obs, r, *_, info), (obs_ref, r_ref, *_, info_ref) = out["huge"], out["bound"]
+    assert math.isfinite(r) and r == r_ref and math.isfinite(info["intervention"])
+    np.testing.assert_array_equal(obs, obs_ref)
+    assert info["intervention"] == info_ref["intervention"] and info["u_agent"][0] == 1e300
+    with pytest.raises(ValueError, match=r"action \(the filter's u_ref\) must be 1 finite values"):
+        env.step(np.array([math.inf]))

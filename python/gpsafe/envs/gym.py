@@ -126,8 +126,10 @@ class PlantEnv(gym.Env):
 
 
 class SafetyFilterWrapper(gym.Wrapper):
-    """Puts a safety filter between the agent and the environment: the agent's action is ``u_ref``,
-    the environment gets ``u = safe(x, u_ref, t)``.
+    """Puts a safety filter between the agent and the environment: the agent's action, clipped to
+    the action space (as :class:`PlantEnv` clips its input), is ``u_ref``; the environment gets
+    ``u = safe(x, u_ref, t)``. A non-finite action is a ``ValueError``; a huge finite one (1e300)
+    is clipped, so the intervention and the reward stay finite.
 
     ``info`` of every step has ``filter_status`` (``optimal``, ``relaxed``, ...), ``intervened``
     (the filter changed the action), ``intervention`` (``‖u − u_ref‖``), ``interventions`` (count in
@@ -204,7 +206,12 @@ class SafetyFilterWrapper(gym.Wrapper):
             raise RuntimeError("call reset() before step()")
         x = self._state(self._obs)
         u_agent = np.asarray(action, dtype=float).reshape(-1)
-        u = self.safe(x, u_agent, t=self._k * self.dt)
+        space = self.env.action_space
+        if u_agent.size != space.shape[0] or not np.isfinite(u_agent).all():
+            raise ValueError(
+                f"action (the filter's u_ref) must be {space.shape[0]} finite values, got {action!r}"
+            )
+        u = self.safe(x, np.clip(u_agent, space.low, space.high), t=self._k * self.dt)
         s = self.safe.info()
         self.interventions += int(s["intervened"])
         obs, reward, terminated, truncated, info = self.env.step(u.astype(self.env.action_space.dtype))
