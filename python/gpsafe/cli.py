@@ -100,9 +100,30 @@ def _add_model_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _export_controller(args: argparse.Namespace) -> int:
+    """``--controller MODULE:FACTORY OUT.fmu``: the controller FMU of gpsafe.deploy."""
+    from gpsafe._factory import FactoryError, call_factory
+    from gpsafe.deploy import export_controller_fmu
+
+    if args.out is not None or args.model is not None:
+        raise SystemExit("with --controller give only the output file (and no --model)")
+    try:
+        made = call_factory(args.controller, "--controller")
+    except FactoryError as exc:
+        raise SystemExit(str(exc)) from exc
+    try:
+        path = export_controller_fmu(made, args.name, reference=args.reference)
+    except (TypeError, ValueError) as exc:
+        raise SystemExit(f"--controller {args.controller}: {exc}") from exc
+    print(path)
+    return 0
+
+
 def _export_fmu(args: argparse.Namespace) -> int:
     from gpsafe.fmu import export_fmu
 
+    if args.controller is not None:
+        return _export_controller(args)
     system, x0, units, out = _model_and_out(args)
     path = export_fmu(system, out, x0=x0, fault=args.fault, units=units, cs_max_step=args.cs_max_step)
     print(path)
@@ -124,6 +145,18 @@ def add_export_fmu(sub: Any) -> None:
     _add_model_options(p)
     p.add_argument(
         "--cs-max-step", type=float, default=1e-3, help="largest RK4 sub-step in Co-Simulation [s]"
+    )
+    p.add_argument(
+        "--controller",
+        metavar="MODULE:FACTORY",
+        help="export a controller instead (a Co-Simulation FMU, docs/deploy.md): factory() returns "
+        "gpsafe.safety_filter(...) or a SafeController; NAME is then the output file",
+    )
+    p.add_argument(
+        "--reference",
+        choices=("auto", "input", "internal"),
+        default="auto",
+        help="with --controller: u_ref as an FMU input, or the controller's own reference compiled in",
     )
     p.set_defaults(func=_export_fmu)
 

@@ -47,6 +47,7 @@ __all__ = [
     "content_guid",
     "copy_runtime",
     "export_fmu",
+    "log_categories",
     "write_archive",
 ]
 
@@ -206,13 +207,7 @@ def _model_description(
         ud = ET.SubElement(root, "UnitDefinitions")
         for u in used_units:
             ET.SubElement(ud, "Unit", {"name": u})
-    cats = ET.SubElement(root, "LogCategories")
-    for name, doc in (
-        ("logStatusWarning", "warnings"),
-        ("logStatusError", "errors (always on unless switched off)"),
-        ("logAll", "every FMI call (needs loggingOn)"),
-    ):
-        ET.SubElement(cats, "Category", {"name": name, "description": doc})
+    log_categories(root)
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _fmt(DEFAULT_STOP_TIME)})
     mv = ET.SubElement(root, "ModelVariables")
 
@@ -306,6 +301,17 @@ def _model_description(
             init, "Unknown", {"index": str(n + i + 1), "dependencies": " ".join(map(str, sorted(ini)))}
         )
     return root
+
+
+def log_categories(root: ET.Element) -> None:
+    """The LogCategories of the shared runtime (``fmus/fmi2_common.h``)."""
+    cats = ET.SubElement(root, "LogCategories")
+    for name, doc in (
+        ("logStatusWarning", "warnings"),
+        ("logStatusError", "errors (always on unless switched off)"),
+        ("logAll", "every FMI call (needs loggingOn)"),
+    ):
+        ET.SubElement(cats, "Category", {"name": name, "description": doc})
 
 
 def _xml_bytes(root: ET.Element) -> bytes:
