@@ -122,22 +122,37 @@ GPSAFE_EXPORT_{name} int {name}(const casadi_real** arg, casadi_real** res, casa
       mean[p] += w[i + (long)p * N] * {name}_alpha[i];
     }}
   }}
-  /* V = L^-1 C in place (forward substitution, L packed by rows) */
+  /* V = L^-1 C in place (forward substitution, L packed by rows; four partial sums per dot product) */
   for (p = 0; p < P; ++p) {{
     double* v = w + (long)p * N;
     long o = 0;
     for (i = 0; i < N; ++i) {{
-      acc = v[i];
-      for (j = 0; j < i; ++j) acc -= {name}_L[o + j] * v[j];
-      v[i] = acc / {name}_L[o + i];
+      const double* l = {name}_L + o;
+      double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+      for (j = 0; j + 3 < i; j += 4) {{
+        s0 += l[j] * v[j];
+        s1 += l[j + 1] * v[j + 1];
+        s2 += l[j + 2] * v[j + 2];
+        s3 += l[j + 3] * v[j + 3];
+      }}
+      for (; j < i; ++j) s0 += l[j] * v[j];
+      v[i] = (v[i] - ((s0 + s1) + (s2 + s3))) / l[i];
       o += i + 1;
     }}
   }}
   for (a = 0; a < P; ++a)
     for (b = 0; b < P; ++b) {{
-      acc = 0.0;
-      for (i = 0; i < N; ++i) acc += w[i + (long)a * N] * w[i + (long)b * N];
-      cov[a + b * P] = (a == b ? {name}_sf2[a] : 0.0) - acc;
+      const double* va = w + (long)a * N;
+      const double* vb = w + (long)b * N;
+      double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+      for (i = 0; i + 3 < N; i += 4) {{
+        s0 += va[i] * vb[i];
+        s1 += va[i + 1] * vb[i + 1];
+        s2 += va[i + 2] * vb[i + 2];
+        s3 += va[i + 3] * vb[i + 3];
+      }}
+      for (; i < N; ++i) s0 += va[i] * vb[i];
+      cov[a + b * P] = (a == b ? {name}_sf2[a] : 0.0) - ((s0 + s1) + (s2 + s3));
     }}
   for (p = 0; p < P; ++p) {{ /* floor at the rounding resolution of prior - q (gpsafe::variance_resolution) */
     prior = {name}_sf2[p];
