@@ -148,11 +148,12 @@ class MuJoCoPlant:
         self.t = 0.0
         self.x = self._read()
         self.n_physics_steps = 0
-        # the warnings after which MuJoCo resets its data (the step did not happen)
-        self._bad = {
-            int(getattr(mj.mjtWarning, w)): w.removeprefix("mjWARN_")
-            for w in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL")
-        }
+        # the warnings after which MuJoCo resets its data (the step did not happen); a live view
+        names = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC", "mjWARN_BADCTRL")
+        self._bad_names = [w.removeprefix("mjWARN_") for w in names]
+        self._bad = np.array([int(getattr(mj.mjtWarning, w)) for w in names])
+        self._warnings = self.data.warning.number
+        self._last: tuple[float, int] = (math.nan, 0)  # (dt, steps) of the last advance
 
     @staticmethod
     def _names(names: Sequence[str], what: str) -> tuple[str, ...]:
@@ -218,14 +219,16 @@ class MuJoCoPlant:
             )
         if not np.isfinite(uv).all():
             raise ValueError(f"u must be finite, got {uv}")
-        k = self._steps(dt)
+        k = self._last[1] if isinstance(dt, float) and dt == self._last[0] else self._steps(dt)
+        self._last = (dt, k)
         d = self.data
-        before = {w: int(d.warning[w].number) for w in self._bad}
+        before = self._warnings[self._bad]
         d.ctrl[:] = uv
         self._mj.mj_step(self.model, d, nstep=k)
         self.n_physics_steps += k
-        hit = [name for w, name in self._bad.items() if int(d.warning[w].number) != before[w]]
-        if hit:
+        after = self._warnings[self._bad]
+        if (after != before).any():
+            hit = [n for n, b, a in zip(self._bad_names, before, after, strict=True) if a != b]
             raise PlantError(
                 f"MuJoCo found the simulation unstable on [{self.t:g}, {self.t + dt:g}] (warning "
                 f"{', '.join(hit)}: a NaN, inf or huge value; MuJoCo reset its data): a smaller timestep "
