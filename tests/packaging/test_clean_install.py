@@ -33,9 +33,9 @@ def _norm(name: str) -> str:
 def _closure(requirements: list[str]) -> set[str]:
     """Normalised names of the installed distributions these requirements pull in (markers evaluated)."""
     seen: set[str] = set()
-    todo = [(Requirement(r), ()) for r in requirements]
+    todo = [Requirement(r) for r in requirements]
     while todo:
-        req, _ = todo.pop()
+        req = todo.pop()
         name = _norm(req.name)
         extras = set(req.extras)
         key = name + "[" + ",".join(sorted(extras)) + "]"
@@ -51,7 +51,7 @@ def _closure(requirements: list[str]) -> set[str]:
             sub = Requirement(text)
             envs = [{"extra": e} for e in extras] or [{"extra": ""}]
             if sub.marker is None or any(sub.marker.evaluate(env) for env in envs):
-                todo.append((sub, ()))
+                todo.append(sub)
     return {s for s in seen if "[" not in s}
 
 
