@@ -79,6 +79,16 @@ def _joint_names(m: Any, mujoco: Any) -> tuple[list[str], list[str]]:
     return qpos, qvel
 
 
+def _finite_vector(value: Any, names: tuple[str, ...], what: str) -> np.ndarray:
+    """``value`` as a float vector of ``len(names)`` finite entries, else a ValueError naming ``what``."""
+    v = np.asarray(value, dtype=float).reshape(-1)
+    if v.size != len(names):
+        raise ValueError(f"{what} must have {len(names)} entries ({', '.join(names)}), got {v.size}")
+    if not np.isfinite(v).all():
+        raise ValueError(f"{what} must be finite, got {v}")
+    return v
+
+
 class MuJoCoPlant:
     """A MuJoCo model under zero-order hold of ``ctrl``.
 
@@ -189,13 +199,7 @@ class MuJoCoPlant:
 
     def reset(self, x0: Any, t0: float = 0.0) -> np.ndarray:
         """Fresh ``MjData`` state ``x0`` at time ``t0`` (``mj_resetData``, the state written, ``mj_forward``)."""
-        x = np.asarray(x0, dtype=float).reshape(-1)
-        if x.size != self.n_states:
-            raise ValueError(
-                f"x0 must have {self.n_states} entries ({', '.join(self.state_names)}), got {x.size}"
-            )
-        if not np.isfinite(x).all():
-            raise ValueError(f"x0 must be finite, got {x}")
+        x = _finite_vector(x0, self.state_names, "x0")
         if not math.isfinite(t0):
             raise ValueError(f"t0 must be finite, got {t0!r}")
         mj, m, d = self._mj, self.model, self.data
@@ -212,13 +216,7 @@ class MuJoCoPlant:
 
     def advance(self, u: Any, dt: float) -> np.ndarray:
         """Hold ``ctrl = u`` over ``[t, t + dt]`` (``dt / timestep`` MuJoCo steps); returns ``x(t + dt)``."""
-        uv = np.asarray(u, dtype=float).reshape(-1)
-        if uv.size != self.n_inputs:
-            raise ValueError(
-                f"u must have {self.n_inputs} entries ({', '.join(self.input_names)}), got {uv.size}"
-            )
-        if not np.isfinite(uv).all():
-            raise ValueError(f"u must be finite, got {uv}")
+        uv = _finite_vector(u, self.input_names, "u")
         k = self._last[1] if isinstance(dt, float) and dt == self._last[0] else self._steps(dt)
         self._last = (dt, k)
         d = self.data

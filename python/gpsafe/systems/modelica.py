@@ -574,32 +574,27 @@ def _build(
             continue
         out_exprs[n] = expr
 
-    if u_bounds is None:
-        env = (p_mx, [numeric[label(q)] for q in mo.parameters])
-        u_bounds = np.array(
+    env = (p_mx, [numeric[label(q)] for q in mo.parameters])
+
+    def box(variables: dict[str, Any], names: list[str]) -> np.ndarray:
+        """The ``min``/``max`` attributes of ``names`` (numbers, or expressions of the parameters)."""
+        return np.array(
             [
                 [
-                    _float(input_vars[n].min, f"min of {n!r}", env),
-                    _float(input_vars[n].max, f"max of {n!r}", env),
+                    _float(variables[n].min, f"min of {n!r}", env),
+                    _float(variables[n].max, f"max of {n!r}", env),
                 ]
-                for n in u_names
+                for n in names
             ]
         )
+
+    if u_bounds is None:
+        u_bounds = box(input_vars, u_names)
         if np.all(~np.isfinite(u_bounds)):
             u_bounds = None
     if x_region is None:
-        env = (p_mx, [numeric[label(q)] for q in mo.parameters])
-        box = np.array(
-            [
-                [
-                    _float(state_vars[n].min, f"min of {n!r}", env),
-                    _float(state_vars[n].max, f"max of {n!r}", env),
-                ]
-                for n in order
-            ]
-        )
-        x_region = box if np.isfinite(box).any() else None
-    env = (p_mx, [numeric[label(q)] for q in mo.parameters])
+        region = box(state_vars, order)
+        x_region = region if np.isfinite(region).any() else None
     x0 = np.array([_float(state_vars[n].start, f"the start of state {n!r}", env) for n in order])
     return ModelicaModel(
         x=x,
