@@ -2,7 +2,8 @@
 
 * :class:`PlantEnv` — a ``gymnasium.Env`` whose dynamics are any gpsafe plant: the user's
   :class:`~gpsafe.systems.ControlAffineSystem` integrated natively (:meth:`PlantEnv.from_system`)
-  or an FMU (:class:`~gpsafe.fmu.FMUPlant`), with the user's reward and termination;
+  an FMU (:class:`~gpsafe.fmu.FMUPlant`) or a MuJoCo model (:class:`~gpsafe.sim.MuJoCoPlant`), with
+  the user's reward and termination;
 * :class:`SafetyFilterWrapper` — the agent's action is the filter's ``u_ref``; the environment
   receives the safe input; ``info`` reports the filter status and the intervention.
 

@@ -37,7 +37,8 @@ class PlantEnv(gym.Env):
     ----------
     plant:
         A :class:`~gpsafe.sim.Plant` (``reset(x0)``, ``advance(u, dt)``): a
-        :class:`~gpsafe.sim.native.NativePlant`, an :class:`~gpsafe.fmu.FMUPlant` ...
+        :class:`~gpsafe.sim.native.NativePlant`, an :class:`~gpsafe.fmu.FMUPlant`, a
+        :class:`~gpsafe.sim.MuJoCoPlant` ...
     u_bounds:
         ``(low, high)`` of the input (the action space); must be finite.
     x0:
