@@ -48,7 +48,9 @@ static double gpsafe_ipm_soc_det(const double* v, int k) {
 /* smallest eigenvalue-like margin of v in the block: v_i (linear) or v0 - |v1| (SOC) */
 static double gpsafe_ipm_min_margin(const gpsafe_ipm_blocks* B, const double* v) {
   double m = INFINITY;
-  for (int b = 0; b < B->nb; ++b) {
+  for (int i = 0; i < B->nlin; ++i) /* the linear entries first (blocks 0..nlin-1 are rows 0..nlin-1) */
+    if (!(v[i] >= m)) m = v[i];
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     double e;
     if (B->soc[b]) {
@@ -64,13 +66,13 @@ static double gpsafe_ipm_min_margin(const gpsafe_ipm_blocks* B, const double* v)
 }
 
 static void gpsafe_ipm_add_e(const gpsafe_ipm_blocks* B, double* v, double t) {
-  for (int b = 0; b < B->nb; ++b) v[B->off[b]] += t;
+  for (int i = 0; i < B->nlin; ++i) v[i] += t;
+  for (int b = B->nlin; b < B->nb; ++b) v[B->off[b]] += t;
 }
 
-/* v := W v (inv = 0) or W^{-1} v (inv = 1), blockwise */
-static void gpsafe_ipm_apply(const gpsafe_ipm_blocks* B, const gpsafe_ipm_scaling* S, double* v, int inv) {
-  if (!S) return; /* the identity (the starting point's system) */
-  for (int b = 0; b < B->nb; ++b) {
+/* v := W v (inv = 0) or W^{-1} v (inv = 1) on the cone blocks only */
+static void gpsafe_ipm_apply_cones(const gpsafe_ipm_blocks* B, const gpsafe_ipm_scaling* S, double* v, int inv) {
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     if (!B->soc[b]) {
       v[o] *= inv ? S->wi[o] : S->w[o];
@@ -92,9 +94,18 @@ static void gpsafe_ipm_apply(const gpsafe_ipm_blocks* B, const gpsafe_ipm_scalin
   }
 }
 
+/* v := W v (inv = 0) or W^{-1} v (inv = 1), blockwise; S NULL: the identity (the start's system) */
+static void gpsafe_ipm_apply(const gpsafe_ipm_blocks* B, const gpsafe_ipm_scaling* S, double* v, int inv) {
+  if (!S) return;
+  const double* f = inv ? S->wi : S->w;
+  for (int i = 0; i < B->nlin; ++i) v[i] *= f[i];
+  gpsafe_ipm_apply_cones(B, S, v, inv);
+}
+
 /* Jordan product r = u o v */
 static void gpsafe_ipm_jprod(const gpsafe_ipm_blocks* B, const double* u, const double* v, double* r) {
-  for (int b = 0; b < B->nb; ++b) {
+  for (int i = 0; i < B->nlin; ++i) r[i] = u[i] * v[i];
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     if (!B->soc[b]) {
       r[o] = u[o] * v[o];
@@ -109,7 +120,8 @@ static void gpsafe_ipm_jprod(const gpsafe_ipm_blocks* B, const double* u, const 
 
 /* r = lambda \ d: solves lambda o r = d (lambda in the interior) */
 static void gpsafe_ipm_jdiv(const gpsafe_ipm_blocks* B, const double* lam, const double* d, double* r) {
-  for (int b = 0; b < B->nb; ++b) {
+  for (int i = 0; i < B->nlin; ++i) r[i] = d[i] / lam[i];
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     if (!B->soc[b]) {
       r[o] = d[o] / lam[o];
@@ -127,7 +139,12 @@ static void gpsafe_ipm_jdiv(const gpsafe_ipm_blocks* B, const double* lam, const
 /* largest alpha in [0, amax] with v + alpha d in the cone (v in the interior) */
 static double gpsafe_ipm_step(const gpsafe_ipm_blocks* B, const double* v, const double* d, double amax) {
   double a = amax;
-  for (int b = 0; b < B->nb; ++b) {
+  for (int i = 0; i < B->nlin; ++i)
+    if (d[i] < 0.0) {
+      const double t = -v[i] / d[i];
+      if (t < a) a = t;
+    }
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     if (!B->soc[b]) {
       if (d[o] < 0.0) {
@@ -172,7 +189,13 @@ static double gpsafe_ipm_step(const gpsafe_ipm_blocks* B, const double* v, const
 /* NT scaling and lambda = W z; returns 0 on failure (not in the interior) */
 static int gpsafe_ipm_nt(const gpsafe_ipm_blocks* B, const double* s, const double* z, gpsafe_ipm_scaling* S,
                          double* lam) {
-  for (int b = 0; b < B->nb; ++b) {
+  for (int i = 0; i < B->nlin; ++i) {
+    if (!(s[i] > 0.0 && z[i] > 0.0)) return 0;
+    S->w[i] = sqrt(s[i] / z[i]);
+    S->wi[i] = 1.0 / S->w[i];
+    lam[i] = S->w[i] * z[i]; /* W z */
+  }
+  for (int b = B->nlin; b < B->nb; ++b) {
     const int o = B->off[b], k = B->off[b + 1] - o;
     if (!B->soc[b]) {
       if (!(s[o] > 0.0 && z[o] > 0.0)) return 0;
@@ -197,7 +220,7 @@ static int gpsafe_ipm_nt(const gpsafe_ipm_blocks* B, const double* s, const doub
     for (int i = 1; i < k; ++i) S->w[o + i] = (s[o + i] / ns - z[o + i] / nz) / (2.0 * gamma) / nv;
     for (int i = 0; i < k; ++i) lam[o + i] = z[o + i];
   }
-  gpsafe_ipm_apply(B, S, lam, 0);
+  gpsafe_ipm_apply_cones(B, S, lam, 0); /* W z (the linear entries are done) */
   return 1;
 }
 
@@ -348,11 +371,19 @@ static int gpsafe_ipm_factor(const gpsafe_ipm_problem* R, const gpsafe_ipm_block
                              gpsafe_ipm_scratch* X) {
   const int nd = R->nd, ns = R->ns, m = R->m;
   double* Gt = X->Gt;
-  for (int j = 0; j < nd; ++j) {
-    for (int i = 0; i < m; ++i) X->col[i] = R->G[(long long)i * nd + j];
-    gpsafe_ipm_apply(B, S, X->col, 1);
-    for (int i = 0; i < m; ++i) Gt[(long long)i * nd + j] = X->col[i];
+  const int nlin = B->nlin;
+  for (int i = 0; i < nlin; ++i) { /* linear rows: one factor each */
+    const double f = S ? S->wi[i] : 1.0;
+    const double* g = R->G + (long long)i * nd;
+    double* gt = Gt + (long long)i * nd;
+    for (int j = 0; j < nd; ++j) gt[j] = g[j] * f;
   }
+  if (m > nlin)
+    for (int j = 0; j < nd; ++j) { /* cones: column by column */
+      for (int i = nlin; i < m; ++i) X->col[i] = R->G[(long long)i * nd + j];
+      if (S) gpsafe_ipm_apply_cones(B, S, X->col, 1);
+      for (int i = nlin; i < m; ++i) Gt[(long long)i * nd + j] = X->col[i];
+    }
   for (int i = 0; i < m; ++i) X->gts[i] = R->sc[i] >= 0 ? R->sv[i] : 0.0;
   gpsafe_ipm_apply(B, S, X->gts, 1);
   for (int c = 0; c < ns; ++c) {

@@ -36,18 +36,16 @@ _SOURCE_DIRS = ("gpsafe.control.program",)  # where the wheel installs cpp/conic
 
 
 def _core_file(name: str) -> str:
-    """``cpp/conic/<name>`` as installed in the package (wheel), else from the source tree (editable)."""
-    try:
-        res = resources.files(_SOURCE_DIRS[0]).joinpath(name)
-        if res.is_file():
-            return res.read_text()
-    except (ModuleNotFoundError, FileNotFoundError):  # pragma: no cover - not a package
-        pass
+    """``cpp/conic/<name>``: from the source tree when running from one (an editable install reads
+    the file being edited), else as installed inside the package (the wheel: CMake installs it)."""
     repo = Path(__file__).resolve().parents[4] / "cpp" / "conic" / name
     if repo.is_file():
         return repo.read_text()
+    res = resources.files(_SOURCE_DIRS[0]).joinpath(name)
+    if res.is_file():
+        return res.read_text()
     raise FileNotFoundError(
-        f"the conic solver source {name} is neither installed with gpsafe nor in a source tree ({repo})"
+        f"the conic solver source {name} is neither in a source tree ({repo}) nor installed with gpsafe"
     )
 
 
