@@ -111,15 +111,16 @@ def register_external_source(symbol: str, source: str) -> None:
     _EXTERNAL_SOURCES[symbol] = source
 
 
-def casadi_source(functions: Sequence[ca.Function]) -> str:
+def casadi_source(functions: Sequence[ca.Function], stem: str = "gen") -> str:
     """C for CasADi ``functions``: one file with everything they call, including the registered
-    sources of the external functions they call (compilable on its own, no CasADi needed)."""
+    sources of the external functions they call (compilable on its own, no CasADi needed).
+    ``stem`` (a C identifier) prefixes CasADi's file-level helpers (``<stem>_casadi_version``, ...)."""
     with tempfile.TemporaryDirectory() as tmp:
-        gen = ca.CodeGenerator("gen.c", {"with_header": False})
+        gen = ca.CodeGenerator(f"{stem}.c", {"with_header": False})
         for fn in functions:
             gen.add(fn)
         gen.generate(tmp + os.sep)
-        source = (Path(tmp) / "gen.c").read_text()
+        source = (Path(tmp) / f"{stem}.c").read_text()
     extra = [src for sym, src in _EXTERNAL_SOURCES.items() if f"{sym}(" in source]
     return source + "".join(extra)
 

@@ -159,3 +159,37 @@ def test_refusals_name_the_reason():
     big = GaussianProcess(length_scale=[1.0, 1.0], noise_std=0.1).fit(Xb, np.sin(Xb[:, 0]))
     with pytest.raises(ValueError, match=f"{MAX_POINTS + 1} training points"):
         deployment(safety_filter(cart, h=5.0 - x[0], method="gp-hocbf", psi=2.0, gp=big))
+
+
+def test_two_controllers_link_into_one_program(tmp_path):
+    """Two filters of one program shape share the solver instance in Python; their libraries rename
+    it privately, so both link into one object (and each gives its own answer)."""
+    cart, x = _cart()
+    a = deployment(safety_filter(cart, h=5.0 - x[0]), "wall_a")
+    b = deployment(safety_filter(cart, h=3.0 - x[0]), "wall_b")
+    export_c(a, tmp_path / "a")
+    export_c(b, tmp_path / "b")
+    cc = shutil.which("cc") or shutil.which("gcc")
+    files = [
+        str(tmp_path / d / f"gpsafe_{n}{s}.c")
+        for d, n in (("a", "wall_a"), ("b", "wall_b"))
+        for s in ("", "_casadi")
+    ]
+    so = tmp_path / "both.so"
+    build = subprocess.run(
+        [cc, "-O1", "-shared", "-fPIC", "-DCASADI_SYMBOL_EXPORT=", *files, "-o", str(so), "-lm"],
+        capture_output=True,
+        text=True,
+    )
+    assert build.returncode == 0, build.stderr[-2000:]
+    lib = ctypes.CDLL(str(so))
+    outs = []
+    for name in ("wall_a", "wall_b"):
+        lib[f"gpsafe_{name}_work_size"].restype = ctypes.c_size_t
+        work = ctypes.create_string_buffer(lib[f"gpsafe_{name}_work_size"]())
+        assert lib[f"gpsafe_{name}_init"](work) == 0
+        outs.append(_call_step(lib, name, work, [2.5, 1.0], [2.0], 0.0))
+    ua, ub = outs[0][1][0], outs[1][1][0]
+    assert ua == pytest.approx(a.evaluate([2.5, 1.0], [2.0], 0.0, a.s0)[0][0], abs=1e-12)
+    assert ub == pytest.approx(b.evaluate([2.5, 1.0], [2.0], 0.0, b.s0)[0][0], abs=1e-12)
+    assert ub < ua  # the nearer wall brakes harder

@@ -27,6 +27,7 @@ controller's state (what an FMU's ``fmi2GetFMUstate`` takes).
 from __future__ import annotations
 
 import os
+import re
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
@@ -341,8 +342,36 @@ def library_sources(dep: Deployment, *, with_model: bool = False) -> dict[str, s
     return {
         f"gpsafe_{dep.name}.h": _header(dep),
         f"gpsafe_{dep.name}.c": _source(dep),
-        f"gpsafe_{dep.name}_casadi.c": _cc.casadi_source(fns),
+        f"gpsafe_{dep.name}_casadi.c": _private_externals(
+            _cc.casadi_source(fns, f"gpsafe_{dep.name}_casadi"), dep.name
+        ),
     }
+
+
+_EXTERNAL_SUFFIXES = ("", "_n_in", "_n_out", "_sparsity_in", "_sparsity_out", "_work")
+
+
+def _private_externals(source: str, name: str) -> str:
+    """The external functions in ``source`` (conic solver instances, GP posteriors: named by their
+    shape or data, shared between controllers in the Python process) renamed ``gpsafe_<name>_…``,
+    so several exported controllers link into one program."""
+    syms = sorted(set(re.findall(r"\b(gpsafe_(?:ipm|gp)_[0-9a-f]{12})\(", source)))
+    lines = [
+        f"#define {s}{suf} gpsafe_{name}_{s[len('gpsafe_') :]}{suf}"
+        for s in syms
+        for suf in _EXTERNAL_SUFFIXES
+    ]
+    private = [
+        f"#define CASADI_CODEGEN_PREFIX gpsafe_{name}_",
+        f"#define CODEGEN_PREFIX gpsafe_{name}_",
+        *lines,
+    ]
+    return (
+        "/* CasADi's helpers and the externals private to this library */\n"
+        + "\n".join(private)
+        + "\n"
+        + source
+    )
 
 
 def export_c(
