@@ -233,3 +233,49 @@ def test_cli_export_fmu_controller(tmp_path, capsys):
     assert validate_fmu(str(out)) == []
     with pytest.raises(SystemExit, match="SafeController"):
         main(["export-fmu", "--controller", f"{tmp_path / 'my_filter.py'}:not_a_controller", str(out)])
+
+
+def _libcosim_loop(plant_fmu, controller_fmu, steps, dt, states, inputs):
+    """The same two FMUs under libcosim (OSP's C++ co-simulation library, FMI Library importer):
+    its fixed-step master is a Jacobi scheme."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_step_size(round(dt * 1e9))
+    p = ex.add_local_slave(CosimLocalSlave(str(plant_fmu), "plant"))
+    c = ex.add_local_slave(CosimLocalSlave(str(controller_fmu), "ctrl"))
+    pv = {v.name.decode(): v.reference for v in ex.slave_variables(p)}
+    cv = {v.name.decode(): v.reference for v in ex.slave_variables(c)}
+    for nm in states:
+        ex.connect_real_variables(p, pv[nm], c, cv[nm])
+    for nm in inputs:
+        ex.connect_real_variables(c, cv[nm], p, pv[nm])
+    obs = CosimObserver.create_last_value()
+    ex.add_observer(obs)
+    X = []
+    for _ in range(steps):
+        ex.step()
+        X.append(obs.last_real_values(p, [pv[nm] for nm in states]))
+    return np.array(X)  # the states after each step
+
+
+def test_a_second_importer_libcosim_runs_the_same_fmus(tmp_path):
+    """libcosim (if installed) co-simulates the plant and controller FMUs; its master is Jacobi,
+    so it is compared with fmpy driving the same FMUs with master='jacobi' (1e-12): the controller
+    FMU behaves the same under two FMI importers. (The exact sampled loop needs the Gauss-Seidel
+    order, which libcosim's fixed-step algorithm does not offer.)"""
+    pytest.importorskip("libcosimpy")
+    cart, x = _cart()
+    safe = safety_filter(cart, h=5.0 - x[0], reference=lambda t, x: 2.0)
+    pf = export_fmu(cart, tmp_path / "cart.fmu", cs_max_step=1e-3)
+    cf = export_controller_fmu(safe, tmp_path / "filter.fmu", name="cart_lc")
+    steps, dt = 300, 0.01
+    Xl = _libcosim_loop(pf, cf, steps, dt, ["p", "v"], ["u1"])
+    res = cosimulate(pf, cf, steps * dt, dt, master="jacobi")
+    assert np.abs(Xl - res["x"][1:]).max() <= 1e-12 * (np.abs(res["x"]).max() + 1.0)
+    assert np.ptp(res["u"]) > 1.0 and res["x"][:, 0].max() <= 5.0 + 1e-6  # it braked, at the wall
+    gs = cosimulate(pf, cf, steps * dt, dt)
+    assert np.abs(gs["x"] - res["x"]).max() > 1e-6  # the one-step delay is a different loop

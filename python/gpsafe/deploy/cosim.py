@@ -78,6 +78,7 @@ def cosimulate(
     plant_parameters: Mapping[str, float] | None = None,
     controller_parameters: Mapping[str, float] | None = None,
     plant_inputs: Callable[[float], Mapping[str, float]] | None = None,
+    master: str = "gauss-seidel",
 ) -> dict[str, Any]:
     """Run the closed loop (see the module doc) for ``round(t_final / dt)`` steps.
 
@@ -85,9 +86,15 @@ def cosimulate(
     controller FMU has reference inputs; ``detect_at``: the fault-detection signal turns 1 at that
     time (controllers with a ``fault_detected`` input); ``plant_inputs(t) -> {name: value}``: other
     inputs of the plant at each step (e.g. the fault gains ``theta_<input>`` of a plant exported with
-    ``fault="inputs"``).  Returns ``t`` (steps + 1), ``x``
+    ``fault="inputs"``).  ``master="jacobi"``: every FMU steps, then every connection is updated
+    (what fixed-step masters such as libcosim's and fmpy's SSP simulation do): the plant then holds
+    over step ``k`` the controller's output after its step ``k - 1`` (a one-step input delay; over
+    step 0 the output at initialization).  Returns ``t`` (steps + 1), ``x``
     (steps + 1 × n), ``u`` (steps × m), ``status`` (steps, the Integer codes) and
     ``diagnostics`` (name → steps values)."""
+    if master not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"master must be 'gauss-seidel' or 'jacobi', got {master!r}")
+    jacobi = master == "jacobi"
     if not (math.isfinite(dt) and dt > 0 and math.isfinite(t_final) and t_final >= 0):
         raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
     steps = round(t_final / dt)
@@ -124,25 +131,40 @@ def cosimulate(
         S = np.zeros(steps, dtype=int)
         D = np.zeros((steps, len(diags)))
         ref_fn: Callable[[float, np.ndarray], Any] | None = u_ref if callable(u_ref) else None
-        for k in range(steps):
-            t = k * dt
-            x = np.asarray(plant.fmu.getReal(vr_px), dtype=float)
-            X[k] = x
+
+        def controller_inputs(t: float, x: np.ndarray) -> None:
             ctrl.fmu.setReal(vr_cx, x.tolist())
             if refs:
                 r = ref_fn(t, x) if ref_fn is not None else u_ref
                 ctrl.fmu.setReal(vr_cr, [float(v) for v in np.asarray(r, dtype=float).reshape(-1)])
             if det:
                 ctrl.fmu.setReal(vr_cd, [1.0 if detect_at is not None and t >= detect_at else 0.0])
-            U[k] = ctrl.fmu.getReal(vr_cu)
-            S[k] = ctrl.fmu.getInteger(vr_cs)[0]
-            D[k] = ctrl.fmu.getReal(vr_cg)
-            plant.fmu.setReal(vr_pu, U[k].tolist())
+
+        def controller_outputs() -> tuple[list[float], int, list[float]]:
+            return ctrl.fmu.getReal(vr_cu), ctrl.fmu.getInteger(vr_cs)[0], ctrl.fmu.getReal(vr_cg)
+
+        if jacobi:  # the exchange after initialization
+            controller_inputs(0.0, np.asarray(plant.fmu.getReal(vr_px), dtype=float))
+            held = controller_outputs()
+            plant.fmu.setReal(vr_pu, list(held[0]))
+        for k in range(steps):
+            t = k * dt
+            x = np.asarray(plant.fmu.getReal(vr_px), dtype=float)
+            X[k] = x
+            if not jacobi:
+                controller_inputs(t, x)
+                held = controller_outputs()
+                plant.fmu.setReal(vr_pu, list(held[0]))
+            U[k], S[k], D[k] = held
             if plant_inputs is not None:
                 extra = plant_inputs(t)
                 plant.fmu.setReal(plant.vr(list(extra)), [float(v) for v in extra.values()])
             ctrl.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
             plant.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=dt)
+            if jacobi:  # outputs after the step, then every connection at once
+                held = controller_outputs()
+                controller_inputs(t + dt, np.asarray(plant.fmu.getReal(vr_px), dtype=float))
+                plant.fmu.setReal(vr_pu, list(held[0]))
         X[steps] = plant.fmu.getReal(vr_px)
     finally:
         ctrl.close()
