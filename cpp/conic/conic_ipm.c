@@ -887,7 +887,7 @@ static void gpsafe_ipm_carve(const gpsafe_ipm_dims* D, gpsafe_ipm_arena* A, gpsa
   double** pern[] = {&X->rx, &X->dxa, &X->dx, &X->b1, &X->e1, &X->cx, &X->y, xr, xf};
   for (size_t i = 0; i < sizeof(pern) / sizeof(pern[0]); ++i) *pern[i] = gpsafe_ipm_take(A, n);
   *freeidx = gpsafe_ipm_takei(A, nd);
-  *rowsep = gpsafe_ipm_takei(A, mG);
+  *rowsep = gpsafe_ipm_takei(A, 2 * mG); /* the separable variable of each row, then its reduced row */
 }
 
 static void gpsafe_ipm_work(const gpsafe_ipm_dims* D, long long* n_w, long long* n_iw) {
@@ -900,6 +900,56 @@ static void gpsafe_ipm_work(const gpsafe_ipm_dims* D, long long* n_w, long long*
   gpsafe_ipm_carve(D, &A, &R, &B, &X, &xr, &sr, &zr, &xf, &fi, &rs);
   *n_w = A.nw;
   *n_iw = A.niw;
+}
+
+/* ---------------------------------------------------------------- screening
+ * A row (or cone) that holds strictly at every point of the box is implied by the box: it can never
+ * be active, its multiplier is 0, and it is left out of the iterations (an obstacle far away).  Exact,
+ * not a heuristic: the bound below is a rigorous interval of the row's value over the box (and over
+ * the separable variable's own bounds); the caller's verification still checks every row.
+ * [lo, hi] of h_k - G_k x - gs e over the box; scale: the sizes of its terms. */
+static void gpsafe_ipm_row_range(const gpsafe_ipm_dims* D, int mG, const double* G, const double* gs, const double* h,
+                                 const double* lb, const double* ub, const gpsafe_ipm_int* rowsep, int k, double* lo,
+                                 double* hi, double* scale) {
+  const int nd = D->n - D->ns;
+  double l = h[k], u = h[k], sc = fabs(h[k]);
+  for (int j = 0; j <= nd; ++j) {
+    double g;
+    int v;
+    if (j < nd) {
+      g = G[k + (long long)j * mG];
+      v = j;
+    } else {
+      if (rowsep[k] < 0) break;
+      g = gs[rowsep[k]];
+      v = nd + (int)rowsep[k];
+    }
+    if (g == 0.0) continue;
+    const double a = -g * lb[v], b = -g * ub[v]; /* +-inf for an unbounded side */
+    l += fmin(a, b);
+    u += fmax(a, b);
+    const double U = fmax(fabs(lb[v]), fabs(ub[v]));
+    if (isfinite(U)) sc += fabs(g) * U;
+  }
+  *lo = l;
+  *hi = u;
+  *scale = sc;
+}
+
+/* 1 if linear row k (cone = 0) or the cone of rows k..k+dim-1 holds strictly over the whole box */
+static int gpsafe_ipm_implied(const gpsafe_ipm_dims* D, int mG, const double* G, const double* gs, const double* h,
+                              const double* lb, const double* ub, const gpsafe_ipm_int* rowsep, int k, int dim) {
+  double lo, hi, sc;
+  gpsafe_ipm_row_range(D, mG, G, gs, h, lb, ub, rowsep, k, &lo, &hi, &sc);
+  double t = lo, vv = 0.0, scale = sc;
+  for (int i = 1; i < dim; ++i) { /* |v| <= |(max |v_i|)_i| over the box */
+    gpsafe_ipm_row_range(D, mG, G, gs, h, lb, ub, rowsep, k + i, &lo, &hi, &sc);
+    const double mx = fmax(fabs(lo), fabs(hi));
+    vv += mx * mx;
+    scale += sc;
+  }
+  const double margin = t - sqrt(vv);
+  return margin > 1e-12 * scale && isfinite(margin); /* NaN (inf - inf) or unbounded: not implied */
 }
 
 /* ---------------------------------------------------------------- the solve */
@@ -992,7 +1042,14 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
     R->sc[m] = rowsep[k];                                                                           \
     R->sv[m] = rowsep[k] >= 0 ? gs[rowsep[k]] : 0.0;                                                \
   } while (0)
-  for (int k = 0; k < D->nl; ++k, ++m) GPSAFE_IPM_GROW(k);
+  gpsafe_ipm_int* rmap = rowsep + mG; /* row of G -> row of the reduced problem, -1 if implied */
+  for (int k = 0; k < D->nl; ++k) {
+    rmap[k] = -1;
+    if (gpsafe_ipm_implied(D, mG, G, gs, h, lb, ub, rowsep, k, 1)) continue;
+    rmap[k] = m;
+    GPSAFE_IPM_GROW(k);
+    ++m;
+  }
   R->nl = m;
   for (int a = 0; a < nf + ns; ++a) {
     const int i = a < nf ? (int)freeidx[a] : ndD + (a - nf);
@@ -1014,7 +1071,15 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
   }
   const int nlin = m;
   R->nbox = nlin - R->nl;
-  for (int k = D->nl; k < mG; ++k, ++m) GPSAFE_IPM_GROW(k);
+  for (int c = 0, k = D->nl; c < D->nq; k += D->q[c++]) {
+    const int keep = !gpsafe_ipm_implied(D, mG, G, gs, h, lb, ub, rowsep, k, D->q[c]);
+    for (int i = k; i < k + D->q[c]; ++i) {
+      rmap[i] = keep ? m : -1;
+      if (!keep) continue;
+      GPSAFE_IPM_GROW(i);
+      ++m;
+    }
+  }
 #undef GPSAFE_IPM_GROW
   R->m = m;
   /* blocks; the separable variable of each block; which variables sit on a linear row */
@@ -1029,7 +1094,8 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
       R->bc[i] = R->sc[i];
     }
     int o = nlin;
-    for (int k = 0; k < D->nq; ++k) {
+    for (int k = 0, og = D->nl; k < D->nq; og += D->q[k++]) {
+      if (rmap[og] < 0) continue; /* an implied cone */
       off[B.nb] = o;
       soc[B.nb++] = 1;
       gpsafe_ipm_int c = -1;
@@ -1072,15 +1138,14 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
   }
   for (int a = 0; a < nf; ++a) x[freeidx[a]] = xr[a];
   for (int c = 0; c < ns; ++c) x[ndD + c] = xr[nf + c];
-  for (int k = 0; k < D->nl; ++k) z[k] = zr[k];
   {
-    int r = D->nl;
+    int r = R->nl; /* the box rows follow the kept linear rows */
     for (int a = 0; a < nf + ns; ++a) {
       const int i = a < nf ? (int)freeidx[a] : ndD + (a - nf);
       if (isfinite(lb[i])) zl[i] = zr[r++];
       if (isfinite(ub[i])) zu[i] = zr[r++];
     }
-    for (int k = D->nl; k < mG; ++k) z[k] = zr[r++];
+    for (int k = 0; k < mG; ++k) z[k] = rmap[k] >= 0 ? zr[rmap[k]] : 0.0; /* implied rows: 0 */
   }
   if (m == 0) {
     for (int k = 0; k < mG; ++k) z[k] = 0.0;

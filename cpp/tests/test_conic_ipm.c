@@ -3,7 +3,8 @@
  * Every expected answer is a closed form (projections onto a half-line, a polygon edge, a disc; a
  * symmetric relaxation), not another run of the solver.  Also: a primal infeasible program gives
  * status 2, invalid data status 4 without touching memory outside the workspace (canaries after the
- * reported size), and 1,000 rows solve as accurately as 10. */
+ * reported size), 1,000 rows solve as accurately as 10, and rows the box implies are screened with
+ * multiplier 0 while the box multipliers stay right. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -108,6 +109,32 @@ static void test_polygon_edge(int k) {
   free(z);
 }
 
+/* rows implied by the box are screened out: min |u - r|^2, r = (10, 0), box [-1, 1]^2, rows
+ * u_1 <= 5 + i.  u = (1, 0), the box multiplier zu_1 = 2 (10 - 1) = 18, every row's multiplier 0 */
+static void test_implied_rows(int k) {
+  double* G = calloc((size_t)k * 2, sizeof(double));
+  double* h = calloc((size_t)k, sizeof(double));
+  for (int i = 0; i < k; ++i) {
+    G[i] = 1.0;
+    h[i] = 5.0 + i;
+  }
+  const double P[4] = {2.0, 0.0, 0.0, 2.0}, q[2] = {-20.0, 0.0}, lb[2] = {-1, -1}, ub[2] = {1, 1};
+  gpsafe_ipm_dims D = {2, 0, k, 0, 0, 0, 50, 1e-13};
+  work W = make_work(&D);
+  double x[2], zl[2], zu[2], info[5];
+  double* z = calloc((size_t)k, sizeof(double));
+  gpsafe_ipm_solve(&D, P, 0, q, G, 0, h, lb, ub, x, z, zl, zu, info, W.w, W.iw);
+  CHECK(info[0] == 0, "implied rows k=%d: status %g", k, info[0]);
+  CHECK(fabs(x[0] - 1.0) < 1e-9 && fabs(x[1]) < 1e-9, "implied rows: x=(%.17g, %.17g)", x[0], x[1]);
+  CHECK(rel_err(zu[0], 18.0) < 1e-8 && fabs(zl[0]) < 1e-9 && fabs(zu[1]) < 1e-9 && fabs(zl[1]) < 1e-9,
+        "implied rows: zl=(%g, %g) zu=(%g, %g)", zl[0], zl[1], zu[0], zu[1]);
+  CHECK(gpsafe_ipm_amax(z, k) == 0.0, "implied rows: a row multiplier %g", gpsafe_ipm_amax(z, k));
+  check_work(&W, "implied rows");
+  free(G);
+  free(h);
+  free(z);
+}
+
 /* min |u - r|^2 s.t. |u| <= 1 (a cone of dimension 3: h = (1, 0, 0), G = (0; -I)): u = r / |r| */
 static void test_disc(void) {
   const int n = 2;
@@ -196,6 +223,8 @@ int main(void) {
   test_half_line(1000, 0.25); /* inactive everywhere */
   test_polygon_edge(10);
   test_polygon_edge(2000);
+  test_implied_rows(1);
+  test_implied_rows(500);
   test_disc();
   test_separable_relaxation(1.0);
   test_separable_relaxation(1e3);
