@@ -130,13 +130,22 @@ def _acc_reference(P, amplitude):
     return ref
 
 
-@pytest.fixture(scope="module")
-def estimator(tmp_path_factory):
-    """Chapter 5: ch5-ft-cbf, the FT-CBF with the online gain estimator on the ACC; a gain fault 0.7 at 1 s."""
+@pytest.fixture(scope="module", params=["ch5-ft-cbf", "aft-gp-cbf-socp"])
+def estimator(request, tmp_path_factory):
+    """Chapter 5 on the ACC with a gain fault 0.7 at 1 s: ch5-ft-cbf (the FT-CBF with the online gain
+    estimator) and aft-gp-cbf-socp (the estimator's cone with a GP of the barrier residual)."""
+    method = request.param
     tmp = tmp_path_factory.mktemp("acc")
     pm = acc_ch5(df0=0.0, df1=0.0, df2=0.0)
     P = pm.nominal.params.as_dict()
+    extra = {}
+    if method.startswith("aft-gp"):
+        rng = np.random.default_rng(2)
+        X = pm.x0 + rng.uniform([-50.0, -5.0, -40.0], [50.0, 5.0, 40.0], size=(40, 3))
+        gp = GaussianProcess(length_scale=[1e3, 3.0, 20.0], signal_std=0.5, noise_std=1e-2)
+        extra = dict(gp=gp.fit(X, 0.05 * np.sin(X[:, 1])), psi=0.5)
     opts = dict(
+        **extra,
         params=pm.objective_params,
         reference=_acc_reference(P, 0.2),
         alphas=(1.0,),
@@ -146,10 +155,10 @@ def estimator(tmp_path_factory):
         kappa=3.0,
         fault_time=1.0,
     )
-    ctrl = make("ch5-ft-cbf", pm.nominal, pm.safety["headway"], **opts)
+    ctrl = make(method, pm.nominal, pm.safety["headway"], **opts)
     faulty = export_fmu(pm.true, tmp / "acc_fault.fmu", fault="inputs", cs_max_step=1e-3)
     clean = export_fmu(pm.true, tmp / "acc.fmu", cs_max_step=1e-3)
-    cf = export_controller_fmu(ctrl, tmp / "aft.fmu", name="aft_acc")
+    cf = export_controller_fmu(ctrl, tmp / "aft.fmu", name=method.replace("-", "_"))
     return pm, ctrl, faulty, clean, cf
 
 
