@@ -68,10 +68,22 @@ _EPS_NORM = 1e-12  # Ipopt's smoothing of ‖v‖ in normalised units: sqrt(‖v
 _N_CHECK = 7  # [violation, kkt, relaxation, solver status, iterations, violation′, kkt′]
 
 
-def _n_nonfinite(v: ca.SX) -> ca.SX:
+def _n_nonfinite(v: Any) -> Any:
     """Number of NaN/Inf entries (comparisons are false for NaN; CasADi folds ``0 * x`` to 0, so
-    the usual ``0 * sum(x)`` trick does not survive simplification)."""
-    return v.numel() - ca.sum1(ca.fabs(v) < 1e308)
+    the usual ``0 * sum(x)`` trick does not survive simplification). ``|v| < inf``: every finite
+    double counts as finite (``1e308`` too), ``±inf`` and NaN do not."""
+    return v.numel() - ca.sum1(ca.fabs(v) < ca.inf)
+
+
+def _finite_or_nan(v: Any) -> Any:
+    """0 when every entry of ``v`` is finite, else NaN: added to a check, it makes the check fail
+    (NaN compares false), so a non-finite scale or margin can never verify."""
+    return ca.if_else(_n_nonfinite(v) == 0, 0, math.nan)
+
+
+#: box bounds at or beyond this size are refused: the program is normalised by the box (its
+#: squares enter the cost) and an answer is accurate to the tolerance times the box size
+MAX_BOX = 1e150
 
 
 def _seg(v: Any, a: int, b: int) -> Any:
@@ -128,7 +140,9 @@ class FilterResult:
     ``margins`` follow :attr:`SafetyFilter.margin_names` (rows, cones, ``u − lb``, ``ub − u``) and are
     evaluated at the returned ``u``; ``scales`` are their scales ``σ`` (``margins / scales`` are the
     relative margins the verification uses); ``slack`` holds ``δ``.  ``violation`` (largest relative
-    violation) and ``kkt_residual`` are those of the program that decided the status.
+    violation) and ``kkt_residual`` are those of the program that decided the status; ``reason``
+    says why a ``solver-error`` has no verified answer when that is known (data whose margins or
+    scales overflow the float range: never verified, by construction).
     """
 
     u: np.ndarray
@@ -143,6 +157,7 @@ class FilterResult:
     kkt_residual: float = 0.0
     diagnostics: tuple[ConeDiagnostics, ...] = field(default_factory=tuple)
     scales: np.ndarray | None = None
+    reason: str | None = None  # why there is no verified answer (e.g. data that overflow), if known
 
     @property
     def optimal(self) -> bool:
@@ -436,6 +451,13 @@ class SafetyFilter:
     def _check_box(lb: np.ndarray, ub: np.ndarray) -> None:
         if not (np.isfinite(lb).all() and np.isfinite(ub).all()):
             raise ValueError(f"input bounds must be finite, got lb={lb}, ub={ub}")
+        huge = np.flatnonzero(np.maximum(np.abs(lb), np.abs(ub)) >= MAX_BOX)
+        if huge.size:
+            raise ValueError(
+                f"input bounds of input(s) {huge.tolist()} are ±{MAX_BOX:g} or wider (lb={lb}, ub={ub}): "
+                "the filter is normalised by its box and is accurate to its tolerance times the box size; "
+                "give the box the actuator really has"
+            )
         if (lb > ub).any():
             raise ValueError(f"inconsistent input bounds: lb={lb} > ub={ub} at {np.flatnonzero(lb > ub)}")
 
@@ -444,7 +466,10 @@ class SafetyFilter:
         if bad:
             raise ValueError(f"non-finite (NaN/Inf) values in parameter(s) {bad}; the solver was not called")
         self._check_box(self._lb, self._ub)
-        raise ValueError("invalid parameters")  # unreachable unless the precheck is inconsistent
+        raise ValueError(  # the compiled precheck and this one disagree: a bug, say what was seen
+            f"filter {self.name!r}: the parameter precheck failed ({self._pre.tolist()}: non-finite "
+            "count, smallest ub - lb) although every parameter is finite and the box is consistent"
+        )
 
     # ------------------------------------------------------------------ symbolic program
     def _build(self) -> None:
@@ -735,7 +760,10 @@ class SafetyFilter:
         wout = ca.vertcat(w, _seg(xs, nw, n))
         margins = self._margins_fn(w, P)
         scales = self._scales_fn(w, P)
-        check = ca.vertcat(chk, relax, info[0], info[1], chk_p)
+        # by construction: a non-finite margin, scale or unscaling factor (data that overflow, e.g.
+        # M = 1e160 I or c = 1e300: scale inf, relative margin NaN) never verifies
+        overflow = _finite_or_nan(ca.vertcat(margins, scales, Dv))
+        check = ca.vertcat(chk + overflow, relax, info[0], info[1], chk_p + overflow)
         return ca.Function(
             f"{self.name}_{kind}_{backend}",
             [P],
@@ -913,8 +941,27 @@ class SafetyFilter:
     def _verified(self, chk: np.ndarray, offset: int = 0) -> bool:
         return bool(chk[offset] <= self._ftol and chk[offset + 1] <= self._ktol)  # NaN: False
 
+    def _overflow_reason(self, margins: np.ndarray, scales: np.ndarray) -> str | None:
+        """Which margins or scales are not finite (the data overflow), if any."""
+        bad = ~(np.isfinite(margins) & np.isfinite(scales))
+        if not bad.any():
+            return None
+        names = [self.margin_names[i] for i in np.flatnonzero(bad)]
+        return (
+            f"the data overflow: the margin or scale of {', '.join(names)} is not finite "
+            "(terms beyond the float range); no answer can be verified"
+        )
+
     def _recover(self, state: Any) -> FilterResult:
         self.recoveries += 1
+        w0 = np.zeros(self.n_w)  # the scales at w = 0 depend on the data alone
+        scales0 = np.asarray(self._scales_fn(w0, self.p)).reshape(-1)
+        reason = self._overflow_reason(np.zeros_like(scales0), scales0)
+        if reason is not None:  # the same data in every program: no relaxation or retry can verify
+            res = self._backup_result(state, SOLVER_ERROR, self.solver)
+            res.violation = res.kkt_residual = math.nan
+            res.reason = reason
+            return res
         candidates = [self._fast]
         if self.retry_with_reference and self.solver != "ipopt":
             candidates.append(None)  # built lazily
@@ -936,6 +983,8 @@ class SafetyFilter:
             return self._backup_result(state, INFEASIBLE_FALLBACK, relaxed.label)
         res = self._backup_result(state, SOLVER_ERROR, self.solver)
         res.violation, res.kkt_residual = last
+        main = self._fast[0]
+        res.reason = self._overflow_reason(main.margins, main.scales)  # at the primary's answer
         return res
 
     def _relaxation(self, margins: np.ndarray) -> np.ndarray:
