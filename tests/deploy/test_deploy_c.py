@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from gpsafe import ControlAffineSystem, safety_filter
+from gpsafe.control import make
 from gpsafe.deploy import deployment, export_c
 from gpsafe.deploy._gp import MAX_POINTS, gp_posterior_function, native_core
 from gpsafe.learning import CompoundGP, GaussianProcess
@@ -155,6 +156,10 @@ def test_refusals_name_the_reason():
         deployment(safety_filter(cart, h=5.0 - x[0]), reference="both")
     with pytest.raises(TypeError, match="SafeController"):
         deployment(object())
+    gp = GaussianProcess(length_scale=[1.0, 1.0], noise_std=0.1).fit(X, y)
+    online = make("gp-hocbf-no-ft", cart, 5.0 - x[0], gp=gp, psi=2.0, alphas=[1.0, 1.0], online=True)
+    with pytest.raises(TypeError, match="learns online"):
+        deployment(online)
     Xb = rng.uniform(-3, 3, size=(MAX_POINTS + 1, 2))
     big = GaussianProcess(length_scale=[1.0, 1.0], noise_std=0.1).fit(Xb, np.sin(Xb[:, 0]))
     with pytest.raises(ValueError, match=f"{MAX_POINTS + 1} training points"):
