@@ -68,6 +68,11 @@ def test_readme_cart_example_prints_the_python_numbers(tmp_path):
     assert c_status == py_status
     assert np.ptp(py_u) > 1.0  # the filter intervened (the loop is not trivially u = u_ref)
     assert 0.0 <= 5.0 - py_x[0] < 0.2  # and stopped at the wall
+    if shutil.which("cmake"):  # the generated CMakeLists.txt builds the same program
+        b = tmp_path / "cmake-build"
+        subprocess.run(["cmake", "-S", str(out), "-B", str(b)], check=True, capture_output=True)
+        subprocess.run(["cmake", "--build", str(b)], check=True, capture_output=True)
+        assert subprocess.run([str(b / "example")], capture_output=True, text=True).stdout == run.stdout
 
 
 def _shared(dep, tmp_path):
