@@ -100,13 +100,26 @@ GPSAFE_EXPORT_{name} int {name}_work(casadi_int* sz_arg, casadi_int* sz_res, cas
   if (sz_w) *sz_w = {max(n_pts * P, 1)};
   return 0;
 }}
+/* a . b over n entries, four partial sums (the loops the posterior spends its time in) */
+static double {name}_dot(const double* a, const double* b, int n) {{
+  double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+  int i;
+  for (i = 0; i + 3 < n; i += 4) {{
+    s0 += a[i] * b[i];
+    s1 += a[i + 1] * b[i + 1];
+    s2 += a[i + 2] * b[i + 2];
+    s3 += a[i + 3] * b[i + 3];
+  }}
+  for (; i < n; ++i) s0 += a[i] * b[i];
+  return (s0 + s1) + (s2 + s3);
+}}
 /* g = [mean (P); vec(cov) (P x P, column-major)]; returns 1 for a non-finite state or result */
 GPSAFE_EXPORT_{name} int {name}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {{
   const int N = {n_pts}, D = {d}, P = {P};
   const double* x = arg[0];
   double* g = res[0];
   double qs[{d}], mean[{P}], cov[{P * P}], acc, prior, q;
-  int i, j, k, a, b, p, bad = 0;
+  int i, k, a, b, p, bad = 0;
   (void)iw;
   (void)mem;
   for (k = 0; k < D; ++k) bad |= !isfinite(x[k]);
@@ -127,33 +140,13 @@ GPSAFE_EXPORT_{name} int {name}(const casadi_real** arg, casadi_real** res, casa
     double* v = w + (long)p * N;
     long o = 0;
     for (i = 0; i < N; ++i) {{
-      const double* l = {name}_L + o;
-      double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-      for (j = 0; j + 3 < i; j += 4) {{
-        s0 += l[j] * v[j];
-        s1 += l[j + 1] * v[j + 1];
-        s2 += l[j + 2] * v[j + 2];
-        s3 += l[j + 3] * v[j + 3];
-      }}
-      for (; j < i; ++j) s0 += l[j] * v[j];
-      v[i] = (v[i] - ((s0 + s1) + (s2 + s3))) / l[i];
+      v[i] = (v[i] - {name}_dot({name}_L + o, v, i)) / {name}_L[o + i];
       o += i + 1;
     }}
   }}
   for (a = 0; a < P; ++a)
-    for (b = 0; b < P; ++b) {{
-      const double* va = w + (long)a * N;
-      const double* vb = w + (long)b * N;
-      double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-      for (i = 0; i + 3 < N; i += 4) {{
-        s0 += va[i] * vb[i];
-        s1 += va[i + 1] * vb[i + 1];
-        s2 += va[i + 2] * vb[i + 2];
-        s3 += va[i + 3] * vb[i + 3];
-      }}
-      for (; i < N; ++i) s0 += va[i] * vb[i];
-      cov[a + b * P] = (a == b ? {name}_sf2[a] : 0.0) - ((s0 + s1) + (s2 + s3));
-    }}
+    for (b = 0; b < P; ++b)
+      cov[a + b * P] = (a == b ? {name}_sf2[a] : 0.0) - {name}_dot(w + (long)a * N, w + (long)b * N, N);
   for (p = 0; p < P; ++p) {{ /* floor at the rounding resolution of prior - q (gpsafe::variance_resolution) */
     prior = {name}_sf2[p];
     q = prior - cov[p + p * P];
