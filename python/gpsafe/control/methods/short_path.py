@@ -246,6 +246,12 @@ class BarrierFilter:
         hs = ca.vertcat(*[b.h for b in self.barriers.values()])
         self._h = ca.Function("h", [x, pset.symbols], [hs])
         self._p = controller.terms.z[controller.terms.n_x :].copy()
+        # h(x) through a buffer: one evaluation on preallocated arrays (a plain call costs ~60 us)
+        self._hx, self._hv = np.zeros(self.n), np.zeros(len(self.barriers))
+        self._hbuf, self._hgo = self._h.buffer()
+        self._hbuf.set_arg(0, memoryview(self._hx))
+        self._hbuf.set_arg(1, memoryview(self._p))
+        self._hbuf.set_res(0, memoryview(self._hv))
 
     # -- the short call -------------------------------------------------------------------------
     def __call__(self, x: Any, u_ref: Any = None, t: float = 0.0) -> np.ndarray:
@@ -283,12 +289,16 @@ class BarrierFilter:
 
     # -- what happened --------------------------------------------------------------------------
     def h(self, x: Any) -> dict[str, float]:
-        """Every barrier's ``h(x)`` by name (≥ 0 is safe)."""
+        """Every barrier's ``h(x)`` by name (≥ 0 is safe); a non-finite state is refused, as by
+        ``safe(x, u_ref)``."""
         xv = np.asarray(x, dtype=float).reshape(-1)
         if xv.size != self.n:
             raise ValueError(f"state must have {self.n} entries, got {xv.size}")
-        vals = np.asarray(self._h(xv, self._p), dtype=float).ravel()
-        return dict(zip(self.barriers, vals.tolist(), strict=True))
+        if not math.isfinite(xv.sum()) and not np.isfinite(xv).all():
+            raise ValueError(f"non-finite state x = {xv}: h not evaluated")
+        self._hx[:] = xv
+        self._hgo()
+        return dict(zip(self.barriers, self._hv.tolist(), strict=True))
 
     @property
     def status(self) -> Status | None:
