@@ -288,3 +288,29 @@ def test_a_second_importer_libcosim_runs_the_same_fmus(tmp_path):
     assert np.ptp(res["u"]) > 1.0 and res["x"][:, 0].max() <= 5.0 + 1e-6  # it braked, at the wall
     gs = cosimulate(pf, cf, steps * dt, dt)
     assert np.abs(gs["x"] - res["x"]).max() > 1e-6  # the one-step delay is a different loop
+
+
+def test_misuse_is_an_fmi_error_never_a_crash(tmp_path):
+    from fmpy.fmi1 import FMICallException
+
+    cart, x = _cart()
+    cf = export_controller_fmu(safety_filter(cart, h=5.0 - x[0]), tmp_path / "f.fmu", name="cart_bad")
+    slave = FMUSlave(cf, "bad")
+    fmu = slave.fmu
+    vr_x, vr_r, vr_u = slave.vr(["p", "v"]), slave.vr(["u1_ref"]), slave.vr(["u1"])
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        with pytest.raises(FMICallException):
+            fmu.setReal(vr_x, [np.nan, 0.0])  # a non-finite measurement
+        with pytest.raises(FMICallException):
+            fmu.setReal(vr_u, [1.0])  # an output
+        with pytest.raises(FMICallException):
+            fmu.doStep(currentCommunicationPoint=0.5, communicationStepSize=0.1)  # not the FMU time
+        with pytest.raises(FMICallException):
+            fmu.deSerializeFMUstate(b"\0" * 64)  # not a state of this FMU
+        fmu.setReal(vr_x + vr_r, [4.9, 1.0, 2.0])
+        assert fmu.getReal(vr_u)[0] < 0.0  # still works: it brakes before the wall
+    finally:
+        slave.close()
