@@ -10,13 +10,10 @@ import time
 
 import casadi as ca
 import pytest
+from ctrl_c import arm_ctrl_c_in_casadi, needs_default_sigint
 
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.systems import acc_ch6
-
-needs_default_sigint = pytest.mark.skipif(
-    signal.getsignal(signal.SIGINT) is not signal.default_int_handler, reason="needs Python's SIGINT handler"
-)
 
 
 @pytest.fixture(scope="module")
@@ -26,19 +23,7 @@ def acc():
 
 @pytest.fixture
 def ctrl_c_in_casadi(monkeypatch):
-    """A real SIGINT arriving while CasADi's SWIG wrapper runs its Python conversion helper
-    (``casadi.DM_from_array``), which swallows whatever it raises; armed for the next call."""
-    original = ca.DM_from_array
-    state = {"arm": False, "signalled": False}
-
-    def helper(m, check_only=True):
-        if state["arm"] and not state["signalled"]:
-            state["signalled"] = True
-            os.kill(os.getpid(), signal.SIGINT)
-        return original(m, check_only)
-
-    monkeypatch.setattr(ca, "DM_from_array", helper)
-    return state
+    return arm_ctrl_c_in_casadi(monkeypatch)
 
 
 def _casadi_work(x):

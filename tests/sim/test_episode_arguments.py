@@ -31,9 +31,9 @@ def setup():
         (dict(dt=[0.1, 0.2]), r"dt must be a real number of seconds"),
         (dict(dt=float("nan")), r"need dt > 0 and t_final >= 0, both finite, got dt=nan"),
         (dict(t_final=-1.0), r"need dt > 0 and t_final >= 0"),
-        (dict(x0="ab"), r"x0 must be 2 real numbers \(the plant's states\), got 'ab'"),
-        (dict(x0=[1 + 1j, 2.0]), r"x0 must be 2 real numbers"),
-        (dict(x0=[1.0, 2.0, 3.0]), r"x0 must be 2 real numbers"),
+        (dict(x0="ab"), r"x0 must be 2 real numbers, got the string 'ab'"),
+        (dict(x0=[1 + 1j, 2.0]), r"x0 must be real, got complex values"),
+        (dict(x0=[1.0, 2.0, 3.0]), r"x0 must have 2 entries, got 3"),
         (dict(x0=[np.inf, 2.0]), r"x0 must be finite"),
     ],
 )

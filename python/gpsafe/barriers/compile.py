@@ -21,6 +21,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from gpsafe._checks import real_vector
 from gpsafe.barriers.clf import CLF
 from gpsafe.barriers.hocbf import HOCBF
 from gpsafe.systems.control_affine import ControlAffineSystem
@@ -72,9 +73,7 @@ class CompiledTerms:
 
     def pack(self, x: Any, params: Mapping[str, float] | None = None) -> np.ndarray:
         """A fresh packed input ``[x; p]`` (defaults, overridden by ``params``)."""
-        xv = np.asarray(x, dtype=float).reshape(-1)
-        if xv.size != self.n_x:
-            raise ValueError(f"state must have {self.n_x} entries, got {xv.size}")
+        xv = real_vector(x, self.n_x, "state")
         return np.concatenate([xv, self.params.vector(params)])
 
     # -- evaluation -----------------------------------------------------------------------------
@@ -98,13 +97,20 @@ class CompiledTerms:
         return self._views[key]
 
     def evaluate(self, x: Any, params: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
-        """Checked, allocating evaluation: a dict of copies (state/parameters validated)."""
+        """Checked, allocating evaluation: a dict of copies (state/parameters validated; a term
+        that is not finite at the state is a ``ValueError`` naming it)."""
         z = self.pack(
             x, params if params is not None else dict(zip(self.param_names, self.z[self.n_x :], strict=True))
         )
         if not np.isfinite(z[: self.n_x]).all():
             raise ValueError(f"state contains non-finite values: {z[: self.n_x]}")
         out = np.asarray(self.packed(z)).reshape(-1)
+        bad = [k for k, s in self.layout.items() if not np.isfinite(out[s]).all()]
+        if bad:  # e.g. a state of 1e300: its squares overflow
+            raise ValueError(
+                f"{self.name}: the term(s) {', '.join(bad)} are not finite at the state "
+                f"{z[: self.n_x].tolist()} (the model overflows there)"
+            )
         return {k: out[s].reshape(self.shapes[k]).copy() for k, s in self.layout.items()}
 
     def __repr__(self) -> str:

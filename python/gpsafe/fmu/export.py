@@ -23,6 +23,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.fmu._common import (
     CS_STEP_NAME,
     FMUBuildError,
@@ -336,6 +337,7 @@ def build_binary(
     return out
 
 
+@interrupt_safe  # CasADi code generation: a Ctrl-C there is never lost
 def export_fmu(
     system: ControlAffineSystem,
     path: str | os.PathLike[str],

@@ -23,6 +23,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.fmu._common import (
     check_finite_start,
     check_names,
@@ -245,6 +246,7 @@ def _num(v: float) -> str:
     return _number(v)[0].replace("(", "").replace(")", "")
 
 
+@interrupt_safe  # CasADi code generation: a Ctrl-C there is never lost
 def export_modelica(
     system: ControlAffineSystem,
     path: str | os.PathLike[str],

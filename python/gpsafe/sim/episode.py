@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe import _cc, _core
+from gpsafe._checks import real_seconds, real_vector
 from gpsafe.sim.native import NativePlant
 from gpsafe.sim.simulate import package_versions
 from gpsafe.sim.trajectory import Trajectory
@@ -172,27 +173,6 @@ def _controller_state(policy: ca.Function, s0: object, state_names: Sequence[str
     return s, names
 
 
-def _initial_state(x0: object, n: int) -> np.ndarray:
-    """``x0`` as ``n`` finite floats, or ``ValueError`` naming it (a string, complex, wrong size)."""
-    a = np.asarray(x0)
-    if a.dtype.kind not in "iuf" or a.size != n:
-        raise ValueError(f"x0 must be {n} real numbers (the plant's states), got {x0!r}")
-    a = a.astype(float).reshape(-1)
-    if not np.isfinite(a).all():
-        raise ValueError(f"x0 must be finite, got {a.tolist()}")
-    return a
-
-
-def _seconds(value: object, name: str) -> float:
-    """``value`` as a float, or ``ValueError`` naming ``name`` (a string, a complex, an array)."""
-    if isinstance(value, (str, bytes, bool, complex)) or np.ndim(value) != 0:
-        raise ValueError(f"{name} must be a real number of seconds, got {value!r}")
-    try:
-        return float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a real number of seconds, got {value!r}") from exc
-
-
 def run_native_episode(
     plant: NativePlant,
     policy: ca.Function,
@@ -222,7 +202,7 @@ def run_native_episode(
     non-finite input or state from the policy, a non-finite flag or a point that cannot be added
     is a ``RuntimeError`` naming the step. See the module docstring for the threading contract.
     """
-    dt, t_final = _seconds(dt, "dt"), _seconds(t_final, "t_final")
+    dt, t_final = real_seconds(dt, "dt"), real_seconds(t_final, "t_final")
     if not (math.isfinite(dt) and dt > 0 and math.isfinite(t_final) and t_final >= 0):
         raise ValueError(f"need dt > 0 and t_final >= 0, both finite, got dt={dt!r}, t_final={t_final!r}")
     ratio = t_final / dt  # inf for t_final = 1e300, dt = 1e-300: a count of steps, never int(inf)
@@ -232,7 +212,9 @@ def run_native_episode(
         )
     steps = round(ratio)
     n = plant.n_states
-    x0 = _initial_state(x0, n)
+    x0 = real_vector(x0, n, "x0")
+    if not np.isfinite(x0).all():
+        raise ValueError(f"x0 must be finite, got {x0.tolist()}")
     s_init, s_names = _controller_state(policy, s0, state_names)
     noise = np.zeros((0, 0))
     if noise_std is not None:

@@ -25,6 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from gpsafe._checks import real_vector
 from gpsafe.systems.lie import lie_derivative
 from gpsafe.systems.lie import relative_degree as _relative_degree
 from gpsafe.systems.modelica import ModelicaModel, translate
@@ -360,16 +361,11 @@ class ControlAffineSystem:
         return vec
 
     def _xvec(self, x: Any) -> np.ndarray:
-        xv = np.asarray(x, dtype=float).reshape(-1)
-        if xv.size != self.n:
-            raise ValueError(f"state must have {self.n} entries, got {xv.size}")
-        return xv
+        return real_vector(x, self.n, "state")
 
     def xdot(self, x: Any, u: Any, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
         """Numeric right-hand side at ``(x, u)``."""
-        uv = np.asarray(u, dtype=float).reshape(-1)
-        if uv.size != self.m:
-            raise ValueError(f"input must have {self.m} entries, got {uv.size}")
+        uv = real_vector(u, self.m, "input")
         return np.asarray(self.function("rhs")(self._xvec(x), uv, self.param_vector(params))).reshape(-1)
 
     def f_value(self, x: Any, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:

@@ -28,6 +28,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from gpsafe._checks import real_seconds, real_vector
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.barriers import CLF, HOCBF, compile_terms
 from gpsafe.control.composition.blocks import Block, Modifier
 from gpsafe.control.composition.context import Learner, StepContext, learner_of
@@ -91,6 +93,7 @@ class SafeController:
     (a concurrent :meth:`step` gets the filter's ``RuntimeError``, never another thread's input).
     """
 
+    @interrupt_safe  # CasADi graph building: a Ctrl-C there is never lost
     def __init__(
         self,
         system: Any,
@@ -510,9 +513,8 @@ class SafeController:
 
         ``u_ref`` (``m`` finite values) replaces the ``reference`` for this step (tracking cost
         only: with a cost or a law block the reference is not an input)."""
-        xv = np.asarray(x, dtype=float).reshape(-1)
-        if xv.size != self.n:
-            raise ValueError(f"state must have {self.n} entries, got {xv.size}")
+        xv = real_vector(x, self.n, "state")
+        t = real_seconds(t, "t")
         if not np.isfinite(xv).all() or not math.isfinite(t):
             raise ValueError(f"non-finite state or time (t = {t!r}, x = {xv}): no input computed")
         if u_ref is not None:
@@ -520,8 +522,8 @@ class SafeController:
                 raise ValueError(
                     "u_ref is not an input of this controller (its cost or law is the reference)"
                 )
-            rv = np.asarray(u_ref, dtype=float).reshape(-1)
-            if rv.size != self.m or not np.isfinite(rv).all():
+            rv = real_vector(u_ref, self.m, "u_ref")
+            if not np.isfinite(rv).all():
                 raise ValueError(f"u_ref must be {self.m} finite values, got {u_ref!r}")
         self._xin[:] = xv
         self._tin[0] = t
@@ -630,6 +632,7 @@ class SafeController:
             )
         return out
 
+    @interrupt_safe  # generating and compiling the C policy
     def policy(self, name: str | None = None) -> ca.Function:
         """This controller as ONE CasADi Function for the C++ episode,
         ``(x, t, g, s) -> (u, diagnostics, s_next)``: diagnostics in :attr:`diagnostic_names`

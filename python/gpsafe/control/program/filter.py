@@ -38,6 +38,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.control.program._codegen import CompileError, compile_functions
 from gpsafe.control.program.conic import conic_solver
 from gpsafe.control.program.diagnostics import ConeDiagnostics, cone_diagnostics
@@ -278,6 +279,7 @@ class SafetyFilter:
         Report Theorem 6.4.1 / Lemma 6.4.2 / Lemma 6.4.3 for each cone with every result.
     """
 
+    @interrupt_safe  # CasADi graph building and the compile: a Ctrl-C there is never lost
     def __init__(
         self,
         n_u: int,
