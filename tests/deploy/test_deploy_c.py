@@ -203,3 +203,16 @@ def test_two_controllers_link_into_one_program(tmp_path):
     assert ua == pytest.approx(a.evaluate([2.5, 1.0], [2.0], 0.0, a.s0)[0][0], abs=1e-12)
     assert ub == pytest.approx(b.evaluate([2.5, 1.0], [2.0], 0.0, b.s0)[0][0], abs=1e-12)
     assert ub < ua  # the nearer wall brakes harder
+
+
+def test_the_deploy_example_runs_and_agrees(tmp_path):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "deploy_cart.py"
+    spec = importlib.util.spec_from_file_location("gpsafe_example_deploy_cart", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    res = module.main(tmp_path, t_final=3.0)
+    assert res["fmu_gap"] <= 1e-9 * 5.0 and res["c_gap"] <= 1e-12 * 2.0
+    assert res["cosim"]["x"][:, 0].max() <= 5.0
