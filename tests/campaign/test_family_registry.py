@@ -30,7 +30,7 @@ def test_a_family_travels_by_reference_and_registers_where_it_lands():
 
 def test_unknown_and_clashing_families_are_refused():
     assert "ch5" in registered_families()
-    with pytest.raises(ValueError, match="unknown scenario family 'nope'; registered: .*ch5"):
+    with pytest.raises(ValueError, match=r"unknown scenario family 'nope'; registered: .*ch5"):
         get_family("nope")
     assert family_name("ch5-acc") == "ch5"
 

@@ -371,4 +371,4 @@ def test_every_acc_method_uses_the_one_gp_clf_reference(acc):
         ch6.build("ch6-nominal", setup, no_clf, None)
     with pytest.raises(ValueError, match="one input"):
         robot = ch6.robot_setup().models
-        make("clf-qp", robot.nominal, robot.nominal.x[0] ** 2, gp=gps["clf"])
+        make("clf-qp", robot.nominal, robot.nominal.x[0] ** 2, gp=gps["clf"], psi_f=1.5, psi_g=0.1)

@@ -20,6 +20,7 @@ from gpsafe.learning import GaussianProcess
 from gpsafe.sim import simulate
 from gpsafe.sim.native import NativePlant
 from gpsafe.systems import acc_ch5, robot_ch5
+from gpsafe.thesis.ch5 import presets
 from gpsafe.thesis.ch5 import runs as ch5
 
 T_F, DT = 1.0, 0.02
@@ -51,7 +52,7 @@ def _acc_run(method, theta, t_final, pm=None, theta0=0.9, bounds=(0.4, 1.0), **k
 
 @pytest.fixture(scope="module")
 def acc_exact():
-    return _acc_run("ft-cbf", 0.7, 16.0)
+    return _acc_run("ch5-ft-cbf", 0.7, 16.0)
 
 
 def test_before_the_fault_nothing_changes(acc_exact):
@@ -102,7 +103,7 @@ def test_error_follows_the_closed_form_and_the_lemma_bound(acc_exact):
 
 def test_projection_keeps_the_estimate_in_bounds():
     """True gain 0.3 below the known bound 0.4: the estimate runs to the bound and stays there."""
-    _, traj = _acc_run("ft-cbf", 0.3, 6.0, theta0=0.6)
+    _, traj = _acc_run("ch5-ft-cbf", 0.3, 6.0, theta0=0.6)
     th = traj["diag.aft.theta_hat"][:-1]
     assert th.min() >= 0.4 and th.max() <= 0.6
     assert th[-1] == pytest.approx(0.4, abs=1e-12)
@@ -111,8 +112,8 @@ def test_projection_keeps_the_estimate_in_bounds():
 def test_bounds_cone_is_never_looser_than_the_thesis_cone(acc_exact):
     """θ̂ = 0.5 in [0.4, 1]: the thesis cone allows θ ∈ 0.5 ± 0.5 (down to 0); the intersected one
     stops at the bound 0.4 (SPEC note)."""
-    _, thesis = _acc_run("ft-cbf", 0.7, 3.0, theta0=0.5)
-    _, inter = _acc_run("ft-cbf", 0.7, 3.0, theta0=0.5, bound="bounds")
+    _, thesis = _acc_run("ch5-ft-cbf", 0.7, 3.0, theta0=0.5)
+    _, inter = _acc_run("ch5-ft-cbf", 0.7, 3.0, theta0=0.5, bound="bounds")
     t = thesis.t[:-1]
     k = int(np.argmax(t >= T_F))
     a, b = thesis["diag.aft.cone"][:-1], inter["diag.aft.cone"][:-1]
@@ -131,12 +132,15 @@ def test_robot_two_gains_converge_and_respect_the_bound():
         return -K @ x + 1.5 * np.array([np.sin(3.0 * t), np.sin(1.7 * t)])
 
     ctrl = make(
-        "ft-hocbf",
+        "ch5-ft-hocbf",
         pm.nominal,
         pm.safety["obstacle"],
         params=pm.objective_params,
         reference=ref,
         alphas=(1.0, 1.0),
+        theta_bounds=presets.ROBOT["theta_bounds"],
+        eta=presets.ROBOT["eta"],
+        kappa=presets.ROBOT["kappa"],
         theta0=(0.9, 0.4),
         fault_time=T_F,
     )
@@ -166,12 +170,15 @@ def test_printed_drift_biases_the_estimate_and_the_learned_drift_removes_it():
     out = {}
     for key, drift in (("printed", None), ("learned", gps)):
         ctrl = make(
-            "ft-hocbf",
+            "ch5-ft-hocbf",
             pm.nominal,
             pm.safety["obstacle"],
             params=pm.objective_params,
             reference=ch5.robot_setup().reference,
             alphas=(1.0, 1.0),
+            theta_bounds=presets.ROBOT["theta_bounds"],
+            eta=presets.ROBOT["eta"],
+            kappa=presets.ROBOT["kappa"],
             theta0=(0.9, 0.8),
             fault_time=T_F,
             drift=drift,
@@ -211,13 +218,19 @@ def test_bad_inputs_are_refused():
         GainFaultEstimator(pm.nominal, (0.4, 1.0), -1.0, 3.0)
     with pytest.raises(ValueError, match="one per input"):
         GainFaultEstimator(rb.nominal, (0.4, 1.0), 3.0, 3.0, theta0=(0.5, 0.5, 0.5))
+    acc = presets.preset("ch5-ft-cbf")
     with pytest.raises(ValueError, match="relative degree 2"):
-        make("ft-cbf", rb.nominal, rb.safety["obstacle"], params=rb.objective_params)
+        make("ch5-ft-cbf", rb.nominal, rb.safety["obstacle"], params=rb.objective_params, **acc)
     with pytest.raises(ValueError, match="does not learn"):
-        make("ft-cbf", pm.nominal, h, gp=object())
+        make("ch5-ft-cbf", pm.nominal, h, gp=object(), **acc)
     with pytest.raises(ValueError, match="needs a fitted GP"):
-        make("aft-gp-cbf-socp", pm.nominal, h)
+        make("aft-gp-cbf-socp", pm.nominal, h, **presets.preset("aft-gp-cbf-socp"))
     with pytest.raises(ValueError, match="du_max"):
-        make("ft-cbf", pm.nominal, h, du_max=1.0)
+        make("ch5-ft-cbf", pm.nominal, h, du_max=1.0, **acc)
     with pytest.raises(ValueError, match="fault_time must be finite"):
-        make("ft-cbf", pm.nominal, h, params=pm.objective_params, fault_time=float("nan"))
+        make("ch5-ft-cbf", pm.nominal, h, params=pm.objective_params, fault_time=float("nan"), **acc)
+    # the thesis's values are never applied silently: another plant must give them (issue 23)
+    with pytest.raises(TypeError, match="requires theta_bounds=, eta=, kappa=, psi="):
+        make("aft-gp-cbf-socp", pm.nominal, h, gp=object())
+    with pytest.raises(TypeError, match="requires theta_bounds=, eta=, kappa="):
+        make("ch5-ft-hocbf", rb.nominal, rb.safety["obstacle"])

@@ -118,11 +118,14 @@ CASES = {
     "hocbf": lambda p: _robot(p),
     "ch6-nominal": lambda p: _robot(p),
     "clf-hocbf-qp": lambda p: _acc4(p),
-    "gp-hocbf": lambda p: _acc4(p, **_ch4gp(p)),
+    "ft-hocbf": lambda p: _robot(p, **_ft(p)),
+    "gp-hocbf": lambda p: _acc4(p, **_ch4gp(p), psi=1.2),
     "gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p)),
     "gp-hocbf-no-ft": lambda p: _acc4(p, **_ch4gp(p)),
     "gp-adp-ref38": lambda p: _acc4(p, gp=p["gps"]["adp4"]),
-    "ft-gp-hocbf": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5, fault_time_tol=1e-12),
+    "ft-gp-hocbf": lambda p: _acc4(
+        p, **_ch4gp(p), psi=1.2, du_max=300.0, detection_time=0.5, fault_time_tol=1e-12
+    ),
     "ft-gp-clf-hocbf-qp": lambda p: _acc4(p, **_ch4gp(p), du_max=300.0, detection_time=0.5),
     "gp-sk": lambda p: _robot(p, gp=p["gps"]["sk"], psi=1.9),
     "compound-gp-cone": lambda p: _robot(p, **_egp(p)),

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from gpsafe import Barrier, ControlAffineSystem, safety_filter
-from gpsafe.control.methods.short_path import METHODS
+from gpsafe.control.methods.short_path import short_path_methods
 
 
 def _cart(bounds=(-2.0, 2.0)) -> ControlAffineSystem:
@@ -92,9 +92,11 @@ def test_bad_input_is_refused(walls):
     with pytest.raises(ValueError, match="no fault terms"):
         safety_filter(cart, x[0], "gp-hocbf", gp=object(), fault_time=1.0)
     with pytest.raises(ValueError, match="fitted GP for barrier 'h'"):
-        safety_filter(cart, x[0], "gp-hocbf")
+        safety_filter(cart, x[0], "gp-hocbf", psi=1.0)
+    with pytest.raises(TypeError, match="requires psi="):
+        safety_filter(cart, x[0], "gp-hocbf", gp=object())
     with pytest.raises(KeyError, match="unknown barrier"):
-        safety_filter(cart, {"a": x[0]}, "gp-hocbf", gp={"b": object()})
+        safety_filter(cart, {"a": x[0]}, "gp-hocbf", gp={"b": object()}, psi=1.0)
     with pytest.raises(ValueError, match="true_system= and intervals"):
         safety_filter(cart, x[0], "robust-hocbf")
     with pytest.raises(ValueError, match="identifiers"):
@@ -104,7 +106,13 @@ def test_bad_input_is_refused(walls):
     free = _cart(bounds=None)
     with pytest.raises(ValueError, match="finite input bounds"):
         safety_filter(free, free.x[0])
-    assert set(METHODS) >= {"hocbf", "gp-hocbf", "ft-gp-hocbf", "compound-gp-cone", "robust-hocbf"}
+    assert set(short_path_methods()) >= {
+        "hocbf",
+        "gp-hocbf",
+        "ft-gp-hocbf",
+        "compound-gp-cone",
+        "robust-hocbf",
+    }
 
 
 def _pushed_cart() -> ControlAffineSystem:

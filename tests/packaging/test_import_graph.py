@@ -182,7 +182,7 @@ def edges(root: Path, package: str) -> list[Edge]:
         for target, line in _module_strings(tree):
             if not target.startswith(package + "."):
                 continue
-            resolved = known(target) if target in mods or not target.rpartition(".")[2] else known(target)
+            resolved = known(target)
             # a module that is not a .py file (the C core gpsafe._core) keeps its own name
             resolved = target if resolved == package else resolved
             if resolved is not None and resolved != name:

@@ -187,20 +187,24 @@ class CompoundGPCone(Block):
 
     ``bound="thesis"``: ``ψ_g ‖diag(σ_g) u‖ ≤ a + μ_f − ψ_f σ_f + (b + μ_g) u`` from the per-part
     posterior; ``bound="joint"``: ``ψ ‖Σ^{1/2} [1; u]‖ ≤ a + b u + μᵀ[1; u]`` from the joint
-    posterior (``ψ`` default ``max(ψ_f, ψ_g)``; GP-ADP uses this with one ``ψ``)."""
+    posterior (``ψ`` default ``max(ψ_f, ψ_g)``; GP-ADP uses this with one ``ψ``). The multipliers
+    have no default: they are the user's confidence choice (the thesis's are its presets)."""
 
     def __init__(
         self,
         barrier: HOCBF,
         gp: Any,
         bound: str = "thesis",
-        psi_f: float = 1.5,
-        psi_g: float = 0.1,
+        psi_f: float | None = None,
+        psi_g: float | None = None,
         psi: float | None = None,
         name: str = "egp",
     ) -> None:
         if bound not in ("thesis", "joint"):
             raise ValueError(f"bound must be 'thesis' or 'joint', got {bound!r}")
+        if (psi_f is None or psi_g is None) and (bound == "thesis" or psi is None):
+            need = "psi_f= and psi_g=" if bound == "thesis" else "psi= (or psi_f= and psi_g=)"
+            raise TypeError(f"the compound-GP cone with bound={bound!r} needs {need}")
         if not isinstance(barrier, HOCBF):
             raise TypeError(f"barrier must be an HOCBF, got {type(barrier).__name__}")
         lr = learner_of(gp)
@@ -211,8 +215,9 @@ class CompoundGPCone(Block):
                 f"got {type(gp).__name__} with {lr.parts}"
             )
         self.barrier, self.gp, self.bound, self.name = barrier, gp, bound, name
-        self.psi_f, self.psi_g = _nonneg(psi_f, "psi_f"), _nonneg(psi_g, "psi_g")
-        self.psi = float(max(psi_f, psi_g)) if psi is None else _nonneg(psi, "psi")
+        self.psi_f = None if psi_f is None else _nonneg(psi_f, "psi_f")
+        self.psi_g = None if psi_g is None else _nonneg(psi_g, "psi_g")
+        self.psi = float(max(psi_f, psi_g)) if psi is None else _nonneg(psi, "psi")  # type: ignore[type-var]
         self.m = m
 
     def barriers(self) -> list[HOCBF | CLF]:
@@ -283,8 +288,8 @@ class CompoundGPRows(Block):
         self,
         clf: CLF,
         gp: Any,
-        psi_f: float = 1.5,
-        psi_g: float = 0.1,
+        psi_f: float,
+        psi_g: float,
         name: str = "clf",
         slack: str = "delta",
         weight: float = 1.0,

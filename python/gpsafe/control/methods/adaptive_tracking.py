@@ -777,7 +777,14 @@ def _controller(
 _CH3 = {"k1": 6.0, "h1": 2.0, "beta": 2.0, "alpha": 0.01}
 
 
-@register("gp-aftc", "ch3", "GP-based adaptive FTC with delayed predictions (3.5)–(3.8)", _CH3)
+@register(
+    "gp-aftc",
+    "ch3",
+    "GP-based adaptive FTC with delayed predictions (3.5)–(3.8)",
+    _CH3,
+    concept="adaptive-tracking",
+    faults=("gain", "bias"),
+)
 def make_gp_aftc(
     system: Any, *, gp: Any, u_max: float = 100.0, solver: str = "ipm", method: str = "gp-aftc", **kw: Any
 ) -> SafeController:
@@ -789,7 +796,13 @@ def make_gp_aftc(
 
 
 @register(
-    "et-ddaftc", "ch3", "event-triggered data-driven adaptive FTC (3.21)–(3.26)", {**_CH3, "robust": "none"}
+    "et-ddaftc",
+    "ch3",
+    "event-triggered data-driven adaptive FTC (3.21)–(3.26)",
+    {**_CH3, "robust": "none"},
+    concept="adaptive-tracking",
+    faults=("gain", "bias"),
+    required=("gp", "L_f"),
 )
 def make_et_ddaftc(
     system: Any,
@@ -817,6 +830,8 @@ def make_et_ddaftc(
     "ch3",
     "event-triggered GP feedback linearisation without fault compensation, ref. [29]",
     {"beta": 2.0, "alpha": 0.01, "robust": "none", "kc": 2.0},
+    concept="adaptive-tracking",
+    required=("gp",),
 )
 def make_et_ddc(
     system: Any, *, gp: Any, u_max: float = 100.0, solver: str = "ipm", method: str = "et-ddc", **kw: Any
@@ -830,7 +845,13 @@ def make_et_ddc(
     return _controller(sysn, block, method, u_max, solver, learning=block.learning())
 
 
-@register("nn-ftaftc", "ch3", "RBF-network finite-time adaptive FTC, ref. [65]")
+@register(
+    "nn-ftaftc",
+    "ch3",
+    "RBF-network finite-time adaptive FTC, ref. [65]",
+    concept="adaptive-tracking",
+    faults=("gain", "bias"),
+)
 def make_nn_ftaftc(
     system: Any, *, u_max: float = 100.0, solver: str = "ipm", method: str = "nn-ftaftc", **kw: Any
 ) -> SafeController:

@@ -419,10 +419,11 @@ class GainVertices(Block):
 
 
 # ------------------------------------------------------------------------------------ recipes
-#: the thesis settings of Section 5.5: ACC (5.25) for the CBF names, robot (5.26) for the HOCBF names
-ACC_GAIN = {"theta_bounds": (0.4, 1.0), "eta": 3.0, "kappa": 3.0, "psi": 0.5, "alphas": (1.0,)}
-ROBOT_GAIN = {"theta_bounds": (0.35, 1.0), "eta": 10.0, "kappa": 1.0, "psi": 0.1}
-THETA0 = {"cbf": {"h": 0.9, "l": 0.5}, "hocbf": {"h": (0.9, 0.8), "l": (0.5, 0.4)}}
+#: what the gain-fault methods need from the user's plant (the thesis's values are the presets of
+#: gpsafe.thesis.ch5.presets): gain bounds and estimator gains, and ψ where they learn; the initial
+#: estimate ``theta0`` defaults to the upper gain bound
+_GAIN = {"concept": "gain-fault", "faults": ("gain",)}
+_ESTIMATOR = ("theta_bounds", "eta", "kappa")
 
 
 def _detection(ctrl: SafeController, fault_time: Any, detection_time: Any) -> SafeController:
@@ -494,17 +495,16 @@ def _gain_fault(
 
 def _aft_recipe(kind: str) -> Any:
     cbf = kind == "cbf"
-    base = ACC_GAIN if cbf else ROBOT_GAIN
 
     def factory(
         system: Any,
         h: Any = None,
         *,
         gp: Any = None,
-        psi: float = base["psi"],
-        theta_bounds: Any = base["theta_bounds"],
-        eta: float = base["eta"],
-        kappa: float = base["kappa"],
+        psi: float | None = None,
+        theta_bounds: Any = None,
+        eta: float | None = None,
+        kappa: float | None = None,
         theta0: Any = None,
         bound: str = "thesis",
         substeps: int = 4,
@@ -549,49 +549,55 @@ make_aft_gp_hocbf = _aft_recipe("hocbf")
 
 for _kind, _factory in (("cbf", make_aft_gp_cbf), ("hocbf", make_aft_gp_hocbf)):
     _eq = "(5.21)" if _kind == "cbf" else "(5.24)"
-    _base = {k: v for k, v in (ACC_GAIN if _kind == "cbf" else ROBOT_GAIN).items()}
     _K = _kind.upper()
+    _alphas = {"alphas": (1.0,)} if _kind == "cbf" else {}
     recipe(
         f"aft-gp-{_kind}-socp",
         "ch5",
         f"AFT-GP-{_K}-SOCP {_eq}: estimated gain cone + GP residual",
-        defaults={**_base, "theta0": THETA0[_kind]["h"]},
+        defaults=dict(_alphas),
+        required=(*_ESTIMATOR, "psi"),
+        **_GAIN,
     )(_factory)
     recipe(
         f"haft-gp-{_kind}",
         "ch5",
         f"HAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the high initial estimate",
-        defaults={**_base, "theta0": THETA0[_kind]["h"]},
+        defaults=dict(_alphas),
+        required=(*_ESTIMATOR, "psi"),
+        alias_of=f"aft-gp-{_kind}-socp",
+        **_GAIN,
     )(_factory)
     recipe(
         f"laft-gp-{_kind}",
         "ch5",
         f"LAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the low initial estimate",
-        defaults={**_base, "theta0": THETA0[_kind]["l"]},
+        defaults=dict(_alphas),
+        required=(*_ESTIMATOR, "psi"),
+        alias_of=f"aft-gp-{_kind}-socp",
+        **_GAIN,
     )(_factory)
     recipe(
-        f"ft-{_kind}",
+        f"ch5-ft-{_kind}",
         "ch5",
         f"FT-{_K} (ref. [134]): the gain-estimate cone {_eq} without learning",
-        defaults={
-            **{k: v for k, v in _base.items() if k != "psi"},
-            "theta0": THETA0[_kind]["h"],
-            "learn": False,
-        },
+        defaults={**_alphas, "learn": False},
+        required=_ESTIMATOR,
+        alias_of=f"aft-gp-{_kind}-socp",
+        **_GAIN,
     )(_factory)
 
 
 def _robust_recipe(kind: str) -> Any:
     cbf = kind == "cbf"
-    base = ACC_GAIN if cbf else ROBOT_GAIN
 
     def factory(
         system: Any,
         h: Any = None,
         *,
         gp: Any = None,
-        psi: float = base["psi"],
-        theta_bounds: Any = base["theta_bounds"],
+        psi: float | None = None,
+        theta_bounds: Any = None,
         fault_time: Any = _UNSET,
         detection_time: Any = None,
         method: str = f"robust-gp-{kind}",
@@ -617,25 +623,32 @@ def _robust_recipe(kind: str) -> Any:
     return factory
 
 
-_ROBUST = {
-    k: {"theta_bounds": v["theta_bounds"], "psi": v["psi"]}
-    for k, v in (("cbf", ACC_GAIN), ("hocbf", ROBOT_GAIN))
-}
 make_robust_gp_cbf = recipe(
     "robust-gp-cbf",
     "ch5",
     "Robust GP-CBF: GP residual row at the worst-case gain theta_min (ref. [77])",
-    _ROBUST["cbf"],
+    {"alphas": (1.0,)},
+    required=("theta_bounds", "psi"),
+    **_GAIN,
 )(_robust_recipe("cbf"))
 make_robust_gp_hocbf = recipe(
     "robust-gp-hocbf",
     "ch5",
     "Robust GP-HOCBF: GP residual row at every vertex of the gain box",
-    _ROBUST["hocbf"],
+    {},
+    required=("theta_bounds", "psi"),
+    **_GAIN,
 )(_robust_recipe("hocbf"))
 
 
-@recipe("cbf", "ch5", "CBF filter on the nominal model (relative degree 1; ref. [21])", {"alphas": (1.0,)})
+@recipe(
+    "cbf",
+    "ch5",
+    "CBF filter on the nominal model (relative degree 1; ref. [21])",
+    {"alphas": (1.0,)},
+    concept="barrier",
+    alias_of="hocbf",
+)
 def make_cbf(system: Any, h: Any = None, *, method: str = "cbf", **kw: Any) -> SafeController:
     """The nominal CBF (the ``hocbf`` concept with a relative-degree-1 check)."""
     return _relative_degree_one(make_hocbf(system, h, method=method, **kw), method)
@@ -645,7 +658,10 @@ def make_cbf(system: Any, h: Any = None, *, method: str = "cbf", **kw: Any) -> S
     "gp-cbf",
     "ch5",
     "GP-CBF: the CBF row with the residual GP's mean - psi std (ref. [34])",
-    {"psi": 0.5, "alphas": (1.0,)},
+    {"alphas": (1.0,)},
+    concept="gp-residual",
+    required=("psi",),
+    alias_of="gp-hocbf",
 )
 def make_gp_cbf(system: Any, h: Any = None, *, method: str = "gp-cbf", **kw: Any) -> SafeController:
     """The learned CBF without estimation (the ``gp-hocbf`` concept with a relative-degree-1 check)."""

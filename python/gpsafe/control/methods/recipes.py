@@ -54,7 +54,7 @@ from gpsafe.control.composition.blocks import (
 )
 from gpsafe.control.composition.controller import SafeController
 from gpsafe.control.composition.laws import BrakingLaw, QuadraticCost
-from gpsafe.control.methods.registry import register
+from gpsafe.control.methods.registry import register, several_barriers
 
 __all__ = ["FORMS", "acc_cost", "class_k_form", "compose", "plant_options", "recipe"]
 
@@ -144,6 +144,9 @@ def _fault_time(fault_time: Any, detection_time: Any, default: float) -> float:
 
 
 _UNSET: Any = object()
+#: the fault-tolerant concept names: unset fault_time = from the start, None = after detect() (the
+#: rule of safety_filter); the thesis aliases keep their chapters' readings
+_CONCEPT_FT = ("ft-hocbf", "ft-gp-hocbf", "ft-compound-gp-cone", "ft-robust-hocbf")
 
 
 def compose(
@@ -152,7 +155,7 @@ def compose(
     core: Callable[[HOCBF, CLF | None], list[Block]],
     *,
     method: str,
-    alphas: Any = (1.0, 1.0),
+    alphas: Any = None,
     form: Any = None,
     gains: Any = None,
     params: Any = None,
@@ -205,7 +208,10 @@ def compose(
         blocks.insert(1, CLFRow(clf_obj, weight=clf_weight))
     if not (isinstance(du_max, (int, float)) and math.isfinite(du_max) and du_max >= 0):
         raise ValueError(f"du_max must be a finite number >= 0, got {du_max!r}")
-    ft = _fault_time(fault_time, detection_time, ft_default)
+    if method in _CONCEPT_FT and fault_time is None and detection_time is None:
+        ft = math.inf  # the short path's rule for every concept: None = only after detect()
+    else:
+        ft = _fault_time(fault_time, detection_time, ft_default)
     if du_max > 0:
         names = {b.name for b in blocks}
         for on in ft_on:
@@ -245,6 +251,14 @@ def compose(
     return ctrl
 
 
+def _several(system: Any, h: Any, method: str, kw: dict[str, Any]) -> SafeController:
+    """Several safety functions: the per-barrier composition of the short path (same rules as
+    :func:`~gpsafe.control.safety_filter`)."""
+    from gpsafe.control.methods.short_path import compose_barriers
+
+    return compose_barriers(system, h, method, **kw)
+
+
 # ------------------------------------------------------------------------------ recipes
 _CH4 = {"form": "linear", "gains": 1.0, "xi": 1.0, "backup": "braking", "fault_time_tol": 1e-12}
 _CH6 = {"alphas": (1.0, 1.0)}
@@ -272,19 +286,61 @@ def recipe(
     description: str,
     defaults: dict[str, Any] | None = None,
     method: str | None = None,
+    **meta: Any,
 ) -> Callable[[Callable[..., Any]], Any]:
-    """Register a recipe under ``name`` with its defaults; the controller's ``method`` is ``name``
-    (or ``method`` for a second name of the same thing)."""
-    return register(name, chapter, description, defaults={**(defaults or {}), "method": method or name})
+    """Register a recipe under ``name`` with its defaults (``meta``: the registry's concept,
+    faults, required, alias_of, short_path); the controller's ``method`` is ``name`` (or ``method``
+    for a second name of the same thing)."""
+    return register(
+        name, chapter, description, defaults={**(defaults or {}), "method": method or name}, **meta
+    )
+
+
+_B = {"concept": "barrier"}
 
 
 @recipe(
-    "hocbf", "concept", "HOCBF filter on the nominal model (with a CLF row when V= is given)", defaults={}
+    "hocbf",
+    "concept",
+    "HOCBF filter on the nominal model (with a CLF row when V= is given)",
+    defaults={},
+    short_path=("nominal", False),
+    **_B,
 )
-@recipe("ch6-nominal", "ch6", "Nominal HOCBF-QP (6.3), no learning", defaults=dict(_CH6))
-@recipe("clf-hocbf-qp", "ch4", "CLF-HOCBF-QP (4.4), nominal model only", defaults=dict(_CH4))
+@recipe(
+    "ch6-nominal", "ch6", "Nominal HOCBF-QP (6.3), no learning", defaults=dict(_CH6), alias_of="hocbf", **_B
+)
+@recipe(
+    "clf-hocbf-qp",
+    "ch4",
+    "CLF-HOCBF-QP (4.4), nominal model only",
+    defaults=dict(_CH4),
+    alias_of="hocbf",
+    **_B,
+)
 def make_hocbf(system: Any, h: Any = None, *, method: str = "hocbf", **kw: Any) -> SafeController:
     """Nominal HOCBF filter: ``a + b u ≥ 0`` (and the CLF row with ``V=``)."""
+    if several_barriers(h):
+        return _several(system, h, method, kw)
+    if method == "hocbf" and kw.get("du_max"):
+        raise ValueError("hocbf has no fault terms; ft-hocbf takes du_max")
+    return compose(system, h, _hocbf_blocks, method=method, **kw)
+
+
+@recipe(
+    "ft-hocbf",
+    "concept",
+    "HOCBF filter minus the bias-fault margin ||b|| du_max from the detection time on",
+    defaults={},
+    concept="barrier",
+    faults=("bias",),
+    required=("du_max",),
+    short_path=("nominal", True),
+)
+def make_ft_hocbf(system: Any, h: Any = None, *, method: str = "ft-hocbf", **kw: Any) -> SafeController:
+    """FT-HOCBF: ``a + b u − ‖b‖ Δu_F^max ≥ 0`` from ``fault_time`` on (default: from the start)."""
+    if several_barriers(h):
+        return _several(system, h, method, kw)
     return compose(system, h, _hocbf_blocks, method=method, **kw)
 
 
@@ -299,26 +355,54 @@ def _gp_hocbf(
     if not ft:
         kw.pop("du_max", None)
         kw.pop("detection_time", None)
+    # the thesis names: no detection time = manual detection (detect()); the concept: as the short path
+    ft_default = -math.inf if method == "ft-gp-hocbf" else math.inf
     return compose(
-        system, h, _gp_rows(gp_h, gp_V, psi), method=method, ft_on=("hocbf", "clf"), ft_default=math.inf, **kw
+        system,
+        h,
+        _gp_rows(gp_h, gp_V, psi),
+        method=method,
+        ft_on=("hocbf", "clf"),
+        ft_default=ft_default,
+        **kw,
     )
+
+
+_GPR = {"concept": "gp-residual"}
 
 
 @recipe(
     "gp-hocbf",
     "concept",
     "HOCBF row with the residual GP's mean - psi std (any GP with predict)",
-    defaults={"psi": 1.2},
+    defaults={},
+    required=("psi",),
+    short_path=("residual", False),
+    **_GPR,
 )
 @recipe(
-    "gp-sk", "ch6", "GP-SK: one SE kernel GP of the residual on x (ref. [23])", defaults={**_CH6, "psi": 1.5}
+    "gp-sk",
+    "ch6",
+    "GP-SK: one SE kernel GP of the residual on x (ref. [23])",
+    defaults={**_CH6, "psi": 1.5},
+    alias_of="gp-hocbf",
+    **_GPR,
 )
-@recipe("gp-clf-hocbf-qp", "ch4", "GP-CLF-HOCBF-QP (4.14)", defaults={**_CH4, "psi": 1.2})
+@recipe(
+    "gp-clf-hocbf-qp",
+    "ch4",
+    "GP-CLF-HOCBF-QP (4.14)",
+    defaults={**_CH4, "psi": 1.2},
+    alias_of="gp-hocbf",
+    **_GPR,
+)
 @recipe(
     "gp-hocbf-no-ft",
     "ch4",
     "the learned CLF-HOCBF (4.14) without fault terms whatever happens (not ref. [38]: see gp-adp-ref38)",
     defaults={**_CH4, "psi": 1.2},
+    alias_of="gp-hocbf",
+    **_GPR,
 )
 def make_gp_hocbf(
     system: Any,
@@ -327,11 +411,13 @@ def make_gp_hocbf(
     gp: Any = None,
     gp_h: Any = None,
     gp_V: Any = None,
-    psi: float = 1.2,
+    psi: float | None = None,
     method: str = "gp-hocbf",
     **kw: Any,
 ) -> SafeController:
     """HOCBF (and CLF) rows with the GP residual bound ``sign·μ − ψσ``; no fault terms."""
+    if several_barriers(h):
+        return _several(system, h, method, {"gp": gp, "psi": psi, **kw})
     return _gp_hocbf(system, h, method, gp, gp_h, gp_V, psi, False, **kw)
 
 
@@ -339,13 +425,20 @@ def make_gp_hocbf(
     "ft-gp-hocbf",
     "concept",
     "GP-HOCBF with the bias-fault margins from the detection time on",
-    defaults={"psi": 1.2, "du_max": 1.0},
+    defaults={},
+    required=("psi", "du_max"),
+    faults=("bias",),
+    short_path=("residual", True),
+    **_GPR,
 )
 @recipe(
     "ft-gp-clf-hocbf-qp",
     "ch4",
     "FT-GP-CLF-HOCBF-QP (4.17), (4.19), (4.21), switched at fault detection (Algorithm 4.1)",
     defaults={**_CH4, "psi": 1.2, "du_max": 1.0, "detection_time": 0.25},
+    faults=("bias",),
+    alias_of="ft-gp-hocbf",
+    **_GPR,
 )
 def make_ft_gp_hocbf(
     system: Any,
@@ -354,15 +447,18 @@ def make_ft_gp_hocbf(
     gp: Any = None,
     gp_h: Any = None,
     gp_V: Any = None,
-    psi: float = 1.2,
+    psi: float | None = None,
     method: str = "ft-gp-hocbf",
     **kw: Any,
 ) -> SafeController:
     """FT-GP-HOCBF: (4.14) before the detection time, (4.17) + (4.19) from it (``du_max`` = ``Δu_F^max``)."""
+    if several_barriers(h):
+        return _several(system, h, method, {"gp": gp, "psi": psi, **kw})
     return _gp_hocbf(system, h, method, gp, gp_h, gp_V, psi, True, **kw)
 
 
-_EGP = {**_CH6, "bound": "thesis", "psi_f": 1.5, "psi_g": 0.1}
+_EGP = {**_CH6, "bound": "thesis", "psi_f": 1.5, "psi_g": 0.1}  # the thesis preset of (6.19)
+_CGP = {"concept": "compound-gp"}
 _FT6 = {"du_max": 1.0, "fault_time": None, "fault_form": "bound"}
 
 
@@ -390,39 +486,59 @@ def _cone(
     "compound-gp-cone",
     "concept",
     "compound-GP cone of the barrier residual (thesis or joint bound)",
-    defaults=dict(_EGP),
+    defaults={"bound": "thesis"},
+    required=("psi_f", "psi_g"),
+    short_path=("cone", False),
+    **_CGP,
 )
-@recipe("egpbarrier", "ch6", "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound", defaults=dict(_EGP))
+@recipe(
+    "egpbarrier",
+    "ch6",
+    "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound",
+    defaults=dict(_EGP),
+    alias_of="compound-gp-cone",
+    **_CGP,
+)
 @recipe(
     "egpbarrier-socp",
     "ch6",
     "EGPBarrier-SOCP (6.19), compound-kernel GP, thesis bound",
     dict(_EGP),
     "egpbarrier",
+    alias_of="compound-gp-cone",
+    **_CGP,
 )
 @recipe(
     "egpbarrier-joint",
     "ch6",
     "EGPBarrier-SOCP (6.19) with the exact joint-covariance cone psi ||Sigma^1/2 [1; u]||",
     defaults={**_EGP, "bound": "joint"},
+    alias_of="compound-gp-cone",
+    **_CGP,
 )
 @recipe(
     "gp-adp-l",
     "ch6",
     "GP-ADP(L): affine-dot-product GP (ref. [38]), low psi",
     defaults={**_CH6, "bound": "joint", "psi": 0.1},
+    alias_of="compound-gp-cone",
+    **_CGP,
 )
 @recipe(
     "gp-adp-h",
     "ch6",
     "GP-ADP(H): affine-dot-product GP (ref. [38]), high psi",
     defaults={**_CH6, "bound": "joint", "psi": 0.6},
+    alias_of="compound-gp-cone",
+    **_CGP,
 )
 @recipe(
     "gp-adp-ref38",
     "ch4",
     "baseline of Fig. 4.5, ref. [38]: affine-dot-product GP cone on the HOCBF row, CLF row, no fault terms",
     defaults={**_CH4, "bound": "joint", "psi": 1.2},
+    alias_of="compound-gp-cone",
+    **_CGP,
 )
 def make_compound_gp_cone(
     system: Any,
@@ -430,28 +546,40 @@ def make_compound_gp_cone(
     *,
     gp: Any = None,
     bound: str = "thesis",
-    psi_f: float = 1.5,
-    psi_g: float = 0.1,
+    psi_f: float | None = None,
+    psi_g: float | None = None,
     psi: float | None = None,
     method: str | None = None,
     **kw: Any,
 ) -> SafeController:
     """EGPBarrier-SOCP (6.19) (``gp=`` a fitted CompoundGP) or GP-ADP (``gp=`` an AffineDotProductGP)."""
+    if several_barriers(h):
+        return _several(
+            system, h, "compound-gp-cone", {"gp": gp, "bound": bound, "psi_f": psi_f, "psi_g": psi_g, **kw}
+        )
     method = method or ("egpbarrier" if bound == "thesis" else "egpbarrier-joint")
     return _cone(system, h, method, gp, bound, psi_f, psi_g, psi, False, **kw)
+
+
+_FTC = {**_CGP, "faults": ("bias",), "alias_of": "ft-compound-gp-cone"}
 
 
 @recipe(
     "ft-compound-gp-cone",
     "concept",
     "compound-GP cone minus the bias-fault margin c(x) from the detection time on",
-    defaults={**_EGP, **_FT6},
+    defaults={"bound": "thesis", "fault_form": "bound"},
+    required=("psi_f", "psi_g", "du_max"),
+    faults=("bias",),
+    short_path=("cone", True),
+    **_CGP,
 )
 @recipe(
     "ft-egpbarrier",
     "ch6",
     "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound",
     defaults={**_EGP, **_FT6},
+    **_FTC,
 )
 @recipe(
     "ft-egpbarrier-socp",
@@ -459,12 +587,14 @@ def make_compound_gp_cone(
     "FT-EGPBarrier-SOCP (6.30), c(x) with |mu_g|, thesis bound",
     {**_EGP, **_FT6},
     "ft-egpbarrier",
+    **_FTC,
 )
 @recipe(
     "ft-egpbarrier-joint",
     "ch6",
     "FT-EGPBarrier-SOCP (6.30) with the joint-covariance cone",
     defaults={**_EGP, **_FT6, "bound": "joint"},
+    **_FTC,
 )
 def make_ft_compound_gp_cone(
     system: Any,
@@ -472,14 +602,19 @@ def make_ft_compound_gp_cone(
     *,
     gp: Any = None,
     bound: str = "thesis",
-    psi_f: float = 1.5,
-    psi_g: float = 0.1,
+    psi_f: float | None = None,
+    psi_g: float | None = None,
     psi: float | None = None,
     method: str | None = None,
     **kw: Any,
 ) -> SafeController:
     """FT-EGPBarrier-SOCP (6.30); ``du_max`` = ``Δu_F^max``, ``fault_time`` = detection time
     (``None``: from the start)."""
+    if several_barriers(h):
+        kw.pop("fault_form", None)
+        return _several(
+            system, h, "ft-compound-gp-cone", {"gp": gp, "bound": bound, "psi_f": psi_f, "psi_g": psi_g, **kw}
+        )
     method = method or ("ft-egpbarrier" if bound == "thesis" else "ft-egpbarrier-joint")
     return _cone(system, h, method, gp, bound, psi_f, psi_g, psi, True, **kw)
 
@@ -491,9 +626,22 @@ def _robust(system: Any, h: Any, method: str, true_system: Any, intervals: Any, 
     return compose(system, h, core, method=method, ft_on=("vertex",), **kw)
 
 
-@recipe("robust-hocbf", "concept", "the true constraint at every vertex of a parameter box", defaults={})
 @recipe(
-    "ch6-robust", "ch6", "Robust HOCBF: worst case over the uncertainty box (ref. [139])", defaults=dict(_CH6)
+    "robust-hocbf",
+    "concept",
+    "the true constraint at every vertex of a parameter box",
+    defaults={},
+    concept="robust",
+    required=("true_system", "intervals"),
+    short_path=("robust", False),
+)
+@recipe(
+    "ch6-robust",
+    "ch6",
+    "Robust HOCBF: worst case over the uncertainty box (ref. [139])",
+    defaults=dict(_CH6),
+    concept="robust",
+    alias_of="robust-hocbf",
 )
 def make_robust_hocbf(
     system: Any,
@@ -505,6 +653,8 @@ def make_robust_hocbf(
     **kw: Any,
 ) -> SafeController:
     """Robust HOCBF; pass ``true_system=`` and ``intervals=``."""
+    if several_barriers(h):
+        return _several(system, h, method, {"true_system": true_system, "intervals": intervals, **kw})
     kw["du_max"] = 0.0
     return _robust(system, h, method, true_system, intervals, **kw)
 
@@ -513,13 +663,20 @@ def make_robust_hocbf(
     "ft-robust-hocbf",
     "concept",
     "robust HOCBF minus the bias bound per vertex",
-    defaults={"du_max": 1.0, "fault_time": None},
+    defaults={},
+    concept="robust",
+    faults=("bias",),
+    required=("true_system", "intervals", "du_max"),
+    short_path=("robust", True),
 )
 @recipe(
     "ch6-ft-robust",
     "ch6",
     "FT-Robust HOCBF: worst case over the uncertainty box and the bias bound",
     defaults={**_CH6, "du_max": 1.0, "fault_time": None},
+    concept="robust",
+    faults=("bias",),
+    alias_of="ft-robust-hocbf",
 )
 def make_ft_robust_hocbf(
     system: Any,
@@ -531,10 +688,17 @@ def make_ft_robust_hocbf(
     **kw: Any,
 ) -> SafeController:
     """FT-Robust HOCBF; pass ``true_system=``, ``intervals=``, ``du_max=``, ``fault_time=``."""
+    if several_barriers(h):
+        return _several(system, h, method, {"true_system": true_system, "intervals": intervals, **kw})
     return _robust(system, h, method, true_system, intervals, **kw)
 
 
-@register("clf-qp", "concept", "CLF-QP reference (nominal, or the compound-GP CLF of Chapter 6 with gp=)")
+@register(
+    "clf-qp",
+    "concept",
+    "CLF-QP reference (nominal, or the compound-GP CLF of Chapter 6 with gp=: then psi_f=, psi_g=)",
+    concept="reference",
+)
 def make_clf_qp(
     system: Any,
     V: Any,
@@ -544,8 +708,8 @@ def make_clf_qp(
     u_nominal: Any = None,
     params: Any = None,
     gp: Any = None,
-    psi_f: float = 1.5,
-    psi_g: float = 0.1,
+    psi_f: float | None = None,
+    psi_g: float | None = None,
     solver: str = "ipm",
     name: str | None = None,
 ) -> SafeController:
@@ -555,6 +719,8 @@ def make_clf_qp(
     For one input this two-stage design gives exactly the joint CLF-HOCBF program of (6.3): after
     minimising out ``δ`` the cost is convex in the scalar ``u`` and the barrier and the box cut an
     interval, so the joint optimum is the CLF optimum clipped to it."""
+    if gp is not None and (psi_f is None or psi_g is None):
+        raise TypeError("clf-qp with gp= (the GP-CLF) needs psi_f= and psi_g=")
     clf = CLF(system, V, rate, params=params, name="clf")
     bounds = np.asarray(system.u_bounds, dtype=float)
     scale = float(np.abs(bounds).max())

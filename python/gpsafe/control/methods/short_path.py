@@ -7,7 +7,7 @@ barriers (each its own relative degree, class-K functions and GP) into one
     safe = safety_filter(system, {"wall": h1, "obstacle": h2}, method="gp-hocbf", gp={...})
     u = safe(x, u_ref)            # and safe(x, u_ref, t=t) when time matters (fault detection)
 
-The variants are chosen by name (:data:`METHODS`): the nominal HOCBF, the GP-residual rows, the
+The variants are registered methods chosen by name (:func:`short_path_methods`): the nominal HOCBF, the GP-residual rows, the
 compound-GP cone, the robust vertices, each with a fault-tolerant ``ft-`` form (the bias margin
 ``‖b‖ Δu_F^max`` from the detection time on).  The controller stays available as
 :attr:`BarrierFilter.controller` (``simulate``, the C++ episode, diagnostics); the low-level path
@@ -17,6 +17,7 @@ compound-GP cone, the robust vertices, each with a fault-tolerant ``ft-`` form (
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from gpsafe._checks import real_seconds, real_vector
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control.composition.blocks import (
     BiasMargin,
@@ -38,19 +40,18 @@ from gpsafe.control.composition.controller import SafeController
 from gpsafe.protocols import ControlOutput
 from gpsafe.status import Status
 
-__all__ = ["METHODS", "Barrier", "BarrierFilter", "safety_filter"]
+_OPTIMAL_CODE = Status.OPTIMAL.code
 
-#: method name -> (what the constraint of each barrier is, fault tolerant)
-METHODS: dict[str, tuple[str, bool]] = {
-    "hocbf": ("nominal", False),
-    "ft-hocbf": ("nominal", True),
-    "gp-hocbf": ("residual", False),
-    "ft-gp-hocbf": ("residual", True),
-    "compound-gp-cone": ("cone", False),
-    "ft-compound-gp-cone": ("cone", True),
-    "robust-hocbf": ("robust", False),
-    "ft-robust-hocbf": ("robust", True),
-}
+__all__ = ["Barrier", "BarrierFilter", "compose_barriers", "safety_filter", "short_path_methods"]
+
+
+def short_path_methods() -> dict[str, tuple[str, bool]]:
+    """Method name -> (what the constraint of each barrier is, fault tolerant), from the registry:
+    every method composed per barrier (``hocbf``, ``gp-hocbf``, ``compound-gp-cone``,
+    ``robust-hocbf`` and their ``ft-`` forms)."""
+    from gpsafe.control.methods.registry import available
+
+    return {n: i.short_path for n, i in available().items() if i.short_path is not None}
 
 
 @dataclass
@@ -107,9 +108,9 @@ def safety_filter(
     *,
     alphas: Any = None,
     gp: Any = None,
-    psi: float = 1.2,
-    psi_f: float = 1.5,
-    psi_g: float = 0.1,
+    psi: float | None = None,
+    psi_f: float | None = None,
+    psi_g: float | None = None,
     bound: str = "thesis",
     du_max: float | None = None,
     fault_time: Any = _UNSET,
@@ -135,11 +136,14 @@ def safety_filter(
         mapping ``name -> h`` (or ``name ->`` :class:`Barrier` for per-barrier options). The
         relative degree of each is detected.
     method:
-        One of :data:`METHODS`: ``hocbf``, ``gp-hocbf`` (``a + μ − ψσ`` of the residual GP),
+        A registered method composed per barrier (:func:`short_path_methods`): ``hocbf``,
+        ``gp-hocbf`` (``a + μ − ψσ`` of the residual GP, ``psi=`` required),
         ``compound-gp-cone`` (a :class:`~gpsafe.learning.CompoundGP` cone, ``bound="thesis"`` or
-        ``"joint"``), ``robust-hocbf`` (``true_system=``, ``intervals=``), and their ``ft-``
-        forms (``du_max=`` the bias bound ``Δu_F^max``, ``fault_time=`` the detection time:
-        ``-inf`` from the start (default), ``None`` only after :meth:`BarrierFilter.detect`).
+        ``"joint"``, ``psi_f=`` and ``psi_g=`` required), ``robust-hocbf`` (``true_system=``,
+        ``intervals=``), and their ``ft-`` forms (``du_max=`` the bias bound ``Δu_F^max``,
+        ``fault_time=`` the detection time: ``-inf`` from the start (default), ``None`` only after
+        :meth:`BarrierFilter.detect`). ``gpsafe.control.make(method, system, h, ...)`` builds the
+        same controller.
     alphas, gp:
         Class-K functions and the residual GP: one for all barriers or a mapping by barrier name.
     V, xi:
@@ -151,13 +155,65 @@ def safety_filter(
         Law ``backup(x) -> u`` used when the program is infeasible; ``None``: the least-violation
         relaxation (status ``relaxed``).
     """
-    if method not in METHODS:
+    ctrl = compose_barriers(
+        system,
+        h,
+        method,
+        alphas=alphas,
+        gp=gp,
+        psi=psi,
+        psi_f=psi_f,
+        psi_g=psi_g,
+        bound=bound,
+        du_max=du_max,
+        fault_time=fault_time,
+        true_system=true_system,
+        intervals=intervals,
+        V=V,
+        xi=xi,
+        reference=reference,
+        backup=backup,
+        params=params,
+        solver=solver,
+        name=name,
+    )
+    return BarrierFilter(ctrl, {b.name: b for b in ctrl.barriers}, params)
+
+
+def compose_barriers(
+    system: Any,
+    h: Any,
+    method: str,
+    *,
+    alphas: Any = None,
+    gp: Any = None,
+    psi: float | None = None,
+    psi_f: float | None = None,
+    psi_g: float | None = None,
+    bound: str = "thesis",
+    du_max: float | None = None,
+    fault_time: Any = _UNSET,
+    true_system: Any = None,
+    intervals: Mapping[str, tuple[float, float]] | None = None,
+    V: Any = None,
+    xi: Any = 1.0,
+    reference: Callable[[Any, Any], Any] | None = None,
+    backup: Callable[[Any], Any] | None = None,
+    params: Any = None,
+    solver: str = "ipm",
+    name: str | None = None,
+) -> SafeController:
+    """The :class:`~gpsafe.control.SafeController` of :func:`safety_filter` (one or several
+    barriers, each its own block); ``make(method, system, {...})`` comes here too."""
+    methods = short_path_methods()
+    if method not in methods:
         import difflib
 
-        close = difflib.get_close_matches(method, list(METHODS), n=2)
+        close = difflib.get_close_matches(method, list(methods), n=2)
         hint = f"; did you mean {' or '.join(close)}?" if close else ""
-        raise KeyError(f"unknown method {method!r}{hint} (known: {', '.join(METHODS)})")
-    kind, ft = METHODS[method]
+        raise KeyError(f"unknown method {method!r}{hint} (known: {', '.join(methods)})")
+    kind, ft = methods[method]
+
     specs = _as_barriers(h)
     names = list(specs)
     alpha_of = _per_barrier(alphas, names, "alphas")
@@ -175,6 +231,10 @@ def safety_filter(
         fault_time = -math.inf
     if kind != "robust" and (true_system is not None or intervals is not None):
         raise ValueError(f"true_system/intervals are options of robust-hocbf, not of {method}")
+    if kind == "residual" and psi is None:
+        raise TypeError(f"{method} requires psi= (the multiplier of the residual GP's standard deviation)")
+    if kind == "cone" and (psi_f is None or psi_g is None):
+        raise TypeError(f"{method} requires psi_f= and psi_g= (the confidence multipliers of the cone)")
 
     blocks: list[Block] = []
     barriers: dict[str, HOCBF] = {}
@@ -215,11 +275,11 @@ def safety_filter(
         fault_time=fault_time if ft else None,
         params=params,
         solver=solver,
-        name=name,
+        name=(name or method).replace("-", "_"),
         method=method,
         settings={"barriers": {n: b.r for n, b in barriers.items()}, "du_max": du_max or 0.0},
     )
-    return BarrierFilter(ctrl, barriers, params)
+    return ctrl
 
 
 class BarrierFilter:
@@ -239,8 +299,11 @@ class BarrierFilter:
         self.controller = controller
         self.barriers = dict(barriers)
         self.m, self.n = controller.m, controller.n
-        self.last: ControlOutput | None = None
+        self._last: ControlOutput | None = None
+        self._snap: tuple[np.ndarray, np.ndarray, float] | None = None  # a lean call's (u, diagnostics)
         self._u_ref = np.zeros(self.m)
+        # the lean call (see __call__) needs the filter's plain verified solve: no cone diagnostics
+        self._lean = not controller.filter.diagnostics
         x = controller.system.x
         pset = controller.terms.params  # system parameters, then the barriers' own
         hs = ca.vertcat(*[b.h for b in self.barriers.values()])
@@ -255,10 +318,88 @@ class BarrierFilter:
 
     # -- the short call -------------------------------------------------------------------------
     def __call__(self, x: Any, u_ref: Any = None, t: float = 0.0) -> np.ndarray:
-        """The safe input at state ``x`` closest to ``u_ref`` (default: the ``reference``, else 0)."""
+        """The safe input at state ``x`` closest to ``u_ref`` (default: the ``reference``, else 0).
+
+        The same step as :meth:`SafeController.step` on the controller's own compiled pieces (the
+        pre function, the filter's verified program, the post function), without building the
+        diagnostics dict and the filter result of every call: :attr:`last` is made from the step's
+        numbers when read.  Any step that is not a verified optimum (recovery, fallback, invalid
+        data) is redone by ``SafeController.step`` itself, so statuses, errors and fallbacks are its
+        own; ``controller.last`` (the FilterResult) is only kept on those steps."""
+        c = self.controller
+        if not self._lean:
+            return self._full(x, u_ref, t)
+        xv = real_vector(x, self.n, "state")
+        t = real_seconds(t, "t")
+        if not (math.isfinite(xv.sum()) and math.isfinite(t)):
+            return self._full(x, u_ref, t)  # non-finite (or overflowing) state: the step's own error
+        if u_ref is None:
+            rv = c.reference_value(t, xv)
+        else:
+            rv = real_vector(u_ref, self.m, "u_ref")
+            if not math.isfinite(rv.sum()):
+                return self._full(x, u_ref, t)
+        c._xin[:] = xv
+        c._tin[0] = t
+        if c.learners:
+            c._gin[:] = c.posterior_input(xv)
+        c._sin[:] = c.s
+        c._kin[:] = c.k
+        c._rin[:] = rv
+        c._pre_go()
+        F = c.filter
+        if c._inside[0] > 0 or not F._busy.acquire(blocking=False):
+            return self._full(x, u_ref, t)
+        try:
+            t0 = time.perf_counter()
+            F._pre_trigger()
+            prog = F._fast[0]
+            ok = F._pre[0] == 0.0 and F._pre[1] >= 0.0
+            if ok:
+                prog.arm()
+                ok = bool(prog.check[0] <= F._ftol and prog.check[1] <= F._ktol)  # NaN: False
+            dt = time.perf_counter() - t0
+        finally:
+            F._busy.release()
+        if not ok:
+            return self._full(x, u_ref, t)
+        m, nw = self.m, F.n_w
+        c._us[:] = prog.w[:m]
+        c._sl[:] = prog.w[m:nw]
+        c._code[0] = _OPTIMAL_CODE
+        c._mg[:] = prog.margins
+        c._post_go()
+        c.s = c._snext.copy()
+        c.last = None
+        u = c._u.copy()
+        self._u_ref[:] = rv
+        self._last = None
+        self._snap = (u, c._dvec.copy(), dt)
+        return u.copy()
+
+    def _full(self, x: Any, u_ref: Any, t: float) -> np.ndarray:
         out = self.controller.step(t, x, u_ref=u_ref)
         self._record(out, u_ref, t, x)
         return out.u
+
+    @property
+    def last(self) -> ControlOutput | None:
+        """The last call's output: ``u`` and the step's diagnostics (``None`` before the first)."""
+        if self._last is None and self._snap is not None:
+            u, dvec, dt = self._snap
+            c = self.controller
+            diag: dict[str, Any] = {}
+            o = 0
+            for key, n in c._pre_layout + c._post_layout:  # as SafeController.step writes them
+                diag[key] = float(dvec[o]) if n == 1 and key != "u_ref" else dvec[o : o + n].copy()
+                o += n
+            diag["solve_time"] = dt
+            self._last = ControlOutput(u.copy(), diag)
+        return self._last
+
+    @last.setter
+    def last(self, out: ControlOutput | None) -> None:
+        self._last, self._snap = out, None
 
     def step(self, t: float, x: Any) -> ControlOutput:
         """Controller protocol: one step with the ``reference`` (or ``u_ref = 0``)."""
@@ -303,6 +444,8 @@ class BarrierFilter:
     @property
     def status(self) -> Status | None:
         """The filter status of the last call (``None`` before the first)."""
+        if self._last is None and self._snap is not None:
+            return Status.OPTIMAL  # a lean call is a verified optimum
         if self.last is None:
             return None
         return Status.from_code(float(self.last.diagnostics["status"]))

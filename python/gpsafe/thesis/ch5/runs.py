@@ -45,6 +45,7 @@ from gpsafe.learning.datasets import (
 )
 from gpsafe.sim import Trajectory, plot, simulate
 from gpsafe.systems import ControlAffineSystem, PlantModels, acc_ch5, robot_ch5
+from gpsafe.thesis.ch5 import presets
 from gpsafe.thesis.common import (
     ScenarioRun,
     campaign_engine,
@@ -65,19 +66,19 @@ P_IGNORED = 1e8  # the length scale of a GP input the residual does not depend o
 LABELS = {
     "cbf": "CBF",
     "gp-cbf": "GP-CBF",
-    "ft-cbf": "FT-CBF",
+    "ch5-ft-cbf": "FT-CBF",
     "robust-gp-cbf": "Robust GP-CBF",
     "haft-gp-cbf": "HAFT-GP-CBF",
     "laft-gp-cbf": "LAFT-GP-CBF",
     "hocbf": "HOCBF",
     "gp-hocbf": "GP-HOCBF",
-    "ft-hocbf": "FT-HOCBF",
+    "ch5-ft-hocbf": "FT-HOCBF",
     "robust-gp-hocbf": "Robust GP-HOCBF",
     "haft-gp-hocbf": "HAFT-GP-HOCBF",
     "laft-gp-hocbf": "LAFT-GP-HOCBF",
 }
-ACC_METHODS = ["cbf", "gp-cbf", "ft-cbf", "robust-gp-cbf", "haft-gp-cbf", "laft-gp-cbf"]
-ROBOT_METHODS = ["hocbf", "gp-hocbf", "ft-hocbf", "robust-gp-hocbf", "haft-gp-hocbf", "laft-gp-hocbf"]
+ACC_METHODS = ["cbf", "gp-cbf", "ch5-ft-cbf", "robust-gp-cbf", "haft-gp-cbf", "laft-gp-cbf"]
+ROBOT_METHODS = ["hocbf", "gp-hocbf", "ch5-ft-hocbf", "robust-gp-hocbf", "haft-gp-hocbf", "laft-gp-hocbf"]
 #: the options SPEC asks for beside the printed methods: the estimator on ``f + μ`` (``-mu``: μ a GP
 #: of the drift learned from the collection data) and the cone intersected with the θ bounds (``-bounds``)
 VARIANTS = {
@@ -262,9 +263,10 @@ def method_options(method: str, setup: PlantSetup, gp: Any, fault_time: float | 
         kw.update(gp=gp, psi=setup.psi)
     if method.startswith("robust-"):  # the worst case from the start: a robust filter needs no detection
         kw.update(theta_bounds=setup.theta_bounds, fault_time=None)
-    if method.startswith(("ft-", "haft-", "laft-", "aft-")):
+    if method.startswith(("ch5-ft-", "haft-", "laft-", "aft-")):
         kw.update(theta_bounds=setup.theta_bounds, eta=setup.eta, kappa=setup.kappa, fault_time=fault_time)
-    if method.startswith("ft-"):
+        kw["theta0"] = presets.theta0(method)
+    if method.startswith("ch5-ft-"):
         kw.pop("gp"), kw.pop("psi")
     return kw
 
@@ -497,9 +499,7 @@ def _converged(m: dict[str, float], setup: PlantSetup, theta0: Any) -> bool:
 
 
 def _theta0(method: str) -> Any:
-    from gpsafe.control import available
-
-    return available()[VARIANTS.get(method, (method, None))[0]].defaults["theta0"]
+    return presets.theta0(VARIANTS.get(method, (method, None))[0])
 
 
 def claim_r51(run: ScenarioRun, cid: str = "R5.1", note: str = "") -> Claim:
@@ -508,7 +508,7 @@ def claim_r51(run: ScenarioRun, cid: str = "R5.1", note: str = "") -> Claim:
     M, setup = run.metrics, run.setup
     tol = _h0(setup) * 1e-6
     why = []
-    unsafe_ok = [m for m in ("cbf", "gp-cbf", "ft-cbf") if _safe(M[m], tol)]
+    unsafe_ok = [m for m in ("cbf", "gp-cbf", "ch5-ft-cbf") if _safe(M[m], tol)]
     if unsafe_ok:
         why.append("did not violate: " + ", ".join(LABELS[m] for m in unsafe_ok))
     unsafe_aft = [m for m in ("haft-gp-cbf", "laft-gp-cbf") if not _safe(M[m], tol)]
