@@ -79,3 +79,47 @@ def test_terms_that_overflow_at_a_state_raise(acc):
         terms.evaluate([1e300, 30.0])
     with pytest.raises(ValueError, match=r"state must be real, got complex values"):
         terms.evaluate([22.0 + 0j, 30.0])
+
+
+class _ConstantCone:
+    """A user block: one cone whose M and c are constants (given), a = 1 (from the test)."""
+
+    def __new__(cls, M, c, a=1.0):
+        import casadi as ca
+
+        from gpsafe.control import ConeConstraint
+        from gpsafe.control.composition.blocks import Block
+
+        class ConstantCone(Block):
+            name = "k"
+
+            def constraints(self):
+                return [ConeConstraint("k", rows=len(c))]
+
+            def write(self, ctx):
+                return {
+                    "k": {"a": ca.SX(a), "b": ca.SX.zeros(1, 1), "M": ca.SX(ca.DM(M)), "c": ca.SX(ca.DM(c))}
+                }
+
+        return ConstantCone()
+
+
+@pytest.mark.parametrize(
+    ("M", "c", "match"),
+    [
+        ([[1e160]], [0.0], r"constraint 'k': its constant data \(a, b, M, c\) overflow the float range"),
+        ([[1.0]], [1e300], r"overflow the float range"),  # ‖c‖ = sqrt(c²): c² overflows
+        ([[1e150]], [1e150], None),  # large but representable: builds
+        ([[1.0], [1.0]], [1e300, 1e300], r"overflow the float range"),
+        ([[1.0]], [float("inf")], r"constraint 'k': its constant c is not finite"),
+    ],
+)
+def test_constant_data_that_overflow_are_refused_at_build(acc, M, c, match):
+    from gpsafe.control import SafeController
+
+    block = _ConstantCone(M, c)
+    if match is None:
+        SafeController(acc.nominal, [block], name="const_ok")
+        return
+    with pytest.raises(ValueError, match=match):
+        SafeController(acc.nominal, [block], name="const_bad")

@@ -22,7 +22,7 @@ input, default ``max |u bound|``), which leaves the minimiser unchanged.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import casadi as ca
@@ -45,6 +45,44 @@ _HYBRID = Status.HYBRID.code
 
 def _vector_names(name: str, size: int) -> list[str]:
     return [name] if size == 1 else [f"{name}[{i}]" for i in range(size)]
+
+
+def _refuse_constant_overflow(F: SafetyFilter, vals: Mapping[str, Any]) -> None:
+    """``ValueError`` when a constraint's *constant* data (entries that depend on nothing: known at
+    build) are not finite or overflow its scale ``σ`` as the program computes it (``‖M_{:,i}‖``,
+    ``‖c‖`` as square roots of sums of squares): such a program could never verify a step."""
+    U = np.maximum(np.abs(F.view("lb")), np.abs(F.view("ub")))
+    for name in [r.name for r in F.rows] + [c.name for c in F.cones]:
+        parts = {}
+        for key in ("a", "b", "M", "c"):
+            e = vals.get(f"{name}.{key}")
+            if e is None or isinstance(e, (ca.MX, ca.Function)):
+                continue
+            e = ca.SX(e)
+            if e.numel() and e.is_constant():
+                parts[key] = np.array(ca.DM(e), dtype=float)
+        for key, v in parts.items():
+            if not np.isfinite(v).all():
+                raise ValueError(
+                    f"constraint {name!r}: its constant {key} is not finite ({v.ravel().tolist()[:6]}): "
+                    "the filter could never verify a step"
+                )
+        with np.errstate(over="ignore", invalid="ignore"):
+            sigma = 0.0
+            if "a" in parts:
+                sigma += float(np.abs(parts["a"]).sum())
+            if "b" in parts:
+                sigma += float(np.abs(parts["b"]).reshape(-1) @ U)
+            if "M" in parts:
+                sigma += float(np.sqrt((parts["M"] ** 2).sum(axis=0)) @ U)
+            if "c" in parts:
+                sigma += float(np.sqrt((parts["c"] ** 2).sum()))
+        if not math.isfinite(sigma):
+            raise ValueError(
+                f"constraint {name!r}: its constant data ({', '.join(parts)}) overflow the float range "
+                f"(the scale |a| + Σ|b_i|U_i + Σ‖M_:,i‖U_i + ‖c‖ is {sigma}): the filter could never verify "
+                "a step; rescale the constraint"
+            )
 
 
 class SafeController:
@@ -306,6 +344,7 @@ class SafeController:
             z = ca.vertcat(ctx.x, ca.DM(T.z[T.n_x :])) if T is not None else ctx.x
             Fx = Ffn(z)
             vals["F"] = Fx * ca.DM(np.concatenate([self.scale, np.ones(F.n_slack)]))
+        _refuse_constant_overflow(F, vals)
         p = _pack(F, vals)
         if self.backup is not None:
             try:
