@@ -142,10 +142,8 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
   Model* m = (Model*)c;
-  int rc;
   if (!allowed(m, "fmi2ExitInitializationMode", ST_INIT)) return fmi2Error;
-  rc = update_outputs(m);
-  if (rc) FAIL(m, "fmi2ExitInitializationMode: %s", error_text(rc));
+  /* the outputs are computed when read (the inputs' start values need not be a valid state) */
   m->base.state = ST_STEP;
   return fmi2OK;
 }
