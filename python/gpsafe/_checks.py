@@ -7,24 +7,30 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["real_seconds", "real_vector"]
+__all__ = ["real_array", "real_seconds", "real_vector"]
 
 
-def real_vector(value: Any, n: int, name: str) -> np.ndarray:
-    """``value`` as ``n`` floats (a fresh 1-D array), or ``ValueError`` naming ``name``: a string,
-    complex numbers (numpy would drop the imaginary part with only a warning), anything that is not
-    numbers, or the wrong number of entries. Finiteness is the caller's check."""
+def real_array(value: Any, name: str, what: str = "real numbers") -> np.ndarray:
+    """``value`` as a fresh 1-D float array, or ``ValueError`` naming ``name``: a string, complex
+    numbers (numpy would drop the imaginary part with only a warning), anything that is not numbers.
+    Size and finiteness are the caller's checks."""
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be {n} real numbers, got the string {value!r}")
+        raise ValueError(f"{name} must be {what}, got the string {value!r}")
     try:
         a = np.asarray(value)
     except (TypeError, ValueError) as exc:  # ragged nesting
-        raise ValueError(f"{name} must be {n} real numbers, got {value!r}") from exc
+        raise ValueError(f"{name} must be {what}, got {value!r}") from exc
     if a.dtype.kind == "c":
         raise ValueError(f"{name} must be real, got complex values {value!r}")
     if a.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be {n} real numbers, got {value!r}")
-    a = a.astype(float).reshape(-1)
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return a.astype(float).reshape(-1)
+
+
+def real_vector(value: Any, n: int, name: str) -> np.ndarray:
+    """``value`` as ``n`` floats (a fresh 1-D array), or ``ValueError`` naming ``name`` (see
+    :func:`real_array`; also the wrong number of entries). Finiteness is the caller's check."""
+    a = real_array(value, name, f"{n} real numbers")
     if a.size != n:
         raise ValueError(f"{name} must have {n} entries, got {a.size}")
     return a

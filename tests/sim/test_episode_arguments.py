@@ -50,3 +50,31 @@ def test_numpy_scalars_and_integers_are_seconds(setup):
     b = run_native_episode(plant, policy, 1, 0.1, np.asarray(x0, dtype=np.float32).astype(float))
     assert a.t.size == b.t.size == 11
     np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_noise_std_of_the_wrong_size_names_it(setup):
+    plant, policy, x0 = setup
+    with pytest.raises(ValueError, match=r"noise_std must be one number or 2 numbers \(per state\), got 3"):
+        run_native_episode(plant, policy, 1.0, 0.1, x0, noise_std=[0.1, 0.2, 0.3], seed=0)
+    with pytest.raises(ValueError, match=r"noise_std must be one number or 2 numbers .*got the string"):
+        run_native_episode(plant, policy, 1.0, 0.1, x0, noise_std="0.1", seed=0)
+    a = run_native_episode(plant, policy, 1.0, 0.1, x0, noise_std=0.1, seed=0)
+    b = run_native_episode(plant, policy, 1.0, 0.1, x0, noise_std=[0.1, 0.1], seed=0)
+    np.testing.assert_array_equal(a.x_measured, b.x_measured)  # a scalar is every state's std
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda p: p.reset([1j, 2.0]), r"x0 must be real, got complex values"),
+        (lambda p: p.reset("ab"), r"x0 must be real numbers, got the string 'ab'"),
+        (lambda p: p.reset([20.0, 30.0], t0="0"), r"t0 must be a real number of seconds, got '0'"),
+        (lambda p: (p.reset([20.0, 30.0]), p.advance([1j], 0.1)), r"u must be real, got complex values"),
+        (lambda p: (p.reset([20.0, 30.0]), p.advance([0.0], "0.1")), r"dt must be a real number of seconds"),
+        (lambda p: p.reset([1.0, 2.0, 3.0]), r"reset: x0 has 3 entries, expected 2"),
+    ],
+)
+def test_native_plant_arguments_name_themselves(setup, call, match):
+    plant, _, _ = setup
+    with pytest.raises(ValueError, match=match):
+        call(plant)

@@ -44,7 +44,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe import _cc, _core
-from gpsafe._checks import real_seconds, real_vector
+from gpsafe._checks import real_array, real_seconds, real_vector
 from gpsafe.sim.native import NativePlant
 from gpsafe.sim.simulate import package_versions
 from gpsafe.sim.trajectory import Trajectory
@@ -218,7 +218,10 @@ def run_native_episode(
     s_init, s_names = _controller_state(policy, s0, state_names)
     noise = np.zeros((0, 0))
     if noise_std is not None:
-        std = np.broadcast_to(np.asarray(noise_std, dtype=float), (n,))
+        std = real_array(noise_std, "noise_std", f"one number or {n} numbers (per state)")
+        if std.size not in (1, n):
+            raise ValueError(f"noise_std must be one number or {n} numbers (per state), got {std.size}")
+        std = np.broadcast_to(std, (n,))
         if np.any(std < 0) or not np.all(np.isfinite(std)):
             raise ValueError(f"noise_std must be finite and >= 0, got {noise_std!r}")
         noise = np.ascontiguousarray(np.random.default_rng(seed).normal(size=(steps, n)) * std)

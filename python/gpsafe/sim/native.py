@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from gpsafe import _cc, _core
+from gpsafe._checks import real_array, real_seconds
 from gpsafe.systems.control_affine import ControlAffineSystem
 
 _PREFIX = "gpsafe_model"
@@ -124,15 +125,13 @@ class NativePlant:
 
     def reset(self, x0: object, t0: float = 0.0) -> np.ndarray:
         """Set the state and time; returns the state."""
-        self._plant.reset(np.asarray(x0, dtype=float).reshape(-1), float(t0))
+        self._plant.reset(real_array(x0, "x0"), real_seconds(t0, "t0"))
         return self._plant.x
 
     def advance(self, u: object, dt: float) -> np.ndarray:
         """Hold ``u`` over ``[t, t + dt]``; returns ``x(t + dt)``. Raises on NaN/Inf or failure."""
-        return self._plant.advance(np.asarray(u, dtype=float).reshape(-1), float(dt))
+        return self._plant.advance(real_array(u, "u"), real_seconds(dt, "dt"))
 
     def xdot(self, x: object, u: object) -> np.ndarray:
         """The compiled right-hand side at (x, u) with the current parameters."""
-        return self._plant.xdot(
-            np.asarray(x, dtype=float).reshape(-1), np.asarray(u, dtype=float).reshape(-1)
-        )
+        return self._plant.xdot(real_array(x, "x"), real_array(u, "u"))
