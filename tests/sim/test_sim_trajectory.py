@@ -265,3 +265,17 @@ def test_interrupted_save_leaves_nothing_under_the_final_name(tmp_path, monkeypa
     with pytest.raises(KeyboardInterrupt):
         _hand().save(tmp_path / "run.npz")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_csv_whose_rows_are_not_numbers_says_so(tmp_path):
+    """numpy.loadtxt's own message (with its `usecols` advice) was passed through."""
+    lines = _hand().save(tmp_path / "ok.csv").read_text().splitlines()
+    ragged = [*lines[:-1], lines[-1] + ",5"]
+    (tmp_path / "ragged.csv").write_text("\n".join(ragged) + "\n")
+    with pytest.raises(ValueError, match=r"ragged\.csv: the data rows are not \d+ numbers each") as exc:
+        Trajectory.load(tmp_path / "ragged.csv")
+    assert "usecols" not in str(exc.value)
+    word = [*lines[:-1], "abc" + lines[-1][1:]]
+    (tmp_path / "word.csv").write_text("\n".join(word) + "\n")
+    with pytest.raises(ValueError, match=r"word\.csv: the data rows are not \d+ numbers each .*'abc'"):
+        Trajectory.load(tmp_path / "word.csv")

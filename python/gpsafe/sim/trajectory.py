@@ -492,7 +492,13 @@ def _read_csv(path: Path) -> tuple[list[str], np.ndarray, str, int, str | None]:
             digest = line[len("# sha256 ") :].strip()
             line = fh.readline()
         names = next(csv.reader([line]))
-        data = np.loadtxt(fh, delimiter=",", ndmin=2)
+        try:
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+        except ValueError as exc:  # numpy's message suggests `usecols`: say what is wrong with the file
+            detail = str(exc).split("; use `usecols`")[0].rstrip(".")
+            raise TrajectoryFileError(
+                f"the data rows are not {len(names)} numbers each (columns {', '.join(names)}): {detail}"
+            ) from None
     if data.size == 0:
         data = data.reshape(0, len(names))
     if data.ndim != 2 or data.shape[1] != len(names):
