@@ -163,3 +163,67 @@ def test_reproduce_full_runs_the_quick_pass_first(tmp_path, monkeypatch):
     calls.clear()
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
     assert calls == [([], True, tmp_path, True)]
+
+
+def _tables(markdown: str) -> list[tuple[list[str], list[list[str]]]]:
+    """(header cells, [cells of each body row]) of every table as markdown-it-py (GFM tables) parses
+    it, each cell its inline source after the parser's unescaping of ``\\|``."""
+    from markdown_it import MarkdownIt
+
+    tables, head, rows, cells, in_head, in_cell = [], [], [], [], False, False
+    for tok in MarkdownIt("commonmark").enable("table").parse(markdown):
+        if tok.type == "table_open":
+            head, rows = [], []
+        elif tok.type in ("thead_open", "thead_close"):
+            in_head = tok.type == "thead_open"
+        elif tok.type == "tr_open":
+            cells = []
+        elif tok.type in ("th_open", "td_open"):
+            cells.append("")
+            in_cell = True
+        elif tok.type in ("th_close", "td_close"):
+            in_cell = False
+        elif tok.type == "inline" and in_cell:
+            cells[-1] = "".join(c.content for c in tok.children if c.type in ("text", "code_inline"))
+        elif tok.type == "tr_close":
+            (head.extend if in_head else rows.append)(cells)
+        elif tok.type == "table_close":
+            tables.append((head, rows))
+    return tables
+
+
+def test_report_tables_render_with_every_row_at_the_header_width(tmp_path):
+    """Claim texts, comments, measured names and sweep values with ``|`` (``|sin t|``) and line
+    breaks stay in their cell: each row of each rendered table has the header's column count and
+    the cells read back as written (GFM drops a row's excess cells, so the count alone cannot see
+    a split cell)."""
+    from gpsafe.thesis.report import ChoiceSweep
+
+    sweep = ChoiceSweep("bias |unit|", ["0.1 |x|", "0.2"], ["holds", "does not hold"], used="0.1 |x|")
+    claims = [
+        Claim(
+            "R9.1",
+            "9.1",
+            "Δu_F = S|sin t| is tolerated",
+            {"max |u| [N]": 1.5, "a | b": "x | y"},
+            True,
+            sweeps=[sweep],
+            open_choices=["bias |unit|", "ξ | dt"],
+        ),
+        Claim("R9.2", "9.2", "plain", {"v": 1}, False),
+    ]
+    res = ChapterResult("ch9", "T", claims, seed_stats=[SeedStat("A|B", "s |1|", 3, 1)])
+    text = write_report([res], RunConfig(outdir=tmp_path), {"gpsafe": "0"}).read_text()
+    tables = _tables(text)
+    assert len(tables) == 5  # claims, two measured tables, the sweep, the seed statistics
+    for head, rows in tables:
+        assert rows and all(len(r) == len(head) for r in rows), (head, rows)
+    claims_table, measured = tables[0], tables[1]
+    assert len(claims_table[0]) == 5
+    assert [r[2] for r in claims_table[1]] == ["Δu_F = S|sin t| is tolerated", "plain"]
+    assert measured[1] == [["max |u| [N]", "1.5"], ["a | b", "x | y"]]
+    assert tables[2][1][0] == ["0.1 |x|", "holds"]
+    assert tables[4][1][0][:2] == ["A|B", "s |1|"]
+    # the unescaped row is what broke: markdown-it drops its excess cells, the content check sees it
+    broken = _tables("| a | b |\n|---|---|\n| S|sin t| | x |\n")[0]
+    assert len(broken[1][0]) == 2 and broken[1][0] != ["S|sin t|", "x"]

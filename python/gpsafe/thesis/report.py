@@ -178,6 +178,17 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def cell(text: Any) -> str:
+    """Text safe inside one Markdown table cell: ``|`` escaped (a claim's ``|sin t|`` split its row
+    into extra cells) and line breaks as ``<br>``."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\r\n", "<br>").replace("\n", "<br>")
+
+
+def _row(*cells: Any) -> str:
+    """One Markdown table row of escaped cells."""
+    return "| " + " | ".join(cell(c) for c in cells) + " |"
+
+
 def _verdict(c: Claim) -> str:
     word = {"touches": "touches within tolerance", "undecided": "undecided"}.get(c.verdict, c.verdict)
     text = word if c.verdict == "undecided" else f"**{word}**"
@@ -271,19 +282,19 @@ def write_report(
     for res in results:
         for c in res.claims:
             verdict = _verdict(c) + (f" — {c.comment}" if c.comment else "")
-            sweeps = "<br>".join(s.summary() for s in c.sweeps) or "—"
+            sweeps = "\n".join(s.summary() for s in c.sweeps) or "—"
             unswept = [o for o in c.open_choices if not any(o.startswith(s.choice) for s in c.sweeps)]
             if unswept:
-                sweeps += "<br>not swept: " + "; ".join(unswept)
-            row = f"| [{c.id}](#{c.id.lower().replace('.', '')}) | {c.figure} | {c.claim} | {verdict} | {sweeps}"
+                sweeps += "\nnot swept: " + "; ".join(unswept)
+            cells = [f"[{c.id}](#{c.id.lower().replace('.', '')})", c.figure, c.claim, verdict, sweeps]
             if other:
-                row += " | " + str(other[1].get("verdicts", {}).get(c.id, "—"))
-            lines.append(row + " |")
+                cells.append(other[1].get("verdicts", {}).get(c.id, "—"))
+            lines.append(_row(*cells))
     lines += ["", "## Measured numbers behind each verdict"]
     for res in results:
         for c in res.claims:
             lines += ["", f"### {c.id}", "", "| quantity | value |", "|---|---|"]
-            lines += [f"| {k} | {_fmt(v)} |" for k, v in c.measured.items()]
+            lines += [_row(k, _fmt(v)) for k, v in c.measured.items()]
             for sw in c.sweeps:
                 lines += [
                     "",
@@ -291,7 +302,7 @@ def write_report(
                     + (f": {sw.note}" if sw.note else ""),
                 ]
                 lines += ["", "| value | verdict |", "|---|---|"]
-                lines += [f"| {v} | {d} |" for v, d in zip(sw.values, sw.verdicts, strict=True)]
+                lines += [_row(v, d) for v, d in zip(sw.values, sw.verdicts, strict=True)]
     for res in results:
         lines += ["", f"## {res.chapter}: {res.title}", ""]
         if res.choices:
@@ -309,8 +320,15 @@ def write_report(
                 lo, hi = s.interval
                 nom = "—" if s.nominal_safety is None else f"{s.nominal_safety:.3g}"
                 lines.append(
-                    f"| {s.method} | {s.scenario} | {s.runs} | {s.violations} | {s.rate:.3g} | "
-                    f"[{lo:.3g}, {hi:.3g}] | {nom} |"
+                    _row(
+                        s.method,
+                        s.scenario,
+                        s.runs,
+                        s.violations,
+                        f"{s.rate:.3g}",
+                        f"[{lo:.3g}, {hi:.3g}]",
+                        nom,
+                    )
                 )
             lines.append("")
     path = atomic_write(out / f"{stem}.md", lambda p: p.write_text("\n".join(lines) + "\n"))
