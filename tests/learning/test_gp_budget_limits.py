@@ -71,3 +71,15 @@ def test_the_reservation_is_checked_against_the_available_memory(monkeypatch):
         GaussianProcess().fit(X, y).reserve(1000)
     with pytest.raises(ValueError, match=r"reserve: n must be an integer"):
         GaussianProcess().fit(X, y).reserve(-1)
+
+
+def test_inputs_whose_kernel_overflows_are_a_value_error_naming_U():
+    """Was a bare OverflowError from the core; now a ValueError (still an OverflowError) naming U."""
+    from gpsafe.learning import CompoundGP
+
+    rng = np.random.default_rng(0)
+    with pytest.raises(
+        ValueError, match=r"U \(the inputs, largest \|U\| = \d\.\d+e\+159\) with g_signal_std = 1\.0"
+    ) as exc:
+        CompoundGP().fit(rng.random((5, 2)), rng.random((5, 1)) * 1e160, np.zeros(5))
+    assert isinstance(exc.value, OverflowError)

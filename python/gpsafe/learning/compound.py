@@ -38,6 +38,11 @@ def _affine(U: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.hstack([np.ones((U.shape[0], 1)), U]))
 
 
+class DataOverflowError(ValueError, OverflowError):
+    """Training data whose kernel matrix overflows: a ``ValueError`` naming the argument (also an
+    ``OverflowError``, as the core raised before)."""
+
+
 class CompoundGP(CoreBackedGP, BaseEstimator):
     """GP of ``Δβ(x, u) = Δβ_f(x) + Δβ_g(x) u`` with a compound kernel.
 
@@ -134,7 +139,14 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
         settings = self._part_settings(d)
         kernels = [_core.SEKernel(ell, sf) for ell, sf, _ in settings]
         self._core = _core.StructuredGP(kernels, positive_scalar(self.noise_std, "noise_std"), True)
-        self._core.fit(Xa, _affine(Ua), np.ascontiguousarray(ya))
+        try:
+            self._core.fit(Xa, _affine(Ua), np.ascontiguousarray(ya))
+        except OverflowError as exc:  # the weights are [1, U]: their squares times a variance
+            big = float(np.max(np.abs(Ua))) if Ua.size else 0.0
+            raise DataOverflowError(
+                f"U (the inputs, largest |U| = {big:.3g}) with g_signal_std = {self.g_signal_std!r}: "
+                f"{exc}; rescale the inputs (e.g. in kN instead of N)"
+            ) from exc
         self.n_features_in_ = d
         if self.optimize if optimize is None else optimize:
             self._optimize(d, settings)
