@@ -20,6 +20,7 @@ from filter_families import OBJ_TOL, T_TOL, U_TOL, VIOL_TOL
 
 from gpsafe import ControlAffineSystem, safety_filter
 from gpsafe.control import ConeConstraint, LinearConstraint, SafetyFilter
+from gpsafe.status import Status
 
 
 def _large_filter(k: int, m: int, n_cones: int) -> SafetyFilter:
@@ -153,3 +154,29 @@ def test_h_refuses_nan():
             safe.h(xb)
     with pytest.raises(ValueError, match="4 entries"):
         safe.h([0.0, 1.0])
+
+
+def test_front_door_equals_the_controller_step():
+    """``safe(x, u_ref)`` (the lean call on the controller's compiled pieces) returns exactly what
+    ``SafeController.step`` returns — the input bit for bit, the same diagnostics — on every step of a
+    closed loop, including the steps it hands to ``step`` (an infeasible program: two discs that
+    cannot both be avoided at full speed)."""
+    system, hs, _, _ = _robot(2, seed=5)
+    safe = safety_filter(system, h=hs, alphas=[1.0, 2.0])
+    twin = safety_filter(system, h=hs, alphas=[1.0, 2.0])
+    rng = np.random.default_rng(0)
+    statuses = set()
+    for i in range(60):
+        x = np.concatenate([rng.uniform(0, 10, 2), rng.uniform(-3, 3, 2) * (i % 2)])
+        u_ref = rng.uniform(-1, 1, 2)
+        u = safe(x, u_ref, t=0.1 * i)
+        out = twin.controller.step(0.1 * i, x, u_ref=u_ref)
+        assert np.array_equal(u, out.u)
+        statuses.add(str(safe.status))
+        assert safe.status == Status.from_code(float(out.diagnostics["status"]))
+        d = safe.last.diagnostics
+        assert set(d) == set(out.diagnostics)
+        for key, val in out.diagnostics.items():
+            if key != "solve_time":
+                np.testing.assert_array_equal(d[key], val)
+    assert "optimal" in statuses and len(statuses) > 1, statuses  # both paths were taken

@@ -330,7 +330,8 @@ class BarrierFilter:
         if not self._lean:
             return self._full(x, u_ref, t)
         xv = real_vector(x, self.n, "state")
-        t = real_seconds(t, "t")
+        if type(t) is not float:
+            t = real_seconds(t, "t")
         if not (math.isfinite(xv.sum()) and math.isfinite(t)):
             return self._full(x, u_ref, t)  # non-finite (or overflowing) state: the step's own error
         if u_ref is None:
@@ -343,8 +344,10 @@ class BarrierFilter:
         c._tin[0] = t
         if c.learners:
             c._gin[:] = c.posterior_input(xv)
-        c._sin[:] = c.s
-        c._kin[:] = c.k
+        if c.s.size:
+            c._sin[:] = c.s
+        if c.k.size:
+            c._kin[:] = c.k
         c._rin[:] = rv
         c._pre_go()
         F = c.filter
