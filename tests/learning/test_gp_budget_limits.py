@@ -83,3 +83,13 @@ def test_inputs_whose_kernel_overflows_are_a_value_error_naming_U():
     ) as exc:
         CompoundGP().fit(rng.random((5, 2)), rng.random((5, 1)) * 1e160, np.zeros(5))
     assert isinstance(exc.value, OverflowError)
+
+
+def test_an_empty_batch_of_queries_says_so():
+    X, y = data(5)
+    gp = GaussianProcess().fit(X, y)
+    for call in (gp.predict, gp.posterior, lambda q: gp.predict(q, return_std=True)):
+        with pytest.raises(
+            ValueError, match=r"X is an empty batch \(shape \(0, 2\)\): give at least one query"
+        ):
+            call(np.zeros((0, 2)))

@@ -26,6 +26,10 @@ _EMPTY = np.empty((0, 0))  # no weights: the plain GP has one unit-weight part
 _NO_WEIGHT = np.empty(0)
 
 NotPositiveDefiniteError = _core.NotPositiveDefiniteError
+NotPositiveDefiniteError.__doc__ = (
+    "The kernel matrix (plus noise) is not positive definite: its Cholesky factorisation failed "
+    "(duplicate inputs with too little noise, or hyperparameters that make it singular)."
+)
 
 
 class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
@@ -58,8 +62,12 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         What an add at the budget drops: the oldest point, or the stored point most correlated
         with the new one under the kernel (the most redundant: keeps coverage of the state space
         and the newest data where the plant is now).
+
+    Notes
+    -----
     Threading: native episodes may read the model from other threads (without the GIL); while
     one does, ``add``/``remove``/``refactor`` raise ``gpsafe._core.ConcurrentUseError``.
+
     Numerics: overflowing scales (``signal_std**2``, weights² × variance) raise where they are
     built. A posterior variance ``k(x,x) - kᵀK⁻¹k`` below its rounding resolution
     ``(N + 2) eps (k(x,x) + kᵀK⁻¹k)`` has no digits left; that resolution is reported instead
@@ -161,6 +169,9 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
             and X.flags.c_contiguous
         ):
             return X
+        shape = getattr(X, "shape", None)  # not np.shape: estimator checks pass objects refusing it
+        if isinstance(shape, tuple) and len(shape) == 2 and shape[0] == 0:
+            raise ValueError(f"X is an empty batch (shape {shape}): give at least one query point")
         return np.ascontiguousarray(validate_data(self, X, reset=False, dtype=np.float64))
 
     def predict(self, X: object, return_std: bool = False, return_cov: bool = False):
