@@ -121,3 +121,16 @@ def test_a_box_of_1e150_or_wider_is_refused_at_build_and_on_update(bound):
     with pytest.raises(ValueError, match=r"input bounds of input\(s\) \[1\]"):
         f.update(ub=[1.0, bound])
     assert list(f["ub"]) == [1.0, 1.0]  # restored
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        ("abc", r"parameter 'r\.b' must be real numbers, got the string 'abc'"),
+        (1j, r"parameter 'r\.b' must be real, got complex values"),
+        (None, r"parameter 'r\.b' must be real numbers, got None"),
+    ],
+)
+def test_a_parameter_that_is_not_numbers_is_named(value, match):
+    with pytest.raises(ValueError, match=match):
+        socp().set("r.b", value)

@@ -38,6 +38,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from gpsafe._checks import real_array
 from gpsafe._interrupt import interrupt_safe
 from gpsafe.control.program._codegen import CompileError, compile_functions
 from gpsafe.control.program.conic import conic_solver
@@ -415,7 +416,7 @@ class SafetyFilter:
     def set(self, name: str, value: Any) -> None:
         """Checked write of one parameter (shape and finiteness; ``H`` must be SPD)."""
         view = self.view(name)
-        arr = np.asarray(value, dtype=float)
+        arr = real_array(value, f"parameter {name!r}")  # a string, complex or None: named
         if arr.size == 1 and view.size > 1 and name not in ("H",):
             arr = np.full(view.shape, float(arr.reshape(-1)[0]))
         if arr.size != view.size:
