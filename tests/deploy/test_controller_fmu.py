@@ -17,6 +17,7 @@ from gpsafe.control import make
 from gpsafe.deploy import cosimulate, export_controller_fmu
 from gpsafe.deploy.cosim import FMUSlave
 from gpsafe.faults import ActuatorFault
+from gpsafe.faults.delay import ComputationDelay
 from gpsafe.fmu import FMUPlant, export_fmu
 from gpsafe.learning import GaussianProcess
 from gpsafe.sim import simulate
@@ -272,10 +273,10 @@ def _libcosim_loop(plant_fmu, controller_fmu, steps, dt, states, inputs):
 
 
 def test_a_second_importer_libcosim_runs_the_same_fmus(tmp_path):
-    """libcosim (if installed) co-simulates the plant and controller FMUs; its master is Jacobi,
-    so it is compared with fmpy driving the same FMUs with master='jacobi' (1e-12): the controller
-    FMU behaves the same under two FMI importers. (The exact sampled loop needs the Gauss-Seidel
-    order, which libcosim's fixed-step algorithm does not offer.)"""
+    """libcosim (if installed) co-simulates the plant and controller FMUs. Its fixed-step master is
+    Jacobi (outputs read after every FMU stepped): the loop it runs is gpsafe's own loop with a
+    one-step pipelined computation delay (the first input held: the filter's at x0), which
+    simulate() gives to 1e-9 — and fmpy driving the same FMUs with master='jacobi' to 1e-12."""
     pytest.importorskip("libcosimpy")
     cart, x = _cart()
     safe = safety_filter(cart, h=5.0 - x[0], reference=lambda t, x: 2.0)
@@ -288,6 +289,14 @@ def test_a_second_importer_libcosim_runs_the_same_fmus(tmp_path):
     assert np.ptp(res["u"]) > 1.0 and res["x"][:, 0].max() <= 5.0 + 1e-6  # it braked, at the wall
     gs = cosimulate(pf, cf, steps * dt, dt)
     assert np.abs(gs["x"] - res["x"]).max() > 1e-6  # the one-step delay is a different loop
+    delay = ComputationDelay(dt, "pipelined", u_initial=safe.step(0.0, [0.0, 0.0]).u)
+    plant = FMUPlant(pf, inputs=["u1"], states=["p", "v"], mode="CS")
+    try:
+        traj = simulate(plant, safe, steps * dt, dt, x0=[0.0, 0.0], delay=delay, progress=False)
+    finally:
+        plant.close()
+    X = np.column_stack([traj["x.p"], traj["x.v"]])
+    assert np.all(np.abs(Xl - X[1:]).max(axis=0) <= 1e-9 * (np.abs(X).max(axis=0) + 1.0))
 
 
 def test_misuse_is_an_fmi_error_never_a_crash(tmp_path):
