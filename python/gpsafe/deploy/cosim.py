@@ -38,26 +38,33 @@ class FMUSlave:
         if self.md.coSimulation is None:
             raise ValueError(f"{path}: not a Co-Simulation FMU")
         self._dir = tempfile.mkdtemp(prefix="gpsafe_cosim_")
-        extract(str(path), self._dir)
-        self.vars = {v.name: v for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(
-            guid=self.md.guid,
-            unzipDirectory=self._dir,
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=instance_name,
-        )
-        self.fmu.instantiate()
+        try:
+            extract(str(path), self._dir)
+            self.vars = {v.name: v for v in self.md.modelVariables}
+            self.fmu = FMU2Slave(
+                guid=self.md.guid,
+                unzipDirectory=self._dir,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=instance_name,
+            )
+            self.fmu.instantiate()
+        except BaseException:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            raise
 
-    def vr(self, names: list[str], kind: str | None = None) -> list[int]:
+    def vr(self, names: list[str]) -> list[int]:
+        """Value references of ``names`` (``KeyError`` naming the missing ones)."""
         missing = [n for n in names if n not in self.vars]
         if missing:
             raise KeyError(f"FMU {self.md.modelName!r} has no variable(s) {missing}")
         return [self.vars[n].valueReference for n in names]
 
     def names(self, causality: str) -> list[str]:
+        """Names of the variables of ``causality``, in model-description order."""
         return [v.name for v in self.md.modelVariables if v.causality == causality]
 
     def close(self) -> None:
+        """Terminate and free the instance, remove the extracted files."""
         try:
             self.fmu.terminate()
         except Exception:  # already in the error state: freeing is what matters
