@@ -106,7 +106,11 @@ def cosimulate(
         raise ValueError(f"need dt > 0 and t_final >= 0, got dt={dt}, t_final={t_final}")
     steps = round(t_final / dt)
     plant = FMUSlave(plant_fmu, "plant")
-    ctrl = FMUSlave(controller_fmu, "controller")
+    try:
+        ctrl = FMUSlave(controller_fmu, "controller")
+    except BaseException:
+        plant.close()
+        raise
     try:
         c_in = ctrl.names("input")
         c_out = [n for n in ctrl.names("output") if n != "status"]
