@@ -64,7 +64,7 @@ def test_every_constructor_path_checks_finiteness():
 @pytest.mark.parametrize(
     ("bounds", "msg"),
     [
-        ((1.0, 1.0), "zero width"),
+        ((1.0, 1.0), "every interval has zero width"),
         ((2.0, -2.0), "lower bound above"),
         (5, "scalar"),
         (np.float64(5.0), "scalar"),
@@ -88,8 +88,10 @@ def test_input_box_forms_that_are_fine():
     np.testing.assert_array_equal(s.u_bounds, [[-1, 1], [0, 4]])
     s = ControlAffineSystem(x, u, x, g, u_bounds=(-np.inf, np.inf))  # unbounded is not zero width
     assert np.isinf(s.u_bounds).all()
-    with pytest.raises(ValueError, match="zero width"):
-        ControlAffineSystem(x, u, x, g, u_bounds=([-1, 2], [1, 2]))
+    s = ControlAffineSystem(x, u, x, g, u_bounds=([-1, 2], [1, 2]))  # one pinned input: eliminated
+    np.testing.assert_array_equal(s.u_bounds, [[-1, 1], [2, 2]])
+    with pytest.raises(ValueError, match="every interval has zero width"):
+        ControlAffineSystem(x, u, x, g, u_bounds=([1, 2], [1, 2]))
 
 
 def test_numpy_integers_are_positive_integers():

@@ -131,7 +131,7 @@ class ControlAffineSystem:
             raise ValueError(f"g must have shape ({n}, {m}), got {g.shape}")
         p = self.params.symbols
         for expr, what in ((f, "f"), (g, "g")):
-            check_symbols(expr, [x, p], what, forbidden={"input u": u})
+            check_symbols(expr, [x, p], what, forbidden={"input": u})
         if symbol_ids(p) & symbol_ids(x, u):
             raise ValueError("a parameter symbol is also a state or input symbol")
         for expr, what in ((f, "f"), (g, "g")):

@@ -65,7 +65,7 @@ def scalar_function(
     h = as_sx(h, what)
     if h.numel() != 1:
         raise ValueError(f"{what} must be scalar, got shape {h.shape}")
-    check_symbols(h, [system.x, system.p, *extra], what, forbidden={"input u": system.u})
+    check_symbols(h, [system.x, system.p, *extra], what, forbidden={"input": system.u})
     check_finite_expression(h, what)
     return ca.densify(h)
 

@@ -147,6 +147,8 @@ class ParameterSet:
         return name in self._params
 
     def __getitem__(self, name: str) -> ca.SX:
+        if name not in self._params:  # a bare KeyError 'kk' named neither the set nor the known names
+            raise KeyError(f"unknown parameter {name!r}; known: {self.names}")
         return self._params[name].symbol
 
     @property
@@ -212,7 +214,8 @@ def check_symbols(
     """Raise ``ValueError`` if ``expr`` depends on a forbidden symbol group or any undeclared symbol."""
     for label, sym in (forbidden or {}).items():
         if sym.numel() and ca.depends_on(expr, sym):
-            raise ValueError(f"{what} depends on the {label} {sym}; it must not")
+            used = [sym[i].name() for i in range(sym.numel()) if ca.depends_on(expr, sym[i])]
+            raise ValueError(f"{what} depends on the {label} {', '.join(used)}; it must not")
     ok = symbol_ids(*allowed)
     stray = [s.name() for s in ca.symvar(expr) if s.element_hash() not in ok]
     if stray:
@@ -258,8 +261,9 @@ def check_finite_expression(expr: ca.SX, what: str, params: ParameterSet | None 
 def as_box(bounds: Any, k: int, what: str, strict: bool = False) -> np.ndarray:
     """Return a (k, 2) array [lower, upper]; accepts (lo, hi) scalars/vectors or a (k, 2) array.
 
-    ``strict``: every interval must have positive width (an input box ``lo == hi`` leaves the
-    controller nothing to choose)."""
+    ``strict``: at least one interval must have positive width (an input box whose every
+    interval is ``lo == hi`` leaves the controller nothing to choose; a single pinned input, e.g.
+    a dead actuator, is fine: the filter program eliminates it)."""
     if bounds is None:
         return np.tile([-np.inf, np.inf], (k, 1))
     try:
@@ -290,6 +294,9 @@ def as_box(bounds: Any, k: int, what: str, strict: bool = False) -> np.ndarray:
         raise ValueError(f"{what} contains NaN")
     if (box[:, 0] > box[:, 1]).any():
         raise ValueError(f"{what}: lower bound above upper bound: {box.tolist()}")
-    if strict and (box[:, 0] >= box[:, 1]).any():
-        raise ValueError(f"{what}: an interval has zero width (lower == upper): {box.tolist()}")
+    if strict and (box[:, 0] >= box[:, 1]).all():
+        raise ValueError(
+            f"{what}: every interval has zero width (lower == upper): {box.tolist()}; the controller "
+            "would have nothing to choose (one pinned input among others is fine)"
+        )
     return box

@@ -100,8 +100,11 @@ class SafeController:
         (state, time, posteriors, controller state), is the reference, and a law block may stand
         alone (the program is then the input box: ``u = sat(law)``).
     reference:
-        ``reference(t, x) -> u_ref`` in generic arithmetic (numbers and CasADi symbols), another
-        :class:`SafeController` (e.g. the CLF-QP reference of Chapter 6), or ``None`` (``u_ref = 0``).
+        ``reference(t, x) -> u_ref``, another :class:`SafeController` (e.g. the CLF-QP reference of
+        Chapter 6), or ``None`` (``u_ref = 0``).  Written in generic arithmetic (numbers and CasADi
+        symbols) it is compiled with the step and runs in the C++ episode and generated C too; a
+        plain Python callable of numbers (numpy, ``if``) runs in the Python loop only, and asking
+        for the compiled policy then says so.
         With the default tracking cost the program is ``min ‖u − u_ref‖²``.
     cost:
         ``None`` (tracking) or a :class:`~gpsafe.control.composition.laws.QuadraticCost` over ``w = [u; δ]``.
@@ -127,6 +130,8 @@ class SafeController:
         interval, by :meth:`observe` in the Python loop (``simulate(..., learner=ctrl)``) and by
         the C++ episode (:meth:`native_episode_args`).
 
+    Notes
+    -----
     Threading: a controller holds its step buffers and filter, so it is one controller per thread
     (a concurrent :meth:`step` gets the filter's ``RuntimeError``, never another thread's input).
     """
@@ -202,8 +207,10 @@ class SafeController:
         self.goal = goal
         self.backup = backup
         self.cost = cost
-        if fault_time is not None and (isinstance(fault_time, bool) or math.isnan(float(fault_time))):
-            raise ValueError(f"fault_time must be a number (or ±inf) or None, got {fault_time!r}")
+        if fault_time is not None and (isinstance(fault_time, (bool, str)) or math.isnan(float(fault_time))):
+            raise ValueError(
+                f"fault_time must be a number (the detection time in seconds, or ±inf) or None, got {fault_time!r}"
+            )
         self.fault_time = math.inf if fault_time is None else float(fault_time)
         if not (math.isfinite(fault_time_tol) and fault_time_tol >= 0):
             raise ValueError(f"fault_time_tol must be finite and >= 0, got {fault_time_tol!r}")
@@ -231,6 +238,7 @@ class SafeController:
             for gp in b.gps():
                 if not any(lr.gp is gp for lr in learners):
                     learners.append(learner_of(gp))
+                    _check_gp_inputs(gp, system.n, getattr(b, "name", type(b).__name__))
         if isinstance(reference, SafeController):
             for lr in reference.learners:
                 if not any(o.gp is lr.gp for o in learners):
@@ -447,19 +455,22 @@ class SafeController:
             nm for key, n in self._pre_layout + self._post_layout for nm in _vector_names(key, n)
         )
         self._ref_fn = None
+        #: why the reference has no compiled form (a plain Python callable), else None
+        self._ref_numeric: str | None = None
         if self.reference is not None and not isinstance(self.reference, SafeController):
             self._ref_fn = self._reference_function()
         self._pre_buffers()
 
-    def _reference_function(self) -> ca.Function:
+    def _reference_function(self) -> ca.Function | None:
+        """The reference compiled on CasADi symbols, or None for a plain Python callable (it is then
+        called with numbers, in the Python loop only; :attr:`_ref_numeric` says why)."""
         x, t = ca.SX.sym("x", self.n), ca.SX.sym("t")
         try:
             r = self.reference(t, x)  # type: ignore[misc]
-        except Exception as exc:
-            raise TypeError(
-                f"the reference {self.reference!r} must accept CasADi symbols (generic arithmetic): {exc}"
-            ) from exc
-        r = ca.vec(ca.SX(r)) if not isinstance(r, ca.SX) else ca.vec(r)
+            r = ca.vec(ca.SX(r)) if not isinstance(r, ca.SX) else ca.vec(r)
+        except Exception as exc:  # any failure on symbols: a numbers-only callable
+            self._ref_numeric = f"{type(exc).__name__}: {exc}"
+            return None
         if r.numel() != self.m:
             raise ValueError(f"the reference gives {r.numel()} inputs, expected {self.m}")
         return ca.Function(f"{self.filter.name}_reference", [x, t], [r])
@@ -539,10 +550,20 @@ class SafeController:
             return np.zeros(self.m)
         if isinstance(self.reference, SafeController):
             return np.asarray(self.reference.step(t, x).u, dtype=float)
-        self._xin[:] = x
-        self._tin[0] = t
-        self._ref_go()
-        r = self._ref_out
+        if self._ref_fn is None:
+            try:
+                r = np.asarray(self.reference(float(t), np.array(x, dtype=float)), dtype=float).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"the reference {self.reference!r} must return {self.m} numbers at t = {t:g}: {exc}"
+                ) from exc
+            if r.size != self.m:
+                raise ValueError(f"the reference gives {r.size} inputs, expected {self.m}")
+        else:
+            self._xin[:] = x
+            self._tin[0] = t
+            self._ref_go()
+            r = self._ref_out
         if not np.isfinite(r).all():
             raise ValueError(f"the reference returned {r} at t = {t:g}; expected {self.m} finite values")
         return r
@@ -624,6 +645,14 @@ class SafeController:
             inner = self.reference
             G_in = _slice_g(G, self.learners, inner.learners)
             R = inner._policy_parts(X, T, G_in, ca.MX(0, 1), ca.DM(inner.k))[0]
+        elif self._ref_fn is None:
+            raise TypeError(
+                f"the reference {self.reference!r} is a plain Python callable (on CasADi symbols it "
+                f"raised {self._ref_numeric}): it runs in the Python loop (step, simulate), but the C++ "
+                "episode, generated C and FMUs compile the reference. Write it in generic arithmetic "
+                "(numbers and CasADi symbols: ca.fmin/ca.fmax for np.clip, ca.if_else for if), or keep "
+                "this controller in the Python loop"
+            )
         else:
             R = self._ref_fn(X, T)
         p, bk, _, dpre = self._pre(X, T, G, S, K, R)
@@ -704,6 +733,17 @@ class SafeController:
 
     def __repr__(self) -> str:
         return f"SafeController({self.method!r}, blocks={[type(b).__name__ for b in self.blocks]})"
+
+
+def _check_gp_inputs(gp: Any, n: int, block: str) -> None:
+    """A GP is evaluated at the state: one trained on another number of inputs is refused at
+    construction (not at the first posterior)."""
+    d = getattr(gp, "n_features_in_", None)
+    if d is not None and int(d) != n:
+        raise ValueError(
+            f"the GP of block {block!r} ({type(gp).__name__}) was fitted on {int(d)} inputs, but it is "
+            f"evaluated at the state, which has n = {n} entries: fit it on states (X of shape (N, {n}))"
+        )
 
 
 def _finite_time(t: float) -> float:
