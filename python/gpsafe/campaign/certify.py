@@ -77,6 +77,8 @@ def cell_target(rho: float | None, implied: Iterable[float]) -> tuple[float, str
 
 
 def verdict(k: int, n: int, rho: float, confidence: float = CONFIDENCE) -> str:
+    """``"certified"``, ``"refuted"`` or ``"undecided"``: ``k`` violations in ``n`` runs against the
+    allowed rate ``rho``, from the Clopper–Pearson interval at ``confidence``."""
     if n <= 0:
         return "undecided"
     lo, hi = clopper_pearson(k, n, confidence)

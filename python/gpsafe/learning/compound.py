@@ -58,8 +58,12 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
     noise_std : float
         Std of the measurement noise of ``y``.
     bounds, n_restarts, random_state : see ``GaussianProcess``; ``optimize`` is the fit default.
+
+    Notes
+    -----
     Threading: native episodes may read the model from other threads (without the GIL); while
     one does, ``add``/``remove``/``refactor`` raise ``gpsafe._core.ConcurrentUseError``.
+
     Numerics: overflowing scales (``signal_std**2``, weights² × variance) raise where they are
     built. A posterior variance ``k(x,x) - kᵀK⁻¹k`` below its rounding resolution
     ``(N + 2) eps (k(x,x) + kᵀK⁻¹k)`` has no digits left; that resolution is reported instead

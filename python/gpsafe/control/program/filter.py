@@ -60,11 +60,16 @@ __all__ = [
     "Tolerances",
 ]
 
+#: the verified optimum of the program (:class:`~gpsafe.status.Status` ``OPTIMAL``)
 OPTIMAL = Status.OPTIMAL
+#: the program was infeasible: its least-violation relaxation (:class:`~gpsafe.status.Status` ``RELAXED``)
 RELAXED = Status.RELAXED
+#: the program was infeasible: the backup law's input
 INFEASIBLE_FALLBACK = Status.INFEASIBLE_FALLBACK
+#: no solver produced a verified answer: the backup law, or 0 projected on the input box
 SOLVER_ERROR = Status.SOLVER_ERROR
 
+#: the solvers of :class:`SafetyFilter`: the compiled interior-point method, or CasADi's Ipopt
 SOLVERS = ("ipm", "ipopt")
 _EPS_NORM = 1e-12  # Ipopt's smoothing of ‖v‖ in normalised units: sqrt(‖v‖² + ε²) ≥ ‖v‖
 _N_CHECK = 7  # [violation, kkt, relaxation, solver status, iterations, violation′, kkt′]

@@ -1,0 +1,50 @@
+"""The API reference's check of the public names (docs/conf.py, run by the Sphinx build in .ci/test):
+every name of a documented package's ``__all__`` has a docstring, and the check does catch one that
+has not."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("sphinx")
+CONF = Path(__file__).resolve().parents[2] / "docs" / "conf.py"
+
+
+@pytest.fixture(scope="module")
+def conf():
+    spec = importlib.util.spec_from_file_location("gpsafe_docs_conf", CONF)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_every_public_name_is_documented(conf):
+    assert conf.undocumented() == []
+
+
+def test_the_check_catches_an_undocumented_name(conf, tmp_path, monkeypatch):
+    (tmp_path / "h6_fake_pkg.py").write_text(
+        '__all__ = ["good", "bad", "LIMIT", "BARE", "missing"]\n'
+        "def good():\n"
+        '    """Documented."""\n'
+        "def bad():\n"
+        "    pass\n"
+        "#: a documented constant\n"
+        "LIMIT = 3\n"
+        "BARE = 4\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        problems = conf.undocumented(["h6_fake_pkg", "h6_no_such_pkg"])
+    finally:
+        sys.modules.pop("h6_fake_pkg", None)
+    assert problems == [
+        "public name h6_fake_pkg.bad has no docstring",
+        "public name h6_fake_pkg.BARE has no docstring",
+        "h6_fake_pkg.__all__ names 'missing', which the module does not define",
+        "cannot import h6_no_such_pkg for the API reference: No module named 'h6_no_such_pkg'",
+    ]
