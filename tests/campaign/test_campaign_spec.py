@@ -89,7 +89,7 @@ def test_verdicts_use_clopper_pearson():
 def test_added_options_keep_the_keys_of_earlier_tasks():
     """u_ref_clip / seed_jitter (issue 16) at their defaults are not in the spec, so a task of an
     earlier campaign keeps its key; another value is a new task; bad values are refused."""
-    from gpsafe.campaign.spec import ADDED_OPTIONS
+    from gpsafe.thesis.ch6.family import ADDED_OPTIONS
 
     base = Campaign("k", ["robot"], ["egpbarrier"], seeds=[0])
     (task,) = base.tasks()

@@ -20,12 +20,12 @@ def test_a_family_travels_by_reference_and_registers_where_it_lands():
     code = (
         "import pickle, sys\n"
         "from gpsafe.campaign import registered_families as r\n"
-        "assert not r(), r()\n"  # a fresh process knows no family
+        "assert set(r()) == {'scenario'}, r()\n"  # a fresh process knows the library's own family only
         "fam = pickle.loads(sys.stdin.buffer.read())\n"
         "print(fam.name, sorted(r()))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], input=blob, capture_output=True, check=True)
-    assert out.stdout.decode().split() == ["ch5", "['ch5']"]
+    assert out.stdout.decode().split() == ["ch5", "['ch5',", "'scenario']"]
 
 
 def test_unknown_and_clashing_families_are_refused():

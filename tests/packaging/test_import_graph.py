@@ -53,7 +53,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "gpsafe.files",
     ),
     ("gpsafe.systems",),
-    ("gpsafe.barriers", "gpsafe.learning", "gpsafe.faults", "gpsafe.fmu"),
+    ("gpsafe.barriers", "gpsafe.learning", "gpsafe.faults", "gpsafe.fmu", "gpsafe.scenario"),
     ("gpsafe.control", "gpsafe.sim"),
     ("gpsafe.campaign", "gpsafe.envs", "gpsafe.deploy"),
     ("gpsafe.thesis",),

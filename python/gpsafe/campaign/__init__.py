@@ -22,6 +22,7 @@ from gpsafe.campaign.certify import Certificate, certificates, verdict
 from gpsafe.campaign.engine import CampaignRun, local_cluster, run_campaign
 from gpsafe.campaign.families import Family, register_family, registered_families
 from gpsafe.campaign.report import campaign_table, write_report
+from gpsafe.campaign.scenarios import ScenarioFamily
 from gpsafe.campaign.spec import Campaign, Group, canonical_json, task_key
 from gpsafe.campaign.store import ResultStore
 
@@ -32,6 +33,7 @@ __all__ = [
     "Family",
     "Group",
     "ResultStore",
+    "ScenarioFamily",
     "campaign_table",
     "canonical_json",
     "certificates",

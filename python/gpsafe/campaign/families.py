@@ -10,7 +10,9 @@ sampling) is written by :func:`gpsafe.campaign.pipeline.run_group`.
 
 Families are **registered** (:func:`register_family`) by the module that defines them, when it is
 imported; the engine names none. A scenario ``"<family>-..."`` belongs to the registered family of
-that name; every other name to the *default* family (registered with ``default=True``), if any.
+that name; a name a family claims (:meth:`Family.serves`, e.g. a factory returning a
+:class:`~gpsafe.scenario.Scenario`) to that family; every other name to the *default* family
+(registered with ``default=True``), if any.
 One campaign runs scenarios of one family. A family travels to a Dask worker as its name and
 module (:meth:`Family.__reduce__`): unpickling it imports that module, which registers it there.
 """
@@ -188,6 +190,14 @@ class Family(ABC):
     def default_methods(self, scenario: str) -> list[str]:
         return list(self.labels)
 
+    def serves(self, scenario: str) -> bool:
+        """Whether this family claims ``scenario`` beyond its name prefix (default: no)."""
+        return False
+
+    def describe_seeds(self, scenarios: Sequence[str]) -> str:
+        """What a seed varies in these scenarios, for the report (default :attr:`seed_text`)."""
+        return self.seed_text
+
     def check_method(self, scenario: str, method: str) -> None:
         """``ValueError`` unless ``method`` can run on ``scenario`` (checked when a campaign is
         defined, not on a worker)."""
@@ -266,6 +276,9 @@ def family_name(scenario: str) -> str:
     m = _PREFIX.match(scenario)
     if m and m.group(1) in _FAMILIES:
         return m.group(1)
+    for name, fam in _FAMILIES.items():
+        if fam.serves(scenario):
+            return name
     if _DEFAULT:
         return _DEFAULT[0]
     raise ValueError(

@@ -242,7 +242,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "",
         "## What a seed varies",
         "",
-        campaign.family.seed_text,
+        campaign.family.describe_seeds(campaign.scenarios),
         "",
         'Table: `rows/*.parquet` (one file per finished group; `pyarrow.parquet.read_table("rows")`).',
     ]

@@ -14,6 +14,7 @@ from typing import Any
 
 from gpsafe.sim.mujoco_plant import MuJoCoPlant
 from gpsafe.sim.protocols import Controller, ControlOutput, Learner, Plant, PlantError, SimulationError
+from gpsafe.sim.scenario_run import Outcome, run_scenario, scenario_plant
 from gpsafe.sim.scipy_plant import ScipyPlant
 from gpsafe.sim.simulate import package_versions, run_many, safety_monitors, simulate
 from gpsafe.sim.trajectory import Trajectory, Violation
@@ -23,6 +24,7 @@ __all__ = [
     "Controller",
     "Learner",
     "MuJoCoPlant",
+    "Outcome",
     "Plant",
     "PlantError",
     "ScipyPlant",
@@ -31,7 +33,9 @@ __all__ = [
     "Violation",
     "package_versions",
     "run_many",
+    "run_scenario",
     "safety_monitors",
+    "scenario_plant",
     "simulate",
 ]
 

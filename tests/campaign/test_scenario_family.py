@@ -1,0 +1,127 @@
+"""Campaigns certify the user's own controllers on the user's own scenario (issues 23, 25): the
+library's scenario family (no thesis), three barriers of mixed relative degree, native and FMU
+plants, errors as errors, report text from the scenario, bit-identical replay of a seed."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dask.distributed import Client
+
+from gpsafe.campaign import Campaign, ResultStore, certificates, run_campaign
+from gpsafe.campaign.families import family_name
+from gpsafe.campaign.scenarios import load_scenario
+from gpsafe.cli import main
+from gpsafe.sim import run_scenario
+
+HERE = Path(__file__).resolve().parent
+SC = f"{HERE / 'user_scenario.py'}:scenario"
+FMU_SC = f"{HERE / 'user_scenario.py'}:fmu_scenario"
+NOM, FT, BROKEN = (f"{HERE / 'user_scenario.py'}:{n}" for n in ("nominal", "fault_tolerant", "broken"))
+
+
+@pytest.fixture(scope="module")
+def client():
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def certified(tmp_path_factory, client):
+    out = tmp_path_factory.mktemp("user-campaign")
+    c = Campaign("mine", [SC], [NOM, FT], seeds=12, rho=0.3)
+    run = run_campaign(c, out, client=client, progress=False)
+    return out, c, run
+
+
+def test_the_scenario_family_serves_a_user_scenario():
+    assert family_name(SC) == "scenario"
+    sc = load_scenario(SC)
+    assert {k: sc.nominal.relative_degree(h) for k, h in sc.safety.items()} == {
+        "disc1": 2,
+        "disc2": 2,
+        "speed": 1,
+    }
+
+
+def test_user_filters_are_certified_and_refuted(certified):
+    out, c, run = certified
+    assert run.errors == 0 and run.ran == 24
+    cert = {x.label: x for x in certificates(ResultStore(out).read(), c.rho)}
+    # 0 violations in 12 runs: the 95 % Clopper-Pearson upper bound 1 - 0.025^(1/12) = 0.265 < 0.3
+    assert cert["fault_tolerant"].violations == 0 and cert["fault_tolerant"].verdict == "certified"
+    assert cert["fault_tolerant"].interval[1] == pytest.approx(1 - 0.025 ** (1 / 12), rel=1e-9)
+    assert cert["nominal"].violations >= 8 and cert["nominal"].verdict == "refuted"
+
+
+def test_rows_hold_every_barrier_and_the_report_speaks_of_the_scenario(certified):
+    out, _, _ = certified
+    import pyarrow.parquet as pq
+
+    df = pq.read_table(out / "rows").to_pandas()
+    met = [json.loads(m) if isinstance(m, str) else m for m in df["metrics"]]
+    for m, vio, mh in zip(met, df["violation"], df["min_h_true"], strict=True):
+        per = {k: m[f"min_h.{k}"] for k in ("disc1", "disc2", "speed")}
+        assert mh == pytest.approx(min(per.values()))
+        assert bool(vio) == any(m[f"violated.{k}"] for k in per)
+    text = (out / "report.md").read_text()
+    assert load_scenario(SC).seed_text() in text
+    for thesis_word in ("ACC", "robot position", "acc_reference", "u_ref_clip"):
+        assert thesis_word not in text
+    json.loads((out / "certificates.json").read_text(), parse_constant=lambda s: pytest.fail(f"bare {s}"))
+
+
+def test_a_seed_replays_bit_identically():
+    sc = load_scenario(SC)
+    from gpsafe.campaign.scenarios import SCENARIO_FAMILY
+
+    ctrl = SCENARIO_FAMILY.controller(SC, sc, FT, None)
+    a, oa = run_scenario(sc, ctrl, 5)
+    b, ob = run_scenario(sc, ctrl, 5)
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.u_cmd, b.u_cmd, equal_nan=True)
+    assert oa.min_h == ob.min_h
+    at = run_scenario(
+        sc, ctrl, 5, draw=sc.draw_at(sc.draw(5).values, seed=5, noise_seed=sc.draw(5).noise_seed)
+    )[0]
+    assert np.array_equal(a.x, at.x)  # the point of the space is the run
+
+
+def test_the_fmu_plant_gives_the_native_outcome_where_they_agree():
+    """The FMU of the true plant (damping fixed at 0) against the native plant at c = 0."""
+    native, fmu = load_scenario(SC), load_scenario(FMU_SC)
+    from gpsafe.campaign.scenarios import SCENARIO_FAMILY
+
+    ctrl = SCENARIO_FAMILY.controller(SC, native, FT, None)
+    for seed in (0, 1):
+        v = {**native.draw(seed).values, "c": 0.0}
+        _, oa = run_scenario(native, ctrl, seed, draw=native.draw_at(v, seed=seed))
+        _, ob = run_scenario(fmu, ctrl, seed, draw=fmu.draw_at(v, seed=seed))
+        assert oa.violated == ob.violated
+        for k in oa.min_h:
+            assert ob.min_h[k] == pytest.approx(oa.min_h[k], abs=1e-6 * oa.extra["scale"][k])
+
+
+def test_failing_tasks_are_errors_not_results(tmp_path, client):
+    c = Campaign("broken", [SC], [BROKEN, FT], seeds=2, rho=0.5)
+    run = run_campaign(c, tmp_path, client=client, progress=False)
+    assert run.errors == 2
+    cert = {x.label: x for x in certificates(ResultStore(tmp_path).read(), c.rho)}
+    assert cert["broken"].verdict == "error" and cert["fault_tolerant"].verdict != "error"
+    assert "fails on purpose" in (tmp_path / "report.md").read_text()
+    argv = ["campaign", str(tmp_path), "--name", "broken", "--scenarios", SC, "--methods", BROKEN, FT]
+    assert main([*argv, "--seeds", "2", "--rho", "0.5", "--report-only"]) != 0
+
+
+def test_bad_scenarios_and_controllers_are_refused_at_definition():
+    with pytest.raises(ValueError, match="name the controllers"):
+        Campaign("x", [SC], None, seeds=1)
+    with pytest.raises(ValueError, match="no callable 'nope'"):
+        Campaign("x", [SC], [f"{HERE / 'user_scenario.py'}:nope"], seeds=1)
+    sc = load_scenario(SC)
+    with pytest.raises(ValueError, match="outside its range"):
+        sc.draw_at({**sc.draw(0).values, "bias": 1.0})
+    assert math.isfinite(sc.draw(0).fault.onset)
