@@ -106,3 +106,36 @@ def test_alphas_that_are_not_class_k_are_refused_naming_the_argument(acc, alphas
     x = acc.nominal.x  # h = z - 10: relative degree 2
     with pytest.raises(TypeError, match=match):
         HOCBF(acc.nominal, x[1] - 10.0, alphas)
+
+
+_LOOP = """
+import time
+from gpsafe.barriers import HOCBF
+from gpsafe.systems import acc_ch6
+pm = acc_ch6()
+print("ready", flush=True)
+t0, n = time.monotonic(), 0
+while time.monotonic() - t0 < 20.0:
+    HOCBF(pm.nominal, pm.nominal.x[1] - 10.0 - 0.01 * n, [0.5, 1.0])
+    n += 1
+print("finished", n, flush=True)
+"""
+
+
+@needs_default_sigint
+def test_ctrl_c_stops_a_script_that_builds_hocbfs_in_a_loop():
+    """The reported case: a user script building HOCBFs in a loop, Ctrl-C at some instant. Before
+    the guard it finished its loop and exited 0 about half the time (5 of 8 here); now never."""
+    import subprocess
+    import sys
+
+    for k in range(5):
+        p = subprocess.Popen(
+            [sys.executable, "-c", _LOOP], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        assert p.stdout.readline().strip() == "ready"
+        time.sleep(0.2 + 0.29 * k)
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode != 0 and "finished" not in out, (k, p.returncode, out, err[-500:])
+        assert "KeyboardInterrupt" in err or "Interrupt" in err
