@@ -50,6 +50,9 @@ def test_wheel_installs_and_imports_in_fresh_venv(tmp_path):
         "X = np.linspace(0, 1, 20)[:, None]; y = np.sin(6 * X[:, 0])\n"
         "m, s = GaussianProcess(length_scale=0.2, noise_std=0.01).fit(X, y).predict([[0.5]], return_std=True)\n"
         "assert abs(m[0] - np.sin(3)) < 1e-2 and s[0] < 0.05, (m, s)\n"
+        "from gpsafe.control.program.conic import ipm_core_source\n"  # the conic solver's C is shipped
+        "src = ipm_core_source()\n"
+        "assert 'gpsafe_ipm_solve' in src and '#include \"conic_ipm.h\"' not in src\n"
         "print(gpsafe.__file__)\n"
     )
     run = subprocess.run(
