@@ -23,3 +23,4 @@ def test_extending_example_runs_in_a_fresh_interpreter(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "beta_0" in proc.stdout
+    assert "0 10 certified" in proc.stdout  # the new method certified by a campaign, no other edit

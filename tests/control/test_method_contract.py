@@ -146,8 +146,39 @@ CASES = {
 }
 
 
+def _needs_nothing(name: str) -> bool:
+    """A barrier method that requires no option runs on the robot without a CASES line."""
+    info = available()[name]
+    return info.concept == "barrier" and not info.required and info.short_path is None
+
+
+#: the registered methods of this file's chapters with no CASES line that run as they are
+AUTO = {
+    n: (lambda p: _robot(p))
+    for n in sorted(methods_of(chapters_of("test_method_contract.py")) - set(CASES))
+    if _needs_nothing(n)
+}
+
+
 def test_every_registered_method_has_a_contract_case():
-    assert set(CASES) == methods_of(chapters_of("test_method_contract.py"))
+    missing = methods_of(chapters_of("test_method_contract.py")) - set(CASES) - set(AUTO)
+    assert not missing, f"add a CASES line (it needs options to run) for: {sorted(missing)}"
+    assert not set(CASES) - methods_of(chapters_of("test_method_contract.py")), (
+        "CASES names unregistered methods"
+    )
+
+
+def test_a_method_that_needs_nothing_is_picked_up_by_itself(monkeypatch):
+    from gpsafe.control.methods import registry
+    from gpsafe.control.methods.recipes import make_hocbf
+
+    registry.available()
+    monkeypatch.setitem(
+        registry._REGISTRY,
+        "toy-barrier",
+        registry.MethodInfo("toy-barrier", make_hocbf, "concept", "a toy", {"method": "hocbf"}, "barrier"),
+    )
+    assert _needs_nothing("toy-barrier") and "toy-barrier" not in CASES
 
 
 def test_every_registry_chapter_has_a_contract_file():
@@ -155,9 +186,9 @@ def test_every_registry_chapter_has_a_contract_file():
     assert missing_contract_files() == []
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", sorted({**CASES, **AUTO}))
 def test_method_contract(plants, name):
-    models, args, kw = CASES[name](plants)
+    models, args, kw = {**CASES, **AUTO}[name](plants)
     check_contract(name, models, args, kw)
 
 

@@ -128,7 +128,7 @@ def register(
         raise ValueError(f"method {name!r}: {sorted(clash)} cannot be both required and defaulted")
 
     def deco(factory: Callable[..., Any]) -> Callable[..., Any]:
-        if name in _REGISTRY and _REGISTRY[name].factory is not factory:
+        if name in _REGISTRY and not _same_definition(_REGISTRY[name].factory, factory):
             raise ValueError(f"method {name!r} is already registered")
         _REGISTRY[name] = MethodInfo(
             name,
@@ -145,6 +145,21 @@ def register(
         return factory
 
     return deco
+
+
+def _same_definition(a: Callable[..., Any], b: Callable[..., Any]) -> bool:
+    """The same factory, or the same definition loaded twice (a user's file imported as a script
+    and again by path, as a campaign worker does)."""
+    if a is b:
+        return True
+    ca_, cb = getattr(a, "__code__", None), getattr(b, "__code__", None)
+    return (
+        ca_ is not None
+        and cb is not None
+        and a.__qualname__ == b.__qualname__
+        and ca_.co_filename == cb.co_filename
+        and ca_.co_firstlineno == cb.co_firstlineno
+    )
 
 
 def _load() -> None:
