@@ -9,9 +9,9 @@ import pytest
 from gpsafe.control import Goal, SafeController, available, make
 from gpsafe.control.program.filter import LinearConstraint, SafetyFilter, Slack
 from gpsafe.learning import AffineDotProductGP, CompoundGP, GaussianProcess
+from gpsafe.protocols import ControlOutput
 from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant
-from gpsafe.sim.protocols import ControlOutput
 from gpsafe.thesis import RunConfig
 from gpsafe.thesis.ch6 import runs as ch6
 

@@ -15,8 +15,8 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCoPlant needs the mujoco package (the mujoco extra)")
 
+from gpsafe.protocols import ControlOutput, Plant  # noqa: E402
 from gpsafe.sim import MuJoCoPlant, PlantError, simulate  # noqa: E402
-from gpsafe.sim.protocols import ControlOutput, Plant  # noqa: E402
 
 MASS, DAMPING = 2.0, 0.7
 

@@ -12,8 +12,8 @@
 
 from typing import Any
 
+from gpsafe.protocols import Controller, ControlOutput, Learner, Plant, PlantError, SimulationError
 from gpsafe.sim.mujoco_plant import MuJoCoPlant
-from gpsafe.sim.protocols import Controller, ControlOutput, Learner, Plant, PlantError, SimulationError
 from gpsafe.sim.scenario_run import Outcome, run_scenario, scenario_plant
 from gpsafe.sim.scipy_plant import ScipyPlant
 from gpsafe.sim.simulate import package_versions, run_many, safety_monitors, simulate

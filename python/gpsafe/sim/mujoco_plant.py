@@ -1,4 +1,4 @@
-"""``MuJoCoPlant``: a MuJoCo model as a :class:`~gpsafe.sim.protocols.Plant` (``pip install "gpsafe[mujoco]"``).
+"""``MuJoCoPlant``: a MuJoCo model as a :class:`~gpsafe.protocols.Plant` (``pip install "gpsafe[mujoco]"``).
 
 The state is ``x = [qpos, qvel]`` (or what a user map reads from ``MjData``), the input is ``ctrl``,
 held constant over each :meth:`~MuJoCoPlant.advance` (zero-order hold) while MuJoCo takes
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from gpsafe.sim.protocols import PlantError
+from gpsafe.protocols import PlantError
 
 __all__ = ["MuJoCoPlant"]
 

@@ -1,4 +1,4 @@
-"""``ScipyPlant``: a :class:`~gpsafe.sim.protocols.Plant` integrated by ``scipy.integrate.solve_ivp``.
+"""``ScipyPlant``: a :class:`~gpsafe.protocols.Plant` integrated by ``scipy.integrate.solve_ivp``.
 
 It is the tight-tolerance independent integrator the CVODE plant is tested against, and a fallback
 where no compiler is available. The right-hand side is the model's CasADi Function called through a
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from gpsafe.sim.protocols import PlantError
+from gpsafe.protocols import PlantError
 
 __all__ = ["ScipyPlant"]
 

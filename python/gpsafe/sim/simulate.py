@@ -15,7 +15,7 @@ One control interval ``[t_k, t_{k+1}]``:
 
 The grid is ``t_k = t0 + k dt``; the last interval is shortened to end exactly at ``t_final``.
 Anything unusable (a NaN state, a wrong-size or NaN input, a failing plant) raises
-:class:`~gpsafe.sim.protocols.SimulationError` carrying the rows recorded so far; when ``path``
+:class:`~gpsafe.protocols.SimulationError` carrying the rows recorded so far; when ``path``
 is given the partial trajectory is saved too, with ``meta['status']`` saying what happened.
 """
 
@@ -37,7 +37,7 @@ from gpsafe._interrupt import interrupt_cause
 from gpsafe.faults.actuator import ActuatorFault, FaultModel, as_fault_model
 from gpsafe.faults.delay import ComputationDelay
 from gpsafe.faults.noise import MeasurementNoise
-from gpsafe.sim.protocols import ControlOutput, SimulationError
+from gpsafe.protocols import ControlOutput, SimulationError
 from gpsafe.sim.trajectory import Trajectory, check_writable, to_jsonable
 
 __all__ = [
