@@ -26,3 +26,29 @@ def test_an_unknown_parameter_name_lists_the_known_ones():
 def test_xdot_names_a_bad_state_or_input(x, u, match):
     with pytest.raises(ValueError, match=match):
         acc_ch6().nominal.xdot(x, u)
+
+
+@pytest.fixture
+def ctrl_c_in_casadi(monkeypatch):
+    from ctrl_c import arm_ctrl_c_in_casadi
+
+    return arm_ctrl_c_in_casadi(monkeypatch)
+
+
+def test_ctrl_c_while_a_model_is_built_is_not_lost(ctrl_c_in_casadi):
+    import signal
+
+    import casadi as ca
+    import numpy as np
+
+    from gpsafe.systems import ControlAffineSystem
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("needs Python's SIGINT handler")
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    f = ca.vertcat(x[1], -x[0])
+    g = np.array([[0.0], [1.0]])  # converted inside the constructor (CasADi's swallowing helper)
+    ctrl_c_in_casadi["arm"] = True
+    with pytest.raises(KeyboardInterrupt):
+        ControlAffineSystem(x, u, f, g)
+    assert ctrl_c_in_casadi["signalled"]

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe._checks import real_vector
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.barriers.clf import CLF
 from gpsafe.barriers.hocbf import HOCBF
 from gpsafe.systems.control_affine import ControlAffineSystem
@@ -144,6 +145,7 @@ def _check_list(barriers: Any) -> list[HOCBF]:
     return blist
 
 
+@interrupt_safe  # one CasADi Function of every term: a Ctrl-C there is never lost
 def compile_terms(
     system: ControlAffineSystem,
     barriers: Sequence[HOCBF] | HOCBF = (),

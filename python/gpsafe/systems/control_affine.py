@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe._checks import real_vector
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.systems.lie import lie_derivative
 from gpsafe.systems.lie import relative_degree as _relative_degree
 from gpsafe.systems.modelica import ModelicaModel, translate
@@ -85,6 +86,7 @@ class ControlAffineSystem:
     #: :meth:`from_modelica`; ``None`` otherwise
     modelica: ModelicaModel | None = None
 
+    @interrupt_safe  # Lie derivatives and compiled functions: a Ctrl-C there is never lost
     def __init__(
         self,
         x: ca.SX,
