@@ -278,15 +278,18 @@ def _campaign(args: argparse.Namespace) -> int:
     seeds: Any = (
         args.seeds if args.seed_start == 0 else list(range(args.seed_start, args.seed_start + args.seeds))
     )
-    campaign = Campaign(
-        name=args.name,
-        scenarios=args.scenarios,
-        methods=methods,
-        seeds=seeds,
-        options=_key_values(args.set, "--set", False),
-        grid=_key_values(args.grid, "--grid", True),
-        rho=args.rho,
-    )
+    try:
+        campaign = Campaign(
+            name=args.name,
+            scenarios=args.scenarios,
+            methods=methods,
+            seeds=seeds,
+            options=_key_values(args.set, "--set", False),
+            grid=_key_values(args.grid, "--grid", True),
+            rho=args.rho,
+        )
+    except TypeError as exc:  # a user plant's factory of the wrong type: one line, no traceback
+        raise ValueError(str(exc)) from exc
     if args.report_only:
         print(write_report(args.out, campaign))
         return _campaign_errors(args.out, campaign)

@@ -92,3 +92,12 @@ def test_cli_reports_a_bad_factory_in_one_line(workdir, capsys):
     err = capsys.readouterr().err.strip()
     assert code == 1 and len(err.splitlines()) == 1
     assert "raises() raised RuntimeError: the lab's data file is missing" in err
+
+
+def test_cli_reports_a_factory_of_the_wrong_type_in_one_line(workdir, capsys):
+    from gpsafe.cli import main
+
+    (workdir / "wrong.py").write_text("def plant():\n    return 42\n")
+    code = main(["campaign", "out", "--scenarios", "wrong.py:plant", "--methods", "ch6-nominal"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and len(err.splitlines()) == 1 and "wrong.py:plant" in err and "got int" in err
