@@ -1,0 +1,107 @@
+"""Worst-case search and rare-event estimates on the library's scenario type (issue 25): CMA-ES
+finds the user example's counterexample and it replays bit-identically; the cross-entropy
+importance-sampling estimate agrees with plain Monte Carlo and with the closed-form rate."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dask.distributed import Client
+
+from gpsafe.campaign.falsify import falsify, level_ratio, random_search
+from gpsafe.campaign.points import PointRunner
+from gpsafe.campaign.rare import plain_monte_carlo, rare_event
+
+HERE = Path(__file__).resolve().parent
+SC, NOM = f"{HERE / 'user_scenario.py'}:scenario", f"{HERE / 'user_scenario.py'}:nominal"
+LINE = f"{HERE / 'rare_scenario.py'}:scenario_1e2"
+P_CTRL = f"{HERE / 'rare_scenario.py'}:proportional"
+
+
+@pytest.fixture(scope="module")
+def client():
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def searched(tmp_path_factory, client):
+    out = tmp_path_factory.mktemp("falsify")
+    return out, falsify(SC, NOM, out, budget=16, popsize=8, seed=3, client=client)
+
+
+def test_cma_es_finds_a_violation_of_the_nominal_filter(searched):
+    _, s = searched
+    assert s.episodes == 16 and s.ran == 16 and s.cached == 0
+    assert s.violations > 0 and s.best.violated and s.best.worst < 0
+    assert s.best.worst == min(e.worst for e in s.evaluations)
+    assert np.all(np.diff(s.best_so_far()) <= 0)
+
+
+def test_the_counterexample_replays_bit_identically(searched, tmp_path):
+    from gpsafe._factory import find_factory
+    from gpsafe.campaign.scenarios import load_scenario
+    from gpsafe.sim import run_scenario
+
+    _, s = searched
+    cx = s.best
+    t1, o1 = cx.replay()
+    sc = load_scenario(SC)
+    t2, o2 = run_scenario(sc, find_factory(NOM)(sc), cx.seed, draw=sc.draw_at(cx.values, seed=cx.seed))
+    assert np.array_equal(t1.x, t2.x) and np.array_equal(t1.u, t2.u, equal_nan=True)  # u: NaN at the end
+    assert o1.min_h == o2.min_h == cx.min_h  # the same numbers the search's worker stored
+    assert o1.worst == cx.worst and o1.violated
+    fig = cx.figure(tmp_path / "cx.png")
+    assert (tmp_path / "cx.png").stat().st_size > 5000 and len(fig.axes) == 2
+
+
+def test_a_rerun_resumes_from_the_store(searched, client):
+    out, s = searched
+    again = falsify(SC, NOM, out, budget=16, popsize=8, seed=3, client=client)
+    assert again.ran == 0 and again.cached == 16
+    assert [e.key for e in again.evaluations] == [e.key for e in s.evaluations]
+    assert again.best == s.best
+
+
+def test_random_search_side_by_side(searched, client):
+    out, s = searched
+    r = random_search(SC, NOM, out, budget=16, seed=3, client=client)
+    assert r.episodes == 16 and r.method == "random"
+    cmp = level_ratio(s, r)
+    assert cmp["level"] == r.best.worst and cmp["baseline_episodes"] is not None
+    # the ratio is what bench/bench_falsify.py reports; here only its definition
+    assert cmp["search_episodes"] is None or cmp["ratio"] == cmp["search_episodes"] / 16
+
+
+def test_rare_event_estimate_agrees_with_plain_monte_carlo_and_the_closed_form(tmp_path, client):
+    import rare_scenario as rs
+
+    exact = rs.exact_rate(rs.X_MAX["1e-2"])
+    assert exact == pytest.approx(1e-2, rel=1e-9)
+    # fixed seeds: deterministic draws; every interval below is a 95 % one (so some seed would miss)
+    mc = plain_monte_carlo(LINE, P_CTRL, tmp_path, episodes=400, seed=2, client=client)
+    est = rare_event(LINE, P_CTRL, tmp_path, n_level=100, n_final=200, seed=2, client=client)
+    assert est.label.startswith("rare-event ESTIMATE") and "not a certificate" in est.label
+    assert est.extra["reached_violation_level"] and est.hits >= 30 and est.reliable
+    assert est.episodes == 100 * len(est.levels) + 200
+    lo, hi = est.interval
+    assert lo <= exact <= hi  # the closed form inside the estimate's 95 % interval
+    assert mc.interval[0] <= exact <= mc.interval[1]
+    assert lo <= mc.interval[1] and mc.interval[0] <= hi  # the two intervals overlap
+    assert est.rel_error < mc.std / mc.p  # importance sampling is the tighter one here
+
+
+def test_bad_arguments_are_named(tmp_path, client):
+    with pytest.raises(ValueError, match="budget"):
+        falsify(SC, NOM, tmp_path, budget=0, client=client)
+    with pytest.raises(ValueError, match="sigma0"):
+        falsify(SC, NOM, tmp_path, sigma0=2.0, client=client)
+    with pytest.raises(ValueError, match="defensive"):
+        rare_event(LINE, P_CTRL, tmp_path, defensive=1.0, client=client)
+    with PointRunner(SC, NOM, tmp_path, client=client) as r:
+        with pytest.raises(ValueError, match="outside its range"):
+            r.evaluate([{"px": 9.0, "py": 0, "c": 0, "onset": 1, "bias": 0}], [0])
+        with pytest.raises(ValueError, match="one seed per point"):
+            r.evaluate([], [0])
