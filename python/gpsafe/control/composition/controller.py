@@ -22,13 +22,14 @@ input, default ``max |u bound|``), which leaves the minimiser unchanged.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from gpsafe._checks import real_seconds, real_vector
+from gpsafe._checks import real_seconds, real_vector, user_stacklevel
 from gpsafe._interrupt import interrupt_safe
 from gpsafe.barriers import CLF, HOCBF, compile_terms
 from gpsafe.control.composition.blocks import Block, Modifier
@@ -259,6 +260,9 @@ class SafeController:
         self.state_names = tuple(state0)
         self.s0 = np.array(list(state0.values()), dtype=float)
         self.s = self.s0.copy()
+        self._warned: set[str] = set()  # what check_state warned of in this episode (once each)
+        self._singular_idx: list[tuple[HOCBF, int, int, slice]] | None = None
+        self._u_scale = 0.0
         self.knob_names = ("fault_time", "fault_time_tol")
         self.k = np.array([_finite_time(self.fault_time), self.fault_time_tol])
 
@@ -469,7 +473,8 @@ class SafeController:
             r = self.reference(t, x)  # type: ignore[misc]
             r = ca.vec(ca.SX(r)) if not isinstance(r, ca.SX) else ca.vec(r)
         except Exception as exc:  # any failure on symbols: a numbers-only callable
-            self._ref_numeric = f"{type(exc).__name__}: {exc}"
+            first_line = (str(exc).strip().splitlines() or [""])[0]  # CasADi's messages run on
+            self._ref_numeric = f"{type(exc).__name__}: {first_line}"
             return None
         if r.numel() != self.m:
             raise ValueError(f"the reference gives {r.numel()} inputs, expected {self.m}")
@@ -512,6 +517,7 @@ class SafeController:
         self.s = self.s0.copy()
         self.k[0] = _finite_time(self.fault_time)
         self.last = None
+        self._warned = set()
         if isinstance(self.reference, SafeController):
             self.reference.reset()
         if self.online is not None:
@@ -525,6 +531,29 @@ class SafeController:
             return
         flags, points = self._learn_fn(x_next, t + dt, self.s, self.k, u_applied)
         self.online.add(self, np.asarray(flags, dtype=float).ravel(), np.asarray(points, dtype=float).ravel())
+
+    def set_run_values(self, **values: Any) -> None:
+        """Set run-time values by name — :attr:`knob_names`: ``fault_time`` (the detection time;
+        ``None``: only after :meth:`detect`, ``-inf``: from the start) and ``fault_time_tol`` — for
+        the Python step and the C++ episode alike (both read :attr:`k`); no rebuild."""
+        unknown = set(values) - set(self.knob_names)
+        if unknown:
+            raise KeyError(f"unknown run-time value(s) {sorted(unknown)}; known: {', '.join(self.knob_names)}")
+        if "fault_time" in values:
+            ft = values["fault_time"]
+            if ft is not None and (isinstance(ft, (bool, str)) or not isinstance(ft, (int, float, np.number))):
+                raise ValueError(f"fault_time must be a number (or ±inf) or None, got {ft!r}")
+            if ft is not None and math.isnan(float(ft)):
+                raise ValueError("fault_time must not be NaN")
+            self.fault_time = math.inf if ft is None else float(ft)
+            self.k[0] = _finite_time(self.fault_time)
+            self.settings["detection_time"] = self.fault_time
+        if "fault_time_tol" in values:
+            tol = values["fault_time_tol"]
+            if isinstance(tol, bool) or not isinstance(tol, (int, float, np.number)) or not (math.isfinite(tol) and tol >= 0):
+                raise ValueError(f"fault_time_tol must be finite and >= 0, got {tol!r}")
+            self.fault_time_tol = float(tol)
+            self.k[1] = self.fault_time_tol
 
     def detect(self, t: float) -> None:
         """Report a fault detection at ``t`` (Algorithm 4.1): the FT terms apply from now on."""
@@ -591,6 +620,7 @@ class SafeController:
         self._sin[:] = self.s
         self._kin[:] = self.k
         self._rin[:] = self.reference_value(t, xv) if u_ref is None else rv
+        self.check_state(xv)
         self._pre_go()
         F = self.filter
         if self._inside[0] > 0:
@@ -623,6 +653,47 @@ class SafeController:
                 diag["lemma642"] = d.lemma_6_4_2_value
                 diag["lemma643_zeta"] = d.zeta
         return ControlOutput(u, diag)
+
+    def check_state(self, x: np.ndarray) -> None:
+        """Warn (``RuntimeWarning``, once per episode and barrier) when the state of the episode's
+        first step is already unsafe (``h(x) < 0``: no filter can promise safety from there), and
+        when a barrier is singular at ``x`` — its input coefficient ``b(x) = L_g L_f^{r-1} h`` is 0
+        to rounding, so no input changes its constraint: the filter returns ``u_ref`` unchanged
+        (``intervened: False``) while the constraint holds, and cannot act on that barrier."""
+        if self.terms is None or not self.barriers:
+            return
+        if self._singular_idx is None:
+            lay = self.terms.layout
+            self._singular_idx = [
+                (bar, lay[f"{bar.name}.beta"].start, lay[f"{bar.name}.a"].start, lay[f"{bar.name}.b"])
+                for bar in self.barriers
+            ]
+            self._u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
+        out = self.terms(x)  # the compiled terms on their own buffer (a few µs)
+        first = "first" not in self._warned
+        self._warned.add("first")
+        for bar, ih, ia, sb in self._singular_idx:
+            if first and out[ih] < 0:
+                warnings.warn(
+                    f"barrier {bar.name!r}: the state {x.tolist()} is already unsafe at the first step "
+                    f"(h = {out[ih]:.6g} < 0); the filter steers back, but safety from this state is not guaranteed",
+                    RuntimeWarning,
+                    stacklevel=user_stacklevel(),
+                )
+            effect = float(np.abs(out[sb]).sum()) * self._u_scale  # the most u moves a + b u
+            if (
+                effect <= 64 * np.finfo(float).eps * (abs(out[ia]) + effect)
+                and f"singular:{bar.name}" not in self._warned
+            ):
+                self._warned.add(f"singular:{bar.name}")
+                warnings.warn(
+                    f"barrier {bar.name!r} is singular at x = {x.tolist()}: its input coefficient "
+                    f"b = L_g L_f^{bar.r - 1} h is {out[sb].tolist()}, so no input changes its constraint; "
+                    "the filter cannot act on it here (u_ref is returned while the constraint holds, "
+                    "the least violation otherwise)",
+                    RuntimeWarning,
+                    stacklevel=user_stacklevel(),
+                )
 
     def __call__(self, t: float, x: Any) -> np.ndarray:
         """The input alone (a controller used as a reference law): ``step(t, x).u``."""

@@ -36,7 +36,7 @@ import numpy as np
 from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control.composition.blocks import Block, GPResidual, _barrier_row
 from gpsafe.control.composition.context import StepContext, learner_of, nonneg_sqrt
-from gpsafe.control.composition.controller import SafeController, _finite_time
+from gpsafe.control.composition.controller import SafeController
 from gpsafe.control.methods.recipes import _UNSET, _fault_time, compose, make_gp_hocbf, make_hocbf, recipe
 from gpsafe.control.program.filter import ConeConstraint, LinearConstraint
 
@@ -428,10 +428,7 @@ _ESTIMATOR = ("theta_bounds", "eta", "kappa")
 
 def _detection(ctrl: SafeController, fault_time: Any, detection_time: Any) -> SafeController:
     """Set the detection time of a Chapter 5 controller (``None``/unset: from the start)."""
-    ft = _fault_time(fault_time, detection_time, -math.inf)
-    ctrl.fault_time = ft
-    ctrl.k[0] = _finite_time(ft)
-    ctrl.settings["detection_time"] = ft
+    ctrl.set_run_values(fault_time=_fault_time(fault_time, detection_time, -math.inf))
     return ctrl
 
 
