@@ -3,11 +3,12 @@ the argument (a string, a complex number, a wrong size, seconds that are not a r
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["real_array", "real_seconds", "real_vector"]
+__all__ = ["real_array", "real_seconds", "real_vector", "user_stacklevel"]
 
 
 def real_array(value: Any, name: str, what: str = "real numbers") -> np.ndarray:
@@ -16,6 +17,11 @@ def real_array(value: Any, name: str, what: str = "real numbers") -> np.ndarray:
     Size and finiteness are the caller's checks."""
     if isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be {what}, got the string {value!r}")
+    if isinstance(value, Mapping):
+        raise ValueError(
+            f"{name} must be {what}, got a mapping {value!r}: give the values as a sequence, in the "
+            "model's order (its state_names / input_names)"
+        )
     try:
         a = np.asarray(value)
     except (TypeError, ValueError) as exc:  # ragged nesting
@@ -45,3 +51,16 @@ def real_seconds(value: Any, name: str) -> float:
         return float(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a real number of seconds, got {value!r}") from exc
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for a ``warnings.warn`` in the caller of this function that points at the
+    first frame outside the gpsafe package (the user's line: ``gp.fit``, ``simulate(...)`` ...)."""
+    import os
+    import sys
+
+    root = os.path.dirname(os.path.abspath(__file__)) + os.sep
+    frame, level = sys._getframe(2), 2  # level 1 is the caller of user_stacklevel itself
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root):
+        frame, level = frame.f_back, level + 1
+    return level

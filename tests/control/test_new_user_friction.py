@@ -6,6 +6,8 @@ that input, closed forms of the cart's barrier."""
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -119,3 +121,144 @@ def test_a_string_fault_time_names_the_argument():
     cart = _cart()
     with pytest.raises(ValueError, match=r"fault_time must be a number .* got 'now'"):
         safety_filter(cart, 5.0 - cart.x[0], "ft-hocbf", du_max=0.5, fault_time="now")
+
+
+# -- warnings: an unsafe start, a singular step -----------------------------------------------------
+def test_an_unsafe_start_warns_once_per_episode():
+    cart = _cart()
+    safe = safety_filter(cart, {"wall": 5.0 - cart.x[0]}, reference=lambda t, x: [2.0])
+    with pytest.warns(
+        RuntimeWarning, match=r"barrier 'wall'.*already unsafe at the first step \(h = -1 < 0\)"
+    ):
+        simulate(NativePlant(cart), safe, 0.5, 0.05, x0=[6.0, 0.0], progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a safe start: no warning
+        simulate(NativePlant(cart), safe, 0.5, 0.05, x0=[0.0, 0.0], progress=False)
+
+
+def test_a_singular_step_warns_where_the_filter_cannot_act():
+    """g = [0, x0 - 1]: at x0 = 1 the input has no effect on the wall's constraint, so u_ref comes
+    back with intervened: False although the cart heads for the wall at speed."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    sys_ = ControlAffineSystem(x, u, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, x[0] - 1), u_bounds=(-2, 2))
+    safe = safety_filter(sys_, {"wall": 5.0 - x[0]})
+    ctrl = safe.controller
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ctrl.step(0.0, [0.0, 0.5], u_ref=[2.0])  # b = -(x0 - 1) = 1: regular
+    with pytest.warns(
+        RuntimeWarning, match=r"barrier 'wall' is singular at x = \[1.0, 0.5\].*b = L_g L_f\^1 h"
+    ):
+        out = ctrl.step(0.1, [1.0, 0.5], u_ref=[2.0])
+    assert out.u == pytest.approx([2.0], abs=1e-6)  # what the warning is about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once per episode
+        ctrl.step(0.2, [1.0, 0.5], u_ref=[2.0])
+    ctrl.reset()
+    with pytest.warns(RuntimeWarning, match="singular"):
+        ctrl.step(0.0, [1.0 + 1e-17, 0.5], u_ref=[2.0])  # rounding-level b is singular too
+
+
+# -- statuses by name in trajectories ---------------------------------------------------------------
+def test_trajectory_statuses_are_status_names():
+    from gpsafe.status import Status
+
+    cart = _cart()
+    safe = safety_filter(cart, 5.0 - cart.x[0], reference=lambda t, x: [2.0])
+    with pytest.warns(RuntimeWarning, match="already unsafe"):
+        tr = simulate(NativePlant(cart), safe, 1.0, 0.05, x0=[7.0, 3.0], progress=False)
+    codes = tr.diag("status")
+    names = tr.statuses()
+    assert len(names) == len(codes) and names[-1] is None and np.isnan(codes[-1])  # no step at the end
+    expected = {0.0: "optimal", 1.0: "relaxed"}  # the logged codes, by hand
+    assert [None if n is None else n.value for n in names][:-1] == [expected[c] for c in codes[:-1]]
+    assert names[0] == Status.RELAXED and names[0] == "relaxed"
+    counts = tr.status_counts()
+    assert sum(counts.values()) == len(codes) - 1 and counts["relaxed"] >= 1
+
+
+# -- a state given as a mapping; PlantEnv.from_system's options --------------------------------------
+def test_a_state_given_as_a_mapping_says_how_to_give_it():
+    cart = _cart()
+    safe = safety_filter(cart, 5.0 - cart.x[0])
+    with pytest.raises(
+        ValueError, match=r"state must be 2 real numbers, got a mapping .*in the model's order"
+    ):
+        safe({"x1": 0.0, "x2": 0.0}, u_ref=[1.0])
+    pytest.importorskip("gymnasium")
+    from gpsafe.envs import PlantEnv
+
+    with pytest.raises(ValueError, match=r"x0 must be 2 real numbers, got a mapping"):
+        PlantEnv.from_system(cart, {"x1": 0.0, "x2": 0.0}, 0.1)
+
+
+def test_plant_env_from_system_names_its_options():
+    import inspect
+
+    pytest.importorskip("gymnasium")
+    from gpsafe.envs import PlantEnv
+
+    sig = inspect.signature(PlantEnv.from_system)
+    assert not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values())
+    own = [n for n, p in inspect.signature(PlantEnv).parameters.items() if p.kind is p.KEYWORD_ONLY]
+    assert [n for n, p in sig.parameters.items() if p.kind is p.KEYWORD_ONLY] == own
+    env = PlantEnv.from_system(_cart(), [0.0, 0.0], 0.1, max_steps=3, reward=lambda x, u, xn: -abs(xn[0]))
+    env.reset(seed=0)
+    results = [env.step([1.0]) for _ in range(3)]
+    assert [r[3] for r in results] == [False, False, True]  # truncated after max_steps
+    assert results[0][1] == pytest.approx(-0.5 * 0.1**2)  # x = a t^2 / 2 at t = dt, a = 1
+    with pytest.raises(TypeError, match="max_step"):
+        PlantEnv.from_system(_cart(), [0.0, 0.0], 0.1, max_step=3)
+
+
+# -- a GP hyperparameter fitted onto its bound ------------------------------------------------------
+def _bound_data():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0, 1, (20, 1))
+    return X, 0.5 * X[:, 0] + 0.01 * rng.standard_normal(20)  # smooth: wants a long length scale
+
+
+def _sklearn_warnings(X, y, ls_bounds):
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    kernel = ConstantKernel(1.0, (1e-6, 1e6)) * RBF(1.0, ls_bounds) + WhiteKernel(1e-2, (1e-12, 1e2))
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        GaussianProcessRegressor(kernel).fit(X, y)
+    return [str(w.message) for w in rec if issubclass(w.category, ConvergenceWarning)]
+
+
+def test_a_length_scale_on_its_bound_warns_as_scikit_learn_does():
+    from sklearn.exceptions import ConvergenceWarning
+
+    X, y = _bound_data()
+    assert any(
+        "length_scale is close to the specified upper bound 0.5" in m
+        for m in _sklearn_warnings(X, y, (1e-2, 0.5))
+    )
+    with pytest.warns(
+        ConvergenceWarning,
+        match=r"GaussianProcess: the fitted length_scale = 0.5 is at its upper bound 0.5.*length_scale_bounds",
+    ):
+        gp = GaussianProcess(optimize=True, length_scale_bounds=(1e-2, 0.5)).fit(X, y)
+    assert gp.length_scale_[0] == pytest.approx(0.5)
+    assert not _sklearn_warnings(X, y, (1e-2, 10.0))  # an interior optimum: neither warns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ConvergenceWarning)
+        GaussianProcess(optimize=True, length_scale_bounds=(1e-2, 10.0)).fit(X, y)
+
+
+def test_a_compound_gp_names_the_parameter_on_its_bound():
+    from sklearn.exceptions import ConvergenceWarning
+
+    from gpsafe.learning import CompoundGP
+
+    rng = np.random.default_rng(1)
+    X, U = rng.uniform(-1, 1, (30, 1)), rng.uniform(-1, 1, (30, 1))
+    y = 0.3 * X[:, 0] + (1.0 + 0.2 * X[:, 0]) * U[:, 0] + 0.01 * rng.standard_normal(30)
+    with pytest.warns(
+        ConvergenceWarning, match=r"CompoundGP: the fitted f_length_scale = 0.3 is at its upper bound 0.3"
+    ):
+        CompoundGP(n_inputs=1, length_scale_bounds=(1e-2, 0.3)).fit(X, U, y, optimize=True)

@@ -177,14 +177,16 @@ def test_episode_policy_bad_inputs():
         )
     with pytest.raises(ValueError, match="GP input"):  # the policy needs the GP posterior in g
         run_native_episode(NativePlant(pm.true), ctrl.policy(), 1.0, 0.05, pm.x0, s0=ctrl.episode_s0)
-    with pytest.raises(TypeError, match="CasADi symbols"):  # numeric-only reference
-        make(
-            "egpbarrier",
-            pm.nominal,
-            pm.safety["distance"],
-            gp=gp,
-            params=pm.objective_params,
-            reference=lambda t, x: np.asarray(x, dtype=float)[:1],
-        )
+    numeric = make(  # a numeric-only reference: fine in the Python loop, not compiled into the episode
+        "egpbarrier",
+        pm.nominal,
+        pm.safety["distance"],
+        gp=gp,
+        params=pm.objective_params,
+        reference=lambda t, x: np.asarray(x, dtype=float)[:1],
+    )
+    assert np.isfinite(numeric.step(0.0, pm.x0).u).all()
+    with pytest.raises(TypeError, match=r"plain Python callable.*generic arithmetic"):
+        numeric.policy()
     u = ctrl.policy()(pm.x0, 0.0, gp_input([gp], pm.x0), ctrl.episode_s0)[0]
     assert np.isfinite(float(u))

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from gpsafe._checks import real_vector
+
 try:
     import gymnasium as gym
     from gymnasium import spaces
@@ -52,6 +54,8 @@ class PlantEnv(gym.Env):
         ``reward(x, u, x_next) -> float`` (default 0).
     terminate:
         ``terminate(x_next) -> bool`` (default never).
+    obs_bounds:
+        ``(low, high)`` of the observation space (default unbounded).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 - Gymnasium's class attribute
@@ -78,8 +82,8 @@ class PlantEnv(gym.Env):
         lo, hi = _box(*u_bounds, m, "u_bounds")
         if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             raise ValueError("u_bounds must be finite (the action space is a box)")
-        self.x0 = np.asarray(x0, dtype=float).reshape(-1)
-        if self.x0.size != n or not np.isfinite(self.x0).all():
+        self.x0 = real_vector(x0, n, "x0")
+        if not np.isfinite(self.x0).all():
             raise ValueError(f"x0 must be {n} finite values, got {x0!r}")
         self.x0_spread = np.broadcast_to(np.asarray(x0_spread, dtype=float), (n,)).copy()
         if not (np.isfinite(self.x0_spread).all() and (self.x0_spread >= 0).all()):
@@ -94,15 +98,40 @@ class PlantEnv(gym.Env):
         self._k = 0
 
     @classmethod
-    def from_system(cls, system: Any, x0: Sequence[float], dt: float, **kw: Any) -> PlantEnv:
+    def from_system(
+        cls,
+        system: Any,
+        x0: Sequence[float],
+        dt: float,
+        *,
+        x0_spread: Sequence[float] | float = 0.0,
+        max_steps: int = 200,
+        reward: Reward | None = None,
+        terminate: Callable[[np.ndarray], bool] | None = None,
+        obs_bounds: tuple[Any, Any] | None = None,
+    ) -> PlantEnv:
         """An environment on a :class:`~gpsafe.systems.ControlAffineSystem` integrated by CVODE
-        (:class:`~gpsafe.sim.native.NativePlant`), its action space the system's input box."""
+        (:class:`~gpsafe.sim.native.NativePlant`), its action space the system's input box; the
+        options are the constructor's (``x0_spread``, ``max_steps``, ``reward``, ``terminate``,
+        ``obs_bounds``)."""
         from gpsafe.sim.native import NativePlant
 
         bounds = np.asarray(system.u_bounds, dtype=float)
-        return cls(NativePlant(system), (bounds[:, 0], bounds[:, 1]), x0, dt, **kw)
+        return cls(
+            NativePlant(system),
+            (bounds[:, 0], bounds[:, 1]),
+            x0,
+            dt,
+            x0_spread=x0_spread,
+            max_steps=max_steps,
+            reward=reward,
+            terminate=terminate,
+            obs_bounds=obs_bounds,
+        )
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict]:
+        """Start an episode at ``x0`` (plus a uniform spread of ``x0_spread``; ``options={"x0": ...}``
+        sets it): ``(x, {"t": 0})``."""
         super().reset(seed=seed)
         x0 = self.x0 + self.np_random.uniform(-1.0, 1.0, self.x0.size) * self.x0_spread
         if options and "x0" in options:
@@ -112,6 +141,8 @@ class PlantEnv(gym.Env):
         return self.state.copy(), {"t": self.t}
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        """Hold ``action`` (clipped to the action space) for ``dt``: ``(x_next, reward, terminated,
+        truncated, {"t": t})``, truncated after ``max_steps``."""
         u = np.asarray(action, dtype=float).reshape(-1)
         if u.size != self.action_space.shape[0] or not np.isfinite(u).all():
             raise ValueError(f"action must be {self.action_space.shape[0]} finite values, got {action!r}")

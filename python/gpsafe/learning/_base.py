@@ -8,6 +8,8 @@ sizes and training data are read from the core, so points a native episode adds 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
@@ -46,11 +48,20 @@ class CoreBackedGP:
         core = self.__dict__.get("_core")
         return int(core.n_parts) if core is not None else self._n_parts_unfitted()
 
-    def _fit_hyperparameters(self, tie: np.ndarray, phi0: np.ndarray, bounds: np.ndarray) -> FitResult:
+    def _fit_hyperparameters(
+        self, tie: np.ndarray, phi0: np.ndarray, bounds: np.ndarray, names: Sequence[str] | None = None
+    ) -> FitResult:
         rng = np.random.default_rng(self.random_state)  # type: ignore[attr-defined]
         result = maximise_likelihood(
-            self._core, tie, phi0, bounds, as_integer(self.n_restarts, "n_restarts"), rng
-        )  # type: ignore[attr-defined]
+            self._core,
+            tie,
+            phi0,
+            bounds,
+            as_integer(self.n_restarts, "n_restarts"),  # type: ignore[attr-defined]
+            rng,
+            names=names,
+            model=type(self).__name__,
+        )
         self.optimizer_result_ = result
         return result
 

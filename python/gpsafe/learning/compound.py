@@ -162,13 +162,15 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
         columns: list[np.ndarray] = []  # one column of the tie matrix per free parameter
         phi0: list[float] = []
         bounds: list[tuple[float, float]] = []
+        names: list[str] = []
 
-        def free(rows: list[int], start: float, bound: tuple[float, float]) -> None:
+        def free(rows: list[int], start: float, bound: tuple[float, float], name: str) -> None:
             col = np.zeros(n_theta)
             col[rows] = 1.0
             columns.append(col)
             phi0.append(start)
             bounds.append(bound)
+            names.append(name)
 
         groups = [range(len(settings))] if self._tied else [[p] for p in range(len(settings))]
         for group in groups:
@@ -177,10 +179,23 @@ class CompoundGP(CoreBackedGP, BaseEstimator):
             for k in [None] if iso else range(d):
                 dims = range(d) if k is None else [k]
                 rows = [p * (d + 1) + j for p in group for j in dims]
-                free(rows, theta0[first * (d + 1) + (0 if k is None else k)], self.length_scale_bounds)
-            free([p * (d + 1) + d for p in group], theta0[first * (d + 1) + d], self.signal_std_bounds)
-        free([n_theta - 1], theta0[-1], self.noise_std_bounds)
-        self._fit_hyperparameters(np.column_stack(columns), np.asarray(phi0), log_bounds(bounds))
+                part = _part_name(first, len(settings), self._tied)
+                dim = "" if k is None else f"[{k}]"
+                free(
+                    rows,
+                    theta0[first * (d + 1) + (0 if k is None else k)],
+                    self.length_scale_bounds,
+                    f"{part}length_scale{dim}",
+                )
+            part = _part_name(first, len(settings), self._tied)
+            free(
+                [p * (d + 1) + d for p in group],
+                theta0[first * (d + 1) + d],
+                self.signal_std_bounds,
+                f"{part}signal_std",
+            )
+        free([n_theta - 1], theta0[-1], self.noise_std_bounds, "noise_std")
+        self._fit_hyperparameters(np.column_stack(columns), np.asarray(phi0), log_bounds(bounds), names)
 
     # ---------------------------------------------------------- online update
     def add(self, x: object, u: object, y: object) -> CompoundGP:
@@ -271,3 +286,13 @@ class AffineDotProductGP(CompoundGP):
     @property
     def g_signal_std(self):
         return self.signal_std
+
+
+def _part_name(p: int, n_parts: int, tied: bool) -> str:
+    """The prefix of part ``p``'s hyperparameter names in messages: ``f_`` (drift), ``g_`` (gain;
+    ``g<i>_`` with several inputs), nothing for a tied model."""
+    if tied:
+        return ""
+    if p == 0:
+        return "f_"
+    return "g_" if n_parts == 2 else f"g{p - 1}_"

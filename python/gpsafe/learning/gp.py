@@ -154,7 +154,8 @@ class GaussianProcess(CoreBackedGP, RegressorMixin, BaseEstimator):
         bounds = log_bounds(
             [self.length_scale_bounds] * n_ell + [self.signal_std_bounds, self.noise_std_bounds]
         )
-        self._fit_hyperparameters(tie, phi0, bounds)
+        names = ["length_scale"] if isotropic else [f"length_scale[{i}]" for i in range(d)]
+        self._fit_hyperparameters(tie, phi0, bounds, [*names, "signal_std", "noise_std"])
 
     # ------------------------------------------------------------- prediction
     def _queries(self, X: object) -> np.ndarray:

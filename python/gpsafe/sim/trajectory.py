@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from gpsafe.status import Status
+
 __all__ = ["Trajectory", "TrajectoryFileError", "Violation", "check_writable", "to_jsonable"]
 
 _FORMAT = "gpsafe-trajectory"
@@ -339,6 +341,22 @@ class Trajectory:
         if "diag.feasible" not in self.columns:
             return 0
         return int(np.sum(self.columns["diag.feasible"] == 0.0))
+
+    def statuses(self) -> list[Status | None]:
+        """The :class:`~gpsafe.status.Status` of every row (``"optimal"``, ``"relaxed"`` ... — a
+        ``str`` enum), from the ``status`` diagnostic's code; ``None`` where no step was taken (the
+        final row, a NaN code). ``KeyError`` when no controller status was logged."""
+        if "diag.status" not in self.columns:
+            raise KeyError(f"no 'status' diagnostic in this trajectory; have {self.group('diag')}")
+        return [Status.from_code(float(c)) if math.isfinite(c) else None for c in self.columns["diag.status"]]
+
+    def status_counts(self) -> dict[str, int]:
+        """``{status name: number of rows}`` over the rows that took a step (see :meth:`statuses`)."""
+        counts: dict[str, int] = {}
+        for st in self.statuses():
+            if st is not None:
+                counts[st.value] = counts.get(st.value, 0) + 1
+        return counts
 
     def fallbacks_used(self) -> dict[int, int]:
         """``{fallback id: number of rows}`` from the ``fallback`` diagnostic (0 = none, not listed)."""
