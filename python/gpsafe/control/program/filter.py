@@ -867,14 +867,17 @@ class SafetyFilter:
         out_names = ["w", "margins", "status", "check"]
         wm, mm, _, cm = fp(P)
         Wm, Mm, Cm = (ca.MX.sym(k, e.numel()) for k, e in (("wm", wm), ("mm", mm), ("cm", cm)))
-        keep = ca.Function("keep", [P, B, Wm, Mm, Cm], [Wm, Mm, ca.MX(0.0), Cm[:2]])
+        keep = ca.Function("keep", [P, B, Wm, Mm, Cm], [Wm, Mm, ca.MX(Status.OPTIMAL.code), Cm[:2]])
         wr, mr, _, cr = fr(P)
         wr = wr[:nw]
         ok_r = verified(cr)
         zero_viol = verified(cr[5:7])  # the relaxation's answer verifies as the primary optimum
-        infeasible_code = 1.0 if self.fallback == "relax" else 2.0
+        # the status codes of the generated chain are gpsafe.Status's, as the Python chain's
+        infeasible_code = (Status.RELAXED if self.fallback == "relax" else Status.INFEASIBLE_FALLBACK).code
         use_relaxed = ca.logic_or(zero_viol, self.fallback == "relax")
-        status = ca.if_else(ok_r, ca.if_else(zero_viol, 0.0, infeasible_code), 3.0)
+        status = ca.if_else(
+            ok_r, ca.if_else(zero_viol, Status.OPTIMAL.code, infeasible_code), Status.SOLVER_ERROR.code
+        )
         take_r = ca.logic_and(ok_r, use_relaxed)
         w_rec = ca.if_else(take_r, wr, wb)
         m_rec = ca.if_else(take_r, mr, mb)
