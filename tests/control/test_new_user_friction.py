@@ -262,3 +262,17 @@ def test_a_compound_gp_names_the_parameter_on_its_bound():
         ConvergenceWarning, match=r"CompoundGP: the fitted f_length_scale = 0.3 is at its upper bound 0.3"
     ):
         CompoundGP(n_inputs=1, length_scale_bounds=(1e-2, 0.3)).fit(X, U, y, optimize=True)
+
+
+def test_the_front_door_warns_too():
+    """``safe(x, u_ref)`` (the lean call of a user's own loop) warns as ``step`` does."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    sys_ = ControlAffineSystem(x, u, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, x[0] - 1), u_bounds=(-2, 2))
+    safe = safety_filter(sys_, {"wall": 5.0 - x[0]})
+    with pytest.warns(RuntimeWarning, match="already unsafe"):
+        safe([6.0, 0.0], u_ref=[0.0])
+    safe.reset()
+    with pytest.warns(RuntimeWarning, match="singular") as rec:
+        u_out = safe([1.0, 0.5], u_ref=[2.0])
+    assert rec[0].filename == __file__  # points at the user's line
+    assert safe.info()["intervened"] is False and u_out == pytest.approx([2.0], abs=1e-6)

@@ -538,10 +538,14 @@ class SafeController:
         the Python step and the C++ episode alike (both read :attr:`k`); no rebuild."""
         unknown = set(values) - set(self.knob_names)
         if unknown:
-            raise KeyError(f"unknown run-time value(s) {sorted(unknown)}; known: {', '.join(self.knob_names)}")
+            raise KeyError(
+                f"unknown run-time value(s) {sorted(unknown)}; known: {', '.join(self.knob_names)}"
+            )
         if "fault_time" in values:
             ft = values["fault_time"]
-            if ft is not None and (isinstance(ft, (bool, str)) or not isinstance(ft, (int, float, np.number))):
+            if ft is not None and (
+                isinstance(ft, (bool, str)) or not isinstance(ft, (int, float, np.number))
+            ):
                 raise ValueError(f"fault_time must be a number (or ±inf) or None, got {ft!r}")
             if ft is not None and math.isnan(float(ft)):
                 raise ValueError("fault_time must not be NaN")
@@ -550,7 +554,11 @@ class SafeController:
             self.settings["detection_time"] = self.fault_time
         if "fault_time_tol" in values:
             tol = values["fault_time_tol"]
-            if isinstance(tol, bool) or not isinstance(tol, (int, float, np.number)) or not (math.isfinite(tol) and tol >= 0):
+            if (
+                isinstance(tol, bool)
+                or not isinstance(tol, (int, float, np.number))
+                or not (math.isfinite(tol) and tol >= 0)
+            ):
                 raise ValueError(f"fault_time_tol must be finite and >= 0, got {tol!r}")
             self.fault_time_tol = float(tol)
             self.k[1] = self.fault_time_tol
@@ -663,14 +671,15 @@ class SafeController:
         if self.terms is None or not self.barriers:
             return
         if self._singular_idx is None:
-            lay = self.terms.layout
-            self._singular_idx = [
-                (bar, lay[f"{bar.name}.beta"].start, lay[f"{bar.name}.a"].start, lay[f"{bar.name}.b"])
-                for bar in self.barriers
-            ]
-            self._u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
-        out = self.terms(x)  # the compiled terms on their own buffer (a few µs)
+            self._build_state_check()
+        T = self.terms
+        T.z[: T.n_x] = x
+        self._check_go()  # one compiled call: [min h, any barrier singular] (about a µs)
         first = "first" not in self._warned
+        if not (first and self._check_out[0] < 0) and self._check_out[1] == 0.0:
+            self._warned.add("first")
+            return
+        out = T.trigger()  # the terms themselves, only to word the warning
         self._warned.add("first")
         for bar, ih, ia, sb in self._singular_idx:
             if first and out[ih] < 0:
@@ -680,7 +689,7 @@ class SafeController:
                     RuntimeWarning,
                     stacklevel=user_stacklevel(),
                 )
-            effect = float(np.abs(out[sb]).sum()) * self._u_scale  # the most u moves a + b u
+            effect = float(np.abs(out[sb]).sum()) * self._u_scale  # as the compiled check
             if (
                 effect <= 64 * np.finfo(float).eps * (abs(out[ia]) + effect)
                 and f"singular:{bar.name}" not in self._warned
@@ -694,6 +703,30 @@ class SafeController:
                     RuntimeWarning,
                     stacklevel=user_stacklevel(),
                 )
+
+    def _build_state_check(self) -> None:
+        """The compiled check of :meth:`check_state` on the terms' packed input ``z``."""
+        T = self.terms
+        lay = T.layout
+        self._singular_idx = [
+            (bar, lay[f"{bar.name}.beta"].start, lay[f"{bar.name}.a"].start, lay[f"{bar.name}.b"])
+            for bar in self.barriers
+        ]
+        self._u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
+        z = ca.SX.sym("z", T.z.size)
+        flat = T.packed(z)
+        eps64 = 64 * np.finfo(float).eps
+        hs, flags = [], []
+        for _, ih, ia, sb in self._singular_idx:
+            hs.append(flat[ih])
+            effect = ca.sum1(ca.fabs(flat[sb.start : sb.stop])) * self._u_scale  # the most u moves a + b u
+            flags.append(ca.if_else(effect <= eps64 * (ca.fabs(flat[ia]) + effect), 1.0, 0.0))
+        hmin = hs[0] if len(hs) == 1 else ca.mmin(ca.vertcat(*hs))
+        fn = ca.Function(
+            f"{self.filter.name}_state_check", [z], [ca.vertcat(hmin, ca.mmax(ca.vertcat(*flags)))]
+        )
+        self._check_out = np.zeros(2)
+        self._check_buf, self._check_go = _buffer(fn, (T.z,), (self._check_out,))
 
     def __call__(self, t: float, x: Any) -> np.ndarray:
         """The input alone (a controller used as a reference law): ``step(t, x).u``."""

@@ -349,6 +349,7 @@ class BarrierFilter:
         if c.k.size:
             c._kin[:] = c.k
         c._rin[:] = rv
+        c.check_state(xv)  # the unsafe-start / singular-step warnings (one compiled call)
         c._pre_go()
         F = c.filter
         if c._inside[0] > 0 or not F._busy.acquire(blocking=False):
