@@ -379,8 +379,100 @@ def add_campaign(sub: Any) -> None:
     p.set_defaults(func=_campaign)
 
 
+def _search_args(p: Any) -> None:
+    p.add_argument(
+        "scenario", help="scenario factory 'package.module:factory' or 'file.py:factory' (with space=)"
+    )
+    p.add_argument(
+        "controller", help="controller factory 'module:factory' or 'file.py:factory' (factory(scenario))"
+    )
+    p.add_argument("out", help="output folder (rows/*.parquet, resumable; the result as JSON)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the search and its episodes (default 0)")
+    p.add_argument("--workers", type=_positive_int, help="LocalCluster worker processes (default: the cores)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler (tcp://host:8786)")
+
+
+def _write_json(path: Any, obj: Any) -> None:
+    import json
+    from pathlib import Path
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(obj, indent=2, allow_nan=False, default=str))
+
+
+def _falsify(args: argparse.Namespace) -> int:
+    from gpsafe.campaign.falsify import falsify, random_search
+
+    kw = dict(seed=args.seed, n_workers=args.workers, scheduler=args.scheduler)
+    s = falsify(
+        args.scenario, args.controller, args.out, budget=args.budget, stop_on_violation=args.first, **kw
+    )
+    res: dict[str, Any] = {"cma-es": s.summary()}
+    print(f"CMA-ES: {s.episodes} episodes, {s.violations} violations (first at {s.first_violation}), "
+          f"lowest worst {s.best.worst:.6g} at {s.best.values}, seed {s.best.seed}")  # fmt: skip
+    if args.random:
+        r = random_search(args.scenario, args.controller, args.out, budget=s.episodes, **kw)
+        res["random"] = r.summary()
+        print(f"random: {r.episodes} episodes, {r.violations} violations (first at {r.first_violation}), "
+              f"lowest worst {r.best.worst:.6g}")  # fmt: skip
+    s.best.figure(f"{args.out}/counterexample.png")
+    _write_json(f"{args.out}/falsify.json", res)
+    print(f"{args.out}/falsify.json, {args.out}/counterexample.png")
+    return 0
+
+
+def add_falsify(sub: Any) -> None:
+    """``gpsafe falsify SCENARIO CONTROLLER OUT [--budget N] [--first] [--random]``."""
+    p = sub.add_parser("falsify", help="worst-case search (CMA-ES) of a controller over a scenario's space")
+    _search_args(p)
+    p.add_argument("--budget", type=_positive_int, default=200, help="episodes at most (default 200)")
+    p.add_argument("--first", action="store_true", help="stop at the generation of the first violation")
+    p.add_argument("--random", action="store_true", help="also random sampling at the same budget")
+    p.set_defaults(func=_falsify)
+
+
+def _rare(args: argparse.Namespace) -> int:
+    from gpsafe.campaign.rare import plain_monte_carlo, rare_event
+
+    kw = dict(seed=args.seed, n_workers=args.workers, scheduler=args.scheduler)
+    est = rare_event(
+        args.scenario, args.controller, args.out, n_level=args.n_level, n_final=args.n_final, **kw
+    )
+    res: dict[str, Any] = {"rare": est.summary()}
+    print(f"{est.label}: p = {est.p:.4g}, 95 % interval [{est.interval[0]:.4g}, {est.interval[1]:.4g}], "
+          f"relative error {est.rel_error:.3g}, {est.episodes} episodes, {est.hits} violations in the final "
+          f"sample{'' if est.reliable else ' (UNRELIABLE: too few violations or level not reached)'}")  # fmt: skip
+    if args.mc:
+        mc = plain_monte_carlo(args.scenario, args.controller, args.out, episodes=args.mc, **kw)
+        res["plain_mc"] = mc.summary()
+        print(f"plain Monte Carlo (the certificate): {mc.violations}/{mc.episodes}, Clopper-Pearson 95 % "
+              f"[{mc.interval[0]:.4g}, {mc.interval[1]:.4g}]")  # fmt: skip
+    _write_json(f"{args.out}/rare.json", res)
+    print(f"{args.out}/rare.json")
+    return 0
+
+
+def add_rare(sub: Any) -> None:
+    """``gpsafe rare SCENARIO CONTROLLER OUT [--n-level N] [--n-final N] [--mc N]``."""
+    p = sub.add_parser("rare", help="rare-event estimate of a violation probability (cross-entropy IS)")
+    _search_args(p)
+    p.add_argument("--n-level", type=_positive_int, default=500, help="episodes per CE level (default 500)")
+    p.add_argument(
+        "--n-final", type=_positive_int, default=2000, help="episodes of the estimate (default 2000)"
+    )
+    p.add_argument("--mc", type=_positive_int, default=None, help="also plain Monte Carlo with N episodes")
+    p.set_defaults(func=_rare)
+
+
 #: subcommand registrars, in help order
-COMMANDS: list[Callable[[Any], None]] = [add_export_fmu, add_export_modelica, add_reproduce, add_campaign]
+COMMANDS: list[Callable[[Any], None]] = [
+    add_export_fmu,
+    add_export_modelica,
+    add_reproduce,
+    add_campaign,
+    add_falsify,
+    add_rare,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

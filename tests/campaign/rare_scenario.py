@@ -9,7 +9,8 @@ violates ``h = x_max - x`` iff ``x_N > x_max`` (up to the scale-aware tolerance)
 the box ``(x0, b) in [-1, 0] x [0, 1]``. The violation probability under the uniform law is the
 area of the corner triangle it cuts, ``delta^2 / (2 c_x c_b)`` with ``c_x = a^N``,
 ``c_b = (1 - a^N) / k`` and ``delta = c_x·0 + c_b·1 - x_max`` (:func:`exact_rate`; bracketed by
-the same formula at ``x_max ± margin`` for the tolerance and the integrator's error).
+the same formula at shifted thresholds for the tolerance and the integrator's error:
+:func:`rate_bounds`).
 """
 
 from __future__ import annotations
@@ -37,6 +38,16 @@ def exact_rate(x_max: float) -> float:
     if not 0 <= delta <= min(CX, CB):
         raise ValueError("x_max outside the corner-triangle range of this formula")
     return delta**2 / (2 * CX * CB)
+
+
+def rate_bounds(x_max: float, integration_error: float = 1e-8) -> tuple[float, float]:
+    """The true rate of the scenario bracketed: a violation is ``x_N > x_max + tol·scale`` with
+    ``tol = 1e-6`` and the run's scale ``max(1, max |h|)`` in ``[1, 1 + x_max]`` (``|h| <= x_max
+    + 1`` on the box), and CVODE's ``x_N`` is within ``integration_error`` of the recursion."""
+    scale_hi = 1.0 + x_max
+    lo = exact_rate(x_max + 1e-6 * scale_hi + integration_error)
+    hi = exact_rate(x_max + 1e-6 - integration_error)
+    return lo, hi
 
 
 def make(x_max: float, name: str) -> Scenario:

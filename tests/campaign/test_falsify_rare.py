@@ -105,3 +105,35 @@ def test_bad_arguments_are_named(tmp_path, client):
             r.evaluate([{"px": 9.0, "py": 0, "c": 0, "onset": 1, "bias": 0}], [0])
         with pytest.raises(ValueError, match="one seed per point"):
             r.evaluate([], [0])
+
+
+def test_cli_falsify_and_rare(tmp_path, client, capsys):
+    import json
+
+    from gpsafe.cli import main
+
+    addr = ["--scheduler", client.scheduler.address, "--seed", "2"]
+    assert main(["falsify", LINE, P_CTRL, str(tmp_path / "f"), "--budget", "12", "--random", *addr]) == 0
+    res = json.loads((tmp_path / "f" / "falsify.json").read_text())
+    assert res["cma-es"]["episodes"] == 12 and res["random"]["episodes"] == 12
+    assert (tmp_path / "f" / "counterexample.png").stat().st_size > 5000
+    argv = [
+        "rare",
+        LINE,
+        P_CTRL,
+        str(tmp_path / "r"),
+        "--n-level",
+        "60",
+        "--n-final",
+        "60",
+        "--mc",
+        "60",
+        *addr,
+    ]
+    assert main(argv) == 0
+    res = json.loads((tmp_path / "r" / "rare.json").read_text())
+    assert "not a certificate" in res["rare"]["label"] and res["plain_mc"]["episodes"] == 60
+    assert "ESTIMATE" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="2"):  # argparse: the argument named on stderr
+        main(["falsify", LINE, P_CTRL, str(tmp_path / "g"), "--budget", "0", *addr])
+    assert "--budget: needs an integer >= 1" in capsys.readouterr().err
