@@ -21,7 +21,10 @@ door ``gpsafe.safety_filter``: a point robot (n = 4, m = 2) among k discs, and a
 per ``safe.h(x)``.  cbfpy (JAX) is in the package index but needs jax/jaxlib; it is not installed
 here, so it is not compared.
 
-Run ``python bench/bench_scale.py`` (``--quick`` for a smoke run: k ≤ 50, fewer instances).
+Run ``python bench/bench_scale.py`` (``--quick`` for a smoke run: k ≤ 50, fewer instances);
+``--accuracy N`` instead judges N random k = 200, m = 2 programs (a third of them infeasible) and a
+closed loop among 200 discs against the independent reference of the tests
+(``tests/control/conic_reference.py``) and counts false ``optimal`` answers.
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -297,6 +302,75 @@ def arm(n_barriers: int, steps: int) -> None:
     )
 
 
+def accuracy(n: int, k: int = 200, m: int = 2, loop_steps: int = 1000) -> None:
+    """False ``optimal`` answers on ``n`` random programs and along a closed loop, judged against
+    the independent conic reference (Clarabel + KKT polish) with the tests' criteria."""
+    tests = Path(__file__).resolve().parents[1] / "tests"
+    sys.path[:0] = [str(tests / "control"), str(tests / "support")]
+    from conic_reference import ReferenceFailure, conic_reference, input_scale, relative_violation
+    from filter_families import T_TOL, U_TOL, VIOL_TOL
+
+    def judge(f: SafetyFilter, res) -> list[str]:
+        P = f.problem()
+        try:
+            ref = conic_reference(P)
+        except ReferenceFailure:
+            return ["reference failed"]
+        viol = relative_violation(P, np.concatenate([res.u, res.slack]))
+        fails = []
+        if res.status == "optimal":
+            if viol > VIOL_TOL or ref.t_star < -T_TOL:
+                fails.append("false optimal")
+            elif ref.status == "optimal" and np.abs(res.u - ref.u).max() > U_TOL * input_scale(P).max():
+                fails.append("optimal, wrong u")
+        elif ref.t_star >= T_TOL:
+            fails.append("not optimal on a feasible program")
+        return fails
+
+    print(f"\n## accuracy: {n} random programs, k = {k}, m = {m} (in-process around the compiled solver)")
+    f = SafetyFilter(m, [LinearConstraint(f"r{i}") for i in range(k)], (-1.0, 1.0), compile=False, name="acc")
+    rng = np.random.default_rng(2026)
+    counts: dict[str, int] = {}
+    fails: dict[str, int] = {}
+    t0 = time.perf_counter()
+    for j in range(n):
+        d = instances(k, m, 1, seed=j)[0]
+        vals = {"u_ref": d["u_ref"], **{f"r{i}.a": d["a"][i] for i in range(k)}}
+        vals.update({f"r{i}.b": d["B"][i] for i in range(k)})
+        if j % 3 == 2:  # b·u ≥ 1 and −b·u ≥ 1: infeasible
+            b = rng.normal(size=m)
+            vals.update({"r0.a": -1.0, "r0.b": b, "r1.a": -1.0, "r1.b": -b})
+        f.update(vals)
+        res = f.solve()
+        counts[str(res.status)] = counts.get(str(res.status), 0) + 1
+        for msg in judge(f, res):
+            fails[msg] = fails.get(msg, 0) + 1
+    print(
+        f"statuses {counts}; failures {fails or 'none'}; recoveries {f.recoveries}; {time.perf_counter() - t0:.0f} s"
+    )
+
+    print(f"\n## accuracy along a closed loop: point robot among {k} discs, {loop_steps} steps")
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    system = ControlAffineSystem(
+        x, u, f=ca.vertcat(x[2], x[3], 0, 0), g=ca.vertcat(ca.DM.zeros(2, 2), ca.DM.eye(2)), u_bounds=(-1, 1)
+    )
+    centres = np.random.default_rng(k).uniform(1.5, 8.5, (k, 2))
+    hs = {f"o{i}": (x[0] - c[0]) ** 2 + (x[1] - c[1]) ** 2 - 0.09 for i, c in enumerate(centres)}
+    safe = safety_filter(system, h=hs, alphas=[1.0, 2.0], name=f"robot{k}")
+    F = safe.controller.filter
+    state, counts, fails = np.zeros(4), {}, {}
+    goals = [np.array([10.0, 10.0]), np.array([0.0, 10.0]), np.array([10.0, 0.0]), np.zeros(2)]
+    for j in range(loop_steps):
+        goal = goals[(j // 250) % len(goals)]
+        safe(state, np.clip(goal - state[:2] - 1.5 * state[2:], -1, 1))
+        res = F.solve()  # the same parameters again, as a FilterResult to judge
+        counts[str(res.status)] = counts.get(str(res.status), 0) + 1
+        for msg in judge(F, res):
+            fails[msg] = fails.get(msg, 0) + 1
+        state = state + 0.02 * np.concatenate([state[2:], res.u])
+    print(f"statuses {counts}; failures {fails or 'none'}; min h {min(safe.h(state).values()):.3g}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="k <= 50, fewer instances (smoke run)")
@@ -304,7 +378,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=10, help="timed repeats per instance for gpsafe")
     ap.add_argument("--compile-max", type=int, default=600, help="largest k*m built as compiled C")
     ap.add_argument("--steps", type=int, default=500, help="closed-loop steps")
+    ap.add_argument("--accuracy", type=int, default=0, help="judge N random k = 200 programs instead")
     args = ap.parse_args()
+    if args.accuracy:
+        accuracy(args.accuracy, loop_steps=args.accuracy)
+        return
     ks = [1, 10, 50] if args.quick else [1, 10, 50, 200, 1000]
     ms = [2] if args.quick else [2, 7, 12]
     n = 5 if args.quick else args.n
