@@ -35,6 +35,7 @@ DOCUMENTED = [
     "gpsafe.control",
     "gpsafe.faults",
     "gpsafe.sim",
+    "gpsafe.scenario",
     "gpsafe.envs",
     "gpsafe.fmu",
     "gpsafe.deploy",
@@ -43,6 +44,7 @@ DOCUMENTED = [
     "gpsafe.status",
     "gpsafe.protocols",
     "gpsafe.provenance",
+    "gpsafe.cli",
     "gpsafe.thesis",
 ]
 

@@ -48,3 +48,23 @@ def test_the_check_catches_an_undocumented_name(conf, tmp_path, monkeypatch):
         "h6_fake_pkg.__all__ names 'missing', which the module does not define",
         "cannot import h6_no_such_pkg for the API reference: No module named 'h6_no_such_pkg'",
     ]
+
+
+def test_every_public_package_and_guide_page_is_in_the_reference(conf):
+    """A new public module (one with ``__all__``) or a new docs/*.md page is part of the reference
+    (Sphinx would otherwise skip the module silently; it warns for the page, this says which)."""
+    import importlib
+    import pkgutil
+
+    import gpsafe
+
+    public = []
+    for info in pkgutil.iter_modules(gpsafe.__path__):
+        if not info.name.startswith("_") and getattr(
+            importlib.import_module(f"gpsafe.{info.name}"), "__all__", None
+        ):
+            public.append(f"gpsafe.{info.name}")
+    assert sorted(set(public) - set(conf.DOCUMENTED)) == []
+    index = (CONF.parent / "index.md").read_text()
+    pages = {p.stem for p in CONF.parent.glob("*.md")} - {"index"}
+    assert sorted(p for p in pages if f"\n{p}\n" not in index) == []
