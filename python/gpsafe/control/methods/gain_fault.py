@@ -548,41 +548,33 @@ for _kind, _factory in (("cbf", make_aft_gp_cbf), ("hocbf", make_aft_gp_hocbf)):
     _eq = "(5.21)" if _kind == "cbf" else "(5.24)"
     _K = _kind.upper()
     _alphas = {"alphas": (1.0,)} if _kind == "cbf" else {}
-    recipe(
-        f"aft-gp-{_kind}-socp",
-        "ch5",
-        f"AFT-GP-{_K}-SOCP {_eq}: estimated gain cone + GP residual",
-        defaults=dict(_alphas),
-        required=(*_ESTIMATOR, "psi"),
-        **_GAIN,
-    )(_factory)
-    recipe(
-        f"haft-gp-{_kind}",
-        "ch5",
-        f"HAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the high initial estimate",
-        defaults=dict(_alphas),
-        required=(*_ESTIMATOR, "psi"),
-        alias_of=f"aft-gp-{_kind}-socp",
-        **_GAIN,
-    )(_factory)
-    recipe(
-        f"laft-gp-{_kind}",
-        "ch5",
-        f"LAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the low initial estimate",
-        defaults=dict(_alphas),
-        required=(*_ESTIMATOR, "psi"),
-        alias_of=f"aft-gp-{_kind}-socp",
-        **_GAIN,
-    )(_factory)
-    recipe(
-        f"ch5-ft-{_kind}",
-        "ch5",
-        f"FT-{_K} (ref. [134]): the gain-estimate cone {_eq} without learning",
-        defaults={**_alphas, "learn": False},
-        required=_ESTIMATOR,
-        alias_of=f"aft-gp-{_kind}-socp",
-        **_GAIN,
-    )(_factory)
+    _aft = f"aft-gp-{_kind}-socp"
+    #: name -> (description, extra defaults, alias of)
+    _NAMES = {
+        _aft: (f"AFT-GP-{_K}-SOCP {_eq}: estimated gain cone + GP residual", {}, None),
+        f"haft-gp-{_kind}": (
+            f"HAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the high initial estimate",
+            {},
+            _aft,
+        ),
+        f"laft-gp-{_kind}": (f"LAFT-GP-{_K}: AFT-GP-{_K}-SOCP {_eq} from the low initial estimate", {}, _aft),
+        f"ch5-ft-{_kind}": (
+            f"FT-{_K} (ref. [134]): the gain-estimate cone {_eq} without learning",
+            {"learn": False},
+            _aft,
+        ),
+    }
+    for _name, (_what, _extra, _of) in _NAMES.items():
+        _learns = "learn" not in _extra
+        recipe(
+            _name,
+            "ch5",
+            _what,
+            defaults={**_alphas, **_extra},
+            required=(*_ESTIMATOR, "psi") if _learns else _ESTIMATOR,
+            alias_of=_of,
+            **_GAIN,
+        )(_factory)
 
 
 def _robust_recipe(kind: str) -> Any:
