@@ -185,6 +185,9 @@ def test_a_state_given_as_a_mapping_says_how_to_give_it():
         ValueError, match=r"state must be 2 real numbers, got a mapping .*in the model's order"
     ):
         safe({"x1": 0.0, "x2": 0.0}, u_ref=[1.0])
+    with pytest.raises(ValueError, match=r"state must be 2 real numbers, got a mapping"):
+        safe.h({"x1": 0.0, "x2": 0.0})  # was float()'s bare TypeError
+    assert safe.h([1.0, 0.0]) == {"h": 4.0} and safe.h(np.array([1.0, 0.0])) == {"h": 4.0}
     pytest.importorskip("gymnasium")
     from gpsafe.envs import PlantEnv
 

@@ -436,7 +436,10 @@ class BarrierFilter:
     def h(self, x: Any) -> dict[str, float]:
         """Every barrier's ``h(x)`` by name (≥ 0 is safe); a non-finite state is refused, as by
         ``safe(x, u_ref)``."""
-        xv = np.asarray(x, dtype=float).reshape(-1)
+        if isinstance(x, np.ndarray) and x.dtype == np.float64:
+            xv = x.reshape(-1)
+        else:  # a mapping, a string, complex numbers ...: the message safe(x, u_ref) gives
+            xv = real_vector(x, self.n, "state")
         if xv.size != self.n:
             raise ValueError(f"state must have {self.n} entries, got {xv.size}")
         if not math.isfinite(xv.sum()) and not np.isfinite(xv).all():
