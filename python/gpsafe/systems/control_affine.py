@@ -76,7 +76,9 @@ class ControlAffineSystem:
     params:
         A :class:`ParameterSet` (or ``(symbol, default)`` pairs) declaring every non-state symbol.
     u_bounds:
-        ``(lower, upper)`` per input (scalars broadcast); ``None`` means unbounded.
+        ``(lower, upper)`` per input (scalars broadcast); ``None`` means unbounded.  An input
+        pinned to one value (``lower == upper``, e.g. a dead actuator) is eliminated by the filter
+        program; pinning every input is refused (nothing would be left to choose).
     x_region:
         Optional ``(lower, upper)`` box of the operating region; used to sample states for the
         numeric relative-degree check (default ``[-1, 1]^n`` when not given).
