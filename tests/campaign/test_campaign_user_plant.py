@@ -56,7 +56,7 @@ def test_a_user_plant_runs_as_its_built_in_twin(user_module):
 
 
 def test_bad_user_plants_are_refused_up_front(user_module):
-    with pytest.raises(TypeError, match=r"must return a gpsafe\.experiments\.ch6\.PlantSetup"):
+    with pytest.raises(TypeError, match=r"must return a gpsafe\.thesis\.ch6\.runs\.PlantSetup"):
         Campaign("bad", [f"{user_module}:not_a_setup"], ["ch6-nominal"], seeds=1)
     with pytest.raises(ValueError, match="has no callable 'missing'"):
         Campaign("bad", [f"{user_module}:missing"], ["ch6-nominal"], seeds=1)
