@@ -15,12 +15,19 @@ rate, 95 % Clopper–Pearson interval, verdict against ``rho``) and the figures.
 The engine knows no scenario itself: a :class:`Family` serves scenarios and registers itself
 (:func:`register_family`) when the module defining it is imported.
 
+Worst-case search (:func:`falsify`, CMA-ES) and rare-event estimates (:func:`rare_event`,
+cross-entropy importance sampling) run their episodes at chosen points of a scenario's ``space`` on
+the same Dask client and keyed, resumable row store (:class:`PointRunner`).
+
 See ``docs/campaigns.md``.
 """
 
 from gpsafe.campaign.certify import Certificate, certificates, verdict
 from gpsafe.campaign.engine import CampaignRun, local_cluster, run_campaign
+from gpsafe.campaign.falsify import Counterexample, Search, falsify, random_search
 from gpsafe.campaign.families import Family, register_family, registered_families
+from gpsafe.campaign.points import PointRunner
+from gpsafe.campaign.rare import MonteCarlo, RareEstimate, plain_monte_carlo, rare_event
 from gpsafe.campaign.report import campaign_table, write_report
 from gpsafe.campaign.scenarios import ScenarioFamily
 from gpsafe.campaign.spec import Campaign, Group, canonical_json, task_key
@@ -30,14 +37,23 @@ __all__ = [
     "Campaign",
     "CampaignRun",
     "Certificate",
+    "Counterexample",
     "Family",
     "Group",
+    "MonteCarlo",
+    "PointRunner",
+    "RareEstimate",
     "ResultStore",
     "ScenarioFamily",
+    "Search",
     "campaign_table",
     "canonical_json",
     "certificates",
+    "falsify",
     "local_cluster",
+    "plain_monte_carlo",
+    "random_search",
+    "rare_event",
     "register_family",
     "registered_families",
     "run_campaign",
