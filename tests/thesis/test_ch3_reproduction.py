@@ -112,35 +112,80 @@ def test_offline_datasets_measure_f(quick):
 
 
 def test_sweep_verdicts_come_from_the_saved_runs(quick):
-    """The quick open-choice sweep (GP data size, campaign engine): each verdict is the claim
-    functions on the trajectories the engine saved (the campaigns resumed: nothing reruns), and the
-    run's own value gives the main run's verdict."""
+    """The quick open-choice sweeps (GP data size, control period, online measurement, online data
+    buffer; campaign engine): each verdict is the claim functions on the trajectories the engine
+    saved (the campaigns resumed: nothing reruns), each option reached the runs, and the run's own
+    value gives the main run's verdict."""
     from gpsafe.thesis import choices
     from gpsafe.thesis.ch3 import family as fam
 
     config, _, res = quick
     s = ch3.settings(config)
     claims = {c.id: c for c in res.claims}
-    (sw,) = fam.plan(True, s)
+    plan = fam.plan(True, s)
+    assert [sw.option for sw in plan] == ["max_points", "dt", "measurement", "capacity"]
     out = config.outdir / "ch3" / "open_choices"
-    swept = {cid: [r for r in c.sweeps if r.choice == sw.label] for cid, c in claims.items()}
-    assert {cid for cid, rows in swept.items() if rows} == {"R3.1", "R3.3", "R3.4"}  # R3.2: no offline data
-    n_train = []
-    for i, v in enumerate(sw.values):
-        _, df = choices.run_option(
-            out,
-            "pendulum",
-            "max_points",
-            v,
-            fam.QUICK_METHODS,
-            fam.options_of(s),
-            scenarios_of=fam.scenarios_of,
-        )
-        assert df["error"].isna().all()
-        n_train.append(sorted(set(df["n_train"])))
-        again = {c.id: c for c in ch3.claims_of(fam.runs_of(df))}
+    expected = {
+        "max_points": {"R3.1", "R3.3", "R3.4"},  # R3.2: no offline data
+        "dt": {"R3.1", "R3.3"},  # quick: the period only where the issue found it unconverged
+        "measurement": {"R3.1", "R3.2", "R3.3", "R3.4"},
+        "capacity": {"R3.1", "R3.2", "R3.3", "R3.4"},
+    }
+    for sw in plan:
+        swept = {cid: [r for r in c.sweeps if r.choice == sw.label] for cid, c in claims.items()}
+        assert {cid for cid, rows in swept.items() if rows} == expected[sw.option], sw.option
+        reached = []
+        for i, v in enumerate(sw.values):
+            _, df = choices.run_option(
+                out,
+                "pendulum",
+                sw.option,
+                v,
+                sw.methods or fam.QUICK_METHODS,
+                fam.options_of(s),
+                scenarios_of=fam.scenarios_of,
+            )
+            assert df["error"].isna().all()
+            runs = fam.runs_of(df)
+            again = {c.id: c for c in ch3.claims_of(runs)}
+            for cid, (row,) in ((k, r) for k, r in swept.items() if r):
+                assert row.verdicts[i] == again[cid].verdict, (sw.option, v, cid)
+            met = runs["pendulum"].metrics
+            if sw.option == "max_points":
+                reached.append(sorted(set(df["n_train"])))
+            elif sw.option == "dt":
+                tr = Trajectory.load(runs["pendulum"].paths["et_ddc"])
+                reached.append(round(float(np.median(np.diff(tr.t))), 9))
+            elif sw.option == "capacity":  # the law's default 48 binds for ET-DDC; the chapter's does not
+                reached.append((met["et_ddc"]["events"], met["et_ddc"]["dropped"] > 0))
+            else:
+                reached.append(met["et_ddc"]["events"])
         for cid, (row,) in ((k, r) for k, r in swept.items() if r):
-            assert row.verdicts[i] == again[cid].verdict
-    assert n_train == [[60], [120]]  # the option reached the GPs
-    for cid, (row,) in ((k, r) for k, r in swept.items() if r):
-        assert row.verdicts[list(sw.values).index(sw.used)] == claims[cid].verdict
+            assert row.verdicts[list(sw.values).index(sw.used)] == claims[cid].verdict, (sw.option, cid)
+        if sw.option == "max_points":
+            assert reached == [[60], [120]]  # the option reached the GPs
+        elif sw.option == "dt":
+            assert reached == list(sw.values)
+        elif sw.option == "capacity":
+            assert reached[0] == (48, True) and reached[1][0] < s.capacity and not reached[1][1]
+        else:  # the applied input keeps the fault out of ET-DDC's data: other points, another count
+            assert reached[0] != reached[1]
+
+
+def test_buffer_saturation_is_in_the_numbers(quick):
+    """R3.2 and R3.3 report each online run's buffer (full at / refused firings), recomputed here
+    from the saved trajectories; the chapter's capacity does not bind."""
+    config, _, res = quick
+    s = ch3.settings(config)
+    r32, r33 = res.claims[1], res.claims[2]
+    for name, who, claim in (
+        ("et_ddc", "ET-DDC [29]", r33),
+        (f"et_ddaftc_a{s.delays[0]:g}", "ET-DDAFTC", r33),
+    ):
+        sat = ch3.buffer_saturation(Trajectory.load(res.trajectories[name]))
+        assert sat["dropped"] == 0 and math.isnan(sat["buffer_full_t"])
+        assert claim.measured[f"{who}: data buffer ({s.capacity} points) full at [s]"] == "never"
+        assert claim.measured[f"{who}: trigger firings refused by the full buffer"] == 0
+    for a in s.delays:
+        assert r32.measured[f"ᾱ={a:g}: trigger firings refused by the full buffer"] == 0
+    assert "no online buffer filled" in r33.comment

@@ -33,7 +33,8 @@ cf. :class:`gpsafe.faults.ComputationDelay`).
 starts, at least ``α`` after the previous event (the minimum inter-event time of Remark 3.4.1:
 no Zeno behaviour); the point is measured over the next control interval, at its midpoint,
 ``y = (z_n(t⁺) − z_n(t))/Δt − f_n(z̄) − g_n(z̄) u_cmd`` with the *commanded* input — the controller
-does not know the actuator fault, so the fault enters the data (as the thesis says of ET-DDC).
+does not know the actuator fault, so the fault enters the data (as the thesis says of ET-DDC;
+``measurement="applied"`` uses the input the plant received instead, keeping the fault out).
 The data inputs are kept in the controller state (at most ``capacity`` points; no event once
 full, reported as ``et.full``) so that ``σ̄`` of (3.26) is part of the compiled law.
 """
@@ -234,7 +235,18 @@ class EventTrigger:
     the law's: ``ϑ`` of (3.25) for ET-DDAFTC, ``k_c|r|`` for ET-DDC), at least ``alpha`` after the
     last event; the point is added at the next step (see the module doc)."""
 
-    def __init__(self, gp: Any, system: Any, alpha: float, capacity: int = 48, prefix: str = "et") -> None:
+    def __init__(
+        self,
+        gp: Any,
+        system: Any,
+        alpha: float,
+        capacity: int = 48,
+        prefix: str = "et",
+        measurement: str = "commanded",
+    ) -> None:
+        if measurement not in ("commanded", "applied"):
+            raise ValueError(f"measurement must be 'commanded' or 'applied', got {measurement!r}")
+        self.measurement = measurement
         lr = learner_of(gp)
         if not lr.native or lr.parts != 1 or not callable(getattr(gp, "add", None)):
             raise TypeError("the event trigger needs a GaussianProcess of the C++ core (one part, add(x, y))")
@@ -279,20 +291,24 @@ class EventTrigger:
     def next_state(self, ctx: StepContext) -> dict[str, Any]:
         return {}  # the law block writes the trigger's state (it needs the input and the posterior)
 
-    def _measurement(self, ctx: StepContext) -> tuple[ca.SX, ca.SX]:
-        """The point ``(z̄, y)`` over the interval that ended at ``ctx.t`` (see the module doc)."""
+    def _measurement(self, ctx: StepContext, u_applied: Any = None) -> tuple[ca.SX, ca.SX]:
+        """The point ``(z̄, y)`` over the interval that ended at ``ctx.t`` (see the module doc); with
+        ``measurement="applied"`` the input in ``y`` is ``u_applied`` (the faulted input the plant
+        received: the fault is then kept out of the data)."""
         p, n = self.p, ctx.n
         x_prev = ca.vertcat(*[ctx.state(f"{p}.x_prev[{i}]") for i in range(n)])
         dt = ctx.t - ctx.state(f"{p}.t_prev")
         mid = 0.5 * (ctx.x + x_prev)
         f_n, g_n = _last_row(self.system, mid)
-        y = (ctx.x[-1] - x_prev[-1]) / ca.if_else(dt > 0, dt, 1.0) - f_n - g_n * ctx.state(f"{p}.u_cmd")
+        u = ctx.state(f"{p}.u_cmd") if u_applied is None else u_applied[0]
+        y = (ctx.x[-1] - x_prev[-1]) / ca.if_else(dt > 0, dt, 1.0) - f_n - g_n * u
         return mid, y
 
     def learn(self, ctx: StepContext, terms: Any, u_prev: ca.SX) -> tuple[ca.SX, ca.SX]:
         """``(flags, points)`` over the controller's learners: the point of the event decided at the
-        previous step (``u_prev``, the applied input, is NOT used: the fault is unknown)."""
-        mid, y = self._measurement(ctx)
+        previous step (``u_prev``, the applied input, is used only with ``measurement="applied"``:
+        by default the fault is unknown, so it enters the data)."""
+        mid, y = self._measurement(ctx, u_prev if self.measurement == "applied" else None)
         flags, points = [], []
         for lr in ctx.learners:
             mine = lr.gp is self.gp
@@ -482,6 +498,7 @@ class TrackingLaw(_LawBlock):
         Z_tilde: float = 5.0,
         Zd_tilde: float = 1.0,
         capacity: int = 48,
+        measurement: str = "commanded",
         name: str = "aftc",
     ) -> None:
         _check_canonical(system)
@@ -513,7 +530,11 @@ class TrackingLaw(_LawBlock):
         self.Z_tilde, self.Zd_tilde = _positive(Z_tilde, "Z_tilde"), _positive(Zd_tilde, "Zd_tilde")
         self.delay = DelayedPrediction(alpha, 2, prefix=f"{name}.delay")
         self.alpha = self.delay.alpha
-        self.events = EventTrigger(gp, system, alpha, capacity, prefix=f"{name}.et") if trigger else None
+        self.events = (
+            EventTrigger(gp, system, alpha, capacity, prefix=f"{name}.et", measurement=measurement)
+            if trigger
+            else None
+        )
         if trigger == "et-ddaftc" and self.L_f is None:
             raise ValueError("ET-DDAFTC needs L_f (the Lipschitz constant of f, Assumption 3.2.1) for (3.25)")
         self.gains = (

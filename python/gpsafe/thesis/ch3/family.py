@@ -48,6 +48,7 @@ from gpsafe.campaign.families import (
     Option,
     count,
     gains,
+    one_of,
     positive,
     register_family,
     row_metrics,
@@ -89,6 +90,16 @@ OPTIONS: dict[str, Option] = {
         "offline data: PD runs start uniformly on [−spread, spread]² (printed: 5)",
         positive("start_spread"),
     ),
+    "capacity": Option(
+        400,
+        "data slots of ET-DDAFTC's and ET-DDC's event trigger (not printed; once full no point is added)",
+        count("capacity"),
+    ),
+    "measurement": Option(
+        "commanded",
+        "online points with the commanded input (the fault enters the data) or the applied one",
+        one_of("measurement", ("commanded", "applied")),
+    ),
     "settle": Option(10.0, "the ultimate error is max ‖ω‖ on [settle, t_final] [s]", positive("settle")),
     "tolerance": Option(
         0.2, "a run fails to track when its ultimate error exceeds this", positive("tolerance")
@@ -122,6 +133,8 @@ def settings_of(options: Mapping[str, Any]) -> ch3.Settings:
         Z_tilde=float(options["Z_tilde"]),
         start_spread=float(options["start_spread"]),
         max_points=int(options["max_points"]),
+        capacity=int(options["capacity"]),
+        measurement=str(options["measurement"]),
         settle=float(options["settle"]),
         tolerance=float(options["tolerance"]),
     )
@@ -139,6 +152,8 @@ def options_of(s: ch3.Settings) -> dict[str, Any]:
         "dt": s.dt,
         "t_final": s.t_final,
         "max_points": s.max_points,
+        "capacity": s.capacity,
+        "measurement": s.measurement,
         "initial_gains": [s.k0, s.h0],
         "Z_tilde": s.Z_tilde,
         "start_spread": s.start_spread,
@@ -246,7 +261,18 @@ def build(s: Setup, method: str, gp: Any) -> Any:
 
 def _law_key(s: Setup, method: str) -> tuple[Any, ...]:
     st = s.s
-    return ("ch3", method, s.alpha, st.k0, st.h0, st.Z_tilde, st.u_max, round(st.dt, 12))
+    return (
+        "ch3",
+        method,
+        s.alpha,
+        st.k0,
+        st.h0,
+        st.Z_tilde,
+        st.u_max,
+        round(st.dt, 12),
+        st.capacity,
+        st.measurement,
+    )
 
 
 @dataclass
@@ -356,18 +382,44 @@ def scenarios_of(plant: str) -> list[str]:
 #: the sweeps' methods: quick mode those the offline-data choices touch (R3.1, R3.3, R3.4), full every one
 QUICK_METHODS = {sc: ["gp-aftc"] for sc in SCENARIOS} | {f"ch3-a{_DELAYS[0]:g}": list(ch3.LABELS)}
 FULL_METHODS = {sc: FAMILY.default_methods(sc) for sc in SCENARIOS}
+#: the runs of R3.1 (GP-AFTC at every delay) and R3.3 (the four methods at the smallest delay): the
+#: quick period sweep (1 ms episodes are ten times longer) runs only these
+R31_R33_METHODS = {f"ch3-a{a:g}": ["gp-aftc"] for a in _DELAYS} | {f"ch3-a{_DELAYS[0]:g}": list(ch3.LABELS)}
 
 
 def plan(quick: bool, s: ch3.Settings | None = None) -> list[Any]:
-    """The open-choice sweeps: quick mode the GP data size; full mode also the initial gains, the
-    trigger constant Z̃, the start spread and the control period."""
+    """The open-choice sweeps: quick mode the GP data size, the control period (1 ms against the
+    run's: R3.1/R3.3 are not converged in the period at 0.01 s), the online measurement (commanded
+    or applied input) and the online data buffer (the law's default 48 points, which binds for
+    ET-DDC, against the chapter's); full mode also the initial gains, the trigger constant Z̃ and
+    the start spread, on wider grids."""
     from gpsafe.thesis.choices import OptionSweep
 
     s = s or ch3.Settings(dt=0.01)
     pl = ("pendulum",)
+    every = FULL_METHODS  # the period, the measurement and the buffer touch every claim's runs
+    if quick:
+        period = OptionSweep("dt", (0.001, s.dt), "control period", s.dt, pl, R31_R33_METHODS)
+    else:
+        period = OptionSweep("dt", tuple(sorted({0.001, s.dt, 0.01})), "control period", s.dt, pl, every)
+    common = [
+        period,
+        OptionSweep(
+            "measurement",
+            ("commanded", "applied"),
+            "online measurement (commanded input: the fault enters the data; applied: it does not)",
+            s.measurement,
+            pl,
+            every,
+        ),
+        OptionSweep(
+            "capacity", tuple(sorted({48, s.capacity})), "online data buffer [points]", s.capacity, pl, every
+        ),
+    ]
     if quick:
         return [
-            OptionSweep("max_points", (60, s.max_points), "GP data size (offline points)", s.max_points, pl)
+            OptionSweep("max_points", (60, s.max_points), "GP data size (offline points)", s.max_points, pl),
+            *common,
         ]
     gains0 = [s.k0, s.h0]
     return [
@@ -381,7 +433,7 @@ def plan(quick: bool, s: ch3.Settings | None = None) -> list[Any]:
         ),
         OptionSweep("Z_tilde", (1.0, s.Z_tilde, 20.0), "trigger constant Z̃", s.Z_tilde, pl),
         OptionSweep("start_spread", (2.5, s.start_spread, 7.5), "data start spread", s.start_spread, pl),
-        OptionSweep("dt", (s.dt, 0.01), "control period", s.dt, pl),
+        *common,
     ]
 
 

@@ -97,6 +97,8 @@ class Settings:
     u_max: float = 100.0  # N m, input box of the law controllers (never active in these runs)
     start_spread: float = 5.0  # data collection: starts uniform on [−spread, spread]² (printed: 5)
     max_points: int = 120  # at most this many offline points per dataset (uniform thinning; each has 120)
+    measurement: str = "commanded"  # online points: the commanded input (fault in the data) or "applied"
+    capacity: int = 400  # data slots of the online methods' event trigger (not printed; full: no event)
 
 
 def settings(config: RunConfig) -> Settings:
@@ -211,6 +213,8 @@ def _metrics(traj: Trajectory, s: Settings) -> dict[str, float]:
         fired = traj["diag.aftc.fired"][:-1] > 0.5
         out["events"] = int(fired.sum())
         out["last_event_t"] = float(t[np.flatnonzero(fired)[-1] - 1]) if fired.any() else math.nan
+    if "diag.et.full" in traj.columns:  # buffer saturation: when the data slots filled, what they refused
+        out.update(buffer_saturation(traj))
     if "diag.aftc.k_hat" in traj.columns:
         out["k_final"] = float(traj["diag.aftc.k_hat"][-2])
         out["h_final"] = float(traj["diag.aftc.h_hat"][-2])
@@ -222,6 +226,24 @@ def _metrics(traj: Trajectory, s: Settings) -> dict[str, float]:
         else math.nan
     )
     return out
+
+
+def buffer_saturation(traj: Trajectory) -> dict[str, float]:
+    """``buffer_full_t``: the first step at which the event trigger's data slots are all used (NaN:
+    never); ``dropped``: the steps from then on at which the trigger would fire (an evaluation
+    starts and ``β̄σ ≥ threshold``) but the full buffer refuses the point (issue 29: ET-DDC filled
+    48 slots at 2.01 s and then refused 1,045 firings, so its reported error measured the capacity)."""
+    t = traj.t[:-1]
+    full = traj["diag.et.full"][:-1] > 0.5
+    want = (traj["diag.aftc.eval_start"][:-1] > 0.5) & (
+        traj["diag.aftc.trigger_lhs"][:-1] >= traj["diag.aftc.threshold"][:-1]
+    )
+    refused = np.flatnonzero(full & want)
+    return {
+        "buffer_full_t": float(t[np.flatnonzero(full)[0]]) if full.any() else math.nan,
+        "dropped": int(refused.size),
+        "first_dropped_t": float(t[refused[0]]) if refused.size else math.nan,
+    }
 
 
 class _Runner:
@@ -256,6 +278,8 @@ def _online_kw(s: Settings, alpha: float) -> dict[str, Any]:
     return {
         "gp": empty_gp(2, **{k: s.gp[k] for k in ("length_scale", "signal_std", "noise_std")}),
         "alpha": alpha,
+        "capacity": s.capacity,
+        "measurement": s.measurement,
     }
 
 
@@ -338,13 +362,16 @@ OPEN_CHOICES = {
         "trigger constant Z̃",
         "bound Z̃_d* on ‖ż_d*‖ in (3.25)",
         "control period",
-        "online measurement (commanded input)",
+        "online measurement (commanded input: the fault enters the data; applied: it does not)",
+        "online data buffer [points]",
     ],
     "R3.3": [
         "baseline settings of NN-FTAFTC and ET-DDC",
         "initial gains k̂(0)/ĥ(0)",
         "GP data size (offline points)",
         "control period",
+        "online measurement (commanded input: the fault enters the data; applied: it does not)",
+        "online data buffer [points]",
     ],
     "R3.4": [
         "offline data (PD gains, sampling, starts)",
@@ -352,8 +379,19 @@ OPEN_CHOICES = {
         "data start spread",
         "GP hyperparameters",
         "control period",
+        "online measurement (commanded input: the fault enters the data; applied: it does not)",
+        "online data buffer [points]",
     ],
 }
+
+
+def _saturation(m: dict[str, float], who: str, s: Settings) -> dict[str, Any]:
+    """The measured numbers of an online method's data buffer (:func:`buffer_saturation`)."""
+    t = m.get("buffer_full_t", math.nan)
+    return {
+        f"{who}: data buffer ({s.capacity} points) full at [s]": "never" if math.isnan(t) else t,
+        f"{who}: trigger firings refused by the full buffer": int(m.get("dropped", 0)),
+    }
 
 
 def _claim_r31(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
@@ -407,6 +445,7 @@ def _claim_r32(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
         measured2[f"ᾱ={a:g}: points collected (printed {PRINTED_COUNTS.get(a, '—')})"] = c
         measured2[f"ᾱ={a:g}: last event [s]"] = sm[f"et_ddaftc_a{a:g}"]["last_event_t"]
         measured2[f"ᾱ={a:g}: max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s"] = sm[f"et_ddaftc_a{a:g}"]["e_ult"]
+        measured2.update(_saturation(sm[f"et_ddaftc_a{a:g}"], f"ᾱ={a:g}", s))
     decreasing = all(b <= a for a, b in itertools.pairwise(counts))
     fewer = max(counts) < 120
     r32 = Claim(
@@ -439,6 +478,9 @@ def _claim_r33(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
         f"{LABELS[m]}: mean ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s": v for m, v in late.items()
     }
     measured3.update({f"{LABELS[m]}: max ‖ω‖ over the run": sm[k]["e_max"] for m, k in keys.items()})
+    for m in ("et-ddaftc", "et-ddc"):
+        measured3.update(_saturation(sm[keys[m]], LABELS[m], s))
+    full = [LABELS[m] for m in ("et-ddaftc", "et-ddc") if sm[keys[m]].get("dropped", 0) > 0]
     gp_worst = max(late["gp-aftc"], late["et-ddaftc"])
     base_best = min(late["nn-ftaftc"], late["et-ddc"])
     r33 = Claim(
@@ -447,7 +489,13 @@ def _claim_r33(sm: dict[str, dict[str, float]], s: Settings) -> Claim:
         "GP methods (GP-AFTC, ET-DDAFTC) end with smaller error than NN-FTAFTC and ET-DDC",
         measured3,
         gp_worst < base_best,
-        f"worst GP method {gp_worst:.3g} vs best baseline {base_best:.3g} (late mean ‖ω‖, ᾱ = {a0:g} s)",
+        f"worst GP method {gp_worst:.3g} vs best baseline {base_best:.3g} (late mean ‖ω‖, ᾱ = {a0:g} s)"
+        + (
+            f"; the data buffer ({s.capacity} points) of {', '.join(full)} filled and refused points: "
+            "its error measures the capacity"
+            if full
+            else f"; no online buffer filled (capacity {s.capacity} points)"
+        ),
     )
     return r33
 
@@ -802,11 +850,21 @@ def _choices(
         + " — where it is ≥ 0, (3.25) is the ratio test σ ≥ σ̄/(2η) and L_f, Z̃ drop out",
         "largest age of the held prediction per delay (Fig. 3.2: below 2ᾱ) "
         + str({a: round(sm[f"gp_aftc_a{a:g}"]["delay_age_max"], 4) for a in s.delays}),
-        "online points: measured over the control interval after the event with the COMMANDED input "
-        "(the fault is unknown, so it enters the data); no measurement noise added online",
+        "online points: measured over the control interval after the event with the "
+        + (
+            "COMMANDED input (the fault is unknown, so it enters the data)"
+            if s.measurement == "commanded"
+            else "APPLIED input (the faulted input the plant received: the fault stays out of the data)"
+        )
+        + "; no measurement noise added online",
         "NN-FTAFTC [65]: c = (2, 2), l = (1, 1), γ = 0.8, a = 1, r_θ = 2, σ_θ = 0.1, θ̂(0) = 0, 81 RBF "
         "centres on a 3⁴ grid of Z = [z1, z2, z_d, ż_d] ∈ [−4, 4]² × [−1, 1]², width 2 (not printed)",
         "ET-DDC [29]: k_c = 2, λ = 1, β̄ = 2, trigger β̄σ ≥ k_c|r|, delayed predictions ᾱ = 0.01 s, no fault compensation",
+        f"online data buffer: {s.capacity} points for ET-DDAFTC and ET-DDC (not printed; chosen so that it does not "
+        "bind — the law's default 48 fills for ET-DDC, see the capacity sweep of R3.3); per run: points "
+        + str({n: sm[n]["events"] for n in sm if "dropped" in sm[n]})
+        + ", firings refused by a full buffer "
+        + str({n: sm[n]["dropped"] for n in sm if "dropped" in sm[n]}),
         f"ultimate error = max ‖ω‖ on [{s.settle:g}, {s.t_final:g}] s; Theorem 3.3.1's bound evaluated with Z̃ = "
         "the measured sup ‖ż‖ of each run, reported vacuous where ᾱ ≥ 1/L_f",
         f"settings: {asdict(s)}",
