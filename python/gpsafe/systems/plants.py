@@ -106,11 +106,12 @@ def pendulum(**overrides: float) -> PlantModels:
     )
 
 
-def acc_ch4(**overrides: float) -> PlantModels:
+def acc_ch4(u_max_g: float = 0.3, **overrides: float) -> PlantModels:
     """ACC of Chapter 4 (4.22), ``x = [v, d]``, ``h = d - D`` (r = 2), ``V = (v - v_d)^2``.
 
     Thesis-silent choices: leader speed ``v0 = 13.89`` m/s (the ACC of ref. [94] the chapter
-    builds on); input bounds ``±0.3 m g`` (as in Chapter 5); the uncertainty is read from "the state
+    builds on); input bounds ``±u_max_g · m g`` (default 0.3, as in Chapter 5; an open choice of
+    the reproduction); the uncertainty is read from "the state
     is converted into x^ = [v - 2, d]" as a true drift whose rolling resistance is evaluated at
     ``v - v_shift`` (``v_shift = 2``), i.e. ``Δf = [(Fr(v) - Fr(v - v_shift))/m, 0]``, which is
     matched (it enters at the second derivative of ``h``, Assumption 4.3.1).
@@ -128,7 +129,11 @@ def acc_ch4(**overrides: float) -> PlantModels:
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u")
     v, d = x[0], x[1]
-    ub = 0.3 * P.value("m") * GRAVITY
+    if isinstance(u_max_g, bool) or not (isinstance(u_max_g, (int, float)) and 0 < u_max_g < float("inf")):
+        raise ValueError(
+            f"u_max_g must be a positive finite number (the input bound in m g), got {u_max_g!r}"
+        )
+    ub = float(u_max_g) * P.value("m") * GRAVITY
     common = {
         "state_names": ("v", "d"),
         "input_names": ("force",),

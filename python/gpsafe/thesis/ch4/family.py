@@ -140,6 +140,11 @@ def _options() -> dict[str, Option]:
             "bias unit S as a fraction of u_max (bias S|sin t|, FT bound S)",
             positive("bias_unit"),
         ),
+        "u_max_g": Option(
+            d.u_max_g,
+            "input bound ±u_max_g·m g (the bias unit stays in N: a fraction of 0.3 m g)",
+            positive("u_max_g"),
+        ),
         "fault_onset": Option(
             d.t_F, "fault onset t_F [s] (before the seed's jitter)", positive("fault_onset")
         ),
@@ -174,6 +179,7 @@ def settings_of(options: Mapping[str, Any]) -> ch4.Settings:
         gains=dict(zip(FORMS, (float(g) for g in options["gains"]), strict=True)),
         xi=float(options["xi"]),
         bias_fraction=float(options["bias_unit"]),
+        u_max_g=float(options["u_max_g"]),
         t_F=float(options["fault_onset"]),
         detection_delay=float(options["detection_delay"]),
         adp_psi=float(options["adp_psi"]),
@@ -191,6 +197,7 @@ def options_of(s: ch4.Settings) -> dict[str, Any]:
         "gains": [s.gains[f] for f in FORMS],
         "xi": s.xi,
         "bias_unit": s.bias_fraction,
+        "u_max_g": s.u_max_g,
         "fault_onset": s.t_F,
         "detection_delay": s.detection_delay,
         "adp_psi": s.adp_psi,
@@ -208,6 +215,11 @@ class Setup:
     v_d: float  # desired speed [m/s] (time to target)
 
 
+def _plant_key(s: ch4.Settings) -> str:
+    """The native plant of an input bound (the bound is part of the true system)."""
+    return "ch4-acc" if s.u_max_g == ch4.U_REF_G else f"ch4-acc-umax{s.u_max_g:g}"
+
+
 def _unit_bias(t: Any) -> Any:
     return ca.fabs(ca.sin(t))
 
@@ -215,7 +227,7 @@ def _unit_bias(t: Any) -> Any:
 def _policy(method: str, setup: Setup, gps: Mapping[str, Any], detection: float | None) -> pipeline.Policy:
     reg, form = METHODS[method]
     s = setup.s
-    key: tuple[Any, ...] = ("ch4", reg, form, s.gains[form], s.xi, s.psi)
+    key: tuple[Any, ...] = ("ch4", reg, form, s.gains[form], s.xi, s.psi, s.u_max_g)
     if reg == "ft-gp-clf-hocbf-qp":
         key += (setup.S,)
     if reg == "gp-adp-ref38":
@@ -234,7 +246,7 @@ def _episode(
     fault = None
     if mult:
         fault = pipeline.compiled_fault("ch4_acc", 1, _unit_bias, onset, s.dt, mult * setup.S)
-    plant = pipeline.native_plant("ch4-acc", setup.models.true)
+    plant = pipeline.native_plant(_plant_key(setup.s), setup.models.true)
     res = pipeline.run_episode(plant, pol, gps, x0, s.t_final, s.dt, detection, fault)
     return pipeline.with_monitors(res.to_trajectory(), setup.models), float(res.seconds)
 
@@ -276,8 +288,8 @@ class Chapter4(Family):
 
         if plant != PLANT:
             raise ValueError(f"unknown Chapter 4 plant {plant!r}; known: {PLANT}")
-        models = acc_ch4()
         s = settings_of(options)
+        models = acc_ch4(u_max_g=s.u_max_g)
         p = {**models.nominal.params.as_dict(), **models.objective_params.as_dict()}
         return Setup(models, s, ch4.bias_unit(models, s), float(p["v_d"]))
 
@@ -285,7 +297,7 @@ class Chapter4(Family):
         s, models = setup.s, setup.models
         x0, onset = ch4.seed_variation(models, s, seed, float(options["seed_jitter"]))
         hyper = options.get("hyperparameters")
-        plant = pipeline.native_plant("ch4-acc", models.true)
+        plant = pipeline.native_plant(_plant_key(s), models.true)
         gps: dict[str, Any] = {}
         runs: dict[str, Any] = {}
         n_train = {}
@@ -378,6 +390,7 @@ def _claim_methods() -> dict[str, dict[str, list[str]]]:
 SWEPT_FOR = {
     "gains": ("R4.1", "R4.2", "R4.3"),
     "bias_unit": ("R4.2", "R4.3"),
+    "u_max_g": ("R4.1", "R4.2"),
     "xi": ("R4.1", "R4.2", "R4.3"),
     "t_final": ("R4.1", "R4.2", "R4.3"),
     "detection_delay": ("R4.2",),
@@ -402,6 +415,7 @@ def plan(quick: bool) -> list[Any]:
     grids: dict[str, tuple[Any, ...]] = {
         "gains": tuple(_scaled(f) for f in ((0.5, 1.0, 2.0) if q else (0.25, 0.5, 1.0, 2.0, 4.0))),
         "bias_unit": (0.025, 0.05, 0.1, 0.2) if q else (0.0125, 0.025, 0.05, 0.1, 0.2, 0.4),
+        "u_max_g": (0.3, 0.4, 0.6) if q else (0.2, 0.3, 0.4, 0.6, 0.8),
         "xi": (1.0, 2.0) if q else (0.25, 0.5, 1.0, 2.0, 4.0),
         "t_final": (20.0, 30.0) if q else (20.0, 30.0, 40.0, 60.0),
         "detection_delay": (0.0, 1.0) if q else (0.0, 0.25, 0.5, 1.0, 2.0),

@@ -109,7 +109,8 @@ class Settings:
     gains: dict[str, float] = field(default_factory=lambda: {"linear": 1.0, "quadratic": 0.5, "sqrt": 1.0})
     xi: float = 1.0  # CLF rate xi(V) = xi * V (not printed: chosen)
     t_F: float = 0.25  # s, fault onset (thesis); detection at t_F (Algorithm 4.1, default)
-    bias_fraction: float = 0.1  # one throttle unit = this fraction of the drive-force bound u_max
+    bias_fraction: float = 0.1  # one throttle unit = this fraction of the drive-force bound 0.3 m g
+    u_max_g: float = 0.3  # input bound ±u_max_g·m g (not printed: Chapter 5's; moves R4.1/R4.2, swept)
     detection_delay: float = 0.0  # s, detection at t_F + this (Algorithm 4.1: at t_F; not printed)
     adp_psi: float = 1.2  # ψ of the GP-ADP [38] cone (not printed for Chapter 4: the thesis's ψ)
     #: the input unit of the GP-ADP kernel k(x, x')(1 + (u/c)(u'/c)), in N (not printed)
@@ -384,9 +385,14 @@ def _fault(s: Settings, scale: float, onset: float) -> ActuatorFault:
     return ActuatorFault(onset, bias=bias_law(scale), name=f"bias {scale:g}|sin t| N")
 
 
+#: the input bound [m g] the bias unit is a fraction of (the chapter's main value of ``u_max_g``)
+U_REF_G = 0.3
+
+
 def bias_unit(models: PlantModels, s: Settings) -> float:
-    """The bias unit ``S = bias_fraction · u_max`` [N] (``Δu_F = S|sin t|``, ``Δu_F^max = S``)."""
-    return s.bias_fraction * float(models.nominal.u_bounds[0, 1])
+    """The bias unit ``S = bias_fraction · 0.3 m g`` [N] (``Δu_F = S|sin t|``, ``Δu_F^max = S``): a
+    fraction of the chapter's input bound, kept in newtons when the bound ``u_max_g`` is swept."""
+    return s.bias_fraction * float(models.nominal.u_bounds[0, 1]) * U_REF_G / s.u_max_g
 
 
 def build(
@@ -551,13 +557,13 @@ def run(config: RunConfig) -> ChapterResult:
     """Run the Chapter 4 experiments (see module doc) and return the claims with their numbers."""
     t_start = time.perf_counter()
     s = settings(config)
-    models = acc_ch4()
+    models = acc_ch4(u_max_g=s.u_max_g)
     outdir = Path(config.outdir) / "ch4"
     outdir.mkdir(parents=True, exist_ok=True)
     plant = true_plant(models.true, config, units={"v": "m/s", "d": "m", "force": "N"})
     runner = _Runner(models, plant, s, config, outdir)
     u_max = float(models.nominal.u_bounds[0, 1])
-    S = s.bias_fraction * u_max
+    S = bias_unit(models, s)
 
     trajs, info = _experiment(models, runner, s, seed=0, x0=models.x0, onset=s.t_F, save=True)
     gps = info.pop("gps")
@@ -647,6 +653,7 @@ def verdict_r43(full: dict[str, Any], half: dict[str, Any]) -> tuple[bool, bool]
 CHOICE_LABELS = {
     "gains": "class-K gain factor (every gain × factor)",
     "bias_unit": "bias unit S/u_max (Δu_F = S|sin t|, Δu_F^max = S)",
+    "u_max_g": "input bound u_max [m g] (the bias unit kept in N)",
     "xi": "CLF rate ξ (ξ(V) = ξ·V)",
     "t_final": "horizon [s] (data collection and every run)",
     "detection_delay": "detection delay after t_F [s]",
@@ -654,9 +661,22 @@ CHOICE_LABELS = {
     "adp_input_unit": "GP-ADP [38] input unit [N] (kernel 1 + (u/c)(u'/c))",
 }
 _L = CHOICE_LABELS
+#: the reading of (4.9) an independent implementation took (issue 29), not the package's
+READING_49 = (
+    "reading of (4.9): the package's residual data cancel α_r (the known class-K part) exactly; the "
+    "printed (4.9) can be read as biasing them by −α2(β1)"
+)
 OPEN_CHOICES = {
-    "R4.1": [_L["gains"], _L["xi"], _L["t_final"], "control period", "GP points and hyperparameter fit"],
-    "R4.2": [_L["gains"], _L["bias_unit"], _L["detection_delay"], _L["xi"], _L["t_final"]],
+    "R4.1": [
+        _L["gains"],
+        _L["u_max_g"],
+        _L["xi"],
+        _L["t_final"],
+        "control period",
+        "GP points and hyperparameter fit",
+        READING_49,
+    ],
+    "R4.2": [_L["gains"], _L["u_max_g"], _L["bias_unit"], _L["detection_delay"], _L["xi"], _L["t_final"]],
     "R4.3": [
         _L["bias_unit"],
         _L["gains"],
@@ -850,8 +870,9 @@ def _choices(s: Settings, S: float, u_max: float, config: RunConfig, info: dict[
         "CARLA is replaced by the ACC plant acc_ch4 (4.22) as "
         + ("the bundled FMU (fmpy, Model Exchange)" if config.plant == "fmu" else "the native CVODE plant")
         + "; the 'training course' and the 'test course' are the same scenario from x0 = [0, 31.14]",
-        f"leader speed v0 = 13.89 m/s, u ∈ ±0.3 m g = ±{u_max:.0f} N, true resistance F_r(v − 2) "
-        "(acc_ch4 defaults)",
+        f"leader speed v0 = 13.89 m/s, u ∈ ±{s.u_max_g:g} m g = ±{u_max:.0f} N (not printed; an open choice of "
+        "R4.1/R4.2, swept), true resistance F_r(v − 2) (acc_ch4 defaults)",
+        READING_49,
         f"{mode} mode: horizon {s.t_final:g} s, control/sampling period {s.dt:g} s "
         "(the thesis horizon is not printed; the approach to the leader takes about 20 s with these "
         "input bounds, so the horizon covers the approach and the steady following)",
