@@ -18,13 +18,82 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build"]
 html_theme = "alabaster"
-nitpicky = False  # references to numpy/casadi types are not resolvable offline; ours must be
+# every cross-reference must resolve (a broken one fails the -W build) — except into the libraries
+# gpsafe builds on, whose inventories are not fetched (the build runs offline)
+nitpicky = True
+nitpick_ignore_regex = [
+    (
+        r"py:.*",
+        r"(numpy|np|casadi|ca|collections|pathlib|os|typing|enum|sklearn|scipy|gymnasium|gym|pandas"
+        r"|dask|distributed|pyarrow|mujoco|fmpy|concurrent|threading|io|types|dataclasses)(\..*)?",
+    ),
+    (r"py:.*", r"(Path|Any|Callable|Sequence|Mapping|Iterable|Iterator|ndarray|SX|MX|DM|Function)"),
+]
+#: the cross-references that were already broken when the reference was first built with nitpicky
+#: on (targets that are not documented: submodules, attributes without a docstring, a wrong
+#: spelling): known debt, each to fix in its docstring and then delete here; a NEW broken one fails
+KNOWN_BROKEN = [
+    ("py:attr", "SafetyFilter.margin_names"),
+    ("py:attr", "diagnostic_names"),
+    ("py:attr", "faults"),
+    ("py:attr", "k"),
+    ("py:attr", "knob_names"),
+    ("py:attr", "outputs"),
+    ("py:attr", "p"),
+    ("py:attr", "param_names"),
+    ("py:attr", "z"),
+    ("py:class", "Backup"),
+    ("py:class", "ControlAffineSystem"),
+    ("py:class", "Reward"),
+    ("py:class", "TrajectoryFileError"),
+    ("py:class", "abc.ABC"),
+    ("py:class", "argparse.ArgumentParser"),
+    ("py:class", "bundled plants"),
+    ("py:class", "gpsafe.campaign.families.GroupData"),
+    ("py:class", "gpsafe.campaign.points.Evaluation"),
+    ("py:class", "gpsafe.control.composition.online.OnlineResiduals"),
+    ("py:class", "gpsafe.control.methods.registry.MethodTable"),
+    ("py:class", "gpsafe.learning._base.CoreBackedGP"),
+    ("py:class", "gpsafe.sim.native.NativePlant"),
+    ("py:class", "gpsafe.thesis.report.ChoiceSweep"),
+    ("py:data", "ERF_FUNCTION"),
+    ("py:data", "LEVEL_RTOL"),
+    ("py:func", "cell_target"),
+    ("py:func", "gpsafe.campaign.certify.cell_target"),
+    ("py:func", "gpsafe.control.methods.short_path.compose_barriers"),
+    ("py:func", "gpsafe.deploy.plan.deployment"),
+    ("py:func", "gpsafe.safety_filter"),
+    ("py:func", "gpsafe.sim.episode.run_native_episode"),
+    ("py:func", "gpsafe.systems.lie.relative_degree"),
+    ("py:func", "gpsafe.systems.modelica.translate"),
+    ("py:func", "gpsafe.thesis.report.atomic_write"),
+    ("py:func", "interrupted_path"),
+    ("py:func", "row_metrics"),
+    ("py:func", "short_path_methods"),
+    ("py:meth", "constraints"),
+    ("py:meth", "write"),
+    ("py:mod", "gpsafe.barriers.class_k"),
+    ("py:mod", "gpsafe.control.composition.blocks"),
+    ("py:mod", "gpsafe.control.methods.adaptive_tracking"),
+    ("py:mod", "gpsafe.control.methods.recipes"),
+    ("py:mod", "gpsafe.control.methods.short_path"),
+    ("py:mod", "gpsafe.sim.plot"),
+    ("py:mod", "gpsafe.systems.control_affine"),
+    ("py:mod", "gpsafe.systems.lie"),
+    ("py:mod", "gpsafe.systems.modelica"),
+    ("py:mod", "gpsafe.systems.plants"),
+    ("py:mod", "gpsafe.systems.symbolic"),
+]
+nitpick_ignore = KNOWN_BROKEN
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_inherit_docstrings = False  # a method shows its own docstring, not gymnasium's or sklearn's
 autodoc_default_options = {"members": True, "show-inheritance": True}
 napoleon_numpy_docstring = True
-napoleon_google_docstring = True
+# a parameter's or return's type is prose here ("(n,) array", "float or None"): not cross-references
+napoleon_use_param = False
+napoleon_use_rtype = False
+napoleon_google_docstring = False  # numpy style only: a #: comment's colon is no type
 myst_heading_anchors = 3
 
 #: every package whose ``__all__`` is documented in api/ (the public API); checked below
@@ -119,6 +188,19 @@ def _skip(app, what, name, obj, skip, options):
     return None
 
 
+def _inline_attribute(app, what, name, obj, options, lines):
+    """Napoleon reads an attribute's or property's first line ``a: b`` as ``type: description``;
+    here the text before the colon is prose ("the program was infeasible: ..."): keep it so."""
+    if (
+        what in ("attribute", "property")
+        and lines
+        and ": " in lines[0]
+        and "`" not in lines[0].split(": ")[0]
+    ):
+        lines[0] = lines[0].replace(": ", " — ", 1)
+
+
 def setup(app):
     app.connect("builder-inited", _report_undocumented)
     app.connect("autodoc-skip-member", _skip)
+    app.connect("autodoc-process-docstring", _inline_attribute, priority=400)  # before napoleon

@@ -68,3 +68,30 @@ def test_every_public_package_and_guide_page_is_in_the_reference(conf):
     index = (CONF.parent / "index.md").read_text()
     pages = {p.stem for p in CONF.parent.glob("*.md")} - {"index"}
     assert sorted(p for p in pages if f"\n{p}\n" not in index) == []
+
+
+def test_a_broken_cross_reference_is_reported(tmp_path):
+    """The reference's settings (nitpicky, what it ignores) on a two-line page: a reference to a name
+    gpsafe does not have is a warning (an error under the build's -W); numpy's types are not."""
+    import io
+
+    from sphinx.application import Sphinx
+
+    (tmp_path / "conf.py").write_text(
+        f"exec(compile(open({str(CONF)!r}).read(), 'conf.py', 'exec'))\n"
+        "def setup(app):  # the page only: no API pages, so no public-name check\n    pass\n"
+        "extensions = ['sphinx.ext.autodoc', 'sphinx.ext.napoleon']\n"
+        "root_doc = 'index'\n"
+    )
+    (tmp_path / "index.rst").write_text(
+        "Page\n====\n\nSee :func:`gpsafe.does_not_exist` and :class:`numpy.ndarray`.\n"
+    )
+    warnings = io.StringIO()
+    app = Sphinx(
+        str(tmp_path), str(tmp_path), str(tmp_path / "out"), str(tmp_path / "doctrees"), "html",
+        status=None, warning=warnings, freshenv=True,
+    )  # fmt: skip
+    app.build()
+    text = warnings.getvalue()
+    assert "reference target not found: gpsafe.does_not_exist" in text
+    assert "numpy.ndarray" not in text
