@@ -11,7 +11,10 @@ fitted by the multilevel cross-entropy method** (Rubinstein & Kroese, *The Cross
 2. Each level draws ``n_level`` points from ``q``, runs them (Dask, keyed, resumable), and takes
    the level ``γ = max(quantile of Outcome.worst, −tolerance)``; the points at or below ``γ`` refit
    ``μ, σ`` by likelihood-ratio-weighted moments (the CE update of this family, ``σ ≥ min_sigma``).
-   It stops when ``γ`` reaches the violation threshold (``worst < −tolerance`` *is* a violation).
+   It stops when ``γ`` reaches the violation threshold (``worst < −tolerance`` *is* a violation),
+   or when the levels stall (a level not below the lowest one before its predecessor, as when ``σ``
+   sits at its floor) while the
+   level holds at least 10 violations: the sampler is then fitted to those.
 3. The final sampler, fixed before it is used, draws ``n_final`` fresh points:
    ``p̂ = mean(1{violated}·w)``, ``w = 1/q(u)`` (the uniform density is 1), standard error
    ``sd(1{violated}·w)/√n_final`` and a 95 % normal interval.
@@ -50,6 +53,8 @@ ASSUMPTIONS = (
 )
 LABEL = "rare-event ESTIMATE (cross-entropy importance sampling), not a certificate"
 _Z95 = 1.959963984540054
+#: violations a stalled level needs before the sampler is fitted to them (and the levels stop)
+_MIN_ELITE = 10
 
 
 @dataclass
@@ -193,6 +198,10 @@ def rare_event(
             s = np.array([e.worst for e in evals])
             fail = np.array([e.violated for e in evals])
             gamma = max(float(np.quantile(s, quantile)), -tol)
+            # stalled (the sampler's spread floor): no new low for two levels, but violations seen
+            stalled = len(levels) >= 2 and gamma >= min(levels[:-1]) and int(fail.sum()) >= _MIN_ELITE
+            if stalled:
+                gamma = -tol
             elite = fail if gamma <= -tol else s <= gamma
             levels.append(gamma)
             w = 1.0 / q.density(u[elite])
