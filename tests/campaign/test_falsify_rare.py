@@ -137,3 +137,42 @@ def test_cli_falsify_and_rare(tmp_path, client, capsys):
     with pytest.raises(SystemExit, match="2"):  # argparse: the argument named on stderr
         main(["falsify", LINE, P_CTRL, str(tmp_path / "g"), "--budget", "0", *addr])
     assert "--budget: needs an integer >= 1" in capsys.readouterr().err
+
+
+def test_the_line_scenario_follows_its_recursion():
+    """The closed form the rare-event test relies on: CVODE's last sample against the recursion
+    ``x_N = a^N x0 + (1 - a^N) b / k`` within ``rate_bounds``' integration error (1e-8)."""
+    import rare_scenario as rs
+
+    from gpsafe.sim import run_scenario
+
+    sc = rs.scenario_1e2()
+    for x0, b in [(0.0, 1.0), (-1.0, 0.0), (-0.3, 0.8), (-0.9, 0.95)]:
+        traj, out = run_scenario(sc, rs.Proportional(), 0, draw=sc.draw_at({"x0": x0, "b": b}))
+        assert abs(traj.x[-1, 0] - (rs.CX * x0 + rs.CB * b)) < 1e-8
+        assert np.all(np.diff(traj.x[:, 0]) >= -1e-12)  # monotone: the maximum is the last sample
+        assert out.violated == (rs.CX * x0 + rs.CB * b > rs.X_MAX["1e-2"])
+
+
+def test_the_chapter6_acc_is_a_scenario_and_its_worst_case_replays():
+    """The ACC of Chapter 6 as a library Scenario; the counterexample bench_falsify found (CMA-ES,
+    60 episodes) violates the safe distance with the chapter's nominal filter."""
+    from gpsafe.campaign.points import Evaluation
+    from gpsafe.campaign.scenarios import load_scenario
+
+    spec, ctrl = "gpsafe.thesis.ch6.scenario:acc_scenario", "gpsafe.thesis.ch6.scenario:nominal"
+    sc = load_scenario(spec)
+    assert list(sc.space) == ["v", "z", "dm", "df0", "df1", "df2", "onset", "amp"]
+    values = {
+        "v": 20.41,
+        "z": 28.14,
+        "dm": 457.2,
+        "df0": 2.0,
+        "df1": 4.2,
+        "df2": 0.1,
+        "onset": 2.2,
+        "amp": 784.3,
+    }
+    traj, out = Evaluation(spec, ctrl, values, 0, "", 0.0, True, {}).replay()
+    assert out.violated and out.min_h["distance"] < -0.1
+    assert traj.t[-1] == pytest.approx(15.0)
