@@ -20,7 +20,7 @@ __all__ = ["LARGE_SOURCE", "CompileError", "compile_functions"]
 
 #: generated C larger than this (characters) is compiled at -O0: gcc's time on the long straight-line
 #: functions of a program with hundreds of rows grows faster than linearly with -O1 (k = 100 rows:
-#: 12 s at -O0, 38 s at -O1), while the conic solver inside keeps -O3 through its own pragma
+#: 12 s at -O0, 38 s at -O1), while the conic solver inside keeps -O2 through its own pragma
 LARGE_SOURCE = 400_000
 
 
@@ -34,7 +34,7 @@ def compile_functions(fns: Sequence[ca.Function], tag: str = "filter") -> tuple[
     try:
         source = _cc.casadi_source(fns)
         flags = _cc.GENERATED_FLAGS
-        if len(source) > LARGE_SOURCE:  # hundreds of barrier rows: -O0 (the solver keeps -O3, its pragma)
+        if len(source) > LARGE_SOURCE:  # hundreds of barrier rows: -O0 (the solver keeps -O2, its pragma)
             flags = tuple("-O0" if f.startswith("-O") else f for f in flags)
         so_path = _cc.shared_library(source, stem=tag, flags=flags)
     except (_cc.CompilerNotFoundError, RuntimeError) as exc:
