@@ -176,3 +176,13 @@ def test_the_chapter6_acc_is_a_scenario_and_its_worst_case_replays():
     traj, out = Evaluation(spec, ctrl, values, 0, "", 0.0, True, {}).replay()
     assert out.violated and out.min_h["distance"] < -0.1
     assert traj.t[-1] == pytest.approx(15.0)
+
+
+def test_an_estimate_without_violations_says_so_in_strict_json():
+    import json
+
+    from gpsafe.campaign.rare import RareEstimate
+
+    est = RareEstimate(0.0, (0.0, float("nan")), 0.0, 100, 50, 0, [0.5], 0.0, {}, False)
+    assert not est.reliable and est.rel_error == float("inf")
+    assert json.loads(json.dumps(est.summary(), allow_nan=False))["interval95"] == [0.0, None]

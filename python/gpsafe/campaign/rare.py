@@ -84,7 +84,7 @@ class RareEstimate:
         return {
             "label": self.label,
             "p": self.p,
-            "interval95": list(self.interval),
+            "interval95": [v if math.isfinite(v) else None for v in self.interval],  # strict JSON
             "std": self.std,
             "rel_error": self.rel_error if math.isfinite(self.rel_error) else None,
             "episodes": self.episodes,
