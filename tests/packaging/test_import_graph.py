@@ -24,7 +24,7 @@ are not seen.
 
 Layers, bottom up (:data:`LAYERS`; a package imports only packages of lower floors, never one on
 its own floor): the ground floor (status, protocols, provenance, files, the C core and compiler
-glue), ``systems``, then ``barriers | learning | faults | fmu``, then ``control | sim``, then
+glue), ``systems``, then ``barriers | learning | faults | fmu``, then ``scenario``, then ``control | sim``, then
 ``campaign | envs | deploy``, then ``thesis`` (the thesis as a client), then ``cli``. The root
 ``gpsafe/__init__`` (a lazy re-export table of the short path) is exempt from the floors but not
 from the thesis rule: nothing outside ``gpsafe.thesis`` and ``gpsafe.cli`` names the thesis.
@@ -53,7 +53,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "gpsafe.files",
     ),
     ("gpsafe.systems",),
-    ("gpsafe.barriers", "gpsafe.learning", "gpsafe.faults", "gpsafe.fmu", "gpsafe.scenario"),
+    ("gpsafe.barriers", "gpsafe.learning", "gpsafe.faults", "gpsafe.fmu"),
+    ("gpsafe.scenario",),
     ("gpsafe.control", "gpsafe.sim"),
     ("gpsafe.campaign", "gpsafe.envs", "gpsafe.deploy"),
     ("gpsafe.thesis",),
