@@ -91,6 +91,8 @@ def test_rare_event_estimate_agrees_with_plain_monte_carlo_and_the_closed_form(t
     assert mc.interval[0] <= exact <= mc.interval[1]
     assert lo <= mc.interval[1] and mc.interval[0] <= hi  # the two intervals overlap
     assert est.rel_error < mc.std / mc.p  # importance sampling is the tighter one here
+    again = rare_event(LINE, P_CTRL, tmp_path, n_level=100, n_final=200, seed=2, client=client)
+    assert again.extra["ran"] == 0 and again.p == est.p  # resumed from the store: nothing re-run
 
 
 def test_bad_arguments_are_named(tmp_path, client):
@@ -186,3 +188,9 @@ def test_an_estimate_without_violations_says_so_in_strict_json():
     est = RareEstimate(0.0, (0.0, float("nan")), 0.0, 100, 50, 0, [0.5], 0.0, {}, False)
     assert not est.reliable and est.rel_error == float("inf")
     assert json.loads(json.dumps(est.summary(), allow_nan=False))["interval95"] == [0.0, None]
+
+
+def test_falsify_can_stop_at_the_first_violation(tmp_path, client):
+    s = falsify(LINE, P_CTRL, tmp_path, budget=200, popsize=6, seed=0, stop_on_violation=True, client=client)
+    assert s.violations >= 1 and s.episodes < 200 and s.episodes % 6 == 0
+    assert s.first_violation > s.episodes - 6  # the generation holding it is the last one
