@@ -85,7 +85,7 @@ class CompiledTerms:
         return self.out
 
     def trigger(self) -> np.ndarray:
-        """Evaluate on the current contents of :attr:`z` (fastest; write into ``z`` in place —
+        """Evaluate on the current contents of ``z`` (fastest; write into ``z`` in place —
         rebinding ``self.z`` to a new array would detach it from the CasADi buffer)."""
         self._trigger()
         return self.out

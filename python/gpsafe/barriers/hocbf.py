@@ -82,7 +82,7 @@ class HOCBF:
     Parameters
     ----------
     system:
-        The nominal :class:`ControlAffineSystem`.
+        The nominal :class:`~gpsafe.systems.ControlAffineSystem`.
     h:
         Scalar SX of ``system.x`` and parameters (or a callable ``x -> SX``).
     alphas:

@@ -173,7 +173,7 @@ class SafetyFilterWrapper(gym.Wrapper):
     env:
         The environment (its action space must contain the filter's input box).
     safe:
-        A :class:`~gpsafe.control.BarrierFilter` (:func:`~gpsafe.safety_filter`) or a
+        A :class:`~gpsafe.control.BarrierFilter` (:func:`~gpsafe.control.safety_filter`) or a
         :class:`~gpsafe.control.SafeController`.
     state_of:
         ``state_of(observation) -> x`` (default: ``env.unwrapped.state`` when it has one, else the

@@ -71,7 +71,7 @@ class EpisodeResult:
     learned: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # (steps, n_gps)
 
     def to_trajectory(self) -> Trajectory:
-        """The same run as a :class:`Trajectory` (columns as ``simulate`` writes them)."""
+        """The same run as a :class:`~gpsafe.sim.Trajectory` (columns as ``simulate`` writes them)."""
         steps = len(self.t) - 1
 
         def padded(a: np.ndarray) -> np.ndarray:  # the final row has no input/diagnostics

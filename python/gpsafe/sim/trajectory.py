@@ -427,7 +427,7 @@ class Trajectory:
     def load(cls, path: str | Path) -> Trajectory:
         """Read a file written by :meth:`save` (format from the suffix) and verify its checksum.
 
-        Every problem with the file's content raises :class:`TrajectoryFileError` naming the file
+        Every problem with the file's content raises ``TrajectoryFileError`` naming the file
         (a missing file raises ``FileNotFoundError``). Format-1 files (no checksum) are still read.
         """
         path = Path(path)

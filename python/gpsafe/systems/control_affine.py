@@ -353,7 +353,7 @@ class ControlAffineSystem:
         return self._fns[which]
 
     def param_vector(self, params: Mapping[str, float] | np.ndarray | None = None) -> np.ndarray:
-        """Parameter values in :attr:`param_names` order: defaults overridden by name, or a full
+        """Parameter values in ``param_names`` order: defaults overridden by name, or a full
         vector (checked for size and finiteness)."""
         if params is None or isinstance(params, Mapping):
             return self.params.vector(params)
@@ -424,7 +424,7 @@ class ControlAffineSystem:
         Emits ``<prefix>_rhs(x, u, p)``, ``<prefix>_f(x, p)``, ``<prefix>_g(x, p)`` and (if
         ``jacobian``) ``<prefix>_rhs_jac_x(x, u, p)`` using CasADi's standard C calling convention
         (``int fn(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``).
-        The parameter order is :attr:`param_names`.
+        The parameter order is ``param_names``.
         """
         prefix = prefix or self.name
         if not prefix.isidentifier():

@@ -533,9 +533,9 @@ class SafeController:
         self.online.add(self, np.asarray(flags, dtype=float).ravel(), np.asarray(points, dtype=float).ravel())
 
     def set_run_values(self, **values: Any) -> None:
-        """Set run-time values by name — :attr:`knob_names`: ``fault_time`` (the detection time;
+        """Set run-time values by name — ``knob_names``: ``fault_time`` (the detection time;
         ``None``: only after :meth:`detect`, ``-inf``: from the start) and ``fault_time_tol`` — for
-        the Python step and the C++ episode alike (both read :attr:`k`); no rebuild."""
+        the Python step and the C++ episode alike (both read ``k``); no rebuild."""
         unknown = set(values) - set(self.knob_names)
         if unknown:
             raise KeyError(
@@ -807,7 +807,7 @@ class SafeController:
     @interrupt_safe  # generating and compiling the C policy
     def policy(self, name: str | None = None) -> ca.Function:
         """This controller as ONE CasADi Function for the C++ episode,
-        ``(x, t, g, s) -> (u, diagnostics, s_next)``: diagnostics in :attr:`diagnostic_names`
+        ``(x, t, g, s) -> (u, diagnostics, s_next)``: diagnostics in ``diagnostic_names``
         order, ``s`` the :attr:`episode_state_names` (start from :attr:`episode_s0`).  Parameters
         and GP hyperparameters are read now: rebuild it after changing them (GP data are read
         by the episode at every step)."""

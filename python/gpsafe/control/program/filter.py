@@ -144,7 +144,7 @@ class FilterResult:
     ``relaxed`` (least-violation relaxation: hard constraints violated by ``relaxation``),
     ``infeasible-fallback`` (program infeasible, ``u`` from the backup law named in ``fallback``),
     ``solver-error`` (no verified solution; ``u`` from the backup law, or 0 projected on the box).
-    ``margins`` follow :attr:`SafetyFilter.margin_names` (rows, cones, ``u − lb``, ``ub − u``) and are
+    ``margins`` follow ``SafetyFilter.margin_names`` (rows, cones, ``u − lb``, ``ub − u``) and are
     evaluated at the returned ``u``; ``scales`` are their scales ``σ`` (``margins / scales`` are the
     relative margins the verification uses); ``slack`` holds ``δ``.  ``violation`` (largest relative
     violation) and ``kkt_residual`` are those of the program that decided the status; ``reason``
@@ -407,7 +407,7 @@ class SafetyFilter:
 
     # ------------------------------------------------------------------ parameters
     def view(self, name: str) -> np.ndarray:
-        """Writable numpy view of one parameter inside :attr:`p` (the fast way to set data)."""
+        """Writable numpy view of one parameter inside ``p`` (the fast way to set data)."""
         if name not in self._layout.fields:
             raise KeyError(f"unknown parameter {name!r}; known: {self.param_names}")
         return self._layout.view(self.p, name)
@@ -806,10 +806,10 @@ class SafetyFilter:
     # ------------------------------------------------------------------ in a CasADi graph
     def pack_symbolic(self, values: Mapping[str, Any] | None = None, **kw: Any) -> ca.MX:
         """The packed parameter vector as a CasADi expression from named blocks (the inverse of
-        :meth:`view`): entries not given keep their current numeric value from :attr:`p`.
+        :meth:`view`): entries not given keep their current numeric value from ``p``.
 
         Values may be CasADi SX/MX/DM or numbers; a scalar broadcasts over a block, vectors may be
-        rows or columns, matrices must have the block's shape (stored row-major, as in :attr:`p`)."""
+        rows or columns, matrices must have the block's shape (stored row-major, as in ``p``)."""
         vals = {**(values or {}), **kw}
         unknown = [k for k in vals if k not in self._layout.fields]
         if unknown:
