@@ -79,9 +79,12 @@ def test_one_worker_and_two_workers_give_the_same_table(two_workers, tmp_path):
     a, b = table(tmp_path), table(out2)
     assert len(a) == len(small().tasks())
     assert_same_tables(a, b)
-    # the rows are real: the fault acted, seeds differ, the two workers shared the work
+    # the rows are real: every seed its own run (in 4 s the ACC's fault, onset 5 ± 0.5 s, has not
+    # acted and no barrier is active, so the methods agree within a seed), the two workers shared the work
     df = ResultStore(out2).read()
-    assert df["seed"].nunique() == SEEDS and df["min_h_true"].nunique() > SEEDS
+    per_seed = df.groupby("seed")["min_h_true"]
+    assert df["seed"].nunique() == SEEDS and per_seed.first().nunique() == SEEDS
+    assert (per_seed.max() - per_seed.min()).max() <= 1e-9 * df["min_h_true"].abs().max()
     assert ResultStore(out2).read()["worker"].nunique() == 2
     # a rerun has nothing to do
     again = run_campaign(small(), out2, n_workers=1, report=False)
