@@ -95,6 +95,8 @@ def test_names_and_several_barriers_are_checked():
         make("ft-hocbff", cart, 5.0 - cart.x[0])
     with pytest.raises(ValueError, match="no fault terms"):
         make("hocbf", cart, 5.0 - cart.x[0], du_max=1.0)
+    with pytest.raises(TypeError, match=r"make\('hocbf'\): 'kk' is not an option of hocbf"):
+        make("hocbf", cart, 5.0 - cart.x[0], kk=1)
 
 
 def test_the_table_says_what_each_name_is():

@@ -222,4 +222,14 @@ def make(name: str, *args: Any, **kwargs: Any) -> Any:
             f"method {name!r} takes one safety function h; for several use one of "
             + ", ".join(n for n, i in available().items() if i.short_path is not None)
         )
-    return info.factory(*args, **{**info.defaults, **kwargs})
+    try:
+        return info.factory(*args, **{**info.defaults, **kwargs})
+    except TypeError as exc:
+        if "unexpected keyword argument" not in str(exc):
+            raise
+        bad = str(exc).rpartition("argument")[2].strip(" '\"")
+        raise TypeError(
+            f"make({name!r}): {bad!r} is not an option of {name} ({info.description}); "
+            f"its preset options: {', '.join(k for k in info.defaults if k != 'method') or 'none'}"
+            + (f"; required: {', '.join(info.required)}" if info.required else "")
+        ) from exc
