@@ -13,6 +13,7 @@ values.  Numbers are those of the thesis's experiments (3.30), (4.22), (5.25), (
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -35,6 +36,10 @@ class PlantModels:
     clf: dict[str, ca.SX] = field(default_factory=dict)
     objective_params: ParameterSet = field(default_factory=ParameterSet)
     notes: str = ""
+    #: the plant's own cost ``(H, F)`` of ``½ wᵀHw + Fᵀw`` over ``w = [u; δ]`` and input scale, when
+    #: its experiment fixes them (the ACC's (4.22)); read by ``make(name, models)``, never inferred
+    cost: tuple[Any, Any] | None = None
+    input_scale: float | None = None
 
 
 class _Table:
@@ -106,6 +111,15 @@ def pendulum(**overrides: float) -> PlantModels:
     )
 
 
+def _acc_cost(nominal: ControlAffineSystem) -> tuple[np.ndarray, ca.SX]:
+    """The thesis weights of the ACC (4.22): ``H = diag(2/m², 2)``, ``F = [−2F_r/m², 0]`` over
+    ``w = [u; δ]`` (the unconstrained minimiser is ``u = F_r(v)``, the force that holds the speed)."""
+    m = nominal.params.as_dict()["m"]
+    v = nominal.x[0]
+    fr = nominal.params["f0"] + nominal.params["f1"] * v + nominal.params["f2"] * v**2
+    return np.diag([2.0 / m**2, 2.0]), ca.vertcat(-2.0 * fr / nominal.params["m"] ** 2, 0.0)
+
+
 def acc_ch4(u_max_g: float = 0.3, **overrides: float) -> PlantModels:
     """ACC of Chapter 4 (4.22), ``x = [v, d]``, ``h = d - D`` (r = 2), ``V = (v - v_d)^2``.
 
@@ -153,6 +167,8 @@ def acc_ch4(u_max_g: float = 0.3, **overrides: float) -> PlantModels:
         clf={"speed": (v - vd) ** 2},
         objective_params=P.objective,
         notes="v0 = 13.89 m/s and u in ±0.3 m g chosen; true resistance Fr(v - 2)",
+        cost=_acc_cost(nominal),
+        input_scale=float(P.value("m")),
     )
 
 
@@ -246,6 +262,8 @@ def acc_ch6(**overrides: float) -> PlantModels:
         safety={"distance": z - D},
         clf={"speed": (v - vd) ** 2},
         objective_params=P.objective,
+        cost=_acc_cost(nominal),
+        input_scale=float(P.value("m")),
     )
 
 

@@ -37,7 +37,6 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from gpsafe.barriers import CLF, HOCBF
@@ -56,7 +55,7 @@ from gpsafe.control.composition.controller import SafeController
 from gpsafe.control.composition.laws import BrakingLaw, QuadraticCost
 from gpsafe.control.methods.registry import register, several_barriers
 
-__all__ = ["FORMS", "acc_cost", "class_k_form", "compose", "plant_options", "recipe"]
+__all__ = ["FORMS", "class_k_form", "compose", "plant_options", "recipe"]
 
 #: the thesis's class-K forms (4.23)–(4.25) by name (sign-preserving variants, see barriers.class_k)
 FORMS: dict[str, Callable[[float], ClassK]] = {"linear": linear, "quadratic": quadratic, "sqrt": sqrt}
@@ -80,19 +79,9 @@ def class_k_form(form: str | ClassK | Sequence[Any], gains: float | Sequence[flo
     return out
 
 
-def acc_cost(models: Any) -> QuadraticCost:
-    """The thesis weights of the ACC (4.22): ``H = diag(2/m², 2)``, ``F = [−2F_r/m², 0]`` over
-    ``w = [u; δ]`` (the unconstrained minimiser is ``u = F_r(v)``, the force that holds the speed)."""
-    sysm = models.nominal
-    m = sysm.params.as_dict()["m"]
-    v = sysm.x[0]
-    fr = sysm.params["f0"] + sysm.params["f1"] * v + sysm.params["f2"] * v**2
-    return QuadraticCost(np.diag([2.0 / m**2, 2.0]), ca.vertcat(-2.0 * fr / sysm.params["m"] ** 2, 0.0))
-
-
 def plant_options(models: Any, safety: str | None = None, clf: str | None = None) -> dict[str, Any]:
-    """``system``, ``h``, ``V``, ``params`` (and, for an ACC, the thesis cost and input scale ``m``)
-    of a :class:`~gpsafe.systems.PlantModels`."""
+    """``system``, ``h``, ``V``, ``params`` (and the plant's own ``cost`` and ``input_scale`` where its
+    definition gives them) of a :class:`~gpsafe.systems.PlantModels`."""
     from gpsafe.systems.plants import PlantModels
 
     if not isinstance(models, PlantModels):
@@ -107,9 +96,10 @@ def plant_options(models: Any, safety: str | None = None, clf: str | None = None
         "V": models.clf.get(cname) if cname is not None else None,
         "params": models.objective_params,
     }
-    names = set(models.nominal.param_names)
-    if {"m", "f0", "f1", "f2"} <= names and models.nominal.m == 1:
-        out.update(cost=acc_cost(models), input_scale=float(models.nominal.params.as_dict()["m"]))
+    if models.cost is not None:  # the plant's own objective (the ACC's (4.22)), never inferred from names
+        out["cost"] = QuadraticCost(*models.cost)
+    if models.input_scale is not None:
+        out["input_scale"] = models.input_scale
     return out
 
 
