@@ -16,6 +16,7 @@ import dask.distributed  # noqa: F401  (fail here, not on a worker, when dask is
 from gpsafe.campaign.engine import run_campaign
 from gpsafe.campaign.report import campaign_table
 from gpsafe.campaign.spec import Campaign
+from gpsafe.thesis.ch6 import family as _ch6_family  # noqa: F401  (registers the scenarios acc, robot, ...)
 from gpsafe.thesis.report import SeedStat
 
 __all__ = ["run_seed_campaign", "seed_campaign", "seed_stats", "seed_stats_from_table"]
