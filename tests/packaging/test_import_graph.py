@@ -75,6 +75,7 @@ def floor_of(module: str) -> int | None:
 def package_of(module: str) -> str:
     return ".".join(module.split(".")[:2])
 
+
 #: known violations waiting for a fix (each entry must still occur: see test_pending_entries_still_occur)
 PENDING_IN_REWRITE: set[str] = set()
 
