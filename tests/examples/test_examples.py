@@ -94,3 +94,21 @@ def test_mujoco_residual():
     assert 0.0 <= res["h_min"]["gp-hocbf"] and res["final_p"]["gp-hocbf"] > 0.5
     assert res["gp_fit_rms"] < 0.1 * res["residual_rms"]  # the GP explains the residual it was given
     assert res["physics_steps"] == 2 * 300 * 10  # two runs, 300 control periods of 10 MuJoCo steps
+
+
+def test_certify_my_filter(tmp_path):
+    """The user's own filter (three barriers of mixed relative degree) certified on the user's own
+    plant by the campaign engine, from the example's quick mode (a real LocalCluster)."""
+    import subprocess
+
+    out = tmp_path / "certify"
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / "certify_my_filter.py"), "--quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = {line.split("|")[2].strip(): line for line in proc.stdout.splitlines() if line.startswith("| /")}
+    assert set(rows) == {"nominal", "fault_tolerant"}
+    assert "| 20 | 0 | 0 |" in rows["fault_tolerant"] and "**refuted**" in rows["nominal"]

@@ -37,6 +37,7 @@ import casadi as ca
 import numpy as np
 
 from gpsafe import _cc
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.deploy.plan import Deployment, deployment
 from gpsafe.status import Status
 
@@ -374,6 +375,7 @@ def _private_externals(source: str, name: str) -> str:
     )
 
 
+@interrupt_safe  # CasADi code generation: a Ctrl-C there is never lost
 def export_c(
     controller: Any,
     directory: str | os.PathLike[str],

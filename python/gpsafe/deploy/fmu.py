@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from gpsafe._interrupt import interrupt_safe
 from gpsafe.deploy.clib import library_sources
 from gpsafe.deploy.plan import Deployment, deployment
 from gpsafe.fmu._common import template_dir
@@ -243,6 +244,7 @@ def _model_description(
     return root
 
 
+@interrupt_safe  # CasADi code generation: a Ctrl-C there is never lost
 def export_controller_fmu(
     controller: Any,
     path: str | os.PathLike[str],
