@@ -125,13 +125,13 @@ def test_sweep_verdicts_come_from_the_saved_runs(quick_run):
     st = ch5.settings(config)
     out = config.outdir / "ch5" / "open_choices"
     plan = fam.plan(True, st.sweep, st.sweep_scenarios)
-    assert [sw.option for sw in plan] == ["fault_loss_scale", "detection_delay"]
+    assert [sw.option for sw in plan] == ["fault_loss_scale", "detection_delay", "cone_from"]
     for sw in plan:
         for plant in sw.plants:
             cid, fn = {"acc-push": ("R5.1p", ch5.claim_r51), "robot": ("R5.2", ch5.claim_r52)}[plant]
             (row,) = [r for r in claims[cid].sweeps if r.choice == sw.label]
             assert row.values == [str(v) for v in sw.values] and len(row.verdicts) == len(sw.values)
-            thetas = []
+            thetas, early = [], []
             for v, verdict in zip(sw.values, row.verdicts, strict=True):
                 opts = {"dt": st.dt, "max_points": st.max_points}
                 _, df = choices.run_option(
@@ -145,8 +145,27 @@ def test_sweep_verdicts_come_from_the_saved_runs(quick_run):
                     assert tr.meta["task"]["options"][sw.option] == v
                     mets[r["method"]] = ch5.run_metrics(tr, setup)
                 thetas.append(tuple(setup.theta))
+                early.append(_before_onset(df, setup.fault_onset))
                 again = fn(ch5.ScenarioRun(plant, "", setup, {}, {}, mets), cid)
                 assert again.verdict == verdict
             assert row.verdicts[list(sw.values).index(sw.used)] == claims[cid].verdict
             if sw.option == "fault_loss_scale":
                 assert len(set(thetas)) == len(sw.values)  # the option changed the true fault
+            if (
+                sw.option == "cone_from"
+            ):  # from t = 0 the estimator methods act before the fault; the others not
+                det, start = early
+                for m in det:
+                    if m.startswith(("ch5-ft-", "haft-", "laft-")):
+                        assert np.all(det[m] == 0) and np.all(start[m] == 1), m
+                    else:
+                        assert np.array_equal(det[m], start[m]), m
+
+
+def _before_onset(df, onset):
+    """method -> its logged ``fault_active`` before the fault onset (a campaign table's saved runs)."""
+    out = {}
+    for _, r in df.iterrows():
+        tr = Trajectory.load(r["trajectory"])
+        out[r["method"]] = tr.diag("fault_active")[:-1][tr.t[:-1] < onset - 1e-9]
+    return out

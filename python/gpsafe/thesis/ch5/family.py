@@ -42,6 +42,7 @@ from gpsafe.campaign.families import (
     GroupData,
     Option,
     nonnegative,
+    one_of,
     positive,
     register_family,
     row_metrics,
@@ -58,6 +59,8 @@ SCENARIOS: dict[str, tuple[str, bool]] = {
     "ch5-acc-push": ("acc-push", True),
     "ch5-robot": ("robot", True),
 }
+#: when the estimator-based methods (FT, HAFT, LAFT, AFT) start their estimator and its cone
+CONE_FROM = ("detection", "start")
 #: the largest factor on the gain loss (the robot's θ2 = 0.6 would reach 0 at 2.5)
 MAX_LOSS_SCALE = 2.0
 
@@ -91,6 +94,11 @@ OPTIONS: dict[str, Option] = {
         0.0,
         "the estimator starts this long after the onset [s] (0: detection at the onset)",
         nonnegative("detection_delay"),
+    ),
+    "cone_from": Option(
+        "detection",
+        "the estimator-based methods' estimator and cone act from the detection (the chapter) or from t = 0",
+        one_of("cone_from", CONE_FROM),
     ),
     "eta_scale": Option(
         1.0, "factor on the estimator gain η (printed: ACC 3, robot 10)", positive("eta_scale")
@@ -246,6 +254,11 @@ class Chapter5(Family):
         pol = _policy(setup, method, data.gps)
         fault = gain_fault(ps, data.onset, setup.dt) if faulted else None
         t_fault = detection_time(ps, method, data.onset) if faulted else None
+        if (
+            options.get("cone_from", "detection") == "start"
+            and detection_time(ps, method, data.onset) is not None
+        ):
+            t_fault = 0.0  # the estimator and its cone from the start, before the fault (clean runs too)
         if t_fault is None:  # as built (a robust filter's own setting: its vertex rows from the start)
             t_fault = float(pol.s0[pol.fault_index])
         res = pipeline.run_episode(
@@ -277,11 +290,16 @@ SWEEP_METHODS = {
 }
 
 
+#: the label of the cone sweep (and the open choice of every Chapter 5 claim)
+CONE_LABEL = "estimator and cone from (detection / t = 0)"
+
+
 def plan(
     quick: bool, gains: Sequence[float] = (), plants: Sequence[str] = ("acc-push", "robot")
 ) -> list[Any]:
-    """The open-choice sweeps: quick mode the fault size and the detection delay (neither changes a
-    compiled policy); full mode wider grids and the estimator gain and drift error; the class-K gain
+    """The open-choice sweeps: quick mode the fault size, the detection delay and whether the
+    estimator and its cone act from the detection or from t = 0 (none changes a compiled policy:
+    the fault time is policy state); full mode wider grids and the estimator gain and drift error; the class-K gain
     ``k`` (α1 = α2 = k) over ``gains`` when given."""
     from gpsafe.thesis.choices import OptionSweep
 
@@ -291,6 +309,7 @@ def plan(
     out = [
         OptionSweep("fault_loss_scale", loss, "fault size (factor on the gain loss 1 − θ)", 1.0, pl),
         OptionSweep("detection_delay", delay, "detection delay after the onset [s]", 0.0, pl),
+        OptionSweep("cone_from", CONE_FROM, CONE_LABEL, "detection", pl),
     ]
     if not quick:
         out += [

@@ -746,6 +746,8 @@ OPEN_CHOICES = {
         "class-K gain k (α1 = α2 = k)",
         "fault size (factor on the gain loss 1 − θ)",
         "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator and cone from (detection / t = 0): the chapter starts them at the detection; from t = 0 "
+        "they act before the fault",
         "estimator gain (factor on η)",
         "drift error (factor on Δf), printed: more drag",
         "horizon 20 s",
@@ -755,6 +757,8 @@ OPEN_CHOICES = {
         "class-K gain k (α1 = α2 = k)",
         "fault size (factor on the gain loss 1 − θ)",
         "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator and cone from (detection / t = 0): the chapter starts them at the detection; from t = 0 "
+        "they act before the fault",
         "estimator gain (factor on η)",
         "drift error (factor on Δf), sign flipped",
         "horizon 20 s",
@@ -764,6 +768,8 @@ OPEN_CHOICES = {
         "class-K gain k (α1 = α2 = k)",
         "fault size (factor on the gain loss 1 − θ)",
         "detection delay after the onset [s] (thesis: detection at the onset)",
+        "estimator and cone from (detection / t = 0): the chapter starts them at the detection; from t = 0 "
+        "they act before the fault",
         "estimator gain (factor on η)",
         "drift error (factor on Δf), printed Δx",
         "hybrid-law radius 0.2 m",
