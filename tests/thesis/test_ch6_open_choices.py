@@ -130,3 +130,85 @@ def test_a_sweep_runs_only_the_methods_it_names(sweep):
 
     rows = ResultStore(out / "only" / "u_ref_clip-robot").read()  # every row the sweep wrote
     assert list(rows["method"]) == ["ch6-nominal"]
+
+
+def test_ft_terms_from_the_onset_or_from_the_start(tmp_path):
+    """The FT-from choice (issue 29, R6.4): each verdict is claim_r64 on the saved runs; with
+    'start' the FT terms are active (``fault_active``) before the onset, with 'onset' not, and
+    the true fault starts at the onset either way (the applied minus the commanded input)."""
+    from gpsafe.thesis import choices
+
+    methods = {"robot-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"]}
+    options = {"dt": 0.05, "max_points": 60, "t_final": 4.0}
+    (sw,) = [s for s in choices.plan(True) if s.option == "ft_from"]
+    assert sw.values == ("onset", "start") and sw.used == "onset" and sw.methods == choices.FAULTED_METHODS
+    assert any(o.startswith(sw.label) for o in ch6.OPEN_CHOICES["R6.4"])
+    plan = [choices.OptionSweep("ft_from", sw.values, sw.label, "onset", ("robot",))]
+    res = choices.sweep_claims(tmp_path, plan, methods, options, ch6.claims_of)
+    assert set(res) == {"R6.4"}
+    (row,) = res["R6.4"]
+    onset = ch6.robot_setup().fault_onset
+    for value, verdict in zip(sw.values, row.verdicts, strict=True):
+        _, df = choices.run_option(tmp_path, "robot", "ft_from", value, methods, options)  # resumed
+        assert len(df) == 3 and df["error"].isna().all()
+        mets, trajs = {}, {}
+        for _, r in df.iterrows():
+            tr = Trajectory.load(r["trajectory"])
+            assert tr.meta["task"]["options"].get("ft_from", "onset") == value
+            mets[r["method"]], trajs[r["method"]] = ch6.run_metrics(tr, "robot"), tr
+        assert ch6.claim_r64(ch6.ScenarioRun("robot-fault", "6.5", None, {}, {}, mets)).verdict == verdict
+        ft = trajs["ft-egpbarrier"]
+        t = ft.t[:-1]
+        before = t < onset - 1e-9
+        active = ft.diag("fault_active")[:-1]
+        after = t > onset + 1e-9  # (the instant of the onset itself is left out: rounding of k·dt)
+        assert np.all(active[before] == (1 if value == "start" else 0)) and np.all(active[after] == 1)
+        bias = ft["u"][:-1] - ft["u_cmd"][:-1] if "u" in ft.columns else None
+        if bias is None:
+            cols = [c for c in ft.columns if c.startswith("u.")]
+            bias = np.stack([ft[c][:-1] - ft[c.replace("u.", "u_cmd.", 1)][:-1] for c in cols], axis=1)
+        assert np.all(bias[before] == 0) and np.abs(bias[after]).max() > 0
+
+
+def test_r61_r62_quick_sweeps_come_from_the_saved_runs(tmp_path):
+    """The quick sweeps of R6.1/R6.2's open choices (issue 29: class-K gains, ACC reference, control
+    period; ACC, clean and faulted): each verdict is the claim function on the saved runs, each
+    option reached the runs, and the main run's value is each sweep's 'used' value."""
+    from gpsafe.thesis import choices
+
+    quick = {sw.option: sw for sw in choices.plan(True, 0.05)}
+    assert list(quick) == ["u_ref_clip", "ft_from", "alpha_gains", "acc_reference", "dt"]
+    for name in ("alpha_gains", "acc_reference", "dt"):
+        sw = quick[name]
+        assert sw.plants == ("acc",) and len(sw.values) == 2
+        for cid in ("R6.1", "R6.2"):
+            assert any(o.startswith(sw.label) for o in ch6.OPEN_CHOICES[cid]), (name, cid)
+    assert quick["dt"].values == (0.05, 0.025) and quick["dt"].used == 0.05
+    methods = {
+        "acc": ["egpbarrier", "ch6-robust"],
+        "acc-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"],
+    }
+    options = {"dt": 0.05, "max_points": 60, "t_final": 4.0}
+    plan = [quick["alpha_gains"], quick["acc_reference"], quick["dt"]]
+    res = choices.sweep_claims(tmp_path, plan, methods, options, ch6.claims_of)
+    assert {cid: [r.choice for r in rows] for cid, rows in res.items()} == {
+        cid: [sw.label for sw in plan] for cid in ("R6.1", "R6.2")
+    }
+    for sw in plan:
+        seen = []
+        for i, value in enumerate(sw.values):
+            _, df = choices.run_option(tmp_path, "acc", sw.option, value, methods, options)  # resumed
+            assert len(df) == 5 and df["error"].isna().all()
+            runs = choices.runs_from_table(df, "acc")
+            for cid, fn, sc in (("R6.1", ch6.claim_r61, "acc"), ("R6.2", ch6.claim_r62, "acc-fault")):
+                (row,) = [r for r in res[cid] if r.choice == sw.label]
+                assert row.verdicts[i] == fn(runs[sc]).verdict, (sw.option, value, cid)
+            tr = Trajectory.load(df[df["method"] == "egpbarrier"].iloc[0]["trajectory"])
+            assert tr.meta["task"]["options"][sw.option] == value
+            seen.append((float(np.median(np.diff(tr.t))), tr))
+        if sw.option == "dt":
+            assert [s[0] for s in seen] == pytest.approx(list(sw.values), rel=1e-9)
+        else:  # the option changed the run (same x0; the gains move the logged levels, the reference u)
+            a, b = seen[0][1], seen[1][1]
+            assert np.array_equal(a.x[0], b.x[0])
+            assert any(not np.allclose(a[c], b[c], equal_nan=True) for c in a.columns if c in b.columns)

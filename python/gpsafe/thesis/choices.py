@@ -25,6 +25,7 @@ from typing import Any
 from gpsafe.campaign.engine import run_campaign
 from gpsafe.campaign.report import campaign_table
 from gpsafe.campaign.spec import Campaign
+from gpsafe.thesis.ch6 import family as _ch6_family  # noqa: F401  (registers the scenarios acc, robot, ...)
 from gpsafe.thesis.ch6 import runs as ch6
 from gpsafe.thesis.common import ScenarioRun
 from gpsafe.thesis.report import ChoiceSweep, Claim
@@ -62,19 +63,27 @@ class OptionSweep:
     methods: Mapping[str, Sequence[str]] | None = None
 
 
-def plan(quick: bool) -> list[OptionSweep]:
-    """Quick mode: the reference clipping (robot). Full mode also the class-K gains (both plants)
-    and the ACC reference."""
-    out = [OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",))]
-    if not quick:
-        gains = ([0.5, 0.5], [1.0, 1.0], [2.0, 2.0])
-        out += [
-            OptionSweep("alpha_gains", gains, "class-K gains α1, α2", [1.0, 1.0], ("acc", "robot")),
-            OptionSweep(
-                "acc_reference", ("gp", "nominal"), "ACC reference (GP-CLF / nominal CLF)", "gp", ("acc",)
-            ),
-        ]
-    return out
+#: the faulted scenarios' quick methods: a choice that acts only after a fault runs only these
+FAULTED_METHODS = {sc: ms for sc, ms in QUICK_METHODS.items() if sc.endswith("-fault")}
+FT_FROM_LABEL = "FT terms from (onset / t = 0)"
+
+
+def plan(quick: bool, dt: float = 0.02) -> list[OptionSweep]:
+    """Quick mode: the reference clipping (robot), when the FT terms act (onset or t = 0, both
+    plants' faulted runs), and for R6.1/R6.2 (ACC) the class-K gains, the ACC reference and the
+    control period, one other value each. Full mode: wider gain grids on both plants."""
+    gains = ([1.0, 1.0], [2.0, 2.0]) if quick else ([0.5, 0.5], [1.0, 1.0], [2.0, 2.0])
+    return [
+        OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",)),
+        OptionSweep("ft_from", ("onset", "start"), FT_FROM_LABEL, "onset", ("acc", "robot"), FAULTED_METHODS),
+        OptionSweep(
+            "alpha_gains", gains, "class-K gains α1, α2", [1.0, 1.0], ("acc",) if quick else ("acc", "robot")
+        ),
+        OptionSweep(
+            "acc_reference", ("gp", "nominal"), "ACC reference (GP-CLF / nominal CLF)", "gp", ("acc",)
+        ),
+        OptionSweep("dt", tuple(sorted({dt, dt / 2}, reverse=True)), "control period dt", dt, ("acc",)),
+    ]
 
 
 def _fmt(v: Any) -> str:

@@ -108,7 +108,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 ADDED_OPTIONS: dict[str, Any] = {
     "u_ref_clip": False,
     "seed_jitter": 1.0,
+    "ft_from": "onset",
 }
+#: when the FT methods' fault terms act: from the fault onset (detection = onset, the chapter) or from t = 0
+FT_FROM = ("onset", "start")
 ALL_DEFAULTS: dict[str, Any] = {**DEFAULT_OPTIONS, **ADDED_OPTIONS}
 
 OPTION_HELP: dict[str, str] = {
@@ -120,6 +123,7 @@ OPTION_HELP: dict[str, str] = {
     "bias_scale": "factor on the true fault bias (the controllers' bound du_max is unchanged)",
     "u_ref_clip": "robot: u_ref = -K x clipped to the input box before the program (false: as (6.19a) reads)",
     "seed_jitter": "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
+    "ft_from": "faulted runs: the FT terms act from the onset ('onset', detection = onset) or from t = 0 ('start')",
 }
 
 
@@ -318,6 +322,7 @@ class Chapter6(Family):
         "seed_jitter": Option(
             ADDED_OPTIONS["seed_jitter"], OPTION_HELP["seed_jitter"], COMMON_OPTIONS["seed_jitter"].check
         ),
+        "ft_from": Option(ADDED_OPTIONS["ft_from"], OPTION_HELP["ft_from"], one_of("ft_from", FT_FROM)),
     }
     seed_text = (
         "Seed s: initial state and fault onset jittered with `numpy.random.default_rng([s, 6])` "
@@ -359,7 +364,10 @@ class Chapter6(Family):
         t_final = float(options["t_final"] or setup.t_final)
         pol = _policy(method, setup, data.gps, options["alpha_gains"])
         fault = compiled_fault(setup, data.onset, dt, float(options["bias_scale"])) if faulted else None
-        res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, data.onset if faulted else None, fault)
+        fault_time = data.onset if faulted else None
+        if faulted and options.get("ft_from", "onset") == "start":
+            fault_time = 0.0  # the FT terms (detection) from the start, before the fault
+        res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, fault_time, fault)
         traj = pipeline.with_monitors(res.to_trajectory(), setup.models)
         traj.meta["bound"] = bound_metrics(method, setup, data)
         return traj, float(res.seconds)

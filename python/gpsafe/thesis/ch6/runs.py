@@ -830,7 +830,9 @@ OPEN_CHOICES = {
         "class-K gains α1, α2",
         "ACC reference (GP-CLF / nominal CLF)",
         "CLF rate ξ",
-        "detection time (= onset)",
+        "FT terms from (onset / t = 0): the chapter switches them on at the onset (detection = onset)",
+        "fault bias held per control step (zero-order hold at the control instants) or varying within it",
+        "control period dt",
     ],
     "R6.3": [
         "u_ref clipped to the input box",
@@ -841,7 +843,8 @@ OPEN_CHOICES = {
     "R6.4": [
         "u_ref clipped to the input box",
         "class-K gains α1, α2",
-        "detection time (= onset)",
+        "FT terms from (onset / t = 0): the chapter switches them on at the onset (detection = onset)",
+        "fault bias held per control step (zero-order hold at the control instants) or varying within it",
         "control period dt",
     ],
 }
@@ -884,7 +887,7 @@ def _open_choice_sweeps(config: RunConfig, st: Settings, result: ChapterResult) 
     )
     sweeps = engine.sweep_claims(
         Path(config.outdir) / "ch6" / "open_choices",
-        engine.plan(config.quick),
+        engine.plan(config.quick, st.dt),
         methods,
         {"dt": st.dt, "max_points": st.max_points},
         claims_of,
