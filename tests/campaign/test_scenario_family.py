@@ -70,9 +70,21 @@ def test_rows_hold_every_barrier_and_the_report_speaks_of_the_scenario(certified
         assert bool(vio) == any(m[f"violated.{k}"] for k in per)
     text = (out / "report.md").read_text()
     assert load_scenario(SC).seed_text() in text
+    # per-function rates beside the any-function certificate, recomputed from the rows
+    section = text[text.index("## Per safety function") :]
+    for (label, name), n in _per_function_counts(df, met).items():
+        assert f"| {label} | defaults | {name} | 12 | {n} |" in section
     for thesis_word in ("ACC", "robot position", "acc_reference", "u_ref_clip"):
         assert thesis_word not in text
     json.loads((out / "certificates.json").read_text(), parse_constant=lambda s: pytest.fail(f"bare {s}"))
+
+
+def _per_function_counts(df, met):
+    out = {}
+    for label, m in zip(df["label"], met, strict=True):
+        for k in ("disc1", "disc2", "speed"):
+            out[(label, k)] = out.get((label, k), 0) + int(m[f"violated.{k}"])
+    return out
 
 
 def test_a_seed_replays_bit_identically():

@@ -235,6 +235,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs),
         "",
     ]
+    lines += per_function_lines(df, defaults)
     lines += error_lines(df)
     lines += ["## Options", ""]
     lines += [f"* `{k}` (default `{o.default}`): {o.help}" for k, o in campaign.family.all_options().items()]
@@ -287,6 +288,36 @@ def error_kinds(df: Any) -> list[tuple[str, int, str, list[str]]]:
         if cell not in entry[3]:
             entry[3].append(cell)
     return [tuple(e) for e in out.values()]  # type: ignore[misc]
+
+
+def per_function_lines(df: Any, defaults: dict[str, Any]) -> list[str]:
+    """``## Per safety function``: for campaigns whose rows keep each safety function's verdict
+    (``metrics["violated.<name>"]``, the scenario family), the violation count and rate of each
+    function per cell, beside the any-function count the certificate uses."""
+    ok = df[df["error"].isna()] if "error" in df.columns else df
+    cells: dict[tuple[str, str, str], dict[str, list[int]]] = {}
+    for _, row in ok.iterrows():
+        met = row["metrics"]
+        met = json.loads(met) if isinstance(met, str) else (met or {})
+        per = {k.split(".", 1)[1]: int(v) for k, v in met.items() if k.startswith("violated.")}
+        if not per:
+            continue
+        cell = cells.setdefault((row["scenario"], row["label"], row["options"]), {})
+        for name, v in per.items():
+            cell.setdefault(name, []).append(v)
+    if not cells:
+        return []
+    out = [
+        "## Per safety function",
+        "",
+        "| scenario | method | options | safety function | runs | violations | rate |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (sc, label, opts), per in cells.items():
+        for name, vs in per.items():
+            cell = f"| {sc} | {label} | {_opts_label(opts, defaults)} | {name} |"
+            out.append(f"{cell} {len(vs)} | {sum(vs)} | {_fmt(sum(vs) / len(vs))} |")
+    return [*out, ""]
 
 
 def error_lines(df: Any) -> list[str]:
