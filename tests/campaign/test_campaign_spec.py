@@ -122,7 +122,9 @@ def test_scenarios_say_their_family():
         Campaign("k", ["acc", "ch4-acc"], seeds=1)
     c = Campaign("k", ["acc"], ["egpbarrier"], seeds=1)
     assert c.family.name == "ch6" and c.describe()["family"] == "ch6"
-    assert set(c.defaults()) == set(DEFAULT_OPTIONS) | {"u_ref_clip", "seed_jitter"}
+    from gpsafe.thesis.ch6.family import ADDED_OPTIONS
+
+    assert set(c.defaults()) == set(DEFAULT_OPTIONS) | set(ADDED_OPTIONS) >= {"u_ref_clip", "seed_jitter"}
 
 
 @pytest.mark.parametrize(
