@@ -337,6 +337,8 @@ def make_ft_hocbf(system: Any, h: Any = None, *, method: str = "ft-hocbf", **kw:
 def _gp_hocbf(
     system: Any, h: Any, method: str, gp: Any, gp_h: Any, gp_V: Any, psi: float, ft: bool, **kw: Any
 ) -> SafeController:
+    if several_barriers(h):
+        return _several(system, h, method, {"gp": gp, "psi": psi, **kw})
     gp_h = gp if gp_h is None else gp_h
     if gp_h is None:
         raise ValueError(f"{method} needs a fitted GP of the barrier residual (gp= or gp_h=)")
@@ -406,8 +408,6 @@ def make_gp_hocbf(
     **kw: Any,
 ) -> SafeController:
     """HOCBF (and CLF) rows with the GP residual bound ``sign·μ − ψσ``; no fault terms."""
-    if several_barriers(h):
-        return _several(system, h, method, {"gp": gp, "psi": psi, **kw})
     return _gp_hocbf(system, h, method, gp, gp_h, gp_V, psi, False, **kw)
 
 
@@ -442,8 +442,6 @@ def make_ft_gp_hocbf(
     **kw: Any,
 ) -> SafeController:
     """FT-GP-HOCBF: (4.14) before the detection time, (4.17) + (4.19) from it (``du_max`` = ``Δu_F^max``)."""
-    if several_barriers(h):
-        return _several(system, h, method, {"gp": gp, "psi": psi, **kw})
     return _gp_hocbf(system, h, method, gp, gp_h, gp_V, psi, True, **kw)
 
 
@@ -464,6 +462,11 @@ def _cone(
     ft: bool,
     **kw: Any,
 ) -> SafeController:
+    if several_barriers(h):  # the per-barrier composition of the concept (short path)
+        kw.pop("fault_form", None)
+        concept = "ft-compound-gp-cone" if ft else "compound-gp-cone"
+        return _several(system, h, concept, {"gp": gp, "bound": bound, "psi_f": psi_f, "psi_g": psi_g, **kw})
+
     def core(barrier: HOCBF, clf: CLF | None) -> list[Block]:
         return [CompoundGPCone(barrier, gp, bound=bound, psi_f=psi_f, psi_g=psi_g, psi=psi)]
 
@@ -543,10 +546,6 @@ def make_compound_gp_cone(
     **kw: Any,
 ) -> SafeController:
     """EGPBarrier-SOCP (6.19) (``gp=`` a fitted CompoundGP) or GP-ADP (``gp=`` an AffineDotProductGP)."""
-    if several_barriers(h):
-        return _several(
-            system, h, "compound-gp-cone", {"gp": gp, "bound": bound, "psi_f": psi_f, "psi_g": psi_g, **kw}
-        )
     method = method or ("egpbarrier" if bound == "thesis" else "egpbarrier-joint")
     return _cone(system, h, method, gp, bound, psi_f, psi_g, psi, False, **kw)
 
@@ -600,11 +599,6 @@ def make_ft_compound_gp_cone(
 ) -> SafeController:
     """FT-EGPBarrier-SOCP (6.30); ``du_max`` = ``Δu_F^max``, ``fault_time`` = detection time
     (``None``: from the start)."""
-    if several_barriers(h):
-        kw.pop("fault_form", None)
-        return _several(
-            system, h, "ft-compound-gp-cone", {"gp": gp, "bound": bound, "psi_f": psi_f, "psi_g": psi_g, **kw}
-        )
     method = method or ("ft-egpbarrier" if bound == "thesis" else "ft-egpbarrier-joint")
     return _cone(system, h, method, gp, bound, psi_f, psi_g, psi, True, **kw)
 
