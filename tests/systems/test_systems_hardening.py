@@ -4,6 +4,7 @@ KeyError 'kk'); a complex or string state/input is a ValueError naming it."""
 from __future__ import annotations
 
 import pytest
+from ctrl_c import needs_default_sigint
 
 from gpsafe.systems import acc_ch6
 
@@ -35,16 +36,13 @@ def ctrl_c_in_casadi(monkeypatch):
     return arm_ctrl_c_in_casadi(monkeypatch)
 
 
+@needs_default_sigint
 def test_ctrl_c_while_a_model_is_built_is_not_lost(ctrl_c_in_casadi):
-    import signal
-
     import casadi as ca
     import numpy as np
 
     from gpsafe.systems import ControlAffineSystem
 
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("needs Python's SIGINT handler")
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
     f = ca.vertcat(x[1], -x[0])
     g = np.array([[0.0], [1.0]])  # converted inside the constructor (CasADi's swallowing helper)

@@ -21,13 +21,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from ctrl_c import needs_default_sigint
 
 from gpsafe import _cc, cli
 from gpsafe.thesis import CHAPTERS, ChapterResult, Claim, ReproductionInterrupted, RunConfig, reproduce
 
-pytestmark = pytest.mark.skipif(
-    signal.getsignal(signal.SIGINT) is not signal.default_int_handler, reason="needs Python's SIGINT handler"
-)
+pytestmark = needs_default_sigint  # pytest-xdist workers get it back in tests/conftest.py
 
 
 def _ctrl_c() -> None:
