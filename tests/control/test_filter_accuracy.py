@@ -158,7 +158,7 @@ def _classify(f, w, counts):
 
 
 def _run(kind: str, m: int, solver: str, n: int):
-    rng = np.random.default_rng(1000 * m + (0 if kind == "qp" else 7) + (0 if solver == "qrqp" else 3))
+    rng = np.random.default_rng(1000 * m + (0 if kind == "qp" else 7) + (0 if solver == "ipm" else 3))
     counts = {"box": 0, "active": 0, "inactive_rows": 0}
     worst, wrong_optimal, box_violations, not_optimal = 0.0, 0, 0, []
     for i in range(n):
@@ -185,7 +185,7 @@ def _run(kind: str, m: int, solver: str, n: int):
 
 @pytest.mark.parametrize("m", [1, 2, 3])
 def test_qp_matches_active_set_enumeration(m):
-    worst, wrong, box, not_opt, counts = _run("qp", m, "qrqp", N)
+    worst, wrong, box, not_opt, counts = _run("qp", m, "ipm", N)
     assert box == 0
     assert wrong == 0
     assert not not_opt, f"feasible instances not solved: {not_opt[:5]}"
@@ -196,7 +196,7 @@ def test_qp_matches_active_set_enumeration(m):
 def test_socp_matches_polished_reference():
     totals = {"box": 0, "active": 0, "inactive_rows": 0}
     for m, n in ((1, 64), (2, 128), (3, 64)):
-        worst, wrong, box, not_opt, counts = _run("socp", m, "qrqp", n)
+        worst, wrong, box, not_opt, counts = _run("socp", m, "ipm", n)
         assert box == 0
         assert wrong == 0
         assert not not_opt, f"m={m}: feasible instances not solved: {not_opt[:5]}"

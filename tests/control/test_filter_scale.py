@@ -68,7 +68,7 @@ def test_issue_example_robot_apex_socp():
     assert res.u == pytest.approx([2.137e-4, -8.014e-4], abs=2e-7)
 
 
-@pytest.mark.parametrize("solver", ["qrqp", "ipopt"])
+@pytest.mark.parametrize("solver", ["ipm", "ipopt"])
 def test_pinned_input_inactive_row(solver):
     """``lb_1 = ub_1``: opposite box multipliers of a pinned input must not hide an inactive row
     carrying a multiplier (the optimum is ``u = [0.4, 0.5]``, row ``r2`` active, ``r1`` inactive)."""

@@ -1,8 +1,8 @@
 """Run a whole closed-loop episode inside the C++ core: no Python per step.
 
 The controller is given as ONE CasADi Function ``policy(x, t, g) -> (u, diagnostics)`` (barrier
-terms, GP-dependent constraint data and the filter, e.g. a ``qpsol`` with the code-generating
-``qrqp`` plugin), where ``g`` stacks, for each GP, the joint posterior of its parts at the measured
+terms, GP-dependent constraint data and the filter, e.g. ``SafetyFilter.symbolic`` with the
+generated conic solver), where ``g`` stacks, for each GP, the joint posterior of its parts at the measured
 state: mean (P) then covariance (P×P, column-major). The optional fault model is a CasADi Function
 ``fault(t, u) -> u_applied``. Both are compiled to C once (cached) and called from C++, with the
 plant integrated by CVODE (``NativePlant``) and the GP posteriors from the C++ GP core.

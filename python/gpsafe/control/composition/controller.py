@@ -357,7 +357,7 @@ class SafeController:
             Fx = Ffn(z)
             vals["F"] = Fx * ca.DM(np.concatenate([self.scale, np.ones(F.n_slack)]))
         _refuse_constant_overflow(F, vals)
-        p = _pack(F, vals)
+        p = F.pack_symbolic(vals)
         if self.backup is not None:
             try:
                 bk = ca.vec(ca.SX(self.backup(ctx.x)))
@@ -883,25 +883,3 @@ def _slice_g(G: ca.MX, have: Sequence[Learner], want: Sequence[Learner]) -> ca.M
         o += size
     parts = [segs[id(lr.gp)] for lr in want]
     return ca.vertcat(*parts) if parts else ca.MX(0, 1)
-
-
-def _pack(F: SafetyFilter, vals: dict[str, Any]) -> ca.SX:
-    """The filter's packed parameter vector as SX: given entries, the rest at their current value."""
-    unknown = [k for k in vals if k not in F.param_names]
-    if unknown:
-        raise KeyError(f"unknown filter parameter(s) {unknown}; known: {F.param_names}")
-    parts = []
-    for key, (_, shape, _) in F._layout.fields.items():
-        n = int(np.prod(shape)) if shape else 1
-        if key not in vals:
-            parts.append(ca.SX(ca.DM(F.view(key).reshape(-1))))
-            continue
-        v = ca.densify(ca.SX(vals[key]))
-        if v.numel() == 1 and n > 1:
-            v = ca.repmat(v, n, 1)
-        elif len(shape) == 2 and v.shape != shape:
-            raise ValueError(f"parameter {key!r} needs shape {shape}, got {v.shape}")
-        elif v.numel() != n:
-            raise ValueError(f"parameter {key!r} needs {n} values, got shape {v.shape}")
-        parts.append(ca.vec(v.T) if len(shape) == 2 else ca.vec(v))
-    return ca.densify(ca.vertcat(*parts))

@@ -1,6 +1,6 @@
 """Compile a CasADi Function to a shared library once and load it back (cached on disk).
 
-CasADi generates self-contained C for its own solvers (``qrqp``, ``sqpmethod``); compiled with
+CasADi generates self-contained C for a Function (with the conic solver's C appended); compiled with
 ``-O2`` the whole filter program runs several times faster than CasADi's interpreted evaluation,
 and the same C file is what a C++ episode loop can link (issue 5).  The library is cached under
 ``$GPSAFE_CACHE_DIR`` (default ``~/.cache/gpsafe``, see :mod:`gpsafe._cc`) keyed by the hash of the C source, so

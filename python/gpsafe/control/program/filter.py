@@ -267,7 +267,6 @@ class SafetyFilter:
         (parameters ``H`` (n_w × n_w, symmetric positive definite) and ``F`` (n_w), ``w = [u; δ]``).
     solver:
         ``"ipm"`` (fast default: the compiled conic interior-point method) or ``"ipopt"`` (reference).
-        ``"qrqp"`` (the former default) is accepted as an alias of ``"ipm"`` with a warning.
     fallback:
         What to return when the program is infeasible: ``"relax"`` (least-violation relaxation,
         status ``relaxed``) or ``"backup"`` (the ``backup`` law, status ``infeasible-fallback``).
@@ -310,11 +309,6 @@ class SafetyFilter:
             raise ValueError(f"filter name must be an identifier (it names generated C), got {name!r}")
         if cost not in ("tracking", "quadratic"):
             raise ValueError(f"cost must be 'tracking' or 'quadratic', got {cost!r}")
-        if solver == "qrqp":
-            warnings.warn(
-                "solver='qrqp' is replaced by the conic solver 'ipm'", DeprecationWarning, stacklevel=2
-            )
-            solver = "ipm"
         if solver not in SOLVERS:
             raise ValueError(f"unknown solver {solver!r}; choose one of {SOLVERS}")
         if fallback not in ("relax", "backup"):
@@ -804,26 +798,28 @@ class SafetyFilter:
         )
 
     # ------------------------------------------------------------------ in a CasADi graph
-    def pack_symbolic(self, values: Mapping[str, Any] | None = None, **kw: Any) -> ca.MX:
+    def pack_symbolic(self, values: Mapping[str, Any] | None = None, **kw: Any) -> ca.SX | ca.MX:
         """The packed parameter vector as a CasADi expression from named blocks (the inverse of
         :meth:`view`): entries not given keep their current numeric value from ``p``.
 
         Values may be CasADi SX/MX/DM or numbers; a scalar broadcasts over a block, vectors may be
-        rows or columns, matrices must have the block's shape (stored row-major, as in ``p``)."""
+        rows or columns, matrices must have the block's shape (stored row-major, as in ``p``).
+        The result is MX if any value is MX, else SX (a composed controller packs SX terms)."""
         vals = {**(values or {}), **kw}
         unknown = [k for k in vals if k not in self._layout.fields]
         if unknown:
-            raise KeyError(f"unknown parameter(s) {unknown}; known: {self.param_names}")
+            raise KeyError(f"unknown filter parameter(s) {unknown}; known: {self.param_names}")
+        sym = ca.MX if any(isinstance(v, ca.MX) for v in vals.values()) else ca.SX
         parts = []
         for key, (_, shape, _) in self._layout.fields.items():
             n = int(np.prod(shape)) if shape else 1
             if key not in vals:
-                parts.append(ca.DM(self.view(key).reshape(-1)))
+                parts.append(sym(ca.DM(self.view(key).reshape(-1))))
                 continue
             v = vals[key]
             if not isinstance(v, (ca.SX, ca.MX, ca.DM)):
                 v = ca.DM(np.asarray(v, dtype=float))
-            v = ca.MX(v) if isinstance(v, ca.DM) else v
+            v = ca.densify(sym(v))
             if v.numel() == 1 and n > 1:
                 v = ca.repmat(v, n, 1)
             elif len(shape) == 2 and v.shape != shape:
@@ -831,7 +827,7 @@ class SafetyFilter:
             elif v.numel() != n or (len(shape) < 2 and min(v.shape) > 1):
                 raise ValueError(f"parameter {key!r} needs {n} values (shape {shape}), got shape {v.shape}")
             parts.append(ca.vec(v.T) if len(shape) == 2 else ca.vec(v))
-        return ca.vertcat(*[ca.MX(q) if isinstance(q, ca.DM) else q for q in parts])
+        return ca.densify(ca.vertcat(*parts))
 
     def symbolic(self, p: Any, *, backup: Any = None) -> dict[str, ca.MX]:
         """The program of :meth:`solve` as CasADi MX expressions of a packed parameter vector ``p``
@@ -872,13 +868,20 @@ class SafetyFilter:
         wr = wr[:nw]
         ok_r = verified(cr)
         zero_viol = verified(cr[5:7])  # the relaxation's answer verifies as the primary optimum
-        # the status codes of the generated chain are gpsafe.Status's, as the Python chain's
-        infeasible_code = (Status.RELAXED if self.fallback == "relax" else Status.INFEASIBLE_FALLBACK).code
-        use_relaxed = ca.logic_or(zero_viol, self.fallback == "relax")
-        status = ca.if_else(
-            ok_r, ca.if_else(zero_viol, Status.OPTIMAL.code, infeasible_code), Status.SOLVER_ERROR.code
-        )
-        take_r = ca.logic_and(ok_r, use_relaxed)
+
+        # the Python chain's decision table (_after_relaxation), as if_else over its four cases
+        def case(pick: Callable[[Status | None, bool], float]) -> ca.MX:
+            def leaf(ok: bool, zero: bool) -> float:
+                return pick(*self._after_relaxation(ok, zero))
+
+            return ca.if_else(
+                ok_r,
+                ca.if_else(zero_viol, leaf(True, True), leaf(True, False)),
+                ca.if_else(zero_viol, leaf(False, True), leaf(False, False)),
+            )
+
+        status = case(lambda st, _: (st or Status.SOLVER_ERROR).code)
+        take_r = case(lambda _, relaxed: float(relaxed))
         w_rec = ca.if_else(take_r, wr, wb)
         m_rec = ca.if_else(take_r, mr, mb)
         c_rec = ca.if_else(ok_r, cr[:2], Cm[:2])
@@ -985,18 +988,35 @@ class SafetyFilter:
                     return self._result(main, OPTIMAL, None)
             relaxed.arm()
             last = (float(main.check[0]), float(main.check[1]))
-            if not self._verified(relaxed.check):
+            status, take = self._after_relaxation(
+                self._verified(relaxed.check), self._verified(relaxed.check, 5)
+            )
+            if status is None:
                 continue
-            if self._verified(relaxed.check, 5):  # zero violation: the primary optimum
-                return self._result(relaxed, OPTIMAL, None, primary=True)
-            if self.fallback == "relax":
-                return self._result(relaxed, RELAXED, "relax")
-            return self._backup_result(state, INFEASIBLE_FALLBACK, relaxed.label)
+            if take:
+                fallback = None if status == OPTIMAL else "relax"
+                return self._result(relaxed, status, fallback, primary=status == OPTIMAL)
+            return self._backup_result(state, status, relaxed.label)
         res = self._backup_result(state, SOLVER_ERROR, self.solver)
         res.violation, res.kkt_residual = last
         main = self._fast[0]
         res.reason = self._overflow_reason(main.margins, main.scales)  # at the primary's answer
         return res
+
+    def _after_relaxation(self, verifies: bool, zero_violation: bool) -> tuple[Status | None, bool]:
+        """The recovery chain's decision once the least-violation relaxation is solved, written once
+        for the Python chain (:meth:`_recover`) and the generated one (:meth:`symbolic`): the status
+        (``None``: nothing verified, try the next program or end in ``solver-error``) and whether the
+        relaxation's answer is taken (else the backup input).  Its answer verifying with zero
+        violation is the primary optimum; otherwise the program is infeasible and ``fallback``
+        decides."""
+        if not verifies:
+            return None, False
+        if zero_violation:
+            return OPTIMAL, True
+        if self.fallback == "relax":
+            return RELAXED, True
+        return INFEASIBLE_FALLBACK, False
 
     def _relaxation(self, margins: np.ndarray) -> np.ndarray:
         idx = [i for i, r in enumerate(self.rows) if r.slack is None] + [
