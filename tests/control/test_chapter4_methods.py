@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpsafe.control import BiasMargin, GPResidual, SafeController, Status, available, make
-from gpsafe.control.methods.recipes import class_k_form
+from gpsafe.control.methods.assembly import class_k_form
 from gpsafe.faults import ActuatorFault
 from gpsafe.sim import safety_monitors, simulate
 from gpsafe.sim.native import NativePlant

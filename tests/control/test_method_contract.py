@@ -170,7 +170,7 @@ def test_every_registered_method_has_a_contract_case():
 
 def test_a_method_that_needs_nothing_is_picked_up_by_itself(monkeypatch):
     from gpsafe.control.methods import registry
-    from gpsafe.control.methods.recipes import make_hocbf
+    from gpsafe.control.methods.barrier import make_hocbf
 
     registry.available()
     monkeypatch.setitem(

@@ -5,7 +5,7 @@
   residual, compound-GP cone, bias-fault margin, robust vertices);
 * :class:`SafeController` — blocks + reference + cost + goal, compiled once: ``step`` in Python,
   ``policy()`` for the C++ episode;
-* :func:`make` / :func:`available` — every method by name (:mod:`~gpsafe.control.methods.recipes`);
+* :func:`make` / :func:`available` — every method by name (``gpsafe.control.methods``);
 * :func:`safety_filter` — the short path: a model and ``h(x)`` (one or several) → ``u = safe(x, u_ref)``
   (:mod:`~gpsafe.control.methods.short_path`).
 """

@@ -1,6 +1,6 @@
 """Constraint blocks: one class per concept of the thesis, each written once as CasADi expressions.
 
-A method is a list of blocks (see :mod:`gpsafe.control.methods.recipes`).  A *constraint* block adds rows
+A method is a list of blocks (see :mod:`gpsafe.control.methods.assembly`).  A *constraint* block adds rows
 or cones to the safety program and writes their data from a
 :class:`~gpsafe.control.composition.context.StepContext`; a *modifier* changes the data of another block's
 constraints (``on=``).  All data are in the filter's convention ``a + bᵀu (+ δ) ≥ 0`` and

@@ -37,7 +37,9 @@ from gpsafe.barriers import CLF, HOCBF
 from gpsafe.control.composition.blocks import Block, GPResidual, _barrier_row
 from gpsafe.control.composition.context import StepContext, learner_of, nonneg_sqrt
 from gpsafe.control.composition.controller import SafeController
-from gpsafe.control.methods.recipes import _UNSET, _fault_time, compose, make_gp_hocbf, make_hocbf, recipe
+from gpsafe.control.methods.assembly import _UNSET, _fault_time, compose, recipe
+from gpsafe.control.methods.barrier import make_hocbf
+from gpsafe.control.methods.gp_residual import make_gp_hocbf
 from gpsafe.control.program.filter import ConeConstraint, LinearConstraint
 
 __all__ = ["GainEstimateCone", "GainFaultEstimator", "GainVertices", "lambda_min_lower"]

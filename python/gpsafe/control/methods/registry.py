@@ -20,7 +20,8 @@ from typing import Any
 
 #: the catalogue modules (each registers its methods when imported)
 METHOD_MODULES = (
-    "gpsafe.control.methods.recipes",
+    "gpsafe.control.methods.barrier",
+    "gpsafe.control.methods.gp_residual",
     "gpsafe.control.methods.gain_fault",
     "gpsafe.control.methods.adaptive_tracking",
 )
