@@ -32,6 +32,44 @@ CONTRACT_FILES = {
     "ch6": "test_method_contract.py",
 }
 
+#: every block class of the package -> a registered method whose controller holds one: that method's
+#: contract case is the block's (crocoddyl's "every model through one contract"); a new block
+#: class without a line here fails test_every_block_class_is_in_a_contract_case. Keys may name a
+#: contract case with its variant (``"clf-qp[gp]"``).
+BLOCK_WITNESS = {
+    "HOCBFRow": "hocbf",
+    "CLFRow": "clf-hocbf-qp",
+    "GPResidual": "gp-hocbf",
+    "CompoundGPCone": "compound-gp-cone",
+    "CompoundGPRows": "clf-qp[gp]",
+    "BiasMargin": "ft-hocbf",
+    "RobustVertices": "robust-hocbf",
+    "GainEstimateCone": "aft-gp-hocbf-socp",
+    "GainVertices": "robust-gp-hocbf",
+    "TrackingLaw": "gp-aftc",
+    "NNFiniteTimeLaw": "nn-ftaftc",
+}
+
+
+def block_classes() -> set[type]:
+    """The concrete block classes the package defines (after every catalogue module is imported):
+    the subclasses of ``Block`` in ``gpsafe``, bar the abstract bases (``Modifier``, ``_``-names)."""
+    from gpsafe.control.composition.blocks import Block, Modifier
+
+    available()  # imports every catalogue module
+    seen, todo = set(), [Block]
+    while todo:
+        for sub in todo.pop().__subclasses__():
+            if sub not in seen:
+                seen.add(sub)
+                todo.append(sub)
+    return {
+        c
+        for c in seen
+        if c.__module__.startswith("gpsafe.") and c is not Modifier and not c.__name__.startswith("_")
+    }
+
+
 #: Python-step-only diagnostics (the C++ policy does not compute them)
 PYTHON_ONLY_DIAGNOSTICS = {"solve_time", "thm641", "lemma642", "lemma643_zeta"}
 
@@ -64,8 +102,12 @@ def check_contract(
 ) -> SafeController:
     """Build ``name`` by registry name; the Python loop and the C++ episode of the same controller
     give the same trajectory and diagnostics, statuses are valid, a NaN state is refused."""
-    ctrl = make(name, *args, **kw)
+    ctrl = make(name.split("[")[0], *args, **kw)
     assert isinstance(ctrl, SafeController) and ctrl.method in available()
+    held = {type(b).__name__ for b in ctrl.blocks}
+    for block, case in BLOCK_WITNESS.items():  # the block this case stands for is really in it
+        if case == name:
+            assert block in held, f"{name}: no {block} among its blocks {sorted(held)}"
     no_retry(ctrl)
     x0 = models.x0 if x0 is None else np.asarray(x0, dtype=float)
     # a controller that learns online (ctrl.online) learns in both engines, each on its own copy

@@ -9,9 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from method_contract import (
+    BLOCK_WITNESS,
     CONTRACT_FILES,
     DT,
     T_FINAL,
+    block_classes,
     chapters_of,
     check_contract,
     methods_of,
@@ -49,7 +51,8 @@ def _acc_gps(rng):
     adp = AffineDotProductGP(n_inputs=1, length_scale=[5.0, 50.0], signal_std=1e-5, noise_std=0.005).fit(
         X, U, y
     )
-    return {"h": gp_h, "V": gp_V, "adp4": adp}
+    compound6 = CompoundGP(**ch6.acc_setup("nominal").compound, noise_std=0.005).fit(X, U, y)
+    return {"h": gp_h, "V": gp_V, "adp4": adp, "compound6": compound6}
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +96,10 @@ def _clf(p, **kw):
             **kw,
         },
     )
+
+
+def _clf_gp(p):
+    return _clf(p, gp=p["gps"]["compound6"], psi_f=1.0, psi_g=1.0)
 
 
 def _egp(p):
@@ -145,6 +152,11 @@ CASES = {
     "clf-qp": lambda p: _clf(p),
 }
 
+#: second cases of a method, for a block only its variant holds (``name[variant]``)
+VARIANTS = {
+    "clf-qp[gp]": _clf_gp,
+}
+
 
 def _needs_nothing(name: str) -> bool:
     """A barrier method that requires no option runs on the robot without a CASES line."""
@@ -186,9 +198,37 @@ def test_every_registry_chapter_has_a_contract_file():
     assert missing_contract_files() == []
 
 
-@pytest.mark.parametrize("name", sorted({**CASES, **AUTO}))
+def test_every_block_class_is_in_a_contract_case():
+    """Each block class of the package runs through the contract in the case of a method that holds
+    it (check_contract asserts the block is among that controller's blocks)."""
+    names = {c.__name__ for c in block_classes()}
+    assert len(names) == len(block_classes()), "two block classes share a name"
+    missing = names - set(BLOCK_WITNESS)
+    assert not missing, f"name a registered method holding each of {sorted(missing)} in BLOCK_WITNESS"
+    assert not set(BLOCK_WITNESS) - names, "BLOCK_WITNESS names a block class that does not exist"
+    for block, case in BLOCK_WITNESS.items():
+        assert case.split("[")[0] in available(), (block, case)
+        if "[" in case:
+            assert case in VARIANTS, f"{block}: the variant case {case} is not in VARIANTS"
+
+
+def test_a_new_block_class_without_a_contract_case_is_found():
+    from gpsafe.control.composition.blocks import Block
+
+    fake = type("FakeRow", (Block,), {"__module__": "gpsafe.control.composition.fake"})
+    try:
+        assert fake in block_classes() and "FakeRow" not in BLOCK_WITNESS
+    finally:
+        del fake
+        import gc
+
+        gc.collect()  # drop the class from Block.__subclasses__()
+    assert "FakeRow" not in {c.__name__ for c in block_classes()}
+
+
+@pytest.mark.parametrize("name", sorted({**CASES, **AUTO, **VARIANTS}))
 def test_method_contract(plants, name):
-    models, args, kw = {**CASES, **AUTO}[name](plants)
+    models, args, kw = {**CASES, **AUTO, **VARIANTS}[name](plants)
     check_contract(name, models, args, kw)
 
 

@@ -184,7 +184,6 @@ def make_clf_qp(
         if gp is None
         else CompoundGPRows(clf, gp, psi_f=psi_f, psi_g=psi_g, weight=weight)
     )
-    method = "clf-qp" if gp is None else "gp-clf-qp"
     return SafeController(
         system,
         [block],
@@ -192,6 +191,6 @@ def make_clf_qp(
         input_scale=scale,
         params=params,
         solver=solver,
-        name=(name or method).replace("-", "_"),
-        method=method,
+        name=(name or ("clf-qp" if gp is None else "gp-clf-qp")).replace("-", "_"),
+        method="clf-qp",  # the registry's name (gp= is an option of it, not another method)
     )
