@@ -18,57 +18,19 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build"]
 html_theme = "alabaster"
-# every cross-reference must resolve (a broken one fails the -W build) — except into the libraries
-# gpsafe builds on, whose inventories are not fetched (the build runs offline)
+# every cross-reference must resolve (a broken one fails the -W build) — except into the standard library
+# and the libraries gpsafe builds on, whose inventories are not fetched (the build runs offline)
 nitpicky = True
 nitpick_ignore_regex = [
     (
         r"py:.*",
         r"(numpy|np|casadi|ca|collections|pathlib|os|typing|enum|sklearn|scipy|gymnasium|gym|pandas"
-        r"|dask|distributed|pyarrow|mujoco|fmpy|matplotlib|concurrent|threading|io|types|dataclasses)(\..*)?",
+        r"|dask|distributed|pyarrow|mujoco|fmpy|matplotlib|concurrent|threading|io|types|dataclasses|abc|argparse)"
+        r"(\..*)?",
     ),
     (r"py:.*", r"gpsafe\._core\..*"),  # the compiled core (pybind11): documented through its Python wrappers
     (r"py:.*", r"(Path|Any|Callable|Sequence|Mapping|Iterable|Iterator|ndarray|SX|MX|DM|Function)"),
 ]
-#: the cross-references that were already broken when the reference was first built with nitpicky
-#: on (targets that are not documented: submodules, attributes without a docstring, a wrong
-#: spelling): known debt, each to fix in its docstring and then delete here; a NEW broken one fails
-KNOWN_BROKEN = [
-    ("py:func", "safety_filter"),
-    ("py:class", "GPResidual"),
-    ("py:mod", "gpsafe.systems.control_affine"),
-    ("py:mod", "gpsafe.systems.symbolic"),
-    ("py:mod", "gpsafe.barriers.class_k"),
-    ("py:mod", "gpsafe.control.composition.blocks"),
-    ("py:mod", "gpsafe.control.methods.short_path"),
-    ("py:mod", "gpsafe.control.methods.adaptive_tracking"),
-    ("py:data", "MARKS_PER_LINE"),
-    ("py:attr", "faults"),
-    ("py:attr", "outputs"),
-    ("py:class", "Backup"),
-    ("py:class", "Reward"),
-    ("py:class", "abc.ABC"),
-    ("py:class", "argparse.ArgumentParser"),
-    ("py:class", "bundled plants"),
-    ("py:class", "gpsafe.campaign.families.GroupData"),
-    ("py:class", "gpsafe.campaign.points.Evaluation"),
-    ("py:class", "gpsafe.control.methods.registry.MethodTable"),
-    ("py:class", "gpsafe.learning._base.CoreBackedGP"),
-    ("py:class", "gpsafe.thesis.report.ChoiceSweep"),
-    ("py:data", "ERF_FUNCTION"),
-    ("py:data", "LEVEL_RTOL"),
-    ("py:func", "cell_target"),
-    ("py:func", "gpsafe.campaign.certify.cell_target"),
-    ("py:func", "gpsafe.deploy.plan.deployment"),
-    ("py:func", "gpsafe.systems.modelica.translate"),
-    ("py:func", "gpsafe.thesis.report.atomic_write"),
-    ("py:func", "interrupted_path"),
-    ("py:func", "row_metrics"),
-    ("py:func", "short_path_methods"),
-    ("py:meth", "constraints"),
-    ("py:meth", "write"),
-]
-nitpick_ignore = KNOWN_BROKEN
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
 autodoc_inherit_docstrings = False  # a method shows its own docstring, not gymnasium's or sklearn's
@@ -173,10 +135,11 @@ def _skip(app, what, name, obj, skip, options):
 
 
 def _inline_attribute(app, what, name, obj, options, lines):
-    """Napoleon reads an attribute's or property's first line ``a: b`` as ``type: description``;
-    here the text before the colon is prose ("the program was infeasible: ..."): keep it so."""
+    """Napoleon reads a constant's, attribute's or property's first line ``a: b`` as
+    ``type: description``; here the text before the colon is prose ("the program was infeasible:
+    ...", "bundled plants: name -> ..."): keep it so."""
     if (
-        what in ("attribute", "property")
+        what in ("data", "attribute", "property")
         and lines
         and ": " in lines[0]
         and "`" not in lines[0].split(": ")[0]
@@ -184,7 +147,25 @@ def _inline_attribute(app, what, name, obj, options, lines):
         lines[0] = lines[0].replace(": ", " — ", 1)
 
 
+def _public_bases(app, name, obj, options, bases):
+    """``Bases:`` names documented classes: a private base (``_LawBlock``), which has no entry to
+    link to, is replaced by its own bases, up to the first public ones."""
+
+    def public(cls):
+        if not cls.__name__.startswith("_"):
+            return [cls]
+        return [p for b in cls.__bases__ for p in public(b)]
+
+    out = []
+    for b in bases:
+        for p in public(b) if isinstance(b, type) else [b]:
+            if p not in out:
+                out.append(p)
+    bases[:] = out
+
+
 def setup(app):
     app.connect("builder-inited", _report_undocumented)
+    app.connect("autodoc-process-bases", _public_bases)
     app.connect("autodoc-skip-member", _skip)
     app.connect("autodoc-process-docstring", _inline_attribute, priority=400)  # before napoleon

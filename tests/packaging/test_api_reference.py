@@ -95,3 +95,23 @@ def test_a_broken_cross_reference_is_reported(tmp_path):
     text = warnings.getvalue()
     assert "reference target not found: gpsafe.does_not_exist" in text
     assert "numpy.ndarray" not in text
+
+
+def test_no_gpsafe_reference_is_whitelisted(conf):
+    """A broken reference to gpsafe is fixed where it is written (the docstring's spelling, a missing
+    docstring, an entry in docs/api/), never ignored: no exact-target whitelist, and the ignored
+    patterns (libraries whose inventories are not fetched, the compiled core) match no gpsafe name."""
+    import re
+
+    assert list(getattr(conf, "nitpick_ignore", [])) == []
+    names = [
+        "gpsafe.control.safety_filter",
+        "safety_filter",
+        "gpsafe.campaign.families.GroupData",
+        "GroupData",
+        "gpsafe.sim.simulate.interrupted_path",
+        "BarrierFilter.controller",
+    ]
+    for _, pattern in conf.nitpick_ignore_regex:
+        assert [n for n in names if re.fullmatch(pattern, n)] == [], pattern
+    assert re.fullmatch(conf.nitpick_ignore_regex[0][1], "argparse.ArgumentParser")  # the check can match

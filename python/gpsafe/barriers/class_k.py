@@ -20,7 +20,7 @@ an infinite slope at 0, so a level built on them (``L_f sqrt(k beta)``) is unbou
 ``beta = 0``; that is inherent to form 3.
 
 Gains may be numbers (must be finite and > 0) or SX symbols (e.g. declared barrier parameters, so
-they can be tuned without rebuilding).  Any callable ``SX -> SX`` is accepted via :func:`as_class_k`.
+they can be tuned without rebuilding).  Any callable ``SX -> SX`` is accepted via :func:`~gpsafe.barriers.as_class_k`.
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ def implied_of(metrics: Any) -> float:
 
 def cell_target(rho: float | None, implied: Iterable[float]) -> tuple[float, str]:
     """``(target ρ, where it comes from)`` of a cell: the stated ``rho``; else the largest implied
-    ``ρ`` of its runs if every run has one; else :data:`DEFAULT_RHO`."""
+    ``ρ`` of its runs if every run has one; else :data:`~gpsafe.campaign.certify.DEFAULT_RHO`."""
     if rho is not None:
         return float(rho), STATED
     vals = [float(v) for v in implied]
@@ -128,7 +128,7 @@ class Certificate:
 
 def certificates(df: Any, rho: float | None) -> list[Certificate]:
     """One :class:`Certificate` per (scenario, method, options) of a result table (pandas);
-    ``rho=None``: each cell's target from :func:`cell_target`."""
+    ``rho=None``: each cell's target from :func:`~gpsafe.campaign.certify.cell_target`."""
     import numpy as np
 
     out = []

@@ -233,7 +233,7 @@ class Family(ABC):
 
     @abstractmethod
     def metrics(self, traj: Any, setup: Any, options: Mapping[str, Any]) -> dict[str, Any]:
-        """The row's metrics: :func:`row_metrics` of the trajectory (plus family columns)."""
+        """The row's metrics: :func:`~gpsafe.campaign.families.row_metrics` of the trajectory (plus family columns)."""
 
     def __reduce__(self) -> tuple[Any, ...]:
         # by reference: the worker imports the defining module (which registers the family)

@@ -6,7 +6,7 @@ wrapper ``fmus/fmi2_controller.c`` (on the runtime ``fmus/fmi2_common.h`` that t
 machinery.  Variables (see the wrapper's header for value references):
 
 * inputs — the measured state (named as the system's states), the reference input
-  ``<input>_ref`` (when it is an input, see :func:`~gpsafe.deploy.plan.deployment`), and
+  ``<input>_ref`` (when it is an input, see :func:`~gpsafe.deploy.deployment`), and
   ``fault_detected`` (> 0.5 from the detection on) where the method uses a detection time;
 * outputs — the safe input (named as the system's inputs), ``status`` (an Enumeration of the
   :class:`gpsafe.Status` names, read with ``fmi2GetInteger``) and the diagnostics: barrier levels
@@ -258,7 +258,7 @@ def export_controller_fmu(
     """Write ``controller`` (a ``safety_filter`` BarrierFilter or a SafeController) as an FMI 2.0
     Co-Simulation FMU to ``path`` (see the module doc); returns the path.
 
-    ``reference`` as in :func:`~gpsafe.deploy.plan.deployment`; ``x0`` the start value of the
+    ``reference`` as in :func:`~gpsafe.deploy.deployment`; ``x0`` the start value of the
     measured-state inputs (default zeros).  Refuses (``TypeError``/``ValueError`` naming it) a
     learner without a C++ core, online learning and GPs too large to embed."""
     from fmpy import platform, sharedLibraryExtension

@@ -20,8 +20,6 @@ except ModuleNotFoundError as exc:  # pragma: no cover - depends on the environm
 
 __all__ = ["PlantEnv", "SafetyFilterWrapper"]
 
-Reward = Callable[[np.ndarray, np.ndarray, np.ndarray], float]
-
 
 def _box(low: Any, high: Any, n: int, what: str) -> tuple[np.ndarray, np.ndarray]:
     lo = np.broadcast_to(np.asarray(low, dtype=float), (n,)).copy()
@@ -69,7 +67,7 @@ class PlantEnv(gym.Env):
         *,
         x0_spread: Sequence[float] | float = 0.0,
         max_steps: int = 200,
-        reward: Reward | None = None,
+        reward: Callable[[np.ndarray, np.ndarray, np.ndarray], float] | None = None,
         terminate: Callable[[np.ndarray], bool] | None = None,
         obs_bounds: tuple[Any, Any] | None = None,
     ) -> None:
@@ -106,7 +104,7 @@ class PlantEnv(gym.Env):
         *,
         x0_spread: Sequence[float] | float = 0.0,
         max_steps: int = 200,
-        reward: Reward | None = None,
+        reward: Callable[[np.ndarray, np.ndarray, np.ndarray], float] | None = None,
         terminate: Callable[[np.ndarray], bool] | None = None,
         obs_bounds: tuple[Any, Any] | None = None,
     ) -> PlantEnv:

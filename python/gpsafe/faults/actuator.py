@@ -107,6 +107,7 @@ class FaultModel:
         )
         if len(self.input_names) != n_inputs:
             raise ValueError(f"input_names has {len(self.input_names)} entries, expected {n_inputs}")
+        #: the faults, in the order given (:meth:`active` indexes into it)
         self.faults = tuple(faults)
         self._bound = [self._bind(i, f) for i, f in enumerate(faults)]
         for a in range(len(self._bound)):

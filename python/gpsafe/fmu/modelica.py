@@ -1,6 +1,6 @@
 """Modelica export: a self-contained model (no Modelica Standard Library) printed from the CasADi SX.
 
-:func:`modelica_expression` walks an SX expression tree (``op``/``dep``) and prints it with Modelica
+:func:`~gpsafe.fmu.modelica_expression` walks an SX expression tree (``op``/``dep``) and prints it with Modelica
 syntax: unary minus only in parentheses (``a * (-b)``), ``^`` on primaries only, ``fabs`` -> ``abs``,
 ``fmod`` -> ``rem`` (both truncate), comparisons as ``if ... then 1.0 else 0.0`` in real context.
 The tree shape is kept (no re-association), so the printed model rounds like the CasADi one.
@@ -144,7 +144,7 @@ def erf_function(indent: str = "  ") -> str:
 def modelica_expression(expr: ca.SX, names: Mapping[int, str], used: set[str] | None = None) -> str:
     """Print the scalar SX ``expr``; ``names`` maps ``element_hash()`` of each symbol to its Modelica name.
 
-    The names of helper functions the text calls (:data:`ERF_FUNCTION`) are added to ``used``; without
+    The names of helper functions the text calls (:data:`~gpsafe.fmu.modelica.ERF_FUNCTION`) are added to ``used``; without
     ``used`` an expression that needs one is refused.
     """
     if not isinstance(expr, ca.SX) or not expr.is_scalar():

@@ -59,6 +59,7 @@ from matplotlib.patches import Circle
 from gpsafe.sim.trajectory import Trajectory
 
 __all__ = [
+    "MARKS_PER_LINE",
     "ZERO",
     "HLine",
     "draw_inputs",

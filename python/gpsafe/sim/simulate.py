@@ -57,7 +57,7 @@ MAX_STEPS = 10_000_000
 
 
 def interrupted_path(path: str | Path) -> Path:
-    """Where :func:`simulate` keeps the rows of an interrupted run (Ctrl-C): ``<stem>.interrupted<suffix>``
+    """Where :func:`~gpsafe.sim.simulate` keeps the rows of an interrupted run (Ctrl-C): ``<stem>.interrupted<suffix>``
     next to ``path``, never ``path`` itself (a file under the final name is always a finished run
     or a failure record with ``meta['status']``)."""
     path = Path(path)
@@ -286,7 +286,7 @@ def simulate(
     path:
         Save the trajectory there (``.csv`` or ``.npz``) when the run ends, also if it fails (with
         ``meta['status']``). Checked for writability before the run starts. If the run is
-        interrupted (Ctrl-C) the rows so far go to :func:`interrupted_path` instead, never under
+        interrupted (Ctrl-C) the rows so far go to :func:`~gpsafe.sim.simulate.interrupted_path` instead, never under
         ``path``, and the ``KeyboardInterrupt`` propagates (it is never reported as a controller,
         plant or learner error, even when it surfaces as a ``SystemError`` from a C extension).
     config:

@@ -1,15 +1,15 @@
 """Symbolic control-affine models ``xdot = f(x, p) + g(x, p) u`` on CasADi SX.
 
 A :class:`ControlAffineSystem` owns the state symbol ``x`` (n), the input symbol ``u`` (m), the drift
-``f`` (n x 1), the gain ``g`` (n x m) and a :class:`ParameterSet` of named scalar parameters with
+``f`` (n x 1), the gain ``g`` (n x m) and a :class:`~gpsafe.systems.ParameterSet` of named scalar parameters with
 defaults.  Parameters are symbols (not numbers baked into the expressions) so that one compiled
 function serves every parameter value, and so that the same model can be exported (C code, later
 FMU/Modelica) with its parameters intact.
 
 The nominal model and the true plant are two instances; the uncertainty is their difference
-(:meth:`ControlAffineSystem.uncertainty`).
+(:meth:`~gpsafe.systems.ControlAffineSystem.uncertainty`).
 
-:class:`Parameter`, :class:`ParameterSet` and the SX checks live in :mod:`gpsafe.systems.symbolic`
+:class:`~gpsafe.systems.Parameter`, :class:`~gpsafe.systems.ParameterSet` and the SX checks live in :mod:`gpsafe.systems.symbolic`
 and the Lie derivatives in :mod:`gpsafe.systems.lie` (both below this module); they are
 re-exported here.
 """

@@ -48,25 +48,38 @@ class ModelicaModel:
     """A Modelica model translated to SX: ``der(x) = F(x, u, p)`` and what the model said beyond it.
 
     :meth:`gpsafe.systems.ControlAffineSystem.from_modelica` splits ``F`` into ``f + g u`` (checking
-    control-affinity) and keeps this record as the system's ``modelica``.  ``outputs``: name -> SX of
-    ``x`` and the parameters (usable in barriers); ``units``: variable name -> unit (states, inputs,
-    parameters, outputs); ``descriptions``: variable name -> the model's comment; ``x0``: the states'
-    start values; ``source``: ``(path, model)``.
+    control-affinity) and keeps this record as the system's ``modelica``.
     """
 
+    #: the state symbols, in the order of ``state_names``
     x: ca.SX
+    #: the input symbols, in the order of ``input_names``
     u: ca.SX
+    #: ``der(x)`` as SX of ``x``, ``u`` and the run-time parameters
     F: ca.SX
+    #: the run-time parameters (``parameters`` of :func:`~gpsafe.systems.modelica.translate`; the
+    #: others are fixed at their value)
     params: ParameterSet
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
+    #: the ``u_bounds`` of the system: as given to :func:`~gpsafe.systems.modelica.translate`, else the
+    #: inputs' ``min``/``max`` (None if none is finite)
     u_bounds: Any
+    #: the ``x_region`` of the system: as given, else the states' ``min``/``max`` (None if none is
+    #: finite)
     x_region: Any
+    #: the system's name (the model's name with ``.`` -> ``_`` unless given)
     name: str
+    #: output name -> SX of ``x`` and the parameters (the outputs that are functions of the state,
+    #: usable in barriers)
     outputs: dict[str, ca.SX]
+    #: variable name -> unit (states, inputs, parameters, outputs)
     units: dict[str, str]
+    #: variable name -> the model's comment
     descriptions: dict[str, str]
+    #: the states' start values
     x0: np.ndarray
+    #: ``(path, model)`` the model was translated from
     source: tuple[Path, str]
     residuals: ca.SX = field(repr=False)
     equations: tuple[str, ...] = field(repr=False)
@@ -320,7 +333,7 @@ def translate(
     values:
         New values of fixed parameters (by name).
     u_bounds, x_region, name:
-        As for :class:`ControlAffineSystem`; default ``u_bounds`` from the inputs' ``min``/``max``,
+        As for :class:`~gpsafe.systems.ControlAffineSystem`; default ``u_bounds`` from the inputs' ``min``/``max``,
         ``x_region`` from the states' ``min``/``max``, ``name`` the model's name with ``.`` -> ``_``.
 
     Raises

@@ -104,7 +104,7 @@ def reproduce(chapters: Sequence[str] | None, config: RunConfig) -> tuple[Path, 
 
     Ctrl-C raises :class:`ReproductionInterrupted` (a ``KeyboardInterrupt``) after writing
     ``report.interrupted.md`` for the chapters that finished; nothing under a final name is
-    truncated (see :func:`gpsafe.thesis.report.atomic_write`)."""
+    truncated (see :func:`gpsafe.files.atomic_write`)."""
     from gpsafe.sim.simulate import interrupt_cause, package_versions
 
     names = list(chapters) if chapters else available_chapters()

@@ -115,7 +115,7 @@ class Claim:
     """One row of the reproduction table.
 
     ``touches``: the claim holds only within the numerical tolerance of level claims
-    (:data:`LEVEL_RTOL`; ``holds`` is then True); ``sweeps``: the verdict across each open choice;
+    (:data:`~gpsafe.thesis.report.LEVEL_RTOL`; ``holds`` is then True); ``sweeps``: the verdict across each open choice;
     ``open_choices``: every unprinted quantity the verdict depends on, swept or not."""
 
     id: str  # e.g. "R4.1"

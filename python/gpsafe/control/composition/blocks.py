@@ -19,7 +19,8 @@ block                       constraint                                          
 :class:`RobustVertices`     the true constraint at every vertex of a parameter box     Robust [139]
 ==========================  ========================================================  ==============
 
-Adding a concept = one subclass with :meth:`Block.constraints` and :meth:`Block.write` (see
+Adding a concept = one subclass with :meth:`~gpsafe.control.Block.constraints` and
+:meth:`~gpsafe.control.Block.write` (see
 ``docs/extending.md``).
 """
 
@@ -76,24 +77,34 @@ class Block:
         return []
 
     def constraints(self) -> list[LinearConstraint | ConeConstraint]:
+        """The rows and cones this block adds to the program (their names key :meth:`write`'s dict);
+        none for a modifier."""
         return []
 
     def slacks(self) -> list[Slack]:
+        """The slack variables this block adds to the program (relaxed rows, CLF decrease)."""
         return []
 
     def write(self, ctx: StepContext) -> dict[str, dict[str, Any]]:
+        """The data of each of :meth:`constraints` at one step, as SX of the step's context
+        ``ctx`` (its state, terms and learners): the hook every constraint block defines."""
         raise NotImplementedError  # the hook every constraint block defines (see the class doc)
 
     def describe(self) -> dict[str, Any]:
+        """What the block is, for the trajectory metadata (:meth:`SafeController.describe`): its class
+        and name (a block with options adds them)."""
         return {"block": type(self).__name__, "name": self.name}
 
 
 class Modifier(Block):
-    """Changes the data of the constraints of block ``on`` (applied after every constraint block)."""
+    """Changes the data of the constraints of block :attr:`on` (applied after every constraint block)."""
 
+    #: the name of the block whose constraints this modifier changes
     on: str = ""
 
     def modify(self, ctx: StepContext, name: str, data: dict[str, Any]) -> dict[str, Any]:
+        """The data of constraint ``name`` of block :attr:`on` after this modifier: ``data`` is what
+        :meth:`Block.write` (and earlier modifiers) produced; the hook every modifier defines."""
         raise NotImplementedError  # the hook every modifier defines (see the class doc)
 
 

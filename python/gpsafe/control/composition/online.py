@@ -27,7 +27,7 @@ __all__ = ["OnlineResiduals"]
 class OnlineResiduals:
     """Learn ``targets`` — pairs ``(gp, barrier or CLF)`` — online (see the module doc).
 
-    The GPs must be learners of the controller (the GPs of its :class:`GPResidual` blocks) with
+    The GPs must be learners of the controller (the GPs of its :class:`~gpsafe.control.GPResidual` blocks) with
     ``add(x, y)`` (one unweighted part)."""
 
     def __init__(self, targets: Sequence[tuple[Any, HOCBF | CLF]]) -> None:

@@ -1,7 +1,7 @@
 """The short path: a model and safety functions ``h(x)`` → a filter called as ``u = safe(x, u_ref)``.
 
-:func:`safety_filter` composes the blocks of :mod:`gpsafe.control.composition.blocks` for one or several
-barriers (each its own relative degree, class-K functions and GP) into one
+:func:`~gpsafe.control.safety_filter` composes the blocks of :mod:`gpsafe.control.composition.blocks`
+for one or several barriers (each its own relative degree, class-K functions and GP) into one
 :class:`~gpsafe.control.SafeController` and wraps it in a :class:`BarrierFilter`::
 
     safe = safety_filter(system, {"wall": h1, "obstacle": h2}, method="gp-hocbf", gp={...})
@@ -10,7 +10,7 @@ barriers (each its own relative degree, class-K functions and GP) into one
 The variants are registered methods chosen by name (:func:`short_path_methods`): the nominal HOCBF, the GP-residual rows, the
 compound-GP cone, the robust vertices, each with a fault-tolerant ``ft-`` form (the bias margin
 ``‖b‖ Δu_F^max`` from the detection time on).  The controller stays available as
-:attr:`BarrierFilter.controller` (``simulate``, the C++ episode, diagnostics); the low-level path
+:attr:`~gpsafe.control.BarrierFilter.controller` (``simulate``, the C++ episode, diagnostics); the low-level path
 (blocks, :func:`~gpsafe.control.make`) is unchanged.
 """
 
@@ -136,7 +136,8 @@ def safety_filter(
         mapping ``name -> h`` (or ``name ->`` :class:`Barrier` for per-barrier options). The
         relative degree of each is detected.
     method:
-        A registered method composed per barrier (:func:`short_path_methods`): ``hocbf``,
+        A registered method composed per barrier
+        (:func:`~gpsafe.control.methods.short_path.short_path_methods`): ``hocbf``,
         ``gp-hocbf`` (``a + μ − ψσ`` of the residual GP, ``psi=`` required),
         ``compound-gp-cone`` (a :class:`~gpsafe.learning.CompoundGP` cone, ``bound="thesis"`` or
         ``"joint"``, ``psi_f=`` and ``psi_g=`` required), ``robust-hocbf`` (``true_system=``,
@@ -203,7 +204,7 @@ def compose_barriers(
     solver: str = "ipm",
     name: str | None = None,
 ) -> SafeController:
-    """The :class:`~gpsafe.control.SafeController` of :func:`safety_filter` (one or several
+    """The :class:`~gpsafe.control.SafeController` of :func:`~gpsafe.control.safety_filter` (one or several
     barriers, each its own block); ``make(method, system, {...})`` comes here too."""
     methods = short_path_methods()
     if method not in methods:
@@ -296,6 +297,8 @@ class BarrierFilter:
             raise ValueError(
                 f"{controller.method!r} tracks its own cost or law, not a u_ref: it cannot be called as safe(x, u_ref)"
             )
+        #: the composed :class:`~gpsafe.control.SafeController` (what ``simulate``, the C++ episode
+        #: and the deployment run)
         self.controller = controller
         self.barriers = dict(barriers)
         self.m, self.n = controller.m, controller.n

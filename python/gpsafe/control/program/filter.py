@@ -246,9 +246,6 @@ class _Program:
         self.trigger()
 
 
-Backup = Callable[[Any], Any]
-
-
 class SafetyFilter:
     """Parametric CLF/CBF/HOCBF QP or SOCP with verified statuses and fallbacks.
 
@@ -295,7 +292,7 @@ class SafetyFilter:
         cost: Literal["tracking", "quadratic"] = "tracking",
         solver: str = "ipm",
         fallback: Literal["relax", "backup"] = "relax",
-        backup: Backup | None = None,
+        backup: Callable[[Any], Any] | None = None,
         retry_with_reference: bool = True,
         relax_weight: float = 1e3,
         tol: Tolerances | None = None,
