@@ -136,27 +136,88 @@ def test_an_unsafe_start_warns_once_per_episode():
         simulate(NativePlant(cart), safe, 0.5, 0.05, x0=[0.0, 0.0], progress=False)
 
 
-def test_a_singular_step_warns_where_the_filter_cannot_act():
-    """g = [0, x0 - 1]: at x0 = 1 the input has no effect on the wall's constraint, so u_ref comes
-    back with intervened: False although the cart heads for the wall at speed."""
+def _singular_wall(scale: float = 1.0):
+    """g = [0, x0 - 1]: at x0 = 1 the input has no effect on the wall's constraint
+    ``a + b u ≥ 0``, where ``a = 4 − 2 x1`` (linear class-K, gain 1; times ``scale``)."""
     x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
     sys_ = ControlAffineSystem(x, u, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, x[0] - 1), u_bounds=(-2, 2))
-    safe = safety_filter(sys_, {"wall": 5.0 - x[0]})
-    ctrl = safe.controller
+    return safety_filter(sys_, {"wall": scale * (5.0 - x[0])})
+
+
+def test_a_singular_step_warns_where_the_filter_cannot_act():
+    """At x = [1, 2.5] the cart heads for the wall too fast (a = −1: the constraint needs a
+    braking input) and no input changes the constraint: u_ref comes back, intervened: False."""
+    ctrl = _singular_wall().controller
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ctrl.step(0.0, [0.0, 0.5], u_ref=[2.0])  # b = -(x0 - 1) = 1: regular
+        ctrl.step(0.0, [0.0, 2.5], u_ref=[2.0])  # b = -(x0 - 1) = 1: regular
     with pytest.warns(
-        RuntimeWarning, match=r"barrier 'wall' is singular at x = \[1.0, 0.5\].*b = L_g L_f\^1 h"
+        RuntimeWarning,
+        match=r"barrier 'wall' is singular at x = \[1.0, 2.5\] where its constraint needs the input"
+        r".*b = L_g L_f\^1 h.*a = -1: the constraint is violated",
     ):
-        out = ctrl.step(0.1, [1.0, 0.5], u_ref=[2.0])
+        out = ctrl.step(0.1, [1.0, 2.5], u_ref=[2.0])
     assert out.u == pytest.approx([2.0], abs=1e-6)  # what the warning is about
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # once per episode
-        ctrl.step(0.2, [1.0, 0.5], u_ref=[2.0])
+        ctrl.step(0.2, [1.0, 2.5], u_ref=[2.0])
     ctrl.reset()
     with pytest.warns(RuntimeWarning, match="singular"):
-        ctrl.step(0.0, [1.0 + 1e-17, 0.5], u_ref=[2.0])  # rounding-level b is singular too
+        ctrl.step(0.0, [1.0 + 1e-15, 2.5], u_ref=[2.0])  # rounding-level b is singular too
+    ctrl.reset()
+    with pytest.warns(RuntimeWarning, match=r"a = 0: the constraint is violated or active"):
+        ctrl.step(0.0, [1.0, 2.0], u_ref=[2.0])  # active: a = 4 - 2*2 = 0
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-6, 1e6])
+def test_a_singular_step_where_the_constraint_holds_does_not_warn(scale):
+    """Singular but not needed: at x = [1, 0.5] a = 3 > 0 holds for every input, so returning u_ref
+    is the right answer (at any scale of h: the test is relative to the row's own terms)."""
+    ctrl = _singular_wall(scale).controller
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = ctrl.step(0.0, [1.0, 0.5], u_ref=[2.0])
+        assert ctrl.last.status == "optimal" and out.u == pytest.approx([2.0], abs=1e-6)
+    ctrl.reset()
+    with pytest.warns(RuntimeWarning, match="singular"):  # the same scale where it is needed
+        ctrl.step(0.0, [1.0, 2.5], u_ref=[2.0])
+
+
+@pytest.mark.parametrize("v_max", [1.5, 1e-3, 1e3])
+def test_a_speed_limit_at_rest_does_not_warn(v_max):
+    """``h = v_max² − v²`` at ``v = 0``: ``b = −2v = 0`` while ``h`` is at its maximum, far from
+    active (the noise every run of a campaign started at rest used to print)."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    sys_ = ControlAffineSystem(x, u, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), u_bounds=(-2, 2))
+    safe = safety_filter(sys_, {"speed": v_max**2 - x[1] ** 2}, reference=lambda t, x: [0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        safe([0.0, 0.0], u_ref=[1.0])
+        simulate(NativePlant(sys_), safe, 0.5, 0.05, x0=[0.0, 0.0], progress=False)
+    assert safe.controller._check_out[2] == 0.0  # singular, but not flagged
+
+
+def test_the_certify_example_runs_without_a_warning():
+    """A campaign-like run of examples/certify_my_filter.py's scenario (runs from rest: the speed
+    limit is singular at every start), both filters, in the Python loop: no warning at all."""
+    import importlib.util
+    from pathlib import Path
+
+    from gpsafe.sim import run_scenario
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "certify_my_filter.py"
+    spec = importlib.util.spec_from_file_location("certify_my_filter_h1", path)
+    ex = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ex)
+    sc = ex.scenario()
+    for factory in (ex.nominal, ex.fault_tolerant):
+        ctrl = factory(sc)
+        for seed in range(3):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error")
+                tr = run_scenario(sc, ctrl, seed)[0]
+            assert np.all(tr.x[0, 2:] == 0.0)  # from rest: b = -2v of the speed limit is 0 at the start
+            assert ctrl.controller._singular_idx is not None  # and the check did run
 
 
 # -- statuses by name in trajectories ---------------------------------------------------------------
@@ -276,6 +337,6 @@ def test_the_front_door_warns_too():
         safe([6.0, 0.0], u_ref=[0.0])
     safe.reset()
     with pytest.warns(RuntimeWarning, match="singular") as rec:
-        u_out = safe([1.0, 0.5], u_ref=[2.0])
+        u_out = safe([1.0, 2.5], u_ref=[2.0])
     assert rec[0].filename == __file__  # points at the user's line
     assert safe.info()["intervened"] is False and u_out == pytest.approx([2.0], abs=1e-6)

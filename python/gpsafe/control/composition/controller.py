@@ -262,7 +262,6 @@ class SafeController:
         self.s = self.s0.copy()
         self._warned: set[str] = set()  # what check_state warned of in this episode (once each)
         self._singular_idx: list[tuple[HOCBF, int, int, slice]] | None = None
-        self._u_scale = 0.0
         self.knob_names = ("fault_time", "fault_time_tol")
         self.k = np.array([_finite_time(self.fault_time), self.fault_time_tol])
 
@@ -665,23 +664,27 @@ class SafeController:
     def check_state(self, x: np.ndarray) -> None:
         """Warn (``RuntimeWarning``, once per episode and barrier) when the state of the episode's
         first step is already unsafe (``h(x) < 0``: no filter can promise safety from there), and
-        when a barrier is singular at ``x`` — its input coefficient ``b(x) = L_g L_f^{r-1} h`` is 0
-        to rounding, so no input changes its constraint: the filter returns ``u_ref`` unchanged
-        (``intervened: False``) while the constraint holds, and cannot act on that barrier."""
+        when a barrier is singular at ``x`` *where its constraint needs the input*: its input
+        coefficient ``b(x) = L_g L_f^{r-1} h`` is 0 to rounding (no input in the box changes
+        ``a + b u`` beyond rounding) while ``a = L_f β_{r-1} + α_r(β_{r-1})`` is violated or active
+        (``a ≤ ε (|L_f β_{r-1}| + |α_r(β_{r-1})|)``, ``ε`` the filter's feasibility tolerance: relative
+        to the size of the row's own terms): the filter cannot act there although it must.  A
+        singular state where the constraint holds for every input (``b = −2v = 0`` of a speed limit
+        ``v_max² − v²`` at rest, ``h`` at its maximum) is no concern and does not warn."""
         if self.terms is None or not self.barriers:
             return
         if self._singular_idx is None:
             self._build_state_check()
         T = self.terms
         T.z[: T.n_x] = x
-        self._check_go()  # one compiled call: [min h, any barrier singular] (about a µs)
+        self._check_go()  # one compiled call: [min h, any flag, each barrier's flag] (about a µs)
         first = "first" not in self._warned
         if not (first and self._check_out[0] < 0) and self._check_out[1] == 0.0:
             self._warned.add("first")
             return
         out = T.trigger()  # the terms themselves, only to word the warning
         self._warned.add("first")
-        for bar, ih, ia, sb in self._singular_idx:
+        for i, (bar, ih, ia, sb) in enumerate(self._singular_idx):
             if first and out[ih] < 0:
                 warnings.warn(
                     f"barrier {bar.name!r}: the state {x.tolist()} is already unsafe at the first step "
@@ -689,43 +692,43 @@ class SafeController:
                     RuntimeWarning,
                     stacklevel=user_stacklevel(),
                 )
-            effect = float(np.abs(out[sb]).sum()) * self._u_scale  # as the compiled check
-            if (
-                effect <= 64 * np.finfo(float).eps * (abs(out[ia]) + effect)
-                and f"singular:{bar.name}" not in self._warned
-            ):
+            if self._check_out[2 + i] and f"singular:{bar.name}" not in self._warned:
                 self._warned.add(f"singular:{bar.name}")
                 warnings.warn(
-                    f"barrier {bar.name!r} is singular at x = {x.tolist()}: its input coefficient "
-                    f"b = L_g L_f^{bar.r - 1} h is {out[sb].tolist()}, so no input changes its constraint; "
-                    "the filter cannot act on it here (u_ref is returned while the constraint holds, "
-                    "the least violation otherwise)",
+                    f"barrier {bar.name!r} is singular at x = {x.tolist()} where its constraint needs the "
+                    f"input: its input coefficient b = L_g L_f^{bar.r - 1} h is {out[sb].tolist()}, so no "
+                    f"input changes a + b u, and a = {out[ia]:.6g}: the constraint is violated or active, "
+                    "and the filter cannot act on it here",
                     RuntimeWarning,
                     stacklevel=user_stacklevel(),
                 )
 
     def _build_state_check(self) -> None:
-        """The compiled check of :meth:`check_state` on the terms' packed input ``z``."""
+        """The compiled check of :meth:`check_state` on the terms' packed input ``z``: the least
+        ``h``, whether any barrier is flagged, and each barrier's flag (singular where needed)."""
         T = self.terms
         lay = T.layout
         self._singular_idx = [
             (bar, lay[f"{bar.name}.beta"].start, lay[f"{bar.name}.a"].start, lay[f"{bar.name}.b"])
             for bar in self.barriers
         ]
-        self._u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
+        u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
         z = ca.SX.sym("z", T.z.size)
         flat = T.packed(z)
         eps64 = 64 * np.finfo(float).eps
+        ftol = self.filter.tol.feasibility
         hs, flags = [], []
-        for _, ih, ia, sb in self._singular_idx:
+        for bar, ih, ia, sb in self._singular_idx:
             hs.append(flat[ih])
-            effect = ca.sum1(ca.fabs(flat[sb.start : sb.stop])) * self._u_scale  # the most u moves a + b u
-            flags.append(ca.if_else(effect <= eps64 * (ca.fabs(flat[ia]) + effect), 1.0, 0.0))
+            a, lf_beta = flat[ia], flat[lay[f"{bar.name}.Lf_beta"].start]
+            effect = ca.sum1(ca.fabs(flat[sb.start : sb.stop])) * u_scale  # the most u moves a + b u
+            singular = effect <= eps64 * (ca.fabs(a) + effect)
+            needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))  # violated or active
+            flags.append(ca.if_else(ca.logic_and(singular, needed), 1.0, 0.0))
         hmin = hs[0] if len(hs) == 1 else ca.mmin(ca.vertcat(*hs))
-        fn = ca.Function(
-            f"{self.filter.name}_state_check", [z], [ca.vertcat(hmin, ca.mmax(ca.vertcat(*flags)))]
-        )
-        self._check_out = np.zeros(2)
+        flag = ca.vertcat(*flags)
+        fn = ca.Function(f"{self.filter.name}_state_check", [z], [ca.vertcat(hmin, ca.mmax(flag), flag)])
+        self._check_out = np.zeros(2 + len(flags))
         self._check_buf, self._check_go = _buffer(fn, (T.z,), (self._check_out,))
 
     def __call__(self, t: float, x: Any) -> np.ndarray:
