@@ -6,12 +6,12 @@ expressions are evaluated numerically by the Python step and compiled into the C
 
 * ``x`` (n), ``t`` — the measured state and the time;
 * ``g`` — the posteriors of every learner the blocks use, stacked as the native episode builds them
-  (per GP: mean (P) then covariance (P×P, column-major)); :meth:`posterior` slices it;
+  (per GP: mean (P) then covariance (P×P, column-major)); :meth:`StepContext.posterior` slices it;
 * ``s`` — the controller state (dynamic controllers; empty otherwise);
 * ``k`` — run-time settings that are not state (e.g. the fault detection time), numbers in the
   Python step and constants in a compiled policy;
-* :meth:`terms` — the barrier and CLF terms (:func:`gpsafe.barriers.compile_terms`) at ``x`` with the
-  current parameter values.
+* :meth:`StepContext.terms` — the barrier and CLF terms (:func:`gpsafe.barriers.compile_terms`) at
+  ``x`` with the current parameter values.
 """
 
 from __future__ import annotations
