@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -34,8 +35,14 @@ def client():
 def certified(tmp_path_factory, client):
     out = tmp_path_factory.mktemp("user-campaign")
     c = Campaign("mine", [SC], [NOM, FT], seeds=12, rho=0.3)
-    run = run_campaign(c, out, client=client, progress=False)
+    with warnings.catch_warnings(record=True) as caught:  # the in-process workers' warnings too
+        warnings.simplefilter("always")
+        run = run_campaign(c, out, client=client, progress=False)
+    CAUGHT[:] = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     return out, c, run
+
+
+CAUGHT: list[warnings.WarningMessage] = []  # the RuntimeWarnings of the certified campaign
 
 
 def test_the_scenario_family_serves_a_user_scenario():
@@ -56,6 +63,12 @@ def test_user_filters_are_certified_and_refuted(certified):
     assert cert["fault_tolerant"].violations == 0 and cert["fault_tolerant"].verdict == "certified"
     assert cert["fault_tolerant"].interval[1] == pytest.approx(1 - 0.025 ** (1 / 12), rel=1e-9)
     assert cert["nominal"].violations >= 8 and cert["nominal"].verdict == "refuted"
+
+
+def test_a_campaign_from_rest_prints_no_singular_step_warning(certified):
+    """Every run starts at rest, where the speed limit 1.5² − v² is singular (b = −2v = 0) but at its
+    maximum: the constraint holds whatever the input, so no run warns of it (each one did)."""
+    assert [str(w.message) for w in CAUGHT if "singular" in str(w.message)] == []
 
 
 def test_rows_hold_every_barrier_and_the_report_speaks_of_the_scenario(certified):
