@@ -724,7 +724,7 @@ class SafeController:
             effect = ca.sum1(ca.fabs(flat[sb.start : sb.stop])) * u_scale  # the most u moves a + b u
             singular = effect <= eps64 * (ca.fabs(a) + effect)
             needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))  # violated or active
-            flags.append(ca.if_else(ca.logic_and(singular, needed), 1.0, 0.0))
+            flags.append(ca.logic_and(singular, needed))  # 1.0 or 0.0
         hmin = hs[0] if len(hs) == 1 else ca.mmin(ca.vertcat(*hs))
         flag = ca.vertcat(*flags)
         fn = ca.Function(f"{self.filter.name}_state_check", [z], [ca.vertcat(hmin, ca.mmax(flag), flag)])
