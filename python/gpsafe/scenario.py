@@ -309,3 +309,37 @@ class Scenario:
             else:
                 raise TypeError(f"safety function {name!r} must be SX of the state or a callable")
         return out
+
+    def safety_values(self, X: Any) -> dict[str, np.ndarray]:
+        """``name -> h`` on every row of the states ``X`` (rows x n): row by row what
+        :meth:`safety_functions` gives, a symbolic ``h`` evaluated on all rows in one call."""
+        import casadi as ca
+
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        sys = self.nominal
+        out: dict[str, np.ndarray] = {}
+        for name, h in self.safety.items():
+            if isinstance(h, (ca.SX, ca.MX)):
+                fn = _safety_function(sys, name, h)
+                pv = ca.repmat(ca.DM(sys.params.defaults), 1, X.shape[0])
+                out[name] = np.asarray(fn.map(X.shape[0])(X.T, pv), dtype=float).reshape(-1)
+            else:
+                fnum = self.safety_functions()[name]
+                out[name] = np.array([fnum(x) for x in X])
+        return out
+
+
+_SAFETY_FNS: dict[tuple[int, str], tuple[Any, Any]] = {}
+
+
+def _safety_function(sys: ControlAffineSystem, name: str, h: Any) -> Any:
+    """``h(x, p)`` as a CasADi Function, built once per expression (the entry keeps ``h`` alive)."""
+    import casadi as ca
+
+    key = (id(h), name)
+    hit = _SAFETY_FNS.get(key)
+    if hit is None or hit[0] is not h:
+        if len(_SAFETY_FNS) > 256:
+            _SAFETY_FNS.clear()
+        hit = _SAFETY_FNS[key] = (h, ca.Function(f"h_{name}", [sys.x, sys.params.symbols], [h]))
+    return hit[1]

@@ -77,6 +77,8 @@ def test_rows_hold_every_barrier_and_the_report_speaks_of_the_scenario(certified
 
     df = pq.read_table(out / "rows").to_pandas()
     met = [json.loads(m) if isinstance(m, str) else m for m in df["metrics"]]
+    # native plant, compiled filters, a constant bias: every task ran the C++ episode (engine="auto")
+    assert all(m["native"] == 1.0 for m in met)
     for m, vio, mh in zip(met, df["violation"], df["min_h_true"], strict=True):
         per = {k: m[f"min_h.{k}"] for k in ("disc1", "disc2", "speed")}
         assert mh == pytest.approx(min(per.values()))

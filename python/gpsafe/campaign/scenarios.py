@@ -6,9 +6,11 @@ returning a :class:`~gpsafe.scenario.Scenario`; a method is a controller factory
 way, ``factory(scenario)`` (or ``factory(scenario, data)`` when the scenario has a ``collect``
 recipe: ``data`` is that seed's collection) returning whatever the front doors build
 (``safety_filter``, ``make``, a composed ``SafeController``, any object with ``step(t, x)`` and
-``reset()``). Every task runs :func:`gpsafe.sim.run_scenario` (the Python loop: any plant — native,
-FMU, MuJoCo, a user object); a violation is any safety function below its scale-aware tolerance,
-and the row keeps each function's strict minimum and verdict.
+``reset()``). Every task runs :func:`gpsafe.sim.run_scenario` with ``engine="auto"``: the C++
+episode when the controller has a compiled policy and the plant is native (a constant fault
+included), else the Python loop (any plant — FMU, MuJoCo, a user object; faults varying in
+time); the row's ``metrics`` say which (``native`` 1 or 0). A violation is any safety function
+below its scale-aware tolerance, and the row keeps each function's strict minimum and verdict.
 
 This family is part of the library (registered when :mod:`gpsafe.campaign` is imported) and
 claims every scenario name whose factory returns a :class:`~gpsafe.scenario.Scenario`.
@@ -138,13 +140,14 @@ class ScenarioFamily(Family):
         spec = next(k for k, v in _SCENARIOS.items() if v is setup)
         ctrl = self.controller(spec, setup, method, data.extra["data"])
         t0 = time.perf_counter()
-        traj, out = run_scenario(setup, ctrl, data.extra["draw"].seed, draw=data.extra["draw"])
+        traj, out = run_scenario(setup, ctrl, data.extra["draw"].seed, draw=data.extra["draw"], engine="auto")
         traj.meta["outcome"] = out
         return traj, time.perf_counter() - t0
 
     def metrics(self, traj: Any, setup: Any, options: Mapping[str, Any]) -> dict[str, Any]:
         out = traj.meta["outcome"]
         met: dict[str, float] = {"min_h_true": min(out.min_h.values())}
+        met["native"] = float(traj.meta.get("engine") == "native")  # which engine ran (module doc)
         for k in out.min_h:
             met[f"min_h.{k}"] = out.min_h[k]
             met[f"violated.{k}"] = float(out.violated_by[k])

@@ -80,7 +80,7 @@ class EpisodeResult:
         cols: dict[str, np.ndarray] = {"t": self.t}
         for i, name in enumerate(self.state_names):
             cols[f"x.{name}"] = self.x[:, i]
-            if self.meta.get("noise_std") is not None:
+            if self.meta.get("noise_std") is not None or self.meta.get("noise_samples"):
                 cols[f"y.{name}"] = padded(self.x_measured[:, i])
         for i, name in enumerate(self.input_names):
             cols[f"u_cmd.{name}"] = padded(self.u_command[:, i])
@@ -188,6 +188,8 @@ def run_native_episode(
     s0: object | None = None,
     state_names: Sequence[str] | None = None,
     learn: ca.Function | None = None,
+    t0: float = 0.0,
+    noise_samples: object | None = None,
 ) -> EpisodeResult:
     """Simulate ``t_final`` seconds at period ``dt`` entirely in C++.
 
@@ -196,6 +198,11 @@ def run_native_episode(
     ``state_names`` names its entries (default ``s0..s{S-1}``). ``learn`` (optional) is
     ``(x, t, s, u_prev) -> (flags[len(gps)], points[learn_points_size(gps, n)])`` (see the module
     docstring); without controller state its ``s`` has 0 entries.
+
+    ``t0`` is the start time (steps at ``t0 + k dt``, ``t_final`` is the duration).
+    ``noise_samples`` (``(steps, n)``, instead of ``noise_std``) is the measurement noise added
+    to the state at each step, as drawn by the caller (a run continued from another episode, a
+    :class:`~gpsafe.faults.MeasurementNoise` with a mean or a covariance).
 
     The policy, learner, fault model, GPs and ``s0`` are checked against the plant's sizes before
     the first step (``ValueError`` naming the function and the sizes it should have). A
@@ -216,8 +223,21 @@ def run_native_episode(
     if not np.isfinite(x0).all():
         raise ValueError(f"x0 must be finite, got {x0.tolist()}")
     s_init, s_names = _controller_state(policy, s0, state_names)
+    t0 = real_seconds(t0, "t0")
+    if not math.isfinite(t0):
+        raise ValueError(f"t0 must be finite, got {t0!r}")
     noise = np.zeros((0, 0))
-    if noise_std is not None:
+    if noise_samples is not None:
+        if noise_std is not None:
+            raise ValueError("give noise_std or noise_samples, not both")
+        flat = real_array(noise_samples, "noise_samples", f"({steps}, {n}) numbers")
+        shape = np.shape(noise_samples)
+        if shape != (steps, n) or not np.all(np.isfinite(flat)):
+            raise ValueError(
+                f"noise_samples must be {steps} x {n} finite numbers (steps x states), got shape {shape}"
+            )
+        noise = np.ascontiguousarray(flat.reshape(steps, n))
+    elif noise_std is not None:
         std = real_array(noise_std, "noise_std", f"one number or {n} numbers (per state)")
         if std.size not in (1, n):
             raise ValueError(f"noise_std must be one number or {n} numbers (per state), got {std.size}")
@@ -239,7 +259,7 @@ def run_native_episode(
         fault_c,
         cores,
         np.asarray(x0, dtype=float).reshape(-1),
-        0.0,
+        float(t0),
         float(dt),
         steps,
         noise,
@@ -260,10 +280,12 @@ def run_native_episode(
         controller_state_names=s_names,
         learned=log.learned,
         meta={
+            "t0": t0,
             "t_final": t_final,
             "dt": dt,
             "x0": np.asarray(x0, dtype=float).tolist(),
             "noise_std": None if noise_std is None else np.asarray(noise_std, dtype=float).tolist(),
+            "noise_samples": noise_samples is not None,
             "seed": seed,
             "plant": plant.system.name,
             "integrator": plant.options,

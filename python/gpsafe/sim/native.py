@@ -16,6 +16,8 @@ import math
 import numbers
 import operator
 import tempfile
+import threading
+from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -123,6 +125,10 @@ class NativePlant:
         """Change parameters by name (e.g. a mass) between steps."""
         self._plant.params = self.system.params.vector({**self.params, **values})
 
+    def use_params(self, values: Mapping[str, float] | None = None) -> None:
+        """Every parameter at its default, then ``values`` by name (a new run's draw on a reused plant)."""
+        self._plant.params = self.system.params.vector(values)
+
     def reset(self, x0: object, t0: float = 0.0) -> np.ndarray:
         """Set the state and time; returns the state."""
         self._plant.reset(real_array(x0, "x0"), real_seconds(t0, "t0"))
@@ -135,3 +141,33 @@ class NativePlant:
     def xdot(self, x: object, u: object) -> np.ndarray:
         """The compiled right-hand side at (x, u) with the current parameters."""
         return self._plant.xdot(real_array(x, "x"), real_array(u, "u"))
+
+
+#: native plants of this process by (identity of their model, thread, options): the entry keeps the
+#: model alive, so an id is never reused while cached; one plant per thread (a plant has one
+#: integrator state); least recently used dropped first
+_PLANTS: OrderedDict[tuple[int, int, tuple], tuple[ControlAffineSystem, NativePlant]] = OrderedDict()
+_PLANTS_MAX = 32
+
+
+def cached_plant(
+    system: ControlAffineSystem, params: Mapping[str, float] | None = None, **options: object
+) -> NativePlant:
+    """This thread's :class:`NativePlant` of ``system`` (built once: code generation, compile
+    lookup and load cost ~10 ms), with every parameter at its default and then ``params`` by name.
+
+    For runners that build one plant per run (scenario seeds, campaigns): the plant is shared by
+    every caller in the thread, so use it for one run at a time; ``options`` are
+    :class:`NativePlant`'s (``rtol``, ``method`` ...), part of the key."""
+    key = (id(system), threading.get_ident(), tuple(sorted(options.items())))
+    hit = _PLANTS.get(key)
+    if hit is not None and hit[0] is system:
+        _PLANTS.move_to_end(key)
+        plant = hit[1]
+    else:
+        plant = NativePlant(system, **options)  # type: ignore[arg-type]
+        _PLANTS[key] = (system, plant)
+        while len(_PLANTS) > _PLANTS_MAX:
+            _PLANTS.popitem(last=False)
+    plant.use_params(params)
+    return plant

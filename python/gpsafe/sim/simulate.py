@@ -120,6 +120,22 @@ class _Progress:
             self._bar.close()
 
 
+def run_meta(
+    engine: str, state_names: Sequence[str], input_names: Sequence[str], **config: Any
+) -> dict[str, Any]:
+    """A run's metadata as :func:`simulate` writes it (``status`` running until the run ends): the
+    engine, names, package versions and the run's settings ``config``."""
+    return {
+        "status": "running",
+        "engine": engine,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "state_names": list(state_names),
+        "input_names": list(input_names),
+        "versions": package_versions(),
+        "config": config,
+    }
+
+
 def _describe(obj: Any) -> Any:
     if obj is None:
         return None
@@ -232,6 +248,13 @@ def _check_plant(plant: Any) -> None:
         if not hasattr(plant, a)
     ]
     if missing:
+        from gpsafe.scenario import Scenario
+
+        if isinstance(plant, Scenario):  # the seed of a scenario is not simulate's noise seed
+            raise TypeError(
+                f"simulate takes a plant; a Scenario ({plant.name!r}) runs by "
+                "gpsafe.sim.run_scenario(scenario, controller, seed), its entry of simulate"
+            )
         raise TypeError(f"plant {type(plant).__name__} lacks {missing} (see gpsafe.sim.Plant)")
 
 
@@ -255,6 +278,10 @@ def simulate(
     config: Mapping[str, Any] | None = None,
 ) -> Trajectory:
     """Run ``controller`` on ``plant`` from ``t0`` to ``t_final`` with control period ``dt``.
+
+    A :class:`~gpsafe.scenario.Scenario` (its plant, horizon, period and one seed's draw of x0,
+    parameters, fault and noise) runs by :func:`gpsafe.sim.run_scenario` (this loop, or the C++
+    episode with ``engine="native"``: the same Trajectory).
 
     Parameters
     ----------
@@ -354,29 +381,25 @@ def simulate(
         if not callable(fn):
             raise TypeError(f"monitor {name!r} is not callable")
 
-    meta: dict[str, Any] = {
-        "status": "running",
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "state_names": list(plant.state_names),
-        "input_names": list(plant.input_names),
-        "versions": package_versions(),
-        "config": {
-            "t0": start,
-            "t_final": float(t_final),
-            "dt": float(dt),
-            "x0": x.tolist(),
-            "seed": seq.entropy if seed is None else seed,
-            "substeps": int(substeps),
-            "plant": _describe(plant),
-            "controller": _describe(controller),
-            "learner": _describe(learner),
-            "faults": None if fault_model is None else fault_model.describe(),
-            "noise": None if noise is None else noise.describe(),
-            "delay": None if delay is None else delay.describe(),
-            "monitors": list(mons),
-            "user": to_jsonable(dict(config or {})),
-        },
-    }
+    meta = run_meta(
+        "python",
+        plant.state_names,
+        plant.input_names,
+        t0=start,
+        t_final=float(t_final),
+        dt=float(dt),
+        x0=x.tolist(),
+        seed=seq.entropy if seed is None else seed,
+        substeps=int(substeps),
+        plant=_describe(plant),
+        controller=_describe(controller),
+        learner=_describe(learner),
+        faults=None if fault_model is None else fault_model.describe(),
+        noise=None if noise is None else noise.describe(),
+        delay=None if delay is None else delay.describe(),
+        monitors=list(mons),
+        user=to_jsonable(dict(config or {})),
+    )
     if hasattr(plant, "u_bounds"):
         meta["u_bounds"] = to_jsonable(np.asarray(plant.u_bounds, dtype=float))
 

@@ -1,0 +1,213 @@
+"""One scenario, two engines, one result (issue 23): ``run_scenario(..., engine="native")`` runs the
+C++ episode on the same draw (x0, parameters, fault, noise) as the Python loop and returns the same
+Trajectory (columns, values to 1e-8 of each column's scale) and the same Outcome; ``"auto"``
+chooses and says why; the native plant is built once per process and takes each draw's parameters.
+
+The reference is the Python loop (:func:`gpsafe.sim.simulate`), which splits a control interval
+where a fault starts or ends; the native engine cuts the episode there and integrates that
+interval's pieces itself, written apart from the loop."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gpsafe import ControlAffineSystem, safety_filter
+from gpsafe.faults import ActuatorFault, MeasurementNoise
+from gpsafe.learning import GaussianProcess
+from gpsafe.learning.datasets import ResidualTarget, residuals_from_trajectory
+from gpsafe.protocols import ControlOutput
+from gpsafe.scenario import Scenario
+from gpsafe.sim import run_scenario, scenario_plant, simulate
+from gpsafe.sim.native import NativePlant, cached_plant
+from gpsafe.sim.scenario_run import native_unavailable
+
+DT, T_FINAL = 0.05, 4.0
+
+x, u, k = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("k")
+CART = ControlAffineSystem(
+    x, u, ca.vertcat(x[1], 0), ca.vertcat(0, 1), u_bounds=(-2, 2), state_names=("p", "v"), name="h6_cart"
+)
+TRUE = ControlAffineSystem(
+    x,
+    u,
+    ca.vertcat(x[1], 0.4 - k * x[1]),
+    ca.vertcat(0, 1),
+    params=[(k, 0.0)],
+    u_bounds=(-2, 2),
+    state_names=("p", "v"),
+    name="h6_true_cart",
+)
+WALL = {"wall": 3.0 - x[0]}
+
+
+def push(t, xs):  # generic arithmetic: compiles into the C++ policy
+    return 1.5 - 0.3 * xs[1]
+
+
+def _realise(v):
+    fault = ActuatorFault(v["onset"], gain=v["gain"], bias=v["bias"], end=v["onset"] + v["length"])
+    return {"x0": [v["start"], 0.0], "params": {"k": v["k"]}, "fault": fault}
+
+
+SPACE = {
+    "start": (-0.5, 0.5),
+    "k": (0.0, 0.5),
+    "onset": (0.3, 2.5),
+    "length": (0.5, 1.5),
+    "gain": (0.5, 1.0),
+    "bias": (0.0, 0.8),
+}
+SC = Scenario(
+    "h6-cart",
+    CART,
+    TRUE,
+    WALL,
+    T_FINAL,
+    DT,
+    [0.0, 0.0],
+    noise=MeasurementNoise(std=[1e-3, 2e-3], mean=[1e-4, 0.0]),
+    space=SPACE,
+    realise=_realise,
+)
+#: a fault starting and ending inside control intervals, and one on the grid (2.3 = 46 dt to 1 ulp)
+OFF_GRID = {"start": 0.1, "k": 0.3, "onset": 1.013, "length": 0.7371, "gain": 0.7, "bias": 0.5}
+ON_GRID = {"start": -0.2, "k": 0.1, "onset": 1.0, "length": 1.3, "gain": 0.6, "bias": 0.7}
+
+
+@pytest.fixture(scope="module")
+def controllers():
+    """A GP-HOCBF and its fault-tolerant form (detection time 1.2 s: the policy's run-time state)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # the wall barrier is singular at v = 0
+        nominal = safety_filter(CART, WALL, alphas=[1.0, 2.0], reference=push)
+        run = simulate(NativePlant(TRUE, params={"k": 0.2}), nominal, 3.0, DT, x0=[0.0, 0.0], progress=False)
+    data = residuals_from_trajectory(run, ResidualTarget(nominal.barriers["wall"]), stop_at_violation=False)
+    gp = GaussianProcess(length_scale=[2.0, 2.0], signal_std=1.0, noise_std=1e-3).fit(data.X, data.y)
+    common = dict(gp=gp, psi=1.2, alphas=[1.0, 2.0], reference=push)
+    return {
+        "gp-hocbf": safety_filter(CART, WALL, "gp-hocbf", **common),
+        "ft-gp-hocbf": safety_filter(CART, WALL, "ft-gp-hocbf", du_max=0.8, fault_time=1.2, **common),
+    }
+
+
+def same_run(sc, ctrl, draw, python_only=("diag.solve_time",)):
+    """Both engines on ``draw``: the same columns (the policy state ``s.*`` added, the Python
+    step's own diagnostics absent), every value to 1e-8 of its column's scale, the same Outcome."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        tp, op = run_scenario(sc, ctrl, draw.seed, draw=draw)
+        tn, on = run_scenario(sc, ctrl, draw.seed, draw=draw, engine="native")
+    assert (tp.meta["engine"], tn.meta["engine"]) == ("python", "native")
+    py, nat = set(tp.columns), set(tn.columns)
+    assert py - nat == set(python_only)
+    assert nat - py and all(c.startswith("s.") for c in nat - py)
+    assert np.isnan(tn["ctrl.wall_time"]).all()  # not measured per step in C++
+    for c in sorted((py & nat) - {"ctrl.wall_time"}):
+        a, b = np.asarray(tp[c], dtype=float), np.asarray(tn[c], dtype=float)
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=c)
+        scale = max(1.0, float(np.nanmax(np.abs(a)))) if np.isfinite(a).any() else 1.0
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-8 * scale, equal_nan=True, err_msg=c)
+    assert on.violated_by == op.violated_by and on.goal == op.goal
+    for name in op.min_h:
+        assert on.min_h[name] == pytest.approx(op.min_h[name], abs=1e-8 * op.extra["scale"][name])
+        f_p, f_n = op.first_violation[name], on.first_violation[name]
+        assert (math.isnan(f_p) and math.isnan(f_n)) or f_p == f_n
+    return tp, tn
+
+
+@pytest.mark.parametrize("method", ["gp-hocbf", "ft-gp-hocbf"])
+def test_native_engine_equals_the_python_loop(controllers, method):
+    ctrl = controllers[method]
+    tp, tn = same_run(SC, ctrl, SC.draw_at(OFF_GRID, seed=1))
+    # the fault changed the input inside intervals: the episode was cut at its start and its end
+    assert tn.meta["episodes"] == 3
+    applied = ~np.isclose(tp["u.u1"][:-1], tp["u_cmd.u1"][:-1], rtol=0, atol=1e-12)
+    assert applied.any() and not applied.all()
+    if method == "ft-gp-hocbf":  # the detection time is run-time state of the compiled policy
+        assert np.all(tn["s.setting.fault_time"] == 1.2)
+        active = tp["diag.fault_active"][:-1]
+        assert active.min() == 0.0 and active.max() == 1.0
+    _, tn = same_run(SC, ctrl, SC.draw_at(ON_GRID, seed=2))
+    assert tn.meta["episodes"] == 3  # on the grid: cut at the instants, no piece integrated
+    same_run(SC, ctrl, SC.draw(7))
+
+
+def test_native_engine_without_fault_or_noise(controllers):
+    import dataclasses
+
+    sc = dataclasses.replace(SC, noise=None, space={}, realise=None, fault=None, x0=[0.2, 0.0])
+    _, tn = same_run(sc, controllers["gp-hocbf"], sc.draw(0))
+    assert tn.meta["episodes"] == 1 and not any(c.startswith(("y.", "fault.")) for c in tn.columns)
+
+
+class _Proportional:
+    """A user's controller in Python (no compiled policy)."""
+
+    def reset(self):
+        pass
+
+    def step(self, t, xs):
+        return ControlOutput(np.array([-xs[1]]), {})
+
+
+def test_auto_says_which_engine_ran_and_why(controllers):
+    import dataclasses
+
+    ctrl = controllers["gp-hocbf"]
+    d = SC.draw_at(OFF_GRID, seed=1)
+    traj, _ = run_scenario(SC, ctrl, 1, draw=d, engine="auto")
+    assert traj.meta["engine"] == "native"
+    factory = dataclasses.replace(SC, plant=lambda: NativePlant(TRUE), params={})
+    waving = ActuatorFault(1.0, bias=lambda t: 0.3 * np.cos(t))
+    cases = [
+        (factory, ctrl, factory.draw_at(OFF_GRID), "plant factory"),
+        (SC, _Proportional(), d, "no compiled policy"),
+        (SC, ctrl, dataclasses.replace(d, fault=waving), "varies in time"),
+    ]
+    for sc, c, draw, why in cases:
+        assert why in native_unavailable(sc, c, draw)
+        traj, _ = run_scenario(sc, c, 0, draw=draw, engine="auto")
+        assert traj.meta["engine"] == "python" and why in traj.meta["engine_reason"]
+        with pytest.raises(ValueError, match=why):
+            run_scenario(sc, c, 0, draw=draw, engine="native")
+    with pytest.raises(ValueError, match="engine must be one of"):
+        run_scenario(SC, ctrl, 0, engine="C++")
+    with pytest.raises(TypeError, match="run_scenario"):
+        simulate(SC, ctrl, 1.0, DT)
+
+
+def test_the_native_plant_is_built_once_and_takes_each_draws_parameters(controllers):
+    """Runs on one cached plant equal runs on a fresh plant with the draw's parameters (and two
+    draws differ): the cache keeps no parameter value of an earlier run."""
+    ctrl = controllers["gp-hocbf"]
+    lo, hi = SC.draw_at({**OFF_GRID, "k": 0.0}, seed=3), SC.draw_at({**OFF_GRID, "k": 0.5}, seed=3)
+    p_lo = scenario_plant(SC, lo)
+    assert p_lo.params["k"] == 0.0
+    p_hi = scenario_plant(SC, hi)
+    assert p_hi is p_lo and p_hi.params["k"] == 0.5
+    assert cached_plant(TRUE) is p_lo and p_lo.params["k"] == 0.0  # defaults, then the given values
+    runs = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for name, d in (("lo", lo), ("hi", hi), ("lo again", lo)):
+            traj, _ = run_scenario(SC, ctrl, 3, draw=d)
+            fresh = simulate(
+                NativePlant(TRUE, params=d.params),
+                ctrl,
+                T_FINAL,
+                DT,
+                x0=d.x0,
+                faults=d.fault,
+                noise=SC.noise,
+                seed=d.noise_seed,
+                progress=False,
+            )
+            np.testing.assert_array_equal(traj.x, fresh.x, err_msg=name)
+            runs[name] = traj.x
+    assert np.array_equal(runs["lo"], runs["lo again"])
+    assert np.max(np.abs(runs["lo"] - runs["hi"])) > 0.05  # the damping changes the run
