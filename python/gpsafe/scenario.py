@@ -34,9 +34,26 @@ class ScenarioDraw:
     seed: int
     x0: np.ndarray
     params: dict[str, float]  # the true plant's parameter values of this run (by name)
-    fault: ActuatorFault | None
+    fault: ActuatorFault | tuple[ActuatorFault, ...] | None  # several: one after another (FaultModel rules)
     noise_seed: int
     values: dict[str, float] = field(default_factory=dict)  # the point of ``space`` (when it has one)
+
+    @property
+    def onset(self) -> float:
+        """The first fault onset of this run (NaN without a fault)."""
+        faults = _faults(self.fault)
+        return min(f.onset for f in faults) if faults else math.nan
+
+
+def _faults(fault: Any) -> tuple[ActuatorFault, ...]:
+    """``fault`` as a tuple of faults (``None``: none), or ``TypeError``."""
+    if fault is None:
+        return ()
+    if isinstance(fault, ActuatorFault):
+        return (fault,)
+    if isinstance(fault, (list, tuple)) and all(isinstance(f, ActuatorFault) for f in fault):
+        return tuple(fault)
+    raise TypeError(f"the fault is {fault!r}, not an ActuatorFault, a sequence of them or None")
 
 
 def uniform_box(low: Sequence[float], high: Sequence[float]) -> Callable[[np.random.Generator], np.ndarray]:
@@ -86,7 +103,8 @@ class Scenario:
     params:
         ``name -> value`` or ``name -> sampler`` for the true plant's parameters (native plant).
     fault:
-        An :class:`~gpsafe.faults.ActuatorFault`, or a sampler ``rng -> ActuatorFault | None``.
+        An :class:`~gpsafe.faults.ActuatorFault` (or a sequence of them: a later onset replaces an
+        earlier fault, as in :class:`~gpsafe.faults.FaultModel`), or a sampler ``rng -> fault | None``.
     noise:
         Measurement noise of every run (:class:`~gpsafe.faults.MeasurementNoise`).
     collect:
@@ -104,6 +122,11 @@ class Scenario:
         from the samplers' own descriptions).
     tolerance:
         Relative violation tolerance (default ``1e-6`` of the scale of ``h``).
+    detection_delay:
+        When the controller learns of the fault: ``detection_delay`` seconds after the draw's first
+        fault onset, told by name before the run (``set_run_values(fault_time=...)`` of a controller
+        with that run-time value; never without a fault). ``None`` (default): the controller
+        keeps its own detection time.
     """
 
     name: str
@@ -124,6 +147,7 @@ class Scenario:
     fmu_states: Sequence[str] | None = None
     space: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     realise: Callable[[dict[str, float]], Mapping[str, Any]] | None = None
+    detection_delay: float | None = None
 
     def __post_init__(self) -> None:
         import re
@@ -146,6 +170,11 @@ class Scenario:
         for k in self.safety:
             if not isinstance(k, str) or not k.isidentifier():
                 raise ValueError(f"safety function names must be identifiers, got {k!r}")
+        dd = self.detection_delay
+        if dd is not None and (
+            isinstance(dd, bool) or not isinstance(dd, (int, float)) or not (math.isfinite(dd) and dd >= 0)
+        ):
+            raise ValueError(f"detection_delay must be a finite number >= 0 (seconds) or None, got {dd!r}")
         if not (isinstance(self.tolerance, (int, float)) and 0 <= self.tolerance < 1):
             raise ValueError(f"tolerance is relative: in [0, 1), got {self.tolerance!r}")
         if not callable(self.x0):
@@ -179,8 +208,13 @@ class Scenario:
             ok = isinstance(b, (tuple, list)) and len(b) == 2 and all(math.isfinite(float(v)) for v in b)
             if not (isinstance(k, str) and ok and float(b[0]) <= float(b[1])):
                 raise ValueError(f"space[{k!r}] must be a finite (low, high) with low <= high, got {b!r}")
-        if self.fault is not None and not (callable(self.fault) or isinstance(self.fault, ActuatorFault)):
-            raise TypeError(f"fault must be an ActuatorFault or a sampler rng -> fault, got {self.fault!r}")
+        if not callable(self.fault):
+            try:
+                _faults(self.fault)
+            except TypeError:
+                raise TypeError(
+                    f"fault must be an ActuatorFault, a sequence of them or a sampler rng -> fault, got {self.fault!r}"
+                ) from None
 
     # ----------------------------------------------------------------------------- one run
     def draw(self, seed: int) -> ScenarioDraw:
@@ -262,8 +296,11 @@ class Scenario:
                 raise ValueError(
                     f"scenario {self.name!r}: {sorted(unknown)} are not parameters of the true plant"
                 )
-        if fault is not None and not isinstance(fault, ActuatorFault):
-            raise TypeError(f"scenario {self.name!r}: the fault is {fault!r}, not an ActuatorFault or None")
+        try:
+            faults = _faults(fault)
+        except TypeError as exc:
+            raise TypeError(f"scenario {self.name!r}: {exc}") from None
+        fault = faults[0] if len(faults) == 1 and isinstance(fault, ActuatorFault) else (faults or None)
         return ScenarioDraw(seed, x, pv, fault, noise_seed, values)
 
     def seed_text(self) -> str:

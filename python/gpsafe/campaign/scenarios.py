@@ -117,7 +117,7 @@ class ScenarioFamily(Family):
         data = None
         if setup.collect is not None:
             data = setup.collect(setup, np.random.default_rng([int(seed), 1]))
-        onset = draw.fault.onset if draw.fault is not None else math.nan
+        onset = draw.onset
         return GroupData(
             gps={}, n_train=0, x0=draw.x0, onset=float(onset), extra={"draw": draw, "data": data}
         )

@@ -51,6 +51,7 @@ __all__ = [
     "outcome_of",
     "run_scenario",
     "scenario_plant",
+    "tell_detection",
 ]
 
 #: the engines :func:`run_scenario` runs (module doc)
@@ -106,6 +107,19 @@ def scenario_plant(scenario: Scenario, draw: ScenarioDraw) -> Any:
     return FMUPlant(plant, inputs=list(scenario.fmu_inputs or ()), states=list(scenario.fmu_states or ()))
 
 
+def tell_detection(scenario: Scenario, controller: Any, draw: ScenarioDraw) -> None:
+    """Set the controller's detection time for this run (``scenario.detection_delay`` after the
+    draw's first onset; never without a fault), by name, for both engines; nothing when the
+    scenario leaves detection to the controller or the controller has no detection time."""
+    if scenario.detection_delay is None:
+        return
+    target = controller if hasattr(controller, "set_run_values") else getattr(controller, "controller", None)
+    if "fault_time" not in getattr(target, "knob_names", ()):
+        return
+    onset = draw.onset
+    target.set_run_values(fault_time=None if math.isnan(onset) else onset + scenario.detection_delay)
+
+
 def outcome_of(scenario: Scenario, traj: Trajectory) -> Outcome:
     """The safety outcome of a run (its ``true.<name>`` columns)."""
     min_h, vio, first, tol, scale = {}, {}, {}, {}, {}
@@ -137,13 +151,15 @@ def run_scenario(
 
     ``controller``: anything :func:`~gpsafe.sim.simulate` runs (a ``safety_filter``, a composed
     :class:`~gpsafe.control.SafeController`, a user policy with ``step(t, x)``). ``draw``: this run's
-    values when already drawn (default ``scenario.draw(seed)``). ``engine``: ``"python"`` (the
+    values when already drawn (default ``scenario.draw(seed)``). A controller learning online
+    (``online``) observes the run (the loop's learner). ``engine``: ``"python"`` (the
     loop), ``"native"`` (the C++ episode; ``ValueError`` saying why when it cannot run this) or
     ``"auto"`` (native when it can, else Python; see the module doc). ``meta['engine']`` of the
     trajectory says which ran (and ``meta['engine_reason']`` why not native, for ``"auto"``)."""
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     d = scenario.draw(seed) if draw is None else draw
+    tell_detection(scenario, controller, d)
     if engine != "python":
         why = native_unavailable(scenario, controller, d)
         if why is None:
@@ -163,6 +179,7 @@ def run_scenario(
             noise=scenario.noise,
             seed=d.noise_seed,
             monitors=scenario.safety_functions(),
+            learner=controller if _learns_online(controller) else None,
             progress=progress,
         )
     finally:
@@ -258,11 +275,16 @@ def native_unavailable(scenario: Scenario, controller: Any, draw: ScenarioDraw |
                 "the fault's gain or bias varies in time (its C function would be compiled per draw, "
                 "slower than the Python loop)"
             )
-    if getattr(controller, "online", None) is not None or getattr(
-        getattr(controller, "controller", None), "online", None
-    ):
-        return "the controller learns online (run_scenario runs no learner)"
+    if _learns_online(controller):
+        return "the controller learns online (the native engine of a scenario runs no learner)"
     return None
+
+
+def _learns_online(controller: Any) -> bool:
+    """A composed controller (or a ``safety_filter`` around one) with online learning: the Python
+    loop passes it as the learner (``observe``)."""
+    inner = getattr(controller, "controller", None)
+    return getattr(controller, "online", None) is not None or getattr(inner, "online", None) is not None
 
 
 def _grid_chunks(
