@@ -246,16 +246,23 @@ def buffer_saturation(traj: Trajectory) -> dict[str, float]:
     }
 
 
+def law(method: str, models: PlantModels, s: Settings, **kw: Any) -> Any:
+    """The chapter's controller ``method`` (its printed gains, the input box; ``kw``: the GP, the
+    delay ...), without the Ipopt retry (the compiled chain alone, as in the C++ episode)."""
+    common = {"k1": s.k1, "h1": s.h1, "k0": s.k0, "h0": s.h0, "beta": s.beta}
+    opts = {"nn-ftaftc": {}, "et-ddc": {"beta": s.beta}}.get(method, common)
+    ctrl = make(method, models, u_max=s.u_max, **{**opts, **kw})
+    ctrl.filter.retry_with_reference = False
+    return ctrl
+
+
 class _Runner:
     def __init__(self, models: PlantModels, plant: Any, s: Settings, config: RunConfig, outdir: Path) -> None:
         self.models, self.plant, self.s, self.config, self.outdir = models, plant, s, config, outdir
 
     def run(self, method: str, name: str, save: bool = True, **kw: Any) -> Trajectory:
         s = self.s
-        common = {"k1": s.k1, "h1": s.h1, "k0": s.k0, "h0": s.h0, "beta": s.beta}
-        opts = {"nn-ftaftc": {}, "et-ddc": {"beta": s.beta}}.get(method, common)
-        ctrl = make(method, self.models, u_max=s.u_max, **{**opts, **kw})
-        ctrl.filter.retry_with_reference = False
+        ctrl = law(method, self.models, s, **kw)
         traj = simulate(
             self.plant,
             ctrl,
