@@ -338,7 +338,7 @@ class Scenario:
         sys = self.nominal
         for name, h in self.safety.items():
             if isinstance(h, (ca.SX, ca.MX)):
-                fn = ca.Function(f"h_{name}", [sys.x, sys.params.symbols], [h])
+                fn = _safety_function(sys, name, h)
                 pv = sys.params.defaults
                 out[name] = lambda x, fn=fn, pv=pv: float(fn(x, pv))
             elif callable(h):

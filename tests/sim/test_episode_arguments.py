@@ -78,3 +78,31 @@ def test_native_plant_arguments_name_themselves(setup, call, match):
     plant, _, _ = setup
     with pytest.raises(ValueError, match=match):
         call(plant)
+
+
+def test_t0_and_noise_samples_continue_an_episode(setup):
+    """An episode cut in two (the second from the first's end, at ``t0``, with the rows of one noise
+    draw) is the whole episode; wrong noise samples are refused naming them."""
+    plant, policy, x0 = setup
+    noise = np.random.default_rng(4).normal(size=(10, 2)) * [0.01, 0.1]
+    whole = run_native_episode(plant, policy, 1.0, 0.1, x0, noise_samples=noise)
+    a = run_native_episode(plant, policy, 0.4, 0.1, x0, noise_samples=noise[:4])
+    b = run_native_episode(plant, policy, 0.6, 0.1, a.x[-1], t0=0.4, noise_samples=noise[4:])
+    np.testing.assert_allclose(np.vstack([a.x, b.x[1:]]), whole.x, rtol=1e-13, atol=1e-12)
+    np.testing.assert_allclose(b.t, 0.4 + 0.1 * np.arange(7), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(b.diagnostics["d0"], b.t[:-1], rtol=0, atol=1e-15)  # the policy saw t0 + k dt
+    np.testing.assert_allclose(whole.x_measured, whole.x[:-1] + noise, rtol=0, atol=1e-12)
+    assert "y.x1" not in run_native_episode(plant, policy, 1.0, 0.1, x0).to_trajectory().columns
+    assert "y.v" in whole.to_trajectory().columns
+    for bad, match in [
+        (noise[:9], r"noise_samples must be 10 x 2 finite numbers \(steps x states\), got shape \(9, 2\)"),
+        (noise.T, r"got shape \(2, 10\)"),
+        (np.where(noise > 0, np.nan, noise), r"noise_samples must be 10 x 2 finite"),
+        ("0.1", r"noise_samples must be"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            run_native_episode(plant, policy, 1.0, 0.1, x0, noise_samples=bad)
+    with pytest.raises(ValueError, match="noise_std or noise_samples, not both"):
+        run_native_episode(plant, policy, 1.0, 0.1, x0, noise_samples=noise, noise_std=0.1)
+    with pytest.raises(ValueError, match="t0 must be"):
+        run_native_episode(plant, policy, 1.0, 0.1, x0, t0=float("inf"))

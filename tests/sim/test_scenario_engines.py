@@ -9,6 +9,7 @@ interval's pieces itself, written apart from the loop."""
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import casadi as ca
@@ -186,3 +187,47 @@ def test_the_native_plant_is_built_once_and_takes_each_draws_parameters(controll
             runs[name] = traj.x
     assert np.array_equal(runs["lo"], runs["lo again"])
     assert np.max(np.abs(runs["lo"] - runs["hi"])) > 0.05  # the damping changes the run
+
+
+def test_detection_delay_tells_each_run_its_detection_time(controllers):
+    """``detection_delay``: the controller's detection time is the draw's onset plus the delay, set
+    by name before each run (both engines), never without a fault; a filter without one is left be."""
+    import dataclasses
+
+    ft = controllers["ft-gp-hocbf"]
+    sc = dataclasses.replace(SC, detection_delay=0.25)
+    d = sc.draw_at(OFF_GRID, seed=1)
+    try:
+        tp, tn = same_run(sc, ft, d)
+        assert ft.controller.fault_time == OFF_GRID["onset"] + 0.25
+        active = tp["t"][:-1][tp["diag.fault_active"][:-1] > 0.5]
+        assert active[0] == pytest.approx(1.3, abs=1e-12)  # the first instant >= 1.263
+        assert np.all(tn["s.setting.fault_time"] == OFF_GRID["onset"] + 0.25)
+        healthy, _ = run_scenario(sc, ft, 1, draw=dataclasses.replace(d, fault=None))
+        assert not healthy["diag.fault_active"][:-1].any() and ft.controller.fault_time == math.inf
+        run_scenario(sc, controllers["gp-hocbf"], 1, draw=d)  # no detection time: nothing to tell
+    finally:
+        ft.controller.set_run_values(fault_time=1.2)
+    for bad in (-0.1, math.nan, "0.2", True):
+        with pytest.raises(ValueError, match="detection_delay must be a finite number >= 0"):
+            dataclasses.replace(SC, detection_delay=bad)
+
+
+def test_several_faults_in_sequence(controllers):
+    """A draw's fault may be a sequence (a later onset replaces an earlier fault on its inputs): a
+    temporary bias, then a gain loss from inside an interval, in both engines."""
+    import dataclasses
+
+    faults = (ActuatorFault(0.5, bias=0.6, end=1.0), ActuatorFault(1.52, gain=0.7))
+    sc = dataclasses.replace(SC, space={}, realise=None, fault=faults, params={"k": 0.2})
+    d = sc.draw(0)
+    assert d.fault == faults and d.onset == 0.5 and math.isnan(dataclasses.replace(d, fault=None).onset)
+    tp, tn = same_run(sc, controllers["gp-hocbf"], d)
+    assert tn.meta["episodes"] == 4  # from 0.5, from 1.0, the interval holding 1.52, after it
+    theta = tp["fault.theta.u1"][:-1]
+    assert theta[0] == 1.0 and theta[-1] == 0.7
+    with pytest.raises(TypeError, match="fault must be an ActuatorFault, a sequence of them"):
+        dataclasses.replace(SC, fault=[1.0, 2.0])
+    bad = dataclasses.replace(SC, space={}, realise=None, fault=lambda rng: "bias")
+    with pytest.raises(TypeError, match="not an ActuatorFault, a sequence of them or None"):
+        bad.draw(0)

@@ -23,10 +23,15 @@ columns, so :func:`outcome_of` and reports do not care which ran; ``meta['engine
   columns the Python step alone writes (``diag.solve_time``) are absent, ``ctrl.wall_time`` is
   NaN, and the policy's state is in ``s.<name>`` columns;
 * ``"auto"`` — native when it can run (:func:`native_unavailable` is ``None``), else Python.
+
+The native engine builds a controller's policy once (per controller and thread) and the faulted
+plant once per model: rebuild the controller after changing its parameters or GP hyperparameters
+(its run-time values, such as the detection time, are read at every run).
 """
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 import threading
@@ -176,7 +181,7 @@ def run_scenario(
             scenario.dt,
             x0=d.x0,
             faults=d.fault,
-            noise=scenario.noise,
+            noise=copy.copy(scenario.noise),  # its own stream: runs in other threads share the scenario
             seed=d.noise_seed,
             monitors=scenario.safety_functions(),
             learner=controller if _learns_online(controller) else None,
@@ -329,7 +334,7 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
     times[-1] = t_final
     fm = as_fault_model(d.fault, m, system.input_names)
     plant = cached_plant(faulted_model(system) if fm is not None else system, d.params or None)
-    noise = scenario.noise
+    noise = copy.copy(scenario.noise)  # its own stream: runs in other threads share the scenario
     rows = np.zeros((N + 1, n))
     if noise is not None:  # the Python loop's stream: one draw per row, the first at t0
         noise.start(n, np.random.default_rng(np.random.SeedSequence(d.noise_seed)))
