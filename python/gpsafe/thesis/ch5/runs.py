@@ -439,6 +439,11 @@ def run_metrics(traj: Trajectory, setup: PlantSetup) -> dict[str, float]:
     return out
 
 
+def gain_fault(setup: PlantSetup, onset: float) -> ActuatorFault:
+    """The plant's gain fault ``Θ`` from ``onset`` (the Python loop's; the scenario's too)."""
+    return ActuatorFault(onset, gain=setup.theta, name=f"gain@{onset:g}")
+
+
 def run_scenario(
     scenario: str,
     figure: str,
@@ -454,7 +459,7 @@ def run_scenario(
 ) -> ScenarioRun:
     """Every method of the plant under the gain fault ``Θ`` from ``onset`` (detection at the onset
     plus ``setup.detection_delay``)."""
-    fault = ActuatorFault(onset, gain=setup.theta, name=f"gain@{onset:g}")
+    fault = gain_fault(setup, onset)
     t_fault = onset + setup.detection_delay
     return run_methods(
         scenario,

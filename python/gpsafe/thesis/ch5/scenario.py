@@ -20,7 +20,6 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gpsafe.faults import ActuatorFault
 from gpsafe.scenario import Scenario
 
 __all__ = [
@@ -47,6 +46,8 @@ def _setup() -> Any:
 
 def robot_scenario(dt: float = DT) -> Scenario:
     """The robot of Chapter 5 under its gain fault, with the chapter's seed variation as the box."""
+    from gpsafe.thesis.ch5.runs import gain_fault
+
     setup = _setup()
     pm = setup.models
     jx, jy = (float(v) for v in setup.x0_jitter[:2])
@@ -56,11 +57,10 @@ def robot_scenario(dt: float = DT) -> Scenario:
         "dx2": (-jy, jy),
         "onset": (setup.fault_onset - oj, setup.fault_onset + oj),
     }
-    theta = np.asarray(setup.theta, dtype=float).copy()
 
     def realise(v: dict[str, float]) -> dict[str, Any]:
         x0 = np.asarray(pm.x0, dtype=float) + np.array([v["dx1"], v["dx2"], 0.0, 0.0])
-        return {"x0": x0, "fault": ActuatorFault(v["onset"], gain=theta, name=f"gain@{v['onset']:g}")}
+        return {"x0": x0, "fault": gain_fault(setup, v["onset"])}
 
     op = pm.objective_params
     h = ca.substitute(pm.safety["obstacle"], op.symbols, ca.DM(op.vector()))  # the obstacle's centre, radius
