@@ -85,6 +85,7 @@ def test_rows_hold_every_barrier_and_the_report_speaks_of_the_scenario(certified
         assert bool(vio) == any(m[f"violated.{k}"] for k in per)
     text = (out / "report.md").read_text()
     assert load_scenario(SC).seed_text() in text
+    assert "a row's `metrics.native` says which" in text  # the engine rule of the runs
     # per-function rates beside the any-function certificate, recomputed from the rows
     section = text[text.index("## Per safety function") :]
     for (label, name), n in _per_function_counts(df, met).items():

@@ -104,7 +104,11 @@ class ScenarioFamily(Family):
         return method.rpartition(":")[2]
 
     def describe_seeds(self, scenarios: Any) -> str:
-        return " ".join(load_scenario(sc).seed_text() + "." for sc in scenarios)
+        return " ".join(load_scenario(sc).seed_text() + "." for sc in scenarios) + (
+            " Each run is the C++ episode where the controller has a compiled policy, the plant is a "
+            "native model and the fault constant in time, else the Python loop (the same trajectory; "
+            "a row's `metrics.native` says which)."
+        )
 
     # ------------------------------------------------------------------ run on a worker
     def setup(self, plant: str, options: Mapping[str, Any]) -> Any:
