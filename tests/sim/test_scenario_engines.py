@@ -231,3 +231,21 @@ def test_several_faults_in_sequence(controllers):
     bad = dataclasses.replace(SC, space={}, realise=None, fault=lambda rng: "bias")
     with pytest.raises(TypeError, match="not an ActuatorFault, a sequence of them or None"):
         bad.draw(0)
+
+
+def test_a_run_that_fails_is_a_simulation_error_in_both_engines(controllers):
+    """A true plant with a finite escape time: the integrator fails in both engines, as the
+    Python loop's error type."""
+    import dataclasses
+
+    from gpsafe.protocols import SimulationError
+
+    blow = ControlAffineSystem(
+        x, u, ca.vertcat(x[1], 50.0 * x[1] ** 3), ca.vertcat(0, 1), u_bounds=(-2, 2), name="h6_escape"
+    )
+    sc = dataclasses.replace(SC, plant=blow, params={}, space={}, realise=None, x0=[0.0, 1.0], noise=None)
+    for engine in ("python", "native"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            with pytest.raises(SimulationError, match="native engine" if engine == "native" else "plant"):
+                run_scenario(sc, controllers["gp-hocbf"], 0, engine=engine)

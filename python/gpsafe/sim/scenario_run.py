@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from gpsafe.faults.actuator import FaultModel, as_fault_model
+from gpsafe.protocols import SimulationError
 from gpsafe.scenario import Scenario, ScenarioDraw
 from gpsafe.sim.simulate import _describe, run_meta, simulate
 from gpsafe.sim.trajectory import Trajectory
@@ -355,45 +356,50 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
     bias = np.full((N, m), math.nan)
     diag = S = None
     seconds = 0.0
-    for a, b in chunks:
-        fv = _fault_values(fm, float(times[a]), m)
-        if fm is not None:
-            plant.use_params({**d.params, **fv})
-        res = run_native_episode(
-            plant,
-            t_final=(b - a) * dt,
-            dt=dt,
-            x0=X[a],
-            t0=float(times[a]),
-            noise_samples=rows[a:b] if noise is not None else None,
-            s0=s,
-            **args,
-        )
-        seconds += res.seconds
-        if diag is None:
-            diag = np.full((N, len(res.diagnostics)), math.nan)
-            S = np.full((N + 1, res.controller_state.shape[1]), math.nan)
-            S[0] = s
-        X[a + 1 : b + 1] = res.x[1:]
-        U[a:b] = res.u_command
-        diag[a:b] = np.column_stack(list(res.diagnostics.values())) if res.diagnostics else diag[a:b]
-        S[a + 1 : b + 1] = res.controller_state[1:]
-        s = res.controller_state[-1]
-        th = np.array([fv[f"{_FAULT_PARAMS[0]}{i}"] for i in range(m)])
-        bi = np.array([fv[f"{_FAULT_PARAMS[1]}{i}"] for i in range(m)])
-        theta[a:b], bias[a:b] = th, bi
-        UA[a:b] = th * U[a:b] + bi
-        if b - 1 in split:  # a fault starts or ends inside the last interval: its pieces, as simulate
-            k, t_a, t_b = b - 1, float(times[b - 1]), float(times[b])
-            eps = 1e-9 * dt
-            cuts = [c for c in fm.breakpoints(t_a, t_b) if t_a + eps < c < t_b - eps]  # type: ignore[union-attr]
-            plant.reset(X[k], t_a)
-            x, lo = X[k], t_a
-            for hi in [*cuts, t_b]:
-                plant.use_params({**d.params, **_fault_values(fm, lo, m)})
-                x = plant.advance(U[k], hi - lo)
-                lo = hi
-            X[b] = x
+    try:  # the Python loop's error type (no partial rows: the episode keeps none)
+        for a, b in chunks:
+            fv = _fault_values(fm, float(times[a]), m)
+            if fm is not None:
+                plant.use_params({**d.params, **fv})
+            res = run_native_episode(
+                plant,
+                t_final=(b - a) * dt,
+                dt=dt,
+                x0=X[a],
+                t0=float(times[a]),
+                noise_samples=rows[a:b] if noise is not None else None,
+                s0=s,
+                **args,
+            )
+            seconds += res.seconds
+            if diag is None:
+                diag = np.full((N, len(res.diagnostics)), math.nan)
+                S = np.full((N + 1, res.controller_state.shape[1]), math.nan)
+                S[0] = s
+            X[a + 1 : b + 1] = res.x[1:]
+            U[a:b] = res.u_command
+            diag[a:b] = np.column_stack(list(res.diagnostics.values())) if res.diagnostics else diag[a:b]
+            S[a + 1 : b + 1] = res.controller_state[1:]
+            s = res.controller_state[-1]
+            th = np.array([fv[f"{_FAULT_PARAMS[0]}{i}"] for i in range(m)])
+            bi = np.array([fv[f"{_FAULT_PARAMS[1]}{i}"] for i in range(m)])
+            theta[a:b], bias[a:b] = th, bi
+            UA[a:b] = th * U[a:b] + bi
+            if b - 1 in split:  # a fault starts or ends inside the last interval: its pieces, as simulate
+                k, t_a, t_b = b - 1, float(times[b - 1]), float(times[b])
+                eps = 1e-9 * dt
+                cuts = [c for c in fm.breakpoints(t_a, t_b) if t_a + eps < c < t_b - eps]  # type: ignore[union-attr]
+                plant.reset(X[k], t_a)
+                x, lo = X[k], t_a
+                for hi in [*cuts, t_b]:
+                    plant.use_params({**d.params, **_fault_values(fm, lo, m)})
+                    x = plant.advance(U[k], hi - lo)
+                    lo = hi
+                X[b] = x
+    except SimulationError:
+        raise
+    except RuntimeError as exc:
+        raise SimulationError(f"scenario {scenario.name!r}, native engine: {exc}") from exc
     cols: dict[str, np.ndarray] = {"t": times}
     pad = np.full((1, m), math.nan)
     names = [("x", X, system.state_names)]
