@@ -69,3 +69,18 @@ def test_et_ddaftc_learns_online_through_the_scenario_as_in_the_chapter(chapter)
         traj, _ = run_scenario(sc, ctrl, 0)
     _compare(traj, ref)
     assert ctrl.gps[0].n_train_ == runs._metrics(ref, s)["events"] > 0  # the points it learned in the run
+
+
+def test_gp_aftc_under_a_constant_bias_runs_alike_in_both_engines(chapter):
+    """The adaptive law's gains and delayed prediction are controller state: with a constant bias
+    (from inside an interval, ending on the grid) the C++ episode gives the Python loop's run."""
+    from engines import same_run
+
+    from gpsafe.faults import ActuatorFault
+
+    s, _, gp = chapter
+    sc = dataclasses.replace(
+        pendulum_scenario(s.dt), t_final=4.0, goal=None, fault=(ActuatorFault(1.003, bias=0.5, end=2.5),)
+    )
+    _, tn = same_run(sc, gp_aftc(sc, gp), sc.draw(0))
+    assert tn.meta["episodes"] == 3 and tn["s.aftc.k_hat"][-1] != tn["s.aftc.k_hat"][0]
