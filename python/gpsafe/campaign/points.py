@@ -130,7 +130,7 @@ def evaluate_points(tasks: Sequence[Mapping[str, Any]], run_id: str = "") -> lis
             sc = load_scenario(task["scenario"])
             d = sc.draw_at(task["values"], seed=int(task["seed"]))
             row["x0"] = [float(v) for v in d.x0]
-            row["fault_onset"] = float(d.fault.onset) if d.fault is not None else math.nan
+            row["fault_onset"] = d.onset  # the first onset (NaN without a fault; several faults allowed)
             ctrl = SCENARIO_FAMILY.controller(task["scenario"], sc, task["method"], _data(sc, task["seed"]))
             t0 = time.perf_counter()
             traj, out = run_scenario(sc, ctrl, int(task["seed"]), draw=d)
