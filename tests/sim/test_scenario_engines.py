@@ -226,6 +226,12 @@ def test_several_faults_in_sequence(controllers):
     assert tn.meta["episodes"] == 4  # from 0.5, from 1.0, the interval holding 1.52, after it
     theta = tp["fault.theta.u1"][:-1]
     assert theta[0] == 1.0 and theta[-1] == 0.7
+    # a blip starting and ending inside one interval, a gain loss inside the last interval
+    blips = (ActuatorFault(1.01, bias=0.8, end=1.03), ActuatorFault(3.97, gain=0.5))
+    sc2 = dataclasses.replace(sc, fault=blips)
+    tp, tn = same_run(sc2, controllers["gp-hocbf"], sc2.draw(0))
+    assert tn.meta["episodes"] == 2  # cut after the blip; the last interval integrated in pieces
+    assert np.all(tp["fault.bias.u1"][:-1] == 0.0)  # the blip holds at no control instant
     with pytest.raises(TypeError, match="fault must be an ActuatorFault, a sequence of them"):
         dataclasses.replace(SC, fault=[1.0, 2.0])
     bad = dataclasses.replace(SC, space={}, realise=None, fault=lambda rng: "bias")
