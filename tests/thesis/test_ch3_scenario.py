@@ -60,7 +60,9 @@ def test_gp_aftc_through_the_scenario_is_the_chapters_run(chapter):
 
 def test_et_ddaftc_learns_online_through_the_scenario_as_in_the_chapter(chapter):
     s, runner, _ = chapter
-    sc = dataclasses.replace(pendulum_scenario(s.dt), t_final=T_FINAL, goal=None)
+    s = dataclasses.replace(s, t_final=3.0, settle=2.0)  # the first piece of the bias: events fire
+    runner = runs._Runner(runner.models, runner.plant, s, runner.config, None)
+    sc = dataclasses.replace(pendulum_scenario(s.dt), t_final=s.t_final, goal=None)
     kw = dict(L_f=lipschitz_pendulum(), Z_tilde=s.Z_tilde, Zd_tilde=s.Zd_tilde, **runs._online_kw(s, 0.01))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
