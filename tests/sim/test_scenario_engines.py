@@ -255,3 +255,22 @@ def test_a_run_that_fails_is_a_simulation_error_in_both_engines(controllers):
             warnings.simplefilter("ignore", RuntimeWarning)
             with pytest.raises(SimulationError, match="native engine" if engine == "native" else "plant"):
                 run_scenario(sc, controllers["gp-hocbf"], 0, engine=engine)
+
+
+class _CompiledProportional(_Proportional):
+    """A user's controller with its own compiled policy ``(x, t, g) -> (u, diagnostics)`` and no
+    controller state (no ``episode_s0``): the native engine runs it too."""
+
+    def native_episode_args(self):
+        X, T, G = ca.MX.sym("x", 2), ca.MX.sym("t"), ca.MX.sym("g", 0)
+        pol = ca.Function("h6_prop", [X, T, G], [ca.vertcat(1.0 - 2.0 * X[1]), X[0] + T])
+        return {"policy": pol, "diagnostic_names": ["p_plus_t"]}
+
+    def step(self, t, xs):
+        return ControlOutput(np.array([1.0 - 2.0 * xs[1]]), {"p_plus_t": xs[0] + t})
+
+
+def test_a_stateless_user_policy_runs_in_both_engines():
+    d = SC.draw_at(OFF_GRID, seed=4)
+    _, tn = same_run(SC, _CompiledProportional(), d, python_only=())
+    assert tn.meta["episodes"] == 3 and not any(c.startswith("s.") for c in tn.columns)

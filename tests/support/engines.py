@@ -22,7 +22,7 @@ def same_run(sc, ctrl, draw, python_only=("diag.solve_time",)):
     assert (tp.meta["engine"], tn.meta["engine"]) == ("python", "native")
     py, nat = set(tp.columns), set(tn.columns)
     assert py - nat == set(python_only)
-    assert nat - py and all(c.startswith("s.") for c in nat - py)
+    assert all(c.startswith("s.") for c in nat - py)  # the policy's state (if it has one)
     assert np.isnan(tn["ctrl.wall_time"]).all()  # not measured per step in C++
     for c in sorted((py & nat) - {"ctrl.wall_time"}):
         a, b = np.asarray(tp[c], dtype=float), np.asarray(tn[c], dtype=float)

@@ -344,7 +344,7 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
             rows[k] = noise.measure(zero)
     controller.reset()
     args = _policy_args(controller)
-    s = args.pop("s0")
+    s = args.pop("s0", None)
     if "learn" in args:
         raise ValueError("a controller learning online runs in the Python loop")
     chunks, split = _grid_chunks(times, fm, dt)
@@ -372,15 +372,16 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
                 **args,
             )
             seconds += res.seconds
+            diag_names, state_names = list(res.diagnostics), res.controller_state_names
             if diag is None:
                 diag = np.full((N, len(res.diagnostics)), math.nan)
                 S = np.full((N + 1, res.controller_state.shape[1]), math.nan)
-                S[0] = s
+                S[0] = s if s is not None else S[0]
             X[a + 1 : b + 1] = res.x[1:]
             U[a:b] = res.u_command
             diag[a:b] = np.column_stack(list(res.diagnostics.values())) if res.diagnostics else diag[a:b]
             S[a + 1 : b + 1] = res.controller_state[1:]
-            s = res.controller_state[-1]
+            s = res.controller_state[-1] if s is not None else None  # a policy without state: none
             th = np.array([fv[f"{_FAULT_PARAMS[0]}{i}"] for i in range(m)])
             bi = np.array([fv[f"{_FAULT_PARAMS[1]}{i}"] for i in range(m)])
             theta[a:b], bias[a:b] = th, bi
@@ -419,11 +420,11 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
             cols[f"{prefix}.{nm}"] = mat[:, i]
     cols["ctrl.wall_time"] = np.full(N + 1, math.nan)  # not measured per step in C++
     assert diag is not None and S is not None
-    for i, key in enumerate(args["diagnostic_names"]):
+    for i, key in enumerate(diag_names):
         cols[f"diag.{key}"] = np.append(diag[:, i], math.nan)
     for name, v in scenario.safety_values(X).items():
         cols[f"true.{name}"] = v
-    for i, key in enumerate(args["state_names"]):
+    for i, key in enumerate(state_names):
         cols[f"s.{key}"] = S[:, i]
     meta = run_meta(
         "native",
