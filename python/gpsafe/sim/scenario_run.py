@@ -94,7 +94,7 @@ def scenario_plant(scenario: Scenario, draw: ScenarioDraw) -> Any:
     """The true plant of one run: a CVODE plant of the native model (with the draw's parameter
     values), the FMU, or the factory's object.
 
-    The native plant is this thread's cached one (:func:`gpsafe.sim.native.cached_plant`: built
+    The native plant is this thread's cached one (``gpsafe.sim.native.cached_plant``: built
     once per model, the draw's parameter values set on it), so it serves one run at a time."""
     plant = scenario.plant
     if isinstance(plant, ControlAffineSystem):
