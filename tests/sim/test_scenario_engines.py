@@ -143,7 +143,6 @@ def test_auto_says_which_engine_ran_and_why(controllers):
     cases = [
         (factory, ctrl, factory.draw_at(OFF_GRID), "plant factory"),
         (SC, _Proportional(), d, "no compiled policy"),
-        (SC, ctrl, dataclasses.replace(d, fault=waving), "varies in time"),
     ]
     for sc, c, draw, why in cases:
         assert why in native_unavailable(sc, c, draw)
@@ -151,6 +150,9 @@ def test_auto_says_which_engine_ran_and_why(controllers):
         assert traj.meta["engine"] == "python" and why in traj.meta["engine_reason"]
         with pytest.raises(ValueError, match=why):
             run_scenario(sc, c, 0, draw=draw, engine="native")
+    # a fault varying in time: "auto" leaves it to the Python loop, "native" compiles it
+    traj, _ = run_scenario(SC, ctrl, 0, draw=dataclasses.replace(d, fault=waving), engine="auto")
+    assert traj.meta["engine"] == "python" and "varies in time" in traj.meta["engine_reason"]
     with pytest.raises(ValueError, match="engine must be one of"):
         run_scenario(SC, ctrl, 0, engine="C++")
     with pytest.raises(TypeError, match="run_scenario"):
@@ -274,3 +276,29 @@ def test_a_stateless_user_policy_runs_in_both_engines():
     d = SC.draw_at(OFF_GRID, seed=4)
     _, tn = same_run(SC, _CompiledProportional(), d, python_only=())
     assert tn.meta["episodes"] == 3 and not any(c.startswith("s.") for c in tn.columns)
+
+
+def test_faults_varying_in_time_are_compiled_for_the_native_engine(controllers):
+    """A bias ``A cos 3t`` (a numpy callable on the symbol) from inside an interval until an end,
+    then a gain ``0.8 + 0.1 sin t`` (a CasADi expression) on the grid: the C++ episode applies them
+    at each instant as the Python loop does."""
+    import dataclasses
+
+    ts = ca.SX.sym("t")
+    amp = 0.6
+    faults = (
+        ActuatorFault(0.512, bias=lambda t: np.array([amp * np.cos(3 * t)]), end=1.8),
+        ActuatorFault(2.5, gain=0.8 + 0.1 * ca.sin(ts)),
+    )
+    sc = dataclasses.replace(SC, space={}, realise=None, fault=faults, params={"k": 0.1})
+    tp, tn = same_run(sc, controllers["ft-gp-hocbf"], sc.draw(0))
+    assert tn.meta["episodes"] == 4
+    bias, theta = tp["fault.bias.u1"][:-1], tp["fault.theta.u1"][:-1]
+    assert (
+        np.ptp(bias[(tp.t[:-1] > 0.6) & (tp.t[:-1] < 1.8)]) > 0.5 and np.ptp(theta[tp.t[:-1] >= 2.5]) > 0.05
+    )
+    nosym = ActuatorFault(1.0, bias=lambda t: 0.3 if float(t) > 2 else 0.1)
+    with pytest.raises(ValueError, match="not generic arithmetic"):
+        run_scenario(
+            sc, controllers["gp-hocbf"], 0, draw=dataclasses.replace(sc.draw(0), fault=nosym), engine="native"
+        )

@@ -146,6 +146,11 @@ class FaultModel:
         return _Bound(f, idx, gain, bias, math.inf if f.end is None else float(f.end))
 
     # -- evaluation -----------------------------------------------------------------------------
+    def inputs_of(self, i: int) -> np.ndarray:
+        """The actuator indices fault ``i`` (of :attr:`faults`) acts on, in the order of its gain
+        and bias entries."""
+        return self._bound[i].index.copy()
+
     def active(self, t: float) -> np.ndarray:
         """Index (into :attr:`faults`) of the fault applied on each actuator at ``t``; −1 if healthy."""
         which = np.full(self.n_inputs, -1, dtype=int)

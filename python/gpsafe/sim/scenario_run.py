@@ -17,8 +17,10 @@ columns, so :func:`outcome_of` and reports do not care which ran; ``meta['engine
   whose gain and bias are constant runs as parameters of the plant (``f + g b``, ``g Θ``), so
   one compiled plant and policy serve every draw; the episode is cut where the fault changes,
   and an interval a fault onset or end falls inside is integrated in its pieces, as the Python
-  loop does. Not in the native engine: faults varying in time (their C function would be
-  compiled per draw, slower than the Python loop), online learning, and the Python step's Ipopt
+  loop does. A fault varying in time (written in generic arithmetic, as the C++ episode's
+  fault function) is compiled for the draw (~0.3 s; cached on disk, so a replay is free): the
+  native engine runs it, ``"auto"`` leaves it to the Python loop. Not in the native engine:
+  online learning, and the Python step's Ipopt
   retry (reached only when the compiled chain verifies nothing: status ``solver-error``);
   columns the Python step alone writes (``diag.solve_time``) are absent, ``ctrl.wall_time`` is
   NaN, and the policy's state is in ``s.<name>`` columns;
@@ -167,7 +169,7 @@ def run_scenario(
     d = scenario.draw(seed) if draw is None else draw
     tell_detection(scenario, controller, d)
     if engine != "python":
-        why = native_unavailable(scenario, controller, d)
+        why = native_unavailable(scenario, controller, d, compile_faults=engine == "native")
         if why is None:
             traj = _run_native(scenario, controller, d)
             return traj, outcome_of(scenario, traj)
@@ -267,19 +269,22 @@ def _policy_args(controller: Any) -> dict[str, Any]:
     return {**args, "s0": np.asarray(owner.episode_s0, dtype=float).copy()}
 
 
-def native_unavailable(scenario: Scenario, controller: Any, draw: ScenarioDraw | None = None) -> str | None:
+def native_unavailable(
+    scenario: Scenario, controller: Any, draw: ScenarioDraw | None = None, *, compile_faults: bool = False
+) -> str | None:
     """Why the native engine cannot run ``controller`` on ``scenario`` (its draw ``draw``), or
-    ``None`` when it can."""
+    ``None`` when it can; ``compile_faults``: a fault varying in time is compiled for the draw (as
+    ``engine="native"`` does; ``"auto"`` runs it in the Python loop instead)."""
     if not isinstance(scenario.plant, ControlAffineSystem):
         return "the true plant is not a native model (an FMU or a plant factory runs in the Python loop)"
     if not callable(getattr(controller, "native_episode_args", None)):
         return f"the controller ({type(controller).__name__}) has no compiled policy (native_episode_args)"
     if draw is not None and draw.fault is not None:
         fm = as_fault_model(draw.fault, scenario.plant.m, scenario.plant.input_names)
-        if fm is not None and fm.time_varying:
+        if fm is not None and fm.time_varying and not compile_faults:
             return (
                 "the fault's gain or bias varies in time (its C function would be compiled per draw, "
-                "slower than the Python loop)"
+                "slower than the Python loop; engine='native' compiles it)"
             )
     if _learns_online(controller):
         return "the controller learns online (the native engine of a scenario runs no learner)"
@@ -321,6 +326,60 @@ def _fault_values(fm: FaultModel | None, t: float, m: int) -> dict[str, float]:
     return out
 
 
+def _signal(spec: Any, T: Any, k: int, default: float, what: str) -> Any:
+    """A fault's gain or bias (any form :class:`~gpsafe.faults.ActuatorFault` takes) as ``k`` MX
+    entries of the time symbol ``T``; ``ValueError`` when a callable is not generic arithmetic."""
+    import warnings
+
+    import casadi as ca
+
+    if spec is None:
+        return ca.MX(ca.DM.ones(k) * default)
+    if isinstance(spec, (ca.SX, ca.MX)):
+        syms = ca.symvar(spec)
+        fn = ca.Function("signal", syms[:1] or [ca.SX.sym("t")], [ca.densify(ca.vec(spec))])
+        out = fn(T)
+    elif isinstance(spec, ca.Function):
+        out = spec(T)
+    elif callable(spec):
+        try:
+            with warnings.catch_warnings():  # numpy ufuncs on a CasADi symbol: the symbol is wanted
+                warnings.simplefilter("ignore", FutureWarning)
+                raw = spec(T)
+            if isinstance(raw, np.ndarray):
+                raw = ca.vertcat(*[ca.MX(v) for v in raw.ravel().tolist()])
+            out = ca.MX(raw)
+        except Exception as exc:
+            raise ValueError(
+                f"the fault's {what} {spec!r} is not generic arithmetic on a CasADi symbol ({exc}): "
+                "it runs in the Python loop (engine='python' or 'auto')"
+            ) from exc
+    else:
+        out = ca.MX(ca.DM(np.asarray(spec, dtype=float).reshape(-1)))
+    if out.numel() == 1 and k > 1:
+        out = ca.repmat(out, k, 1)
+    return out
+
+
+def _fault_function(fm: FaultModel, t: float, m: int) -> Any:
+    """``(t, u) -> Θ(t) u + Δu(t)`` of the faults active at ``t`` (the episode piece's, in which
+    the active set does not change), for the C++ episode."""
+    import casadi as ca
+
+    T, Uin = ca.MX.sym("t"), ca.MX.sym("u", m)
+    out = [Uin[i] for i in range(m)]
+    which = fm.active(t)
+    for f_i in sorted(set(which[which >= 0].tolist())):
+        fault = fm.faults[f_i]
+        idx = fm.inputs_of(f_i).tolist()
+        gain = _signal(fault.gain, T, len(idx), 1.0, "gain")
+        bias = _signal(fault.bias, T, len(idx), 0.0, "bias")
+        for j, i in enumerate(idx):
+            if which[i] == f_i:
+                out[i] = gain[j] * Uin[i] + bias[j]
+    return ca.Function("scenario_fault", [T, Uin], [ca.vertcat(*out)], ["t", "u"], ["u_F"])
+
+
 def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Trajectory:
     """One run in the C++ episode (module doc), as the Trajectory the Python loop writes."""
     from gpsafe.sim.episode import run_native_episode
@@ -348,6 +407,7 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
     if "learn" in args:
         raise ValueError("a controller learning online runs in the Python loop")
     chunks, split = _grid_chunks(times, fm, dt)
+    varying = fm is not None and fm.time_varying
     X = np.full((N + 1, n), math.nan)
     X[0] = d.x0
     U = np.full((N, m), math.nan)
@@ -359,7 +419,11 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
     try:  # the Python loop's error type (no partial rows: the episode keeps none)
         for a, b in chunks:
             fv = _fault_values(fm, float(times[a]), m)
-            if fm is not None:
+            fault_fn = None
+            if varying:  # the episode applies it at every instant; the plant stays healthy
+                plant.use_params(d.params or None)
+                fault_fn = _fault_function(fm, float(times[a]), m)
+            elif fm is not None:
                 plant.use_params({**d.params, **fv})
             res = run_native_episode(
                 plant,
@@ -369,6 +433,7 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
                 t0=float(times[a]),
                 noise_samples=rows[a:b] if noise is not None else None,
                 s0=s,
+                fault=fault_fn,
                 **args,
             )
             seconds += res.seconds
@@ -382,10 +447,13 @@ def _run_native(scenario: Scenario, controller: Any, d: ScenarioDraw) -> Traject
             diag[a:b] = np.column_stack(list(res.diagnostics.values())) if res.diagnostics else diag[a:b]
             S[a + 1 : b + 1] = res.controller_state[1:]
             s = res.controller_state[-1] if s is not None else None  # a policy without state: none
-            th = np.array([fv[f"{_FAULT_PARAMS[0]}{i}"] for i in range(m)])
-            bi = np.array([fv[f"{_FAULT_PARAMS[1]}{i}"] for i in range(m)])
-            theta[a:b], bias[a:b] = th, bi
-            UA[a:b] = th * U[a:b] + bi
+            if varying:  # what simulate logs: the fault at each instant
+                for k in range(a, b):
+                    theta[k], bias[k] = fm.gain_bias(float(times[k]))  # type: ignore[union-attr]
+            else:
+                theta[a:b] = [fv[f"{_FAULT_PARAMS[0]}{i}"] for i in range(m)]
+                bias[a:b] = [fv[f"{_FAULT_PARAMS[1]}{i}"] for i in range(m)]
+            UA[a:b] = theta[a:b] * U[a:b] + bias[a:b]
             if b - 1 in split:  # a fault starts or ends inside the last interval: its pieces, as simulate
                 k, t_a, t_b = b - 1, float(times[b - 1]), float(times[b])
                 eps = 1e-9 * dt
