@@ -1,7 +1,8 @@
 """The Chapter 3 pendulum as a library Scenario (issue 23): GP-AFTC on the chapter's main offline GP
 and ET-DDAFTC learning online, through ``run_scenario``, are the chapter's own runs (its start, its
 two-piece bias schedule, its laws); the bias varies in time, so ``engine="auto"`` runs the Python
-loop and says why; the goal is the chapter's tracking criterion."""
+loop and says why, ``engine="native"`` compiles it and gives the same run; the goal is the
+chapter's tracking criterion."""
 
 from __future__ import annotations
 
@@ -56,6 +57,10 @@ def test_gp_aftc_through_the_scenario_is_the_chapters_run(chapter):
     assert traj.meta["engine"] == "python" and "varies in time" in traj.meta["engine_reason"]
     m = runs._metrics(ref, s)
     assert out.goal == (m["e_ult"] <= s.tolerance) and not out.violated
+    from engines import same_run
+
+    _, tn = same_run(sc, gp_aftc(sc, gp), d)  # engine="native": the bias schedule compiled for the draw
+    assert tn.meta["episodes"] == 3  # healthy, 0.5 cos t from 1 s, 0.3 cos t from 7.5 s (on the grid)
 
 
 def test_et_ddaftc_learns_online_through_the_scenario_as_in_the_chapter(chapter):

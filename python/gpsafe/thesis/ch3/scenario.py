@@ -10,7 +10,8 @@ the tracking run is random; a seed varies the offline data (``collect``: the cha
 say the state stays in the region its GP data cover (``|z1|, |z2| ≤ 5``, the model's ``x_region``).
 
 The bias varies in time, so :func:`gpsafe.sim.run_scenario` runs it in the Python loop under
-``engine="auto"`` (a C function of each draw's fault would be compiled per run).
+``engine="auto"``; ``engine="native"`` compiles it (once: it is the same in every draw) for the
+C++ episode.
 
     gpsafe campaign out/pendulum --scenarios gpsafe.thesis.ch3.scenario:pendulum_scenario \\
         --methods gpsafe.thesis.ch3.scenario:gp_aftc gpsafe.thesis.ch3.scenario:et_ddaftc --seeds 20
