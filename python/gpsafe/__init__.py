@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "safety_filter": "gpsafe.control.methods.short_path",
     "Barrier": "gpsafe.control.methods.short_path",
+    "BarrierFamily": "gpsafe.control.methods.short_path",
     "BarrierFilter": "gpsafe.control.methods.short_path",
     "ControlAffineSystem": "gpsafe.systems",
 }

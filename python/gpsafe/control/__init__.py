@@ -17,6 +17,7 @@ from gpsafe.control.composition.blocks import (
     CompoundGPCone,
     CompoundGPRows,
     GPResidual,
+    HOCBFFamilyRows,
     HOCBFRow,
     Modifier,
     RobustVertices,
@@ -24,7 +25,7 @@ from gpsafe.control.composition.blocks import (
 from gpsafe.control.composition.controller import SafeController
 from gpsafe.control.composition.laws import BrakingLaw, Goal, QuadraticCost, linear_feedback
 from gpsafe.control.methods.registry import MethodInfo, available, make, register
-from gpsafe.control.methods.short_path import Barrier, BarrierFilter, safety_filter
+from gpsafe.control.methods.short_path import Barrier, BarrierFamily, BarrierFilter, safety_filter
 from gpsafe.control.program.diagnostics import ConeDiagnostics, cone_diagnostics
 from gpsafe.control.program.filter import (
     INFEASIBLE_FALLBACK,
@@ -49,6 +50,7 @@ __all__ = [
     "SOLVERS",
     "SOLVER_ERROR",
     "Barrier",
+    "BarrierFamily",
     "BarrierFilter",
     "BiasMargin",
     "Block",
@@ -61,6 +63,7 @@ __all__ = [
     "FilterResult",
     "GPResidual",
     "Goal",
+    "HOCBFFamilyRows",
     "HOCBFRow",
     "LinearConstraint",
     "MethodInfo",

@@ -10,6 +10,8 @@ constraints (``on=``).  All data are in the filter's convention ``a + bᵀu (+ �
 block                       constraint                                                 thesis
 ==========================  ========================================================  ==============
 :class:`HOCBFRow`           ``a(x) + b(x) u ≥ 0`` (nominal HOCBF)                      (4.3), (6.3)
+:class:`HOCBFFamilyRows`    one such row per member of a :class:`~gpsafe.barriers.HOCBFFamily`
+                            (data ``θ_i`` run-time values of the controller)            (4.3), (6.3)
 :class:`CLFRow`             ``−(L_fV + L_gV u + ξ(V)) + δ ≥ 0`` (slack ``δ``)          (4.4), (4.14b)
 :class:`GPResidual`         + ``sign·μ − ψσ`` of any GP with ``predict`` (modifier)    (4.14), GP-SK
 :class:`CompoundGPCone`     compound-GP cone, thesis or joint bound                    (6.19)
@@ -34,7 +36,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from gpsafe.barriers import CLF, HOCBF, compile_true_terms
+from gpsafe.barriers import CLF, HOCBF, HOCBFFamily, compile_true_terms
 from gpsafe.control.composition.context import StepContext, learner_of, nonneg_sqrt
 from gpsafe.control.program.filter import ConeConstraint, LinearConstraint, Slack
 
@@ -45,6 +47,7 @@ __all__ = [
     "CompoundGPCone",
     "CompoundGPRows",
     "GPResidual",
+    "HOCBFFamilyRows",
     "HOCBFRow",
     "Modifier",
     "RobustVertices",
@@ -74,6 +77,10 @@ class Block:
 
     def gps(self) -> list[Any]:
         """The learners whose posteriors this block reads."""
+        return []
+
+    def families(self) -> list[HOCBFFamily]:
+        """The barrier families whose data (run-time values of the controller) this block reads."""
         return []
 
     def constraints(self) -> list[LinearConstraint | ConeConstraint]:
@@ -132,6 +139,36 @@ class HOCBFRow(Block):
 
     def write(self, ctx: StepContext) -> dict[str, dict[str, Any]]:
         return {self.name: _barrier_row(ctx, self.barrier)}
+
+
+class HOCBFFamilyRows(Block):
+    """One nominal HOCBF row ``a(x, θ_i) + b(x, θ_i) u ≥ 0`` per member ``i`` of a
+    :class:`~gpsafe.barriers.HOCBFFamily`: the family's one term function mapped over its data
+    columns, which the controller reads from its run-time values (``set_run_values(<name>=data)``),
+    so new data need no rebuild.  Constraint ``i`` is named ``"<name>[i]"``."""
+
+    def __init__(self, family: HOCBFFamily, name: str | None = None) -> None:
+        if not isinstance(family, HOCBFFamily):
+            raise TypeError(f"family must be an HOCBFFamily, got {type(family).__name__}")
+        self.family = family
+        self.name = name or family.name
+
+    def families(self) -> list[HOCBFFamily]:
+        return [self.family]
+
+    def constraints(self) -> list[LinearConstraint | ConeConstraint]:
+        return [LinearConstraint(f"{self.name}[{i}]") for i in range(self.family.k)]
+
+    def write(self, ctx: StepContext) -> dict[str, dict[str, Any]]:
+        _, _, a, b = ctx.family_terms(self.family)
+        out = {}
+        for i in range(self.family.k):
+            bi = b[:, i]
+            out[f"{self.name}[{i}]"] = {"a": a[i], "b": bi, "b_nominal": bi, "residual_sign": 1.0}
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "family": self.family.name, "k": self.family.k, "r": self.family.r}
 
 
 class CLFRow(Block):

@@ -11,7 +11,9 @@ expressions are evaluated numerically by the Python step and compiled into the C
 * ``k`` — run-time settings that are not state (e.g. the fault detection time), numbers in the
   Python step and constants in a compiled policy;
 * :meth:`StepContext.terms` — the barrier and CLF terms (:func:`gpsafe.barriers.compile_terms`) at
-  ``x`` with the current parameter values.
+  ``x`` with the current parameter values;
+* :meth:`StepContext.family_terms` — a barrier family's terms at ``x`` for its data, which are
+  run-time values in ``k`` (entries ``"<family>[i,j]"``), so new data need no rebuild.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ class StepContext:
         self.lb, self.ub = (np.asarray(v, dtype=float) for v in u_bounds)
         self._terms_fn = terms
         self._terms: dict[str, ca.SX] | None = None
+        self._family_terms: dict[int, tuple[ca.SX, ca.SX, ca.SX, ca.SX]] = {}
         self.u_ref: ca.SX = ca.SX.zeros(self.m)
         #: data written so far by the constraint blocks, by constraint name (modifiers read it)
         self.rows: dict[str, dict[str, Any]] = {}
@@ -127,6 +130,23 @@ class StepContext:
         if name not in terms:
             raise KeyError(f"no term {name!r}; known: {sorted(terms)}")
         return terms[name]
+
+    def family_data(self, family: Any) -> ca.SX:
+        """The data of ``family`` (an :class:`~gpsafe.barriers.HOCBFFamily`) as a d×k SX of the
+        run-time values ``k``: column ``i`` is member ``i``'s ``θ``."""
+        first = f"{family.name}[0,0]"
+        if first not in self.knob_names:
+            raise KeyError(f"barrier family {family.name!r} has no run-time data in this controller")
+        o = self.knob_names.index(first)
+        return ca.reshape(self.k[o : o + family.k * family.d], family.d, family.k)
+
+    def family_terms(self, family: Any) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        """``(h (1×k), beta (r×k), a (1×k), b (m×k))`` of every member of ``family`` at ``x``
+        (one mapped call, built once per context)."""
+        key = id(family)
+        if key not in self._family_terms:
+            self._family_terms[key] = family.terms(self.x, self.family_data(family))
+        return self._family_terms[key]
 
     def posterior(self, gp: Any) -> tuple[ca.SX, ca.SX]:
         """Mean (P column) and covariance (P×P) of learner ``gp`` at the measured state."""

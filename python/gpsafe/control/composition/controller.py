@@ -31,7 +31,8 @@ import numpy as np
 
 from gpsafe._checks import real_seconds, real_vector, user_stacklevel
 from gpsafe._interrupt import interrupt_safe
-from gpsafe.barriers import CLF, HOCBF, compile_terms
+from gpsafe.barriers import CLF, HOCBF, HOCBFFamily, compile_terms
+from gpsafe.barriers.family import family_data
 from gpsafe.control.composition.blocks import Block, Modifier
 from gpsafe.control.composition.context import Learner, StepContext, learner_of
 from gpsafe.control.composition.laws import Goal, QuadraticCost
@@ -229,9 +230,20 @@ class SafeController:
             raise ValueError("one CLF per controller")
         self.barriers = hocbfs
         self.clf = clfs[0] if clfs else None
+        #: barrier families (:class:`~gpsafe.barriers.HOCBFFamily`): their data are run-time values
+        self.families: list[HOCBFFamily] = []
+        for b in self.blocks:
+            for fam in b.families():
+                if not any(f is fam for f in self.families):
+                    self.families.append(fam)
+        taken = [o.name for o in hocbfs] + ([self.clf.name] if self.clf is not None else [])
+        for fam in self.families:
+            if fam.name in taken:
+                raise ValueError(f"two barriers/families share the name {fam.name!r}")
+            taken.append(fam.name)
         self.terms = (
             compile_terms(system, hocbfs, self.clf, params=params, name=f"{name}_terms")
-            if hocbfs or clfs
+            if hocbfs or clfs or self.families
             else None
         )
         learners: list[Learner] = []
@@ -262,8 +274,17 @@ class SafeController:
         self.s = self.s0.copy()
         self._warned: set[str] = set()  # what check_state warned of in this episode (once each)
         self._singular_idx: list[tuple[HOCBF, int, int, slice]] | None = None
-        self.knob_names = ("fault_time", "fault_time_tol")
-        self.k = np.array([_finite_time(self.fault_time), self.fault_time_tol])
+        knobs = ["fault_time", "fault_time_tol"]
+        values = [np.array([_finite_time(self.fault_time), self.fault_time_tol])]
+        #: where each family's data sit in ``k`` (row-major ``(k, d)``)
+        self._family_slices: dict[str, tuple[slice, tuple[int, int]]] = {}
+        for fam in self.families:
+            o = len(knobs)
+            knobs += [f"{fam.name}[{i},{j}]" for i in range(fam.k) for j in range(fam.d)]
+            values.append(fam.data.reshape(-1))
+            self._family_slices[fam.name] = (slice(o, len(knobs)), (fam.k, fam.d))
+        self.knob_names = tuple(knobs)
+        self.k = np.concatenate(values)
 
         # -- the program --------------------------------------------------------------------------
         slacks = []
@@ -293,7 +314,13 @@ class SafeController:
             backup=self._backup_value if backup is not None else None,
             diagnostics=cone_diagnostics and any(isinstance(c, ConeConstraint) for c in progs),
             name=_program_name(
-                self.m, progs, slacks, cost is None, solver, tol, backup is not None, cone_diagnostics
+                self.m,
+                _structure(progs, slacks),
+                cost is None,
+                solver,
+                tol,
+                backup is not None,
+                cone_diagnostics,
             ),
         )
         if cost is not None:
@@ -377,6 +404,10 @@ class SafeController:
             beta = ctx.term(f"{bar.name}.beta")
             for i in range(beta.numel()):
                 pre_diag.append((f"beta_{i}" if single else f"{bar.name}.beta_{i}", beta[i]))
+        for fam in self.families:  # one vector per level: entry i is member i's
+            fbeta = ctx.family_terms(fam)[1]
+            for i in range(fam.r):
+                pre_diag.append((f"{fam.name}.beta_{i}", ca.vec(fbeta[i, :])))
         if self.cost is None:
             uref_diag = ca.fmin(ca.fmax(u_ref, ca.DM(self.lb)), ca.DM(self.ub))
         else:
@@ -532,14 +563,19 @@ class SafeController:
         self.online.add(self, np.asarray(flags, dtype=float).ravel(), np.asarray(points, dtype=float).ravel())
 
     def set_run_values(self, **values: Any) -> None:
-        """Set run-time values by name — ``knob_names``: ``fault_time`` (the detection time;
-        ``None``: only after :meth:`detect`, ``-inf``: from the start) and ``fault_time_tol`` — for
-        the Python step and the C++ episode alike (both read ``k``); no rebuild."""
-        unknown = set(values) - set(self.knob_names)
+        """Set run-time values by name — ``fault_time`` (the detection time; ``None``: only after
+        :meth:`detect`, ``-inf``: from the start), ``fault_time_tol``, and the data of each barrier
+        family by the family's name (a ``(k, d)`` array, finite, of the shape it was built with) —
+        for the Python step and the C++ episode alike (both read ``k``); no rebuild."""
+        known = ["fault_time", "fault_time_tol", *self._family_slices]
+        unknown = set(values) - set(known)
         if unknown:
-            raise KeyError(
-                f"unknown run-time value(s) {sorted(unknown)}; known: {', '.join(self.knob_names)}"
-            )
+            raise KeyError(f"unknown run-time value(s) {sorted(unknown)}; known: {', '.join(known)}")
+        checked = {
+            fname: family_data(values[fname], f"run-time value {fname!r} (barrier family data)", shape)
+            for fname, (_, shape) in self._family_slices.items()
+            if fname in values
+        }  # every family checked before anything is written
         if "fault_time" in values:
             ft = values["fault_time"]
             if ft is not None and (
@@ -561,6 +597,22 @@ class SafeController:
                 raise ValueError(f"fault_time_tol must be finite and >= 0, got {tol!r}")
             self.fault_time_tol = float(tol)
             self.k[1] = self.fault_time_tol
+        for fname, arr in checked.items():
+            self.k[self._family_slices[fname][0]] = arr.reshape(-1)
+
+    def run_value(self, name: str) -> Any:
+        """The current run-time value ``name`` (see :meth:`set_run_values`); a family's data as a
+        ``(k, d)`` copy."""
+        if name in self._family_slices:
+            sl, shape = self._family_slices[name]
+            return self.k[sl].reshape(shape).copy()
+        if name == "fault_time":
+            return self.fault_time
+        if name == "fault_time_tol":
+            return self.fault_time_tol
+        raise KeyError(
+            f"unknown run-time value {name!r}; known: fault_time, fault_time_tol, {', '.join(self._family_slices)}"
+        )
 
     def detect(self, t: float) -> None:
         """Report a fault detection at ``t`` (Algorithm 4.1): the FT terms apply from now on."""
@@ -857,6 +909,18 @@ def _finite_time(t: float) -> float:
     """A detection time as a finite number (the episode state must be finite): ``±inf`` (never /
     from the start) become ``±1e300``, which no simulated time reaches."""
     return float(np.clip(t, -1e300, 1e300))
+
+
+def _structure(progs: Sequence[Any], slacks: Sequence[Any]) -> tuple[Any, ...]:
+    """The program's shape without its names (names are not in the generated C): the kind, rows
+    and slack index of each constraint, and the number of slacks — so k rows named ``o0 …`` and a
+    family's ``obstacle[0] …`` share one compiled library."""
+    index = {sl.name: j for j, sl in enumerate(slacks)}
+    shape = tuple(
+        (type(c).__name__, getattr(c, "rows", None), index.get(getattr(c, "slack", None) or ""))
+        for c in progs
+    )
+    return (shape, len(slacks))
 
 
 def _program_name(*structure: Any) -> str:

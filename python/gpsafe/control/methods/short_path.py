@@ -26,13 +26,14 @@ import casadi as ca
 import numpy as np
 
 from gpsafe._checks import real_seconds, real_vector
-from gpsafe.barriers import CLF, HOCBF
+from gpsafe.barriers import CLF, HOCBF, HOCBFFamily
 from gpsafe.control.composition.blocks import (
     BiasMargin,
     Block,
     CLFRow,
     CompoundGPCone,
     GPResidual,
+    HOCBFFamilyRows,
     HOCBFRow,
     RobustVertices,
 )
@@ -42,7 +43,14 @@ from gpsafe.status import Status
 
 _OPTIMAL_CODE = Status.OPTIMAL.code
 
-__all__ = ["Barrier", "BarrierFilter", "compose_barriers", "safety_filter", "short_path_methods"]
+__all__ = [
+    "Barrier",
+    "BarrierFamily",
+    "BarrierFilter",
+    "compose_barriers",
+    "safety_filter",
+    "short_path_methods",
+]
 
 
 def short_path_methods() -> dict[str, tuple[str, bool]]:
@@ -69,7 +77,28 @@ class Barrier:
     relative_degree: int | None = None
 
 
-def _as_barriers(h: Any) -> dict[str, Barrier]:
+@dataclass
+class BarrierFamily:
+    """k safety functions of one form, ``h(x, θ_i) ≥ 0`` for each row ``θ_i`` of ``data``
+    (``(k, d)``: e.g. k disc obstacles ``[c_x, c_y, r]``), compiled once as ONE term function mapped
+    over the rows; the rows are run-time values, so moving obstacles need no rebuild::
+
+        obstacles = BarrierFamily(lambda x, c: (x[0] - c[0])**2 + (x[1] - c[1])**2 - c[2]**2, data)
+        safe = safety_filter(system, {"obstacle": obstacles}, alphas=[1.0, 2.0])
+        safe.set_run_values(obstacle=moved)  # same compiled filter, new centres
+
+    ``h(x, theta)`` returns a scalar SX (``theta``: a column of ``d`` symbols); ``alphas`` and
+    ``relative_degree`` as for :class:`Barrier` (one for every member; the relative degree is detected
+    at the first row).  Member ``i`` of family ``"obstacle"`` is ``"obstacle[i]"`` in margins and
+    :meth:`BarrierFilter.h`.  Methods: ``hocbf`` and ``ft-hocbf``."""
+
+    h: Callable[[Any, Any], Any]
+    data: Any
+    alphas: Any = None
+    relative_degree: int | None = None
+
+
+def _as_barriers(h: Any) -> dict[str, Barrier | BarrierFamily]:
     if isinstance(h, Mapping):
         items = list(h.items())
     elif isinstance(h, (list, tuple)):
@@ -78,13 +107,13 @@ def _as_barriers(h: Any) -> dict[str, Barrier]:
         items = [("h", h)]
     if not items:
         raise ValueError("give at least one safety function h")
-    out: dict[str, Barrier] = {}
+    out: dict[str, Barrier | BarrierFamily] = {}
     for name, spec in items:
         if not isinstance(name, str) or not name.isidentifier():
             raise ValueError(f"barrier names must be identifiers, got {name!r}")
         if spec is None:
             raise ValueError(f"barrier {name!r}: h is None")
-        out[name] = spec if isinstance(spec, Barrier) else Barrier(spec)
+        out[name] = spec if isinstance(spec, (Barrier, BarrierFamily)) else Barrier(spec)
     return out
 
 
@@ -133,8 +162,9 @@ def safety_filter(
         The (nominal) :class:`~gpsafe.systems.ControlAffineSystem`, with finite input bounds.
     h:
         A safety function (SX of ``system.x`` or a callable ``x -> SX``), a list of them, or a
-        mapping ``name -> h`` (or ``name ->`` :class:`Barrier` for per-barrier options). The
-        relative degree of each is detected.
+        mapping ``name -> h`` (or ``name ->`` :class:`Barrier` for per-barrier options, or
+        ``name ->`` :class:`BarrierFamily` for k barriers of one form whose data are run-time
+        values). The relative degree of each is detected.
     method:
         A registered method composed per barrier
         (:func:`~gpsafe.control.methods.short_path.short_path_methods`): ``hocbf``,
@@ -238,9 +268,25 @@ def compose_barriers(
         raise TypeError(f"{method} requires psi_f= and psi_g= (the confidence multipliers of the cone)")
 
     blocks: list[Block] = []
-    barriers: dict[str, HOCBF] = {}
+    barriers: dict[str, HOCBF | HOCBFFamily] = {}
     for bname, spec in specs.items():
         al = spec.alphas if spec.alphas is not None else alpha_of[bname]
+        if isinstance(spec, BarrierFamily):
+            if kind != "nominal":
+                raise ValueError(
+                    f"barrier family {bname!r}: a BarrierFamily is composed by hocbf and ft-hocbf, not by "
+                    f"{method} (give its members as separate barriers for that method)"
+                )
+            if gp_of[bname] is not None:
+                raise ValueError(f"{method} uses no GP; got one for barrier family {bname!r}")
+            fam = HOCBFFamily(
+                system, spec.h, spec.data, al, relative_degree=spec.relative_degree, params=params, name=bname
+            )
+            barriers[bname] = fam
+            blocks.append(HOCBFFamilyRows(fam))
+            if ft:
+                blocks.append(BiasMargin(float(du_max), bname))  # type: ignore[arg-type]
+            continue
         bar = HOCBF(system, spec.h, al, relative_degree=spec.relative_degree, params=params, name=bname)
         barriers[bname] = bar
         g = spec.gp if spec.gp is not None else gp_of[bname]
@@ -291,7 +337,7 @@ class BarrierFilter:
     :meth:`info` the summary (status, intervention, barrier values)."""
 
     def __init__(self, controller: SafeController, barriers: Mapping[str, HOCBF], params: Any = None) -> None:
-        if not barriers or controller.terms is None:
+        if not (barriers or controller.families) or controller.terms is None:
             raise ValueError("a BarrierFilter needs a controller with at least one barrier")
         if controller.cost is not None or controller.law is not None:
             raise ValueError(
@@ -301,6 +347,8 @@ class BarrierFilter:
         #: and the deployment run)
         self.controller = controller
         self.barriers = dict(barriers)
+        #: barrier families by name (their data: :meth:`set_run_values`)
+        self.families = {f.name: f for f in controller.families}
         self.m, self.n = controller.m, controller.n
         self._last: ControlOutput | None = None
         self._snap: tuple[np.ndarray, np.ndarray, float] | None = None  # a lean call's (u, diagnostics)
@@ -309,14 +357,21 @@ class BarrierFilter:
         self._lean = not controller.filter.diagnostics
         x = controller.system.x
         pset = controller.terms.params  # system parameters, then the barriers' own
-        hs = ca.vertcat(*[b.h for b in self.barriers.values()])
-        self._h = ca.Function("h", [x, pset.symbols], [hs])
+        hs = [b.h for b in self.barriers.values()]
+        self._h_names = list(self.barriers)
+        K = ca.SX.sym("k", controller.k.size)  # the run-time values: a family's data
+        for fam in self.families.values():
+            sl, _ = controller._family_slices[fam.name]
+            hs.append(ca.vec(fam.terms(x, ca.reshape(K[sl], fam.d, fam.k))[0]))
+            self._h_names += fam.member_names
+        self._h = ca.Function("h", [x, pset.symbols, K], [ca.vertcat(*hs)])
         self._p = controller.terms.z[controller.terms.n_x :].copy()
         # h(x) through a buffer: one evaluation on preallocated arrays (a plain call costs ~60 us)
-        self._hx, self._hv = np.zeros(self.n), np.zeros(len(self.barriers))
+        self._hx, self._hv = np.zeros(self.n), np.zeros(len(self._h_names))
         self._hbuf, self._hgo = self._h.buffer()
         self._hbuf.set_arg(0, memoryview(self._hx))
         self._hbuf.set_arg(1, memoryview(self._p))
+        self._hbuf.set_arg(2, memoryview(controller.k))  # read live: set_run_values writes it in place
         self._hbuf.set_res(0, memoryview(self._hv))
 
     # -- the short call -------------------------------------------------------------------------
@@ -431,6 +486,16 @@ class BarrierFilter:
         """Report a fault detection at ``t``: the ``ft-`` margins apply from then on."""
         self.controller.detect(t)
 
+    def set_run_values(self, **values: Any) -> None:
+        """Run-time values by name, no rebuild (:meth:`SafeController.set_run_values`): a barrier
+        family's data (``obstacle=data``, the ``(k, d)`` shape it was built with), ``fault_time``,
+        ``fault_time_tol``; the next call, :meth:`h` and the C++ episode's arguments use them."""
+        self.controller.set_run_values(**values)
+
+    def run_value(self, name: str) -> Any:
+        """The current run-time value ``name`` (a family's data as a ``(k, d)`` copy)."""
+        return self.controller.run_value(name)
+
     def observe(self, t: float, x: np.ndarray, u_applied: np.ndarray, x_next: np.ndarray, dt: float) -> None:
         """Learner hook, passed to the controller (online learning, when it has some)."""
         self.controller.observe(t, x, u_applied, x_next, dt)
@@ -449,7 +514,7 @@ class BarrierFilter:
             raise ValueError(f"non-finite state x = {xv}: h not evaluated")
         self._hx[:] = xv
         self._hgo()
-        return dict(zip(self.barriers, self._hv.tolist(), strict=True))
+        return dict(zip(self._h_names, self._hv.tolist(), strict=True))
 
     @property
     def status(self) -> Status | None:
@@ -488,5 +553,8 @@ class BarrierFilter:
         return self.controller.describe()
 
     def __repr__(self) -> str:
-        rd = ", ".join(f"{n} (r={b.r})" for n, b in self.barriers.items())
+        rd = ", ".join(
+            [f"{n} (r={b.r})" for n, b in self.barriers.items()]
+            + [f"{n}[0..{f.k - 1}] (r={f.r})" for n, f in self.families.items()]
+        )
         return f"BarrierFilter({self.controller.method!r}, barriers: {rd})"
