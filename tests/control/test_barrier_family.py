@@ -229,3 +229,34 @@ def test_k200_family_against_the_independent_reference():
         optimal += 1
         active += int(np.abs(u - u_ref).max() > 1e-6)
     assert optimal >= 4 and active > 0
+
+
+def test_a_cached_program_is_loaded_without_building_or_generating(monkeypatch, tmp_path):
+    """The second filter of one structure loads the library recorded under its structural key: no
+    program graph is built and no C generated (both now raise); its answers are the first one's,
+    and its graph for an embedding policy (``symbolic``) is built on demand.  Another structure
+    (a tolerance) is another key."""
+    from gpsafe import _cc
+    from gpsafe.control import LinearConstraint, SafetyFilter, Tolerances
+
+    monkeypatch.setenv("GPSAFE_CACHE_DIR", str(tmp_path))
+    rows = [LinearConstraint(f"r{i}") for i in range(3)]
+    first = SafetyFilter(2, rows, (-1.0, 1.0), name="cached_struct")
+    solver_fn = filter_module.SafetyFilter._solver_fn
+
+    def refuse(*args, **kw):
+        raise AssertionError("generated again")
+
+    monkeypatch.setattr(filter_module.SafetyFilter, "_solver_fn", refuse)
+    monkeypatch.setattr(_cc, "casadi_source", refuse)
+    again = SafetyFilter(2, rows, (-1.0, 1.0), name="cached_struct")
+    assert again.source == first.source
+    vals = {"u_ref": [0.9, -0.8], "r0.a": 0.2, "r0.b": [-1.0, 0.0], "r1.a": 0.5, "r1.b": [0.3, 1.0]}
+    r1, r2 = first.solve(vals), again.solve(vals)
+    assert r2.status == "optimal" and np.array_equal(r1.u, r2.u)
+    with pytest.raises(AssertionError, match="generated again"):
+        SafetyFilter(2, rows, (-1.0, 1.0), name="cached_struct", tol=Tolerances(max_iter=77))
+    monkeypatch.setattr(filter_module.SafetyFilter, "_solver_fn", solver_fn)
+    sol = again.symbolic(again.pack_symbolic())
+    fn = ca.Function("f", [], [sol["u"]])
+    np.testing.assert_allclose(np.asarray(fn()["o0"]).ravel(), r1.u, rtol=0, atol=1e-12)

@@ -40,7 +40,7 @@ import numpy as np
 
 from gpsafe._checks import real_array
 from gpsafe._interrupt import interrupt_safe
-from gpsafe.control.program._codegen import CompileError, compile_functions
+from gpsafe.control.program._codegen import CompileError, compile_functions, load_cached, structural_key
 from gpsafe.control.program.conic import conic_solver
 from gpsafe.control.program.diagnostics import ConeDiagnostics, cone_diagnostics
 from gpsafe.status import Status
@@ -388,6 +388,7 @@ class SafetyFilter:
 
         self._build()
         self.source: Any = None
+        self._graph_fns: tuple[ca.Function, ca.Function, ca.Function] | None = None
         self._fast = self._make_programs(solver, compile)
         self._reference: tuple[_Program, _Program] | None = self._fast if solver == "ipopt" else None
         self._ftol = self.tol.feasibility
@@ -501,12 +502,22 @@ class SafetyFilter:
             F = L.sx(p, "F")
         Huu = H[:m, :m] * (U @ U.T)
         c_s = nonzero(ca.fmax(ca.mmax(ca.fabs(Huu)), ca.mmax(ca.fabs(F[:m] * U))))
+        # every row at once (k rows: a few whole-matrix operations, not k of each): the rows' data
+        # are consecutive in p, [a_i, b_i] per row, so they are one (m + 1) × k block
+        nl = len(self.rows)
+        if nl:
+            o0 = L.fields[f"{self.rows[0].name}.a"][0]
+            for i, r in enumerate(self.rows):  # the layout of __init__; a change there must show here
+                if not L.fields[f"{r.name}.a"][0] == o0 + i * (m + 1) == L.fields[f"{r.name}.b"][0] - 1:
+                    raise RuntimeError(f"filter {self.name!r}: the rows' data are not one block in p")
+            R = ca.reshape(p[o0 : o0 + nl * (m + 1)], m + 1, nl).T
+            a_rows, B_rows = R[:, 0], R[:, 1:]
+            sig_rows = nonzero(ca.fabs(a_rows) + ca.mtimes(ca.fabs(B_rows), U))
         # a slack in units of its (first) row's scale: δ = σ_row x, so the row reads ã + b̃ᵀx + x_δ
         row_sigma = {}
-        for r in self.rows:
+        for i, r in enumerate(self.rows):
             if r.slack is not None and r.slack not in row_sigma:
-                a, b = L.sx(p, f"{r.name}.a"), L.sx(p, f"{r.name}.b")
-                row_sigma[r.slack] = nonzero(ca.fabs(a) + ca.dot(ca.fabs(b), U))
+                row_sigma[r.slack] = sig_rows[i]
         S_d = ca.vertcat(*[row_sigma.get(s.name, ca.SX(1.0)) for s in self.slacks]) if nd else ca.SX(0, 1)
         D = ca.vertcat(U, S_d)  # w = D x
         Pn = H * (D @ D.T) / c_s
@@ -515,21 +526,20 @@ class SafetyFilter:
 
         # rows and cones: exact margins (original units), scales, normalised G/h blocks
         g_e, scales, G_rows, h_rows, G_cones, h_cones, cone_dims = [], [], [], [], [], [], []
-        for r in self.rows:
-            a, b = L.sx(p, f"{r.name}.a"), L.sx(p, f"{r.name}.b")
-            expr = a + ca.dot(b, u)
-            sig = nonzero(ca.fabs(a) + ca.dot(ca.fabs(b), U))
-            grow = ca.vertcat(b * U, ca.DM.zeros(nd))
-            if r.slack is not None:
-                j = slack_index[r.slack]
-                expr += d[j]
-                scales.append(sig + ca.fabs(d[j]))
-                grow[m + j] = S_d[j]
-            else:
-                scales.append(sig)
-            g_e.append(expr)
-            G_rows.append(-grow.T / sig)
-            h_rows.append(a / sig)
+        if nl:
+            expr_rows = a_rows + ca.mtimes(B_rows, u)
+            scale_rows = ca.SX(sig_rows)
+            grows = ca.horzcat(B_rows * ca.repmat(U.T, nl, 1), ca.SX.zeros(nl, nd))
+            for i, r in enumerate(self.rows):
+                if r.slack is not None:
+                    j = slack_index[r.slack]
+                    expr_rows[i] += d[j]
+                    scale_rows[i] += ca.fabs(d[j])
+                    grows[i, m + j] = S_d[j]
+            g_e.append(expr_rows)
+            scales.append(scale_rows)
+            G_rows.append(-grows / ca.repmat(sig_rows, 1, nw))
+            h_rows.append(a_rows / sig_rows)
         for c in self.cones:
             a, b = L.sx(p, f"{c.name}.a"), L.sx(p, f"{c.name}.b")
             M, cc = L.sx(p, f"{c.name}.M"), L.sx(p, f"{c.name}.c")
@@ -542,7 +552,7 @@ class SafetyFilter:
             G_cones.append(-blk / sig)
             h_cones.append(ca.vertcat(a, cc) / sig)
             cone_dims.append(M.shape[0] + 1)
-        n_con = len(g_e)
+        n_con = nl + len(self.cones)
         margins = ca.vertcat(*g_e, u - lb, ub - u)
         self._margins_fn = ca.Function("margins", [w, p], [margins])
         self._scales_fn = ca.Function("scales", [w, p], [ca.vertcat(*scales, U, U)])
@@ -550,7 +560,6 @@ class SafetyFilter:
         self._cone_dims = tuple(cone_dims)
         self._D_fn = ca.Function("unscale", [p], [D])
 
-        nl = len(self.rows)
         G = ca.vertcat(*G_rows, *G_cones) if (G_rows or G_cones) else ca.SX(0, nw)
         h = ca.vertcat(*h_rows, *h_cones) if (h_rows or h_cones) else ca.SX(0, 1)
         inf = ca.inf
@@ -617,11 +626,11 @@ class SafetyFilter:
         P, q, G, h = prog["P"], prog["q"], prog["G"], prog["h"]
         s = h - G @ xs
         parts, zp, comps = [], [], []
-        for i in range(nl):
-            zi = ca.fmax(z[i], 0)
-            zp.append(zi)
-            parts.append(s[i])
-            comps.append(ca.fabs(s[i] * zi) / ca.fmax(1, zi))
+        if nl:  # every row at once
+            zr = ca.fmax(z[:nl], 0)
+            zp.append(zr)
+            parts.append(s[:nl])
+            comps.append(ca.fabs(s[:nl] * zr) / ca.fmax(1, zr))
         off = nl
         for dim in self._cone_dims:
             sk, zk = s[off : off + dim], z[off : off + dim]
@@ -771,15 +780,41 @@ class SafetyFilter:
             ["w", "margins", "scales", "check"],
         )
 
+    def _structure_key(self, backend: str) -> str:
+        """What the generated C of the programs depends on (with the code writing it)."""
+        slack_index = {s.name: j for j, s in enumerate(self.slacks)}
+        rows = tuple(slack_index.get(r.slack or "") for r in self.rows)
+        return structural_key(
+            self.name, self.n_u, rows, self._cone_dims, self.n_slack, self.cost, backend,
+            repr(self.tol), self.relax_weight,
+        )  # fmt: skip
+
+    @property
+    def _graph(self) -> tuple[ca.Function, ca.Function, ca.Function]:
+        """The programs as CasADi graphs (not compiled: embeddable in other graphs), built on first
+        use — a filter loaded from the compile cache never builds them unless :meth:`symbolic` asks."""
+        if self._graph_fns is None:
+            self._graph_fns = (
+                self._solver_fn("main", self.solver),
+                self._solver_fn("relaxed", self.solver),
+                self._pre_fn,
+            )
+        return self._graph_fns
+
     def _make_programs(self, backend: str, compile: bool) -> tuple[_Program, _Program]:
-        fp = self._solver_fn("main", backend)
-        fr = self._solver_fn("relaxed", backend)
-        pre = self._pre_fn
-        if backend == self.solver:
-            self._graph = (fp, fr, pre)  # not compiled: embeddable in other CasADi graphs
-        if compile and backend != "ipopt":
+        tag = f"gpsafe_{self.name}"
+        names = [f"{self.name}_main_{backend}", f"{self.name}_relaxed_{backend}", self._pre_fn.name()]
+        key = self._structure_key(backend) if compile and backend != "ipopt" else None
+        hit = load_cached(key, tag, names) if key is not None else None
+        if hit is not None:  # the same program was compiled before: no graph, no C generated
+            (fp, fr, pre), self.source = hit
+        elif backend == self.solver:
+            fp, fr, pre = self._graph
+        else:
+            fp, fr, pre = self._solver_fn("main", backend), self._solver_fn("relaxed", backend), self._pre_fn
+        if key is not None and hit is None:
             try:
-                (fp, fr, pre), self.source = compile_functions([fp, fr, pre], tag=f"gpsafe_{self.name}")
+                (fp, fr, pre), self.source = compile_functions([fp, fr, pre], tag=tag, key=key)
             except (CompileError, RuntimeError) as exc:
                 if "interrupt" in str(exc).lower():  # Ctrl-C (CasADi reports it as a RuntimeError)
                     raise KeyboardInterrupt(str(exc)) from exc
