@@ -18,7 +18,8 @@ contender to gpsafe's answer.  Build: gpsafe's cold build (a fresh compile cache
 (cache hit), cvxpy's problem construction + first solve.  Then two closed loops through the front
 door ``gpsafe.safety_filter``: a point robot (n = 4, m = 2) among k discs, and a 7-DOF-like arm
 (n = 14, m = 7: double integrator in joint space) with 50 barriers; per ``safe(x, u_ref)`` call and
-per ``safe.h(x)``.  cbfpy (JAX) is in the package index but needs jax/jaxlib; it is not installed
+per ``safe.h(x)``; the build of that filter for k = 1 … 1000 discs written as k expressions and as
+one :class:`gpsafe.BarrierFamily` (cold and cached, wall and CPU seconds).  cbfpy (JAX) is in the package index but needs jax/jaxlib; it is not installed
 here, so it is not compared.
 
 Run ``python bench/bench_scale.py`` (``--quick`` for a smoke run: k ≤ 50, fewer instances);
@@ -269,6 +270,70 @@ def robot(ks: list[int], steps: int) -> None:
         )
 
 
+def _robot_system() -> ControlAffineSystem:
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    return ControlAffineSystem(
+        x, u, f=ca.vertcat(x[2], x[3], 0, 0), g=ca.vertcat(ca.DM.zeros(2, 2), ca.DM.eye(2)), u_bounds=(-1, 1)
+    )
+
+
+def _disc(x, c):
+    return (x[0] - c[0]) ** 2 + (x[1] - c[1]) ** 2 - c[2] ** 2
+
+
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the C compiler): the build's own
+    cost, which the machine's load does not inflate as it does the wall time."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def builds(ks: list[int], steps: int) -> None:
+    """Build time of ``safety_filter`` for k discs, written as k expressions and as one
+    :class:`~gpsafe.BarrierFamily`: cold (a fresh compile cache) and cached (the same filter built
+    again in the same cache), wall and CPU seconds; then the per-call time of the family form and
+    a move of every obstacle (``set_run_values``, no rebuild)."""
+    from gpsafe import BarrierFamily
+
+    print("\n## build of safety_filter, point robot among k discs: k expressions vs one BarrierFamily")
+    print(
+        f"{'k':>5} | {'expressions cold wall/cpu s':>27} {'cached s':>9} | {'family cold wall/cpu s':>23} "
+        f"{'cached s':>9} | {'family safe() us':>16} {'move us':>8}"
+    )
+    system = _robot_system()
+    goal = np.array([10.0, 10.0])
+    for k in ks:
+        rng = np.random.default_rng(k)
+        data = np.column_stack([rng.uniform(1.5, 8.5, (k, 2)), np.full(k, 0.3)])
+        forms = {
+            "expressions": lambda data=data: {f"o{i}": _disc(system.x, c) for i, c in enumerate(data)},
+            "family": lambda data=data: {"obstacle": BarrierFamily(_disc, data)},
+        }
+        row = {}
+        for label, h in forms.items():
+            with tempfile.TemporaryDirectory() as cold_dir, _cache(cold_dir):
+                w0, c0 = time.perf_counter(), _cpu()
+                safety_filter(system, h=h(), alphas=[1.0, 2.0], name=f"b{label}{k}")
+                cold = (time.perf_counter() - w0, _cpu() - c0)
+                w0 = time.perf_counter()
+                safe = safety_filter(system, h=h(), alphas=[1.0, 2.0], name=f"b{label}{k}")
+                row[label] = (cold, time.perf_counter() - w0, safe)
+        safe = row["family"][2]
+        r = _loop(safe, np.zeros(4), lambda s: np.clip(goal - s[:2] - 1.5 * s[2:], -1, 1), steps, 0.02, 2)
+        moved = data + np.column_stack([rng.normal(0, 0.1, (k, 2)), np.zeros(k)])
+        tm = []
+        for _ in range(50):
+            t0 = time.perf_counter()
+            safe.set_run_values(obstacle=moved)
+            tm.append(time.perf_counter() - t0)
+        (ec, ew, _), (fc, fw, _) = row["expressions"], row["family"]
+        print(
+            f"{k:>5} | {ec[0]:>13.1f} / {ec[1]:<11.1f} {ew:>9.2f} | {fc[0]:>10.1f} / {fc[1]:<10.1f} {fw:>9.2f} | "
+            f"{r['call'][0]:>16.1f} {np.median(tm) * 1e6:>8.1f}",
+            flush=True,
+        )
+
+
 def arm(n_barriers: int, steps: int) -> None:
     """A 7-DOF-like arm as a double integrator in joint space: x = [q; q̇] (14), u = q̈ (7), with
     ``n_barriers`` spheres to keep out of in 3-joint subspaces (relative degree 2)."""
@@ -379,15 +444,20 @@ def main() -> None:
     ap.add_argument("--compile-max", type=int, default=600, help="largest k*m built as compiled C")
     ap.add_argument("--steps", type=int, default=500, help="closed-loop steps")
     ap.add_argument("--accuracy", type=int, default=0, help="judge N random k = 200 programs instead")
+    ap.add_argument("--builds", type=str, default="", help="only the build table, at these k (e.g. 1,10,50)")
     args = ap.parse_args()
     if args.accuracy:
         accuracy(args.accuracy, loop_steps=args.accuracy)
+        return
+    if args.builds:
+        builds([int(v) for v in args.builds.split(",")], 100 if args.quick else args.steps)
         return
     ks = [1, 10, 50] if args.quick else [1, 10, 50, 200, 1000]
     ms = [2] if args.quick else [2, 7, 12]
     n = 5 if args.quick else args.n
     table(ks, ms, n, 3 if args.quick else args.repeat, args.compile_max)
     robot([1, 10, 50] if args.quick else [1, 10, 50, 200], 100 if args.quick else args.steps)
+    builds([1, 10, 50] if args.quick else [1, 10, 50, 200, 1000], 100 if args.quick else args.steps)
     arm(10 if args.quick else 50, 100 if args.quick else args.steps)
 
 
