@@ -260,3 +260,20 @@ def test_a_cached_program_is_loaded_without_building_or_generating(monkeypatch, 
     sol = again.symbolic(again.pack_symbolic())
     fn = ca.Function("f", [], [sol["u"]])
     np.testing.assert_allclose(np.asarray(fn()["o0"]).ravel(), r1.u, rtol=0, atol=1e-12)
+
+
+def test_a_start_inside_a_member_warns_like_a_barrier():
+    """The unsafe-start warning of ``check_state`` names the family member the state is inside, at
+    the current (moved) data; outside every member there is no warning."""
+    import warnings
+
+    system = _robot()
+    data = np.array([[2.0, 2.0, 0.5], [4.0, 3.0, 0.4]])
+    safe = safety_filter(system, {"obstacle": BarrierFamily(_disc, data)}, alphas=ALPHAS, name="warn_fam")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        safe(np.zeros(4), [0.0, 0.0])
+    safe.set_run_values(obstacle=[[0.1, 0.0, 0.5], [4.0, 3.0, 0.4]])
+    safe.reset()
+    with pytest.warns(RuntimeWarning, match=r"barrier 'obstacle\[0\]'.*already unsafe"):
+        safe(np.zeros(4), [0.0, 0.0])

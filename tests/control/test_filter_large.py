@@ -180,3 +180,38 @@ def test_front_door_equals_the_controller_step():
             if key != "solve_time":
                 np.testing.assert_array_equal(d[key], val)
     assert "optimal" in statuses and len(statuses) > 1, statuses  # both paths were taken
+
+
+def test_the_mx_program_equals_the_sx_program(monkeypatch):
+    """Many rows are written in MX (whole-matrix operations: generated C that does not grow with the
+    rows), few in SX (straight-line C).  The same program both ways gives the same statuses, answers,
+    margins and checks on random feasible and infeasible instances with rows, a slack row and cones."""
+    from gpsafe.control import Slack
+    from gpsafe.control.program import filter as filter_module
+
+    k, m, n_cones = 12, 3, 2
+    rows = [LinearConstraint(f"r{i}") for i in range(k)] + [LinearConstraint("soft", slack="d")]
+    cones = [ConeConstraint(f"c{i}", rows=m) for i in range(n_cones)]
+
+    def build(limit: int) -> SafetyFilter:
+        monkeypatch.setattr(filter_module, "MX_ROWS", limit)
+        return SafetyFilter(
+            m, rows + cones, (-1.0, 1.0), slacks=[Slack("d", 3.0)], compile=False, name="mx_sx"
+        )
+
+    fx, fs = build(1), build(10**9)
+    assert fx._sym is ca.MX and fs._sym is ca.SX
+    rng = np.random.default_rng(32)
+    statuses = set()
+    for i in range(12):
+        vals = _instance(rng, k, m, n_cones, "infeasible" if i % 3 == 2 else "feasible")
+        vals.update({"soft.a": rng.normal(), "soft.b": rng.normal(size=m)})
+        fx.update(vals)
+        fs.update(vals)
+        rx, rs = fx.solve(), fs.solve()
+        assert rx.status == rs.status
+        statuses.add(str(rx.status))
+        np.testing.assert_allclose(rx.u, rs.u, rtol=0, atol=1e-12)
+        assert (np.abs(rx.margins - rs.margins) <= 1e-12 * rs.scales).all()  # each to its own scale
+        np.testing.assert_allclose(rx.scales, rs.scales, rtol=1e-13)
+    assert {"optimal", "relaxed"} <= statuses

@@ -134,16 +134,22 @@ class HOCBFFamily:
         # every other parameter (system, extra) at its default, as a controller reads them at build
         others = system.params.merged(extra)
         subst = (others.symbols, ca.SX(ca.DM(others.defaults))) if len(others) else None
-        outs = [self.barrier.h, self.barrier.beta, self.barrier.a, ca.vec(self.barrier.b)]
+        outs = [
+            self.barrier.h,
+            self.barrier.beta,
+            self.barrier.a,
+            ca.vec(self.barrier.b),
+            self.barrier.Lf_beta,
+        ]
         if subst is not None:
             outs = [ca.substitute(e, subst[0], subst[1]) for e in outs]
-        #: ``(x, theta) -> (h, beta, a, b)`` of ONE member: the function mapped over the data
+        #: ``(x, theta) -> (h, beta, a, b, Lf_beta)`` of ONE member: the function mapped over the data
         self.function = ca.Function(
             f"{name}_member",
             [system.x, theta],
             [ca.densify(e) for e in outs],
             ["x", "theta"],
-            ["h", "beta", "a", "b"],
+            ["h", "beta", "a", "b", "Lf_beta"],
         )
         self.mapped = self.function.map(self.k, "serial")
 
@@ -152,9 +158,9 @@ class HOCBFFamily:
         """``"<name>[i]"`` for each row of the data."""
         return tuple(f"{self.name}[{i}]" for i in range(self.k))
 
-    def terms(self, x: Any, columns: Any) -> tuple[Any, Any, Any, Any]:
-        """``(h (1×k), beta (r×k), a (1×k), b (m×k))`` at ``x`` for the data ``columns`` (d×k):
-        the one member function applied to every column (SX or MX arguments)."""
+    def terms(self, x: Any, columns: Any) -> tuple[Any, Any, Any, Any, Any]:
+        """``(h (1×k), beta (r×k), a (1×k), b (m×k), Lf_beta (1×k))`` at ``x`` for the data
+        ``columns`` (d×k): the one member function applied to every column (SX or MX arguments)."""
         X = ca.repmat(x, 1, self.k)
         return tuple(self.mapped(X, columns))  # type: ignore[return-value]
 

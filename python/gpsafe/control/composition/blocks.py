@@ -160,7 +160,7 @@ class HOCBFFamilyRows(Block):
         return [LinearConstraint(f"{self.name}[{i}]") for i in range(self.family.k)]
 
     def write(self, ctx: StepContext) -> dict[str, dict[str, Any]]:
-        _, _, a, b = ctx.family_terms(self.family)
+        _, _, a, b, _ = ctx.family_terms(self.family)
         out = {}
         for i in range(self.family.k):
             bi = b[:, i]

@@ -104,7 +104,7 @@ class StepContext:
         self.lb, self.ub = (np.asarray(v, dtype=float) for v in u_bounds)
         self._terms_fn = terms
         self._terms: dict[str, ca.SX] | None = None
-        self._family_terms: dict[int, tuple[ca.SX, ca.SX, ca.SX, ca.SX]] = {}
+        self._family_terms: dict[int, tuple[ca.SX, ...]] = {}
         self.u_ref: ca.SX = ca.SX.zeros(self.m)
         #: data written so far by the constraint blocks, by constraint name (modifiers read it)
         self.rows: dict[str, dict[str, Any]] = {}
@@ -140,8 +140,8 @@ class StepContext:
         o = self.knob_names.index(first)
         return ca.reshape(self.k[o : o + family.k * family.d], family.d, family.k)
 
-    def family_terms(self, family: Any) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
-        """``(h (1×k), beta (r×k), a (1×k), b (m×k))`` of every member of ``family`` at ``x``
+    def family_terms(self, family: Any) -> tuple[ca.SX, ...]:
+        """``(h, beta, a, b, Lf_beta)`` (1×k, r×k, 1×k, m×k, 1×k) of every member of ``family`` at ``x``
         (one mapped call, built once per context)."""
         key = id(family)
         if key not in self._family_terms:

@@ -723,7 +723,7 @@ class SafeController:
         to the size of the row's own terms): the filter cannot act there although it must.  A
         singular state where the constraint holds for every input (``b = −2v = 0`` of a speed limit
         ``v_max² − v²`` at rest, ``h`` at its maximum) is no concern and does not warn."""
-        if self.terms is None or not self.barriers:
+        if self.terms is None or not (self.barriers or self.families):
             return
         if self._singular_idx is None:
             self._build_state_check()
@@ -735,6 +735,8 @@ class SafeController:
             self._warned.add("first")
             return
         out = T.trigger()  # the terms themselves, only to word the warning
+        for fam in self.families:
+            self._warn_family(fam, x, first)
         self._warned.add("first")
         for i, (bar, ih, ia, sb) in enumerate(self._singular_idx):
             if first and out[ih] < 0:
@@ -755,9 +757,42 @@ class SafeController:
                     stacklevel=user_stacklevel(),
                 )
 
+    def _warn_family(self, fam: HOCBFFamily, x: np.ndarray, first: bool) -> None:
+        """:meth:`check_state`'s warnings for the members of a barrier family (at its current data;
+        the singular flags are the compiled check's, after the single barriers')."""
+        sl, (k, d) = self._family_slices[fam.name]
+        h, _, a, b, _ = (
+            np.asarray(v, dtype=float)
+            for v in fam.mapped(np.tile(x.reshape(-1, 1), (1, k)), self.k[sl].reshape(k, d).T)
+        )
+        o = 2 + len(self._singular_idx or [])
+        for f in self.families:
+            if f is fam:
+                break
+            o += f.k
+        for i, name in enumerate(fam.member_names):
+            if first and h[0, i] < 0:
+                warnings.warn(
+                    f"barrier {name!r}: the state {x.tolist()} is already unsafe at the first step "
+                    f"(h = {h[0, i]:.6g} < 0); the filter steers back, but safety from this state is not guaranteed",
+                    RuntimeWarning,
+                    stacklevel=user_stacklevel(),
+                )
+            if self._check_out[o + i] and f"singular:{name}" not in self._warned:
+                self._warned.add(f"singular:{name}")
+                warnings.warn(
+                    f"barrier {name!r} is singular at x = {x.tolist()} where its constraint needs the "
+                    f"input: its input coefficient b = L_g L_f^{fam.r - 1} h is {b[:, i].tolist()}, so no "
+                    f"input changes a + b u, and a = {a[0, i]:.6g}: the constraint is violated or active, "
+                    "and the filter cannot act on it here",
+                    RuntimeWarning,
+                    stacklevel=user_stacklevel(),
+                )
+
     def _build_state_check(self) -> None:
-        """The compiled check of :meth:`check_state` on the terms' packed input ``z``: the least
-        ``h``, whether any barrier is flagged, and each barrier's flag (singular where needed)."""
+        """The compiled check of :meth:`check_state` on the terms' packed input ``z`` and the
+        run-time values ``k`` (a family's data): the least ``h``, whether any barrier is flagged,
+        and each barrier's flag (singular where needed), then each family member's."""
         T = self.terms
         lay = T.layout
         self._singular_idx = [
@@ -766,6 +801,7 @@ class SafeController:
         ]
         u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
         z = ca.SX.sym("z", T.z.size)
+        K = ca.SX.sym("k", self.k.size)
         flat = T.packed(z)
         eps64 = 64 * np.finfo(float).eps
         ftol = self.filter.tol.feasibility
@@ -777,11 +813,20 @@ class SafeController:
             singular = effect <= eps64 * (ca.fabs(a) + effect)
             needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))  # violated or active
             flags.append(ca.logic_and(singular, needed))  # 1.0 or 0.0
-        hmin = hs[0] if len(hs) == 1 else ca.mmin(ca.vertcat(*hs))
+        for fam in self.families:  # every member at once, at the run-time data in k
+            sl, _ = self._family_slices[fam.name]
+            h, _, a, b, lf_beta = fam.terms(z[: T.n_x], ca.reshape(K[sl], fam.d, fam.k))
+            hs.append(ca.vec(h))
+            a, lf_beta = ca.vec(a), ca.vec(lf_beta)
+            effect = ca.sum1(ca.fabs(b)).T * u_scale
+            singular = effect <= eps64 * (ca.fabs(a) + effect)
+            needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))
+            flags.append(ca.logic_and(singular, needed))
+        hmin = ca.mmin(ca.vertcat(*hs))
         flag = ca.vertcat(*flags)
-        fn = ca.Function(f"{self.filter.name}_state_check", [z], [ca.vertcat(hmin, ca.mmax(flag), flag)])
-        self._check_out = np.zeros(2 + len(flags))
-        self._check_buf, self._check_go = _buffer(fn, (T.z,), (self._check_out,))
+        fn = ca.Function(f"{self.filter.name}_state_check", [z, K], [ca.vertcat(hmin, ca.mmax(flag), flag)])
+        self._check_out = np.zeros(2 + flag.numel())
+        self._check_buf, self._check_go = _buffer(fn, (T.z, self.k), (self._check_out,))
 
     def __call__(self, t: float, x: Any) -> np.ndarray:
         """The input alone (a controller used as a reference law): ``step(t, x).u``."""

@@ -73,6 +73,10 @@ SOLVER_ERROR = Status.SOLVER_ERROR
 SOLVERS = ("ipm", "ipopt")
 _EPS_NORM = 1e-12  # Ipopt's smoothing of ‖v‖ in normalised units: sqrt(‖v‖² + ε²) ≥ ‖v‖
 _N_CHECK = 7  # [violation, kkt, relaxation, solver status, iterations, violation′, kkt′]
+#: from this many rows on the program is written in MX (whole-matrix operations, generated as loops:
+#: C whose size does not grow with the rows) instead of SX (straight-line C per row, fastest for the
+#: small programs of the thesis, whose generated code stays as it was)
+MX_ROWS = 32
 
 
 def _n_nonfinite(v: Any) -> Any:
@@ -358,6 +362,8 @@ class SafetyFilter:
         ub = np.broadcast_to(np.asarray(ub, float), (m,)).copy()
         self._check_box(lb, ub)
 
+        #: the symbol type of the program's graph: MX (loops) for many rows, SX (straight-line) else
+        self._sym = ca.MX if len(self.rows) >= MX_ROWS else ca.SX
         L = self._layout = _Layout()
         L.add("lb", (m,), lb)
         L.add("ub", (m,), ub)
@@ -481,8 +487,9 @@ class SafetyFilter:
         solver, the verification and the relaxation all see this one program."""
         m, nd, L = self.n_u, self.n_slack, self._layout
         nw = self.n_w
-        p = ca.SX.sym("p", L.size)
-        w = ca.SX.sym("w", nw)
+        X = self._sym
+        p = X.sym("p", L.size)
+        w = X.sym("w", nw)
         u, d = w[:m], w[m:]
         lb, ub = L.sx(p, "lb"), L.sx(p, "ub")
         slack_index = {s.name: j for j, s in enumerate(self.slacks)}
@@ -518,7 +525,7 @@ class SafetyFilter:
         for i, r in enumerate(self.rows):
             if r.slack is not None and r.slack not in row_sigma:
                 row_sigma[r.slack] = sig_rows[i]
-        S_d = ca.vertcat(*[row_sigma.get(s.name, ca.SX(1.0)) for s in self.slacks]) if nd else ca.SX(0, 1)
+        S_d = ca.vertcat(*[row_sigma.get(s.name, X(1.0)) for s in self.slacks]) if nd else X(0, 1)
         D = ca.vertcat(U, S_d)  # w = D x
         Pn = H * (D @ D.T) / c_s
         qn = F * D / c_s
@@ -528,8 +535,8 @@ class SafetyFilter:
         g_e, scales, G_rows, h_rows, G_cones, h_cones, cone_dims = [], [], [], [], [], [], []
         if nl:
             expr_rows = a_rows + ca.mtimes(B_rows, u)
-            scale_rows = ca.SX(sig_rows)
-            grows = ca.horzcat(B_rows * ca.repmat(U.T, nl, 1), ca.SX.zeros(nl, nd))
+            scale_rows = X(sig_rows)
+            grows = ca.horzcat(B_rows * ca.repmat(U.T, nl, 1), X.zeros(nl, nd))
             for i, r in enumerate(self.rows):
                 if r.slack is not None:
                     j = slack_index[r.slack]
@@ -560,8 +567,8 @@ class SafetyFilter:
         self._cone_dims = tuple(cone_dims)
         self._D_fn = ca.Function("unscale", [p], [D])
 
-        G = ca.vertcat(*G_rows, *G_cones) if (G_rows or G_cones) else ca.SX(0, nw)
-        h = ca.vertcat(*h_rows, *h_cones) if (h_rows or h_cones) else ca.SX(0, 1)
+        G = ca.vertcat(*G_rows, *G_cones) if (G_rows or G_cones) else X(0, nw)
+        h = ca.vertcat(*h_rows, *h_cones) if (h_rows or h_cones) else X(0, 1)
         inf = ca.inf
         lbx = ca.vertcat(lb / U, -inf * ca.DM.ones(nd))
         ubx = ca.vertcat(ub / U, inf * ca.DM.ones(nd))
@@ -612,10 +619,11 @@ class SafetyFilter:
         nl = len(self.rows)
         mg = prog["G"].shape[0]
         p = self._sx["p"]
-        x = ca.SX.sym("x", n)
-        z = ca.SX.sym("z", mg)
-        zl = ca.SX.sym("zl", n)
-        zu = ca.SX.sym("zu", n)
+        X = self._sym
+        x = X.sym("x", n)
+        z = X.sym("z", mg)
+        zl = X.sym("zl", n)
+        zu = X.sym("zu", n)
         m = self.n_u
         lbx, ubx = prog["lbx"], prog["ubx"]
         xs = ca.vertcat(
@@ -643,10 +651,16 @@ class SafetyFilter:
             jord = ca.vertcat(ca.dot(sk, zk), sk[0] * zk[1:] + zk[0] * sk[1:])
             comps.append(ca.mmax(ca.fabs(jord)) / ca.fmax(1, ca.mmax(ca.fabs(zk))))
             off += dim
-        zpv = ca.vertcat(*zp) if zp else ca.SX(0, 1)
-        zlp = ca.SX.zeros(n)
-        zup = ca.SX.zeros(n)
-        for i in list(range(m)) + list(range(n_primary, n)):
+        zpv = ca.vertcat(*zp) if zp else X(0, 1)
+        zlp = X.zeros(n)
+        zup = X.zeros(n)
+        tail = list(range(n_primary, n))  # the relaxation amounts (one per hard row and cone)
+        if X is ca.MX and tail:  # all at once: one loop in the generated C, not one block per amount
+            zt = ca.fmax(zl[n_primary:n], 0)
+            comps.append(ca.fabs((xs[n_primary:n] - lbx[n_primary:n]) * zt) / ca.fmax(1, zt))
+            zlp = ca.vertcat(X.zeros(n_primary), zt)
+            tail = []
+        for i in list(range(m)) + tail:
             zlp[i] = ca.fmax(zl[i], 0)
             comps.append(ca.fabs((xs[i] - lbx[i]) * zlp[i]) / ca.fmax(1, zlp[i]))
             if i < m:
@@ -658,7 +672,7 @@ class SafetyFilter:
             r += G.T @ zpv
             den += ca.fabs(G).T @ ca.fabs(zpv)
         stat = ca.mmax(ca.fabs(r) / ca.fmax(den, 1))
-        viol = ca.fmax(0, -ca.mmin(ca.vertcat(*parts))) if parts else ca.SX(0)
+        viol = ca.fmax(0, -ca.mmin(ca.vertcat(*parts))) if parts else X(0)
         kkt = ca.mmax(ca.vertcat(stat, *comps))
         nan_guard = ca.if_else(_n_nonfinite(ca.vertcat(x, z, zl, zu)) == 0, 0, math.nan)
         return ca.Function("verify", [x, z, zl, zu, p], [xs, ca.vertcat(viol + nan_guard, kkt + nan_guard)])
