@@ -5,9 +5,10 @@ Programs: ``min ‖u − u_ref‖²`` s.t. ``a_i + b_iᵀu ≥ 0`` (i < k), ``�
 feasible point, 70 % of them near it (active or nearly), 30 % far (implied by the box), of sizes
 1e-3..1e3.  Contenders, each on the same instances:
 
-* ``gpsafe`` — :class:`gpsafe.control.SafetyFilter` ``solve()`` from Python (verified status);
-  compiled C up to ``k·m = --compile-max`` (600), above it the in-process data/verification around the
-  same compiled conic solver (``compile=False``; building C for 1000 rows takes minutes);
+* ``gpsafe`` — :class:`gpsafe.control.SafetyFilter` ``solve()`` from Python (verified status),
+  compiled C (programs of many rows are MX graphs generated as loops, so their C does not grow with
+  the rows); above ``k·m = --compile-max`` (default: none) the in-process data/verification around
+  the same compiled conic solver (``compile=False``);
 * ``cvxpy+Clarabel`` — a DPP-parametrised cvxpy problem (``prob.solve(solver="CLARABEL")``);
 * ``OSQP`` — set up once, ``update(q, l, u, Ax)`` and warm-started ``solve()`` per call
   (``eps_abs = eps_rel = 1e-9``, so its answers are comparable);
@@ -441,7 +442,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="k <= 50, fewer instances (smoke run)")
     ap.add_argument("--n", type=int, default=30, help="instances per (k, m)")
     ap.add_argument("--repeat", type=int, default=10, help="timed repeats per instance for gpsafe")
-    ap.add_argument("--compile-max", type=int, default=600, help="largest k*m built as compiled C")
+    ap.add_argument("--compile-max", type=int, default=10**9, help="largest k*m built as compiled C")
     ap.add_argument("--steps", type=int, default=500, help="closed-loop steps")
     ap.add_argument("--accuracy", type=int, default=0, help="judge N random k = 200 programs instead")
     ap.add_argument("--builds", type=str, default="", help="only the build table, at these k (e.g. 1,10,50)")

@@ -146,16 +146,22 @@ def test_moving_obstacles_without_rebuild(monkeypatch):
     assert (ctrl._pre, ctrl._post, ctrl.filter, ctrl.filter._fast[0].fn, safe._h) == pieces
 
 
-def test_moved_obstacles_reach_the_cpp_episode():
+@pytest.mark.parametrize("far", [0, 38])  # 2 discs: an SX program; 40: an MX one (many rows)
+def test_moved_obstacles_reach_the_cpp_episode(far):
     """One call moves the obstacles for the Python loop and the C++ episode: after
     ``set_run_values`` both engines give the same closed loop (to 1e-8), and it is the loop among the
     moved discs, not the first ones (the robot passes where a first disc stood)."""
     system = _robot()
-    first = np.array([[2.0, 2.1, 0.5], [4.0, 3.5, 0.4]])
-    moved = np.array([[8.0, 0.5, 0.5], [6.0, 6.0, 0.4]])
+    away = np.column_stack([np.linspace(-30, 30, far), np.full(far, -20.0), np.full(far, 0.3)])
+    first = np.vstack([[[2.0, 2.1, 0.5], [4.0, 3.5, 0.4]], away])
+    moved = np.vstack([[[8.0, 0.5, 0.5], [6.0, 6.0, 0.4]], away])
     ref = lambda t, x: ca.fmin(ca.fmax(ca.vertcat(5.0 - x[0], 5.0 - x[1]) - 1.5 * x[2:], -1), 1)  # noqa: E731
     safe = safety_filter(
-        system, {"obstacle": BarrierFamily(_disc, first)}, alphas=ALPHAS, reference=ref, name="moving_cc"
+        system,
+        {"obstacle": BarrierFamily(_disc, first)},
+        alphas=ALPHAS,
+        reference=ref,
+        name=f"moving_cc{far}",
     )
     ctrl = safe.controller
     runs = {}
