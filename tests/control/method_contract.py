@@ -38,6 +38,7 @@ CONTRACT_FILES = {
 #: contract case with its variant (``"clf-qp[gp]"``).
 BLOCK_WITNESS = {
     "HOCBFRow": "hocbf",
+    "HOCBFFamilyRows": "hocbf[family]",
     "CLFRow": "clf-hocbf-qp",
     "GPResidual": "gp-hocbf",
     "CompoundGPCone": "compound-gp-cone",

@@ -152,9 +152,23 @@ CASES = {
     "clf-qp": lambda p: _clf(p),
 }
 
+
+def _family(p):
+    """The robot's obstacle (6.34) and a second disc as one barrier family (data: run-time values)."""
+    from gpsafe import BarrierFamily
+
+    models, (nominal, _), kw = _robot(p)
+    discs = BarrierFamily(
+        lambda x, c: (x[0] - c[0]) ** 2 + (x[1] - c[1]) ** 2 - c[2] ** 2, [[-1.0, 1.0, 1.0], [2.0, -2.0, 0.5]]
+    )
+    kw = {k: v for k, v in kw.items() if k != "goal"}  # several barriers: the per-barrier composition
+    return models, (nominal, {"obstacle": discs}), kw
+
+
 #: second cases of a method, for a block only its variant holds (``name[variant]``)
 VARIANTS = {
     "clf-qp[gp]": _clf_gp,
+    "hocbf[family]": _family,
 }
 
 

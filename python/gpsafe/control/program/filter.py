@@ -857,10 +857,10 @@ class SafetyFilter:
             raise KeyError(f"unknown filter parameter(s) {unknown}; known: {self.param_names}")
         sym = ca.MX if any(isinstance(v, ca.MX) for v in vals.values()) else ca.SX
         parts = []
-        for key, (_, shape, _) in self._layout.fields.items():
-            n = int(np.prod(shape)) if shape else 1
+        for key, (off, shape, _) in self._layout.fields.items():
+            n = math.prod(shape)  # (numpy's prod costs ~0.3 ms a call: k = 200 rows pack 400 fields)
             if key not in vals:
-                parts.append(sym(ca.DM(self.view(key).reshape(-1))))
+                parts.append(sym(ca.DM(self.p[off : off + n])))
                 continue
             v = vals[key]
             if not isinstance(v, (ca.SX, ca.MX, ca.DM)):
