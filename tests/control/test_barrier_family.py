@@ -99,6 +99,7 @@ def test_family_equals_per_barrier_expressions():
         a, B = _rows(s, data)
         scale = np.abs(a) + np.abs(B).sum(axis=1)
         np.testing.assert_allclose(mf / scale, ms / scale, rtol=0, atol=1e-12)
+        assert (np.abs(mf - (a + B @ uf)) <= 1e-12 * scale).all()  # the closed-form rows at the answer
         active += int((ms / scale < 1e-6).any())
         beta = fam.last.diagnostics["obstacle.beta_1"]
         np.testing.assert_allclose(beta, [sep.last.diagnostics[f"o{i}.beta_1"] for i in range(k)], rtol=1e-12)

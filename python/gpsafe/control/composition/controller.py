@@ -60,7 +60,7 @@ def _refuse_constant_overflow(F: SafetyFilter, vals: Mapping[str, Any]) -> None:
             e = vals.get(f"{name}.{key}")
             if e is None or isinstance(e, (ca.MX, ca.Function)):
                 continue
-            e = ca.SX(e)
+            e = _as_sx(e)
             if e.numel() and e.is_constant():
                 parts[key] = np.array(ca.DM(e), dtype=float)
         for key, v in parts.items():
@@ -416,8 +416,9 @@ class SafeController:
         pre_diag.append(("u_ref", uref_diag))
         pre_diag.append(("fault_active", ctx.fault_active))
         pre_diag += list(diag.items())
-        self._pre_layout = [(k, int(ca.SX(v).numel())) for k, v in pre_diag]
-        dpre = ca.densify(ca.vertcat(*[ca.vec(ca.SX(v)) for _, v in pre_diag]))
+        pre_sx = [_as_sx(v) for _, v in pre_diag]
+        self._pre_layout = [(k, v.numel()) for (k, _), v in zip(pre_diag, pre_sx, strict=True)]
+        dpre = ca.densify(ca.vertcat(*[ca.vec(v) for v in pre_sx]))
         bk, inside = ca.densify(bk), ca.densify(ca.SX(inside))
         self._pre = ca.Function(
             f"{self.filter.name}_pre",
@@ -450,8 +451,10 @@ class SafeController:
             # without hard constraints (a law block alone) the margin is the input box's
             ("margin", ca.if_else(hyb, nan, ca.mmin(mg[: self.n_hard] if self.n_hard else mg))),
         ]
-        for i, nm in enumerate(F.margin_names[: self.n_hard]):
-            post_diag.append((f"margin_{nm}", ca.if_else(hyb, nan, mg[i])))
+        if self.n_hard:  # one vector operation, split by name (k rows: not k if_else calls)
+            hard = ca.vertsplit(ca.if_else(hyb, nan * ca.DM.ones(self.n_hard), mg[: self.n_hard]))
+            for nm, v in zip(F.margin_names[: self.n_hard], hard, strict=True):
+                post_diag.append((f"margin_{nm}", v))
         sl = ca.SX.sym("slack", F.n_slack)
         if F.n_slack:
             post_diag.append(("slack", ca.if_else(hyb, nan, sl[0])))
@@ -475,8 +478,9 @@ class SafeController:
                 ["flags", "points"],
             )
         s_next = ca.vertcat(*next_state.values()) if next_state else ca.SX(0, 1)
-        self._post_layout = [(k, int(ca.SX(v).numel())) for k, v in post_diag]
-        dpost = ca.densify(ca.vertcat(*[ca.vec(ca.SX(v)) for _, v in post_diag]))
+        post_sx = [_as_sx(v) for _, v in post_diag]
+        self._post_layout = [(k, v.numel()) for (k, _), v in zip(post_diag, post_sx, strict=True)]
+        dpost = ca.densify(ca.vertcat(*[ca.vec(v) for v in post_sx]))
         u, s_next = ca.densify(u), ca.densify(s_next)
         self._post = ca.Function(
             f"{self.filter.name}_post",
@@ -966,6 +970,11 @@ def _structure(progs: Sequence[Any], slacks: Sequence[Any]) -> tuple[Any, ...]:
         for c in progs
     )
     return (shape, len(slacks))
+
+
+def _as_sx(v: Any) -> ca.SX:
+    """``v`` as SX, without a copy when it is one (a step of k rows has thousands of entries)."""
+    return v if isinstance(v, ca.SX) else ca.SX(v)
 
 
 def _program_name(*structure: Any) -> str:

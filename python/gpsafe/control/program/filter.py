@@ -863,6 +863,9 @@ class SafetyFilter:
                 parts.append(sym(ca.DM(self.p[off : off + n])))
                 continue
             v = vals[key]
+            if len(shape) < 2 and isinstance(v, sym) and v.is_dense() and v.size2() == 1 and v.size1() == n:
+                parts.append(v)  # already a dense column of the block's size (most rows of a controller)
+                continue
             if not isinstance(v, (ca.SX, ca.MX, ca.DM)):
                 v = ca.DM(np.asarray(v, dtype=float))
             v = ca.densify(sym(v))
