@@ -502,8 +502,8 @@ class BarrierFilter:
 
     # -- what happened --------------------------------------------------------------------------
     def h(self, x: Any) -> dict[str, float]:
-        """Every barrier's ``h(x)`` by name (≥ 0 is safe); a non-finite state is refused, as by
-        ``safe(x, u_ref)``."""
+        """Every barrier's ``h(x)`` by name (≥ 0 is safe; a family's members as ``"<name>[i]"``, at
+        its current data); a non-finite state is refused, as by ``safe(x, u_ref)``."""
         if isinstance(x, np.ndarray) and x.dtype == np.float64:
             xv = x.reshape(-1)
         else:  # a mapping, a string, complex numbers ...: the message safe(x, u_ref) gives
