@@ -9,7 +9,9 @@
 
 Printed per engine: seeds/s, episodes/s, seconds per seed (wall) and core-seconds per seed;
 for the campaign also the scheduler overhead per task: wall × workers − the work measured inside
-the tasks (data collection + GP fit + episodes + metrics), per task and as % of a task.
+the tasks (data collection + GP fit + episodes + metrics), per task and as % of a task; and, beside
+it, the per-step cost of each episode (scenario and method: the C++ episode's wall time over its
+control steps, median over the seeds) in the 1- and 2-worker runs.
 
     python bench/bench_campaign.py [--seeds 40] [--sequential-seeds 2]
 """
@@ -57,6 +59,9 @@ def campaign(n: int, workers: int) -> dict[str, float]:
         run = run_campaign(c, tmp, client=client, report=False)
         df = ResultStore(tmp).read()
     df = df[df["seed"] < 1000]
+    steps = df[[c for c in df.columns if c.startswith("status_")]].sum(axis=1)
+    df = df.assign(step_us=df["episode_seconds"] / steps * 1e6)
+    per_step = df.groupby(["scenario", "method"])["step_us"].median()
     groups = df.groupby("seed")
     work = float(df["task_seconds"].sum() + groups["data_seconds"].first().sum())
     tasks = len(df)
@@ -70,6 +75,7 @@ def campaign(n: int, workers: int) -> dict[str, float]:
         "task_mean": work / tasks,
         "episode_core": float(df["episode_seconds"].sum()),
         "blas_threads": ",".join(sorted({str(v) for v in env.values()})),
+        "per_step": per_step.to_dict(),
     }
 
 
@@ -107,6 +113,13 @@ def main() -> None:
         print(
             f"{name}: start (cluster + one warm-up seed per worker) {r['startup']:.1f} s; "
             f"OPENBLAS_NUM_THREADS on the workers: {r['blas_threads']}"
+        )
+    print("\nper-step cost of each episode (C++ episode wall time / control steps, median over seeds):\n")
+    print("| scenario | method | µs per step, 1 worker | µs per step, 2 workers |")
+    print("|---|---|---|---|")
+    for (scenario, method), us in one[5]["per_step"].items():
+        print(
+            f"| {scenario} | {method} | {us:.1f} | {two[5]['per_step'].get((scenario, method), float('nan')):.1f} |"
         )
     r = two[5]
     print(

@@ -13,24 +13,47 @@ namespace {
 // updated for all P right-hand sides from one read of the W columns of L. Rows at or past
 // end[c] are zero in column c, so a block's updates stop at the largest end of its columns, and
 // a block whose unknowns are all exactly zero changes nothing (L is finite) and is skipped.
+//
+// Exactly zero work is skipped without changing a single result: the blocks before the first
+// row where some right-hand side is nonzero (their unknowns are zeros, and so is every update
+// they would make), a division whose numerator is zero (0 / l = 0 with the numerator's sign, as
+// the division gives) and an in-block update by a zero unknown. Only the sign of a zero entry of
+// X may differ from a solve that performs those operations (b - l * (-0) turns -0 into +0);
+// callers use X in sums and products, where a zero's sign cannot change a nonzero result. The
+// P right-hand sides are interleaved inside a block (their dependency chains through the
+// divisions are independent, so they overlap) with the same operations per right-hand side.
 template <int P, int W>
 void forward_substitution(const double* L, Eigen::Index ld, int n, const int* end, double* B, Eigen::Index ldb) {
   double* b[P];
   for (int p = 0; p < P; ++p) b[p] = B + p * ldb;
-  int c = 0;
+  int first = n;  // the first row where some right-hand side is nonzero
+  for (int p = 0; p < P; ++p)
+    for (int i = 0; i < first; ++i)
+      if (b[p][i] != 0.0) {
+        first = i;
+        break;
+      }
+  int c = first / W * W;
   for (; c + W <= n; c += W) {
     const double* l[W];
     for (int k = 0; k < W; ++k) l[k] = L + (c + k) * ld;
     double x[P][W];
     bool any = false;
-    for (int p = 0; p < P; ++p)
-      for (int k = 0; k < W; ++k) {
-        const double v = b[p][c + k] / l[k][c + k];
+    for (int k = 0; k < W; ++k) {
+      const double d = l[k][c + k];
+      for (int p = 0; p < P; ++p) {
+        const double r = b[p][c + k];
+        const double v = r != 0.0 ? r / d : r;
         b[p][c + k] = v;
         x[p][k] = v;
         any = any || v != 0.0;
+      }
+      for (int p = 0; p < P; ++p) {
+        const double v = x[p][k];
+        if (v == 0.0) continue;
         for (int i = c + k + 1; i < c + W; ++i) b[p][i] -= l[k][i] * v;
       }
+    }
     if (!any) continue;
     int stop = c + W;
     for (int k = 0; k < W; ++k) stop = std::max(stop, end[c + k]);
@@ -51,9 +74,9 @@ void forward_substitution(const double* L, Eigen::Index ld, int n, const int* en
   for (; c < n; ++c) {
     const double* l0 = L + c * ld;
     for (int p = 0; p < P; ++p) {
+      if (b[p][c] == 0.0) continue;
       const double v = b[p][c] / l0[c];
       b[p][c] = v;
-      if (v == 0.0) continue;
       for (int i = c + 1; i < end[c]; ++i) b[p][i] -= l0[i] * v;
     }
   }

@@ -170,7 +170,7 @@ void CvodePlant::set_params(const Eigen::VectorXd& p) {
 }
 
 Eigen::VectorXd CvodePlant::x() const {
-  const auto held = lease("x");
+  const auto held = guard_.exclusive("x: CvodePlant");  // lease("x") without building the message per call
   return Eigen::Map<const Eigen::VectorXd>(N_VGetArrayPointer(impl_->y), n_);
 }
 
@@ -188,7 +188,7 @@ void CvodePlant::reset(const Eigen::VectorXd& x0, double t0) {
 Eigen::VectorXd CvodePlant::advance(const Eigen::VectorXd& u, double dt) {
   // the lease first: another thread's episode may hold the plant before its reset, and the
   // state below is theirs to write
-  const auto held = lease("advance");
+  const auto held = guard_.exclusive("advance: CvodePlant");  // lease("advance"), message not built per call
   if (!impl_->initialised) throw std::logic_error("advance: call reset(x0) first");
   if (u.size() != m_)
     throw std::invalid_argument("advance: u has " + std::to_string(u.size()) + " entries, expected " +

@@ -95,14 +95,19 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
                                                         points(learn ? n_points : 0);
   Eigen::MatrixXd cov;
   // GPs whose posterior covariance equals an earlier GP's at every x (one data set, other
-  // targets): their covariance is that GP's of the same step, only the mean is their own. Not in a
-  // learning episode (the learner may add to one GP and not the other).
+  // targets): their covariance is that GP's of the same step, and their mean comes from that
+  // GP's cross-covariances (the same kernel values): only alpha is their own. Not in a learning
+  // episode (the learner may add to one GP and not the other).
   std::vector<int> twin(gps.size(), -1);
-  std::vector<Eigen::MatrixXd> covs(gps.size());
+  std::vector<Eigen::MatrixXd> covs(gps.size()), crosses(gps.size());
+  std::vector<char> has_twin(gps.size(), 0);
   if (!learn)
     for (size_t j = 1; j < gps.size(); ++j)
       for (size_t i = 0; i < j && twin[j] < 0; ++i)
-        if (twin[i] < 0 && gps[j]->same_posterior_covariance(*gps[i])) twin[j] = static_cast<int>(i);
+        if (twin[i] < 0 && gps[j]->same_posterior_covariance(*gps[i])) {
+          twin[j] = static_cast<int>(i);
+          has_twin[i] = 1;
+        }
   double t = t0;
   auto fail = [&](const std::string& what, int k, const char* detail = nullptr) {
     std::ostringstream msg;
@@ -149,10 +154,11 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
     for (size_t j = 0; j < gps.size(); ++j) {
       const StructuredGP* gp = gps[j];
       if (twin[j] >= 0) {
-        gp->parts_mean(xm, mean);
-        cov = covs[static_cast<size_t>(twin[j])];
+        const auto i = static_cast<size_t>(twin[j]);
+        gp->parts_mean_of_cross(crosses[i], mean);
+        cov = covs[i];
       } else {
-        gp->parts_posterior(xm, mean, cov);
+        gp->parts_posterior(xm, mean, cov, has_twin[j] ? &crosses[j] : nullptr);
         covs[j] = cov;
       }
       const int P = gp->n_parts();

@@ -513,8 +513,8 @@ void StructuredGP::predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const
 void StructuredGP::parts_cross(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::MatrixXd& C,
                                Eigen::VectorXd& mean) const {
   const int P = n_parts();
-  require(x.size() == dim(),
-          "posterior: x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
+  if (x.size() != dim())  // the message only on failure: this runs at every step of an episode
+    require(false, "posterior: x has " + std::to_string(x.size()) + " entries, expected " + std::to_string(dim()));
   require(x.allFinite(), "posterior: x contains NaN or Inf");
   mean = Eigen::VectorXd::Zero(P);
   if (n_ == 0) return;
@@ -529,12 +529,13 @@ void StructuredGP::parts_cross(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen
 }
 
 void StructuredGP::parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean,
-                                   Eigen::MatrixXd& cov) const {
+                                   Eigen::MatrixXd& cov, Eigen::MatrixXd* cross) const {
   const FlushSubnormals fp_mode;
   const auto lease = guard_.shared("StructuredGP.parts_posterior");
   const int P = n_parts();
   Eigen::MatrixXd C;
   parts_cross(x, C, mean);
+  if (cross) *cross = C;
   cov = Eigen::MatrixXd::Zero(P, P);
   for (int p = 0; p < P; ++p) cov(p, p) = parts_[p].variance();
   if (n_ == 0) return;
@@ -549,6 +550,21 @@ void StructuredGP::parts_mean(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen:
   const auto lease = guard_.shared("StructuredGP.parts_mean");
   Eigen::MatrixXd C;
   parts_cross(x, C, mean);
+}
+
+void StructuredGP::parts_mean_of_cross(const Eigen::MatrixXd& C, Eigen::VectorXd& mean) const {
+  const FlushSubnormals fp_mode;
+  const auto lease = guard_.shared("StructuredGP.parts_mean_of_cross");
+  const int P = n_parts();
+  if (n_ == 0) {
+    mean = Eigen::VectorXd::Zero(P);
+    return;
+  }
+  if (C.rows() != n_ || C.cols() != P)
+    require(false, "parts_mean_of_cross: C must be " + std::to_string(n_) + " x " + std::to_string(P) + ", got " +
+                       std::to_string(C.rows()) + " x " + std::to_string(C.cols()));
+  mean = C.transpose() * alpha();  // as parts_cross computes it
+  require_finite(mean.allFinite(), "posterior: the posterior mean is not finite");
 }
 
 Eigen::MatrixXd StructuredGP::factor() const {

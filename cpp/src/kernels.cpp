@@ -69,7 +69,30 @@ void SEKernel::cross_scaled(const Eigen::Ref<const Eigen::MatrixXd>& Xs, const E
   // The squared distances first, then exp on a plain array: Eigen vectorises that exp (it does
   // not through the partial reduction, which falls back to one scalar libm exp per point).
   const double sf2 = variance();
-  out = (Xs.colwise() - qs).colwise().squaredNorm().transpose();
+  const Eigen::Index n = Xs.cols();
+  // In one and two dimensions (the thesis plants) the squared distances in a plain loop: Eigen's
+  // column-wise squaredNorm runs a generic reduction per column, most of this function's time.
+  // The loop repeats the reduction's arithmetic exactly, hence the same bits (pinned against the
+  // Eigen expression by test_kernels.cpp): d0^2, then d1^2 added, which GCC contracts to one
+  // fused multiply-add when the target has FMA. Elsewhere (another compiler, no FMA) the Eigen
+  // expression itself.
+  if (Xs.rows() == 1) {
+    const double q0 = qs[0];
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double d0 = Xs(0, j) - q0;
+      out[j] = d0 * d0;
+    }
+#if defined(__FMA__) && defined(__GNUC__) && !defined(__clang__)
+  } else if (Xs.rows() == 2) {
+    const double q0 = qs[0], q1 = qs[1];
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double d0 = Xs(0, j) - q0, d1 = Xs(1, j) - q1;
+      out[j] = std::fma(d1, d1, d0 * d0);
+    }
+#endif
+  } else {
+    out = (Xs.colwise() - qs).colwise().squaredNorm().transpose();
+  }
   out = sf2 * (-0.5 * out.array()).exp();
 }
 

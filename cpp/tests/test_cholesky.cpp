@@ -177,6 +177,63 @@ TEST_CASE("the solve skips exact zeros of L's envelope and of the unknowns, to t
   }
 }
 
+namespace {
+
+// The blocked forward substitution of solve_lower_columns with nothing skipped: every block, every
+// division, every update down to the last row (W = 8 columns per block, the same accumulation
+// order per row). The solve must give exactly these numbers.
+Eigen::MatrixXd blocked_solve_without_skips(const Eigen::MatrixXd& L, Eigen::MatrixXd B) {
+  const int n = static_cast<int>(L.rows()), W = 8;
+  for (int p = 0; p < B.cols(); ++p) {
+    double* b = B.col(p).data();
+    int c = 0;
+    for (; c + W <= n; c += W) {
+      double x[W];
+      for (int k = 0; k < W; ++k) {
+        x[k] = b[c + k] / L(c + k, c + k);
+        b[c + k] = x[k];
+        for (int i = c + k + 1; i < c + W; ++i) b[i] -= L(i, c + k) * x[k];
+      }
+      for (int i = c + W; i < n; ++i) {
+        double acc = 0.0;
+        for (int k = 0; k < W; ++k) acc += L(i, c + k) * x[k];
+        b[i] -= acc;
+      }
+    }
+    for (; c < n; ++c) {
+      b[c] /= L(c, c);
+      for (int i = c + 1; i < n; ++i) b[i] -= L(i, c) * b[c];
+    }
+  }
+  return B;
+}
+
+}  // namespace
+
+TEST_CASE("skipping zero blocks, divisions and updates changes no number of the solve") {
+  // a banded factor (exact zeros outside its envelope), right-hand sides with leading zero
+  // stretches of every length (also past the first blocks and all-zero), negative zeros and
+  // values that underflow, 1..6 columns: equal to the unskipped blocked solve (== : a zero's sign
+  // may differ, see solve_lower_columns)
+  for (int n : {5, 8, 13, 90}) {
+    const Eigen::MatrixXd K = banded_kernel(n, 4.0);
+    IncrementalCholesky c;
+    REQUIRE(c.factor(K));
+    const Eigen::MatrixXd L = lower(c);
+    for (int P = 1; P <= 6; ++P)
+      for (int lead : {0, 1, 7, 8, 9, 17, 40, n}) {
+        Eigen::MatrixXd B = gpsafe_test::random_matrix(n, P, 100 * P + lead + n);
+        for (int q = 0; q < P; ++q) B.col(q).head(std::min(n, lead + 3 * q)).setZero();
+        for (int i = 0; i < n; i += 5) B(i, P - 1) = i % 2 ? -0.0 : 1e-300 * B(i, P - 1);
+        Eigen::MatrixXd X = B;
+        c.solve_lower_columns(X);
+        const Eigen::MatrixXd ref = blocked_solve_without_skips(L, B);
+        INFO("n = " << n << ", P = " << P << ", leading zeros " << lead);
+        CHECK((X.array() == ref.array()).all());
+      }
+  }
+}
+
 TEST_CASE("the envelope follows appends, removals and refactors") {
   const int n = 60;
   const Eigen::MatrixXd K = banded_kernel(n, 3.0);

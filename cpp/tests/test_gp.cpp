@@ -166,6 +166,33 @@ TEST_CASE("compound posterior of (f, g_1..g_m) matches the dense joint Gaussian 
   CHECK(std::abs(vs - w.dot(cov_ref * w)) < 1e-10);
 }
 
+TEST_CASE("a twin's mean from the cross-covariances of parts_posterior equals its own parts_mean, to the bit") {
+  // two GPs on one data set with different targets (the ACC's barrier and CLF residual GPs): the
+  // episode evaluates the kernel once per step and hands the twin its cross-covariances
+  const int n = 40, d = 2, m = 1;
+  const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 61, 2.0);
+  const RowMatrixXd W = affine_weights(gpsafe_test::random_matrix(n, m, 62));
+  StructuredGP a = compound_gp(d, m), b = compound_gp(d, m);
+  a.fit(X, W, gpsafe_test::random_vector(n, 63));
+  b.fit(X, W, gpsafe_test::random_vector(n, 64));
+  REQUIRE(b.same_posterior_covariance(a));
+  for (unsigned k = 0; k < 20; ++k) {
+    const Eigen::VectorXd x = gpsafe_test::random_vector(d, 70 + k, 2.0);
+    Eigen::VectorXd mean_a, mean_b, mean_twin, mean_plain;
+    Eigen::MatrixXd cov_a, cov_plain, C;
+    a.parts_posterior(x, mean_a, cov_a, &C);
+    a.parts_posterior(x, mean_plain, cov_plain);  // asking for C changes nothing
+    CHECK((mean_a.array() == mean_plain.array()).all());
+    CHECK((cov_a.array() == cov_plain.array()).all());
+    b.parts_mean(x, mean_b);
+    b.parts_mean_of_cross(C, mean_twin);
+    CHECK((mean_twin.array() == mean_b.array()).all());
+  }
+  Eigen::VectorXd mean;
+  CHECK_THROWS_AS(b.parts_mean_of_cross(Eigen::MatrixXd::Zero(n - 1, m + 1), mean), std::invalid_argument);
+  CHECK_THROWS_AS(b.parts_mean_of_cross(Eigen::MatrixXd::Zero(n, m), mean), std::invalid_argument);
+}
+
 TEST_CASE("likelihood gradient matches central differences (plain and compound)") {
   const int n = 25, d = 2;
   const RowMatrixXd X = gpsafe_test::random_matrix(n, d, 61);

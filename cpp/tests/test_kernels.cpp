@@ -72,3 +72,27 @@ TEST_CASE("SE kernel checks every size and refuses an overflowing signal varianc
   CHECK_THROWS_AS(SEKernel(Eigen::Vector2d(1.0, 1.0), 1e-300), std::invalid_argument);  // sf^2 = 0
   CHECK_NOTHROW(SEKernel(Eigen::Vector2d(1.0, 1.0), 1e150));
 }
+
+TEST_CASE("cross_scaled equals Eigen's column-wise squared norm and exp to the bit, in every dimension") {
+  // cross_scaled has its own loop for the squared distances in one and two dimensions (the
+  // thesis plants); it must give exactly the numbers of the generic Eigen expression, or a GP
+  // posterior (and every episode built on it) would change in the last bits.
+  for (int d : {1, 2, 3, 5}) {
+    Eigen::VectorXd ell = gpsafe_test::random_vector(d, 40 + d).cwiseAbs().array() + 0.05;
+    const SEKernel k(ell, 1.7);
+    for (int n : {1, 3, 4, 7, 300}) {
+      // spread wide enough that many entries underflow, with some exact repeats of the query
+      Eigen::MatrixXd Xs = gpsafe_test::random_matrix(d, n, 7 * n + d, 20.0);
+      const Eigen::VectorXd qs = gpsafe_test::random_vector(d, 3 * n + d, 20.0);
+      if (n > 2) Xs.col(1) = qs;
+      Eigen::VectorXd got(n);
+      k.cross_scaled(Xs, qs, got);
+      Eigen::VectorXd ref = (Xs.colwise() - qs).colwise().squaredNorm().transpose();
+      ref = k.variance() * (-0.5 * ref.array()).exp();
+      for (int j = 0; j < n; ++j) {
+        INFO("d = " << d << ", n = " << n << ", j = " << j);
+        CHECK(got[j] == ref[j]);
+      }
+    }
+  }
+}

@@ -116,9 +116,16 @@ class StructuredGP {
   void predict_one(const Eigen::Ref<const Eigen::VectorXd>& x, const Eigen::Ref<const Eigen::VectorXd>& w, double& mean,
                    double& var) const;
   // Joint posterior of the parts (f_0(x), ..., f_{P-1}(x)) at one x: mean P, covariance P x P.
-  void parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov) const;
+  // cross (may be null): receives the cross-covariances C (n x P, C(:, p) = w_p(X) .* k_p(X, x))
+  // the posterior is computed from, for a twin's mean (parts_mean_of_cross).
+  void parts_posterior(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean, Eigen::MatrixXd& cov,
+                       Eigen::MatrixXd* cross = nullptr) const;
   // The mean of parts_posterior alone (no solve with the factor: O(n P)).
   void parts_mean(const Eigen::Ref<const Eigen::VectorXd>& x, Eigen::VectorXd& mean) const;
+  // The same mean from the cross-covariances C that a twin's parts_posterior at x gave (a GP
+  // with same_posterior_covariance has the same C at every x: one kernel evaluation serves
+  // both). Equal to the bit to parts_mean(x). std::invalid_argument unless C is size() x n_parts().
+  void parts_mean_of_cross(const Eigen::MatrixXd& C, Eigen::VectorXd& mean) const;
   // Whether parts_posterior gives this GP and `other` the same covariance at every x, to the bit:
   // the same kernels, training inputs and weights, and the same factor (the targets may differ).
   // Two GPs of one data set with different targets (a barrier's and a CLF's residuals) are such
