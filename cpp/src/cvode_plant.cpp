@@ -114,6 +114,10 @@ CvodePlant::CvodePlant(std::shared_ptr<const CompiledFunction> rhs, std::shared_
   Impl& s = *impl_;
   check(SUNContext_Create(nullptr, &s.ctx), "SUNContext_Create");
   s.y = require_ptr(N_VNew_Serial(n_, s.ctx), "N_Vector");
+  // fused vector operations (one call for a linear combination instead of one per term): the same
+  // arithmetic in the same order, fewer calls per internal step; CVODE's work vectors are clones
+  // of y, so they inherit them
+  check(N_VEnableFusedOps_Serial(s.y, SUNTRUE), "N_VEnableFusedOps_Serial");
   N_VConst(0.0, s.y);
   s.mem = require_ptr(CVodeCreate(opt_.bdf ? CV_BDF : CV_ADAMS, s.ctx), "CVODE memory");
   check(CVodeInit(s.mem, Callbacks::rhs, 0.0, s.y), "CVodeInit");
