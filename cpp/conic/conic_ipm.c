@@ -291,12 +291,13 @@ typedef struct {
   double* P;                  /* nd x nd row-major */
   const double* ps;           /* ns */
   double* q;                  /* n */
-  double* G;                  /* m x nd row-major (dense part) */
-  double* sv;                 /* m */
-  double* h;                  /* m */
-  gpsafe_ipm_int* sc;         /* m */
-  gpsafe_ipm_int* bc;         /* m */
-  gpsafe_ipm_int* slin;       /* ns: 1 if the variable's G entry is on a linear row */
+  double* G;                  /* dense part, column-major with leading dimension ld (>= m) */
+  int ld;
+  double* sv;           /* m */
+  double* h;            /* m */
+  gpsafe_ipm_int* sc;   /* m */
+  gpsafe_ipm_int* bc;   /* m */
+  gpsafe_ipm_int* slin; /* ns: 1 if the variable's G entry is on a linear row */
 } gpsafe_ipm_problem;
 
 /* the core's scratch, carved from the workspace once per solve */
@@ -308,36 +309,43 @@ typedef struct {
   double *ps1, *ps2, *ps3, *ps4;                    /* polishing / KKT norm scratch (m) */
 } gpsafe_ipm_scratch;
 
-/* y = G x (m rows) */
+/* y = G x (m rows); G column-major: every loop runs down a column (vectorised over rows) */
 static void gpsafe_ipm_gmul(const gpsafe_ipm_problem* R, const double* x, double* y) {
-  const int nd = R->nd;
-  for (int i = 0; i < R->m; ++i) {
-    const double* g = R->G + (long long)i * nd;
-    double v = 0.0;
-    for (int j = 0; j < nd; ++j) v += g[j] * x[j];
-    if (R->sc[i] >= 0) v += R->sv[i] * x[nd + R->sc[i]];
-    y[i] = v;
+  const int nd = R->nd, m = R->m;
+  if (R->ns)
+    for (int i = 0; i < m; ++i) y[i] = R->sc[i] >= 0 ? R->sv[i] * x[nd + R->sc[i]] : 0.0;
+  else
+    memset(y, 0, sizeof(double) * (size_t)m);
+  for (int j = 0; j < nd; ++j) {
+    const double* g = R->G + (long long)j * R->ld;
+    const double xj = x[j];
+    if (xj == 0.0) continue;
+    for (int i = 0; i < m; ++i) y[i] += g[i] * xj;
   }
 }
 
 /* y = G'z (n) and, if a, a = |G|'|z| (the sizes of the terms) */
 static void gpsafe_ipm_gtmul(const gpsafe_ipm_problem* R, const double* z, double* y, double* a) {
-  const int nd = R->nd;
-  for (int j = 0; j < R->n; ++j) {
+  const int nd = R->nd, m = R->m;
+  for (int j = 0; j < nd; ++j) {
+    const double* g = R->G + (long long)j * R->ld;
+    double v = 0.0, w = 0.0;
+    for (int i = 0; i < m; ++i) v += g[i] * z[i];
+    if (a) {
+      for (int i = 0; i < m; ++i) w += fabs(g[i] * z[i]);
+      a[j] = w;
+    }
+    y[j] = v;
+  }
+  for (int j = nd; j < R->n; ++j) {
     y[j] = 0.0;
     if (a) a[j] = 0.0;
   }
-  for (int i = 0; i < R->m; ++i) {
-    const double* g = R->G + (long long)i * nd;
-    const double zi = z[i];
-    for (int j = 0; j < nd; ++j) y[j] += g[j] * zi;
-    if (a)
-      for (int j = 0; j < nd; ++j) a[j] += fabs(g[j] * zi);
+  for (int i = 0; i < m && R->ns; ++i)
     if (R->sc[i] >= 0) {
-      y[nd + R->sc[i]] += R->sv[i] * zi;
-      if (a) a[nd + R->sc[i]] += fabs(R->sv[i] * zi);
+      y[nd + R->sc[i]] += R->sv[i] * z[i];
+      if (a) a[nd + R->sc[i]] += fabs(R->sv[i] * z[i]);
     }
-  }
 }
 
 /* y = P x and, if a, a += |P||x| termwise */
@@ -359,7 +367,7 @@ static void gpsafe_ipm_pmul(const gpsafe_ipm_problem* R, const double* x, double
 
 /* G entry (i, j) (polishing, small systems only) */
 static double gpsafe_ipm_gij(const gpsafe_ipm_problem* R, int i, int j) {
-  if (j < R->nd) return R->G[(long long)i * R->nd + j];
+  if (j < R->nd) return R->G[(long long)j * R->ld + i];
   return R->sc[i] == j - R->nd ? R->sv[i] : 0.0;
 }
 
@@ -372,18 +380,17 @@ static int gpsafe_ipm_factor(const gpsafe_ipm_problem* R, const gpsafe_ipm_block
   const int nd = R->nd, ns = R->ns, m = R->m;
   double* Gt = X->Gt;
   const int nlin = B->nlin;
-  for (int i = 0; i < nlin; ++i) { /* linear rows: one factor each */
-    const double f = S ? S->wi[i] : 1.0;
-    const double* g = R->G + (long long)i * nd;
-    double* gt = Gt + (long long)i * nd;
-    for (int j = 0; j < nd; ++j) gt[j] = g[j] * f;
+  const long long ld = R->ld;
+  for (int j = 0; j < nd; ++j) { /* Gt = W^{-1} G column by column (the same layout as G) */
+    const double* g = R->G + j * ld;
+    double* gt = Gt + j * ld;
+    if (S)
+      for (int i = 0; i < nlin; ++i) gt[i] = g[i] * S->wi[i];
+    else
+      for (int i = 0; i < nlin; ++i) gt[i] = g[i];
+    for (int i = nlin; i < m; ++i) gt[i] = g[i];
+    if (S && m > nlin) gpsafe_ipm_apply_cones(B, S, gt, 1);
   }
-  if (m > nlin)
-    for (int j = 0; j < nd; ++j) { /* cones: column by column */
-      for (int i = nlin; i < m; ++i) X->col[i] = R->G[(long long)i * nd + j];
-      if (S) gpsafe_ipm_apply_cones(B, S, X->col, 1);
-      for (int i = nlin; i < m; ++i) Gt[(long long)i * nd + j] = X->col[i];
-    }
   for (int i = 0; i < m; ++i) X->gts[i] = R->sc[i] >= 0 ? R->sv[i] : 0.0;
   gpsafe_ipm_apply(B, S, X->gts, 1);
   for (int c = 0; c < ns; ++c) {
@@ -400,9 +407,8 @@ static int gpsafe_ipm_factor(const gpsafe_ipm_problem* R, const gpsafe_ipm_block
       continue;
     }
     X->kss[c] += g * g;
-    const double* gt = Gt + (long long)i * nd;
     double* k = X->ksd + (long long)c * nd;
-    for (int j = 0; j < nd; ++j) k[j] += g * gt[j];
+    for (int j = 0; j < nd; ++j) k[j] += g * Gt[j * ld + i];
   }
   for (int c = 0; c < ns; ++c) {
     X->kss[c] += X->own[c];
@@ -411,15 +417,18 @@ static int gpsafe_ipm_factor(const gpsafe_ipm_problem* R, const gpsafe_ipm_block
   double* K = X->K;
   for (int i = 0; i < nd; ++i)
     for (int j = 0; j <= i; ++j) K[i * nd + j] = R->P[i * nd + j];
+  double* wgt = X->col; /* row weights: 1, or a relaxed row's 1 - g^2 / kss = own / kss, exactly */
   for (int r = 0; r < m; ++r) {
-    const double* gt = Gt + (long long)r * nd;
-    double wgt = 1.0;
     const gpsafe_ipm_int c = R->bc[r];
-    if (c >= 0 && r < R->nl) wgt = X->own[c] / X->kss[c]; /* 1 - g^2 / kss, exactly */
-    for (int i = 0; i < nd; ++i) {
-      const double gi = wgt * gt[i];
-      if (gi == 0.0) continue;
-      for (int j = 0; j <= i; ++j) K[i * nd + j] += gi * gt[j];
+    wgt[r] = (c >= 0 && r < R->nl) ? X->own[c] / X->kss[c] : 1.0;
+  }
+  for (int i = 0; i < nd; ++i) {
+    const double* gi = Gt + i * ld;
+    for (int j = 0; j <= i; ++j) {
+      const double* gj = Gt + j * ld;
+      double v = 0.0;
+      for (int r = 0; r < m; ++r) v += wgt[r] * gi[r] * gj[r];
+      K[i * nd + j] += v;
     }
   }
   for (int c = 0; c < ns; ++c) {
@@ -445,14 +454,16 @@ static void gpsafe_ipm_kkt_solve(const gpsafe_ipm_problem* R, const gpsafe_ipm_b
   double* y = X->y;
   for (int i = 0; i < m; ++i) wb[i] = b2 ? b2[i] : 0.0;
   gpsafe_ipm_apply(B, S, wb, 1);
+  const long long ld = R->ld;
   for (int j = 0; j < R->n; ++j) y[j] = b1[j];
-  for (int i = 0; i < m; ++i) {
-    const double* gt = Gt + (long long)i * nd;
-    const double v = wb[i];
-    if (v == 0.0) continue;
-    for (int j = 0; j < nd; ++j) y[j] += gt[j] * v;
-    if (R->bc[i] >= 0) y[nd + R->bc[i]] += X->gts[i] * v;
+  for (int j = 0; j < nd; ++j) {
+    const double* gt = Gt + j * ld;
+    double v = 0.0;
+    for (int i = 0; i < m; ++i) v += gt[i] * wb[i];
+    y[j] += v;
   }
+  for (int i = 0; i < m && ns; ++i)
+    if (R->bc[i] >= 0) y[nd + R->bc[i]] += X->gts[i] * wb[i];
   /* eliminate the separable variables, solve for the dense ones, back-substitute */
   for (int j = 0; j < nd; ++j) dx[j] = y[j];
   for (int c = 0; c < ns; ++c) {
@@ -466,10 +477,14 @@ static void gpsafe_ipm_kkt_solve(const gpsafe_ipm_problem* R, const gpsafe_ipm_b
     dx[nd + c] = (y[nd + c] - gpsafe_ipm_dot(k, dx, nd)) / X->kss[c];
   }
   if (!dz) return;
-  for (int i = 0; i < m; ++i) {
-    double v = gpsafe_ipm_dot(Gt + (long long)i * nd, dx, nd) - wb[i];
-    if (R->bc[i] >= 0) v += X->gts[i] * dx[nd + R->bc[i]];
-    dz[i] = v;
+  if (ns)
+    for (int i = 0; i < m; ++i) dz[i] = (R->bc[i] >= 0 ? X->gts[i] * dx[nd + R->bc[i]] : 0.0) - wb[i];
+  else
+    for (int i = 0; i < m; ++i) dz[i] = -wb[i];
+  for (int j = 0; j < nd; ++j) {
+    const double* gt = Gt + j * ld;
+    const double v = dx[j];
+    for (int i = 0; i < m; ++i) dz[i] += gt[i] * v;
   }
   gpsafe_ipm_apply(B, S, dz, 1);
 }
@@ -558,12 +573,18 @@ static int gpsafe_ipm_core(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks*
     /* complementarity as the Jordan product s o z (its vector part aligns z with s on an active
      * cone; the gap s'z alone tolerates a misalignment of order sqrt(gap)) */
     gpsafe_ipm_jprod(B, s, z, d);
-    double comp = 0.0; /* per block, relative to the multiplier's size (at least 1) */
-    for (int b = 0; b < B->nb; ++b) {
-      const int o = (int)B->off[b], k = (int)B->off[b + 1] - o;
-      comp = fmax(comp, gpsafe_ipm_amax(d + o, k) / fmax(1.0, gpsafe_ipm_amax(z + o, k)));
+    /* per block, relative to the multiplier's size (at least 1); no division in the row loop (it
+     * dominated an iteration with hundreds of rows); NaN compares false: never converged */
+    int comp_ok = 1;
+    for (int i = 0; i < B->nlin; ++i) {
+      const double za = fabs(z[i]);
+      comp_ok &= fabs(d[i]) <= tol * (za > 1.0 ? za : 1.0);
     }
-    if (pres <= tol && dres <= tol && gap <= tol * fmax(1.0, fabs(pcost)) && comp <= tol) {
+    for (int b = B->nlin; b < B->nb; ++b) {
+      const int o = (int)B->off[b], k = (int)B->off[b + 1] - o;
+      comp_ok &= gpsafe_ipm_amax(d + o, k) <= tol * fmax(1.0, gpsafe_ipm_amax(z + o, k));
+    }
+    if (pres <= tol && dres <= tol && gap <= tol * fmax(1.0, fabs(pcost)) && comp_ok) {
       status = 0;
       break;
     }
@@ -866,6 +887,7 @@ static void gpsafe_ipm_carve(const gpsafe_ipm_dims* D, gpsafe_ipm_arena* A, gpsa
   R->P = gpsafe_ipm_take(A, nd * nd);
   R->q = gpsafe_ipm_take(A, n);
   R->G = gpsafe_ipm_take(A, M * nd);
+  R->ld = (int)M;
   R->sv = gpsafe_ipm_take(A, M);
   R->h = gpsafe_ipm_take(A, M);
   R->sc = gpsafe_ipm_takei(A, M);
@@ -1033,14 +1055,14 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
   for (int c = 0; c < ns; ++c) R->q[nf + c] = q[ndD + c];
   /* rows: linear rows of G, then the box rows (free dense, then separable), then the cones */
   int m = 0;
-#define GPSAFE_IPM_GROW(k)                                                                          \
-  do {                                                                                              \
-    double v_ = h[k];                                                                               \
-    for (int j = 0; j < ndD; ++j) v_ -= G[(k) + (long long)j * mG] * xf[j];                         \
-    R->h[m] = v_;                                                                                   \
-    for (int a = 0; a < nf; ++a) R->G[(long long)m * nf + a] = G[(k) + (long long)freeidx[a] * mG]; \
-    R->sc[m] = rowsep[k];                                                                           \
-    R->sv[m] = rowsep[k] >= 0 ? gs[rowsep[k]] : 0.0;                                                \
+#define GPSAFE_IPM_GROW(k)                                                                             \
+  do {                                                                                                 \
+    double v_ = h[k];                                                                                  \
+    for (int j = 0; j < ndD; ++j) v_ -= G[(k) + (long long)j * mG] * xf[j];                            \
+    R->h[m] = v_;                                                                                      \
+    for (int a = 0; a < nf; ++a) R->G[(long long)a * R->ld + m] = G[(k) + (long long)freeidx[a] * mG]; \
+    R->sc[m] = rowsep[k];                                                                              \
+    R->sv[m] = rowsep[k] >= 0 ? gs[rowsep[k]] : 0.0;                                                   \
   } while (0)
   gpsafe_ipm_int* rmap = rowsep + mG; /* row of G -> row of the reduced problem, -1 if implied */
   for (int k = 0; k < D->nl; ++k) {
@@ -1057,11 +1079,11 @@ static int gpsafe_ipm_solve(const gpsafe_ipm_dims* D, const double* P, const dou
       const double bnd = side ? ub[i] : lb[i];
       if (!isfinite(bnd)) continue;
       /* x - lb >= 0: h = -lb, G = -e_i; ub - x >= 0: h = ub, G = e_i */
-      for (int b = 0; b < nf; ++b) R->G[(long long)m * nf + b] = 0.0;
+      for (int b = 0; b < nf; ++b) R->G[(long long)b * R->ld + m] = 0.0;
       R->sc[m] = -1;
       R->sv[m] = 0.0;
       if (a < nf) {
-        R->G[(long long)m * nf + a] = side ? 1.0 : -1.0;
+        R->G[(long long)a * R->ld + m] = side ? 1.0 : -1.0;
       } else {
         R->sc[m] = a - nf;
         R->sv[m] = side ? 1.0 : -1.0;

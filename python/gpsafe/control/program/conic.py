@@ -203,9 +203,10 @@ def conic_solver(
     key = hashlib.sha256(repr((n, n_linear, cones, srows, max_iter, tol)).encode()).hexdigest()[:12]
     name = f"gpsafe_ipm_{key}"
     if name not in _INSTANCES:
-        # -O2 for the solver's loops even inside generated code compiled at -O1 (gpsafe._cc)
+        # -O3 for the solver's loops (vectorised down the columns of G) even inside generated code
+        # compiled at -O1 or -O0 (gpsafe._cc, _codegen.LARGE_SOURCE)
         _INSTANCES[name] = (
-            '\n#pragma GCC optimize ("O2")\n'
+            '\n#pragma GCC optimize ("O3")\n'
             + ipm_core_source()
             + _wrapper(name, n, n_linear, cones, srows, max_iter, tol)
         )
