@@ -639,8 +639,8 @@ static int gpsafe_ipm_core(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks*
 /* ---------------------------------------------------------------- polishing
  * An interior-point answer aligns the multiplier of an active cone with its slack only to about
  * sqrt(gap) (u off by ~1e-7 relative).  Polishing guesses the active set from the answer
- * (row: z > s; cone: inactive, active on its boundary (t = |v| > 0), or active at its apex
- * (s = 0)) and solves the equality KKT conditions of that set by Newton's method (3 steps).  The
+ * (row: z > s, or z / s > sqrt(mu) when that is not accepted; cone: inactive, active on its boundary (t = |v| > 0), or
+ * active at its apex (s = 0)) and solves the equality KKT conditions of that set by Newton's method (3 steps).  The
  * polished point replaces the answer only if it is consistent (inactive blocks still feasible,
  * multipliers in the dual cone) and its KKT residual is smaller.  Only small systems are polished
  * (variables + active multipliers <= GPSAFE_IPM_PMAX). */
@@ -719,17 +719,18 @@ static double gpsafe_ipm_kkt_norm(const gpsafe_ipm_problem* R, const gpsafe_ipm_
   return fmax(r, viol);
 }
 
-static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks* B, gpsafe_ipm_scratch* X, double* x,
-                              double* s, double* z) {
+/* one guess: a row is active when z > ratio s; 1 if the polished point replaced the answer */
+static int gpsafe_ipm_polish_set(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks* B, gpsafe_ipm_scratch* X,
+                                 double* x, double* s, double* z, double ratio) {
   const int n = R->n, m = R->m;
-  if (n >= GPSAFE_IPM_PMAX) return;
+  if (n >= GPSAFE_IPM_PMAX) return 0;
   /* the active blocks: kind 1 active row / boundary cone, 2 apex cone; idx: first multiplier */
   int act[GPSAFE_IPM_PMAX], kind[GPSAFE_IPM_PMAX], idx[GPSAFE_IPM_PMAX], na = 0, nvar = n;
   for (int b = 0; b < B->nb; ++b) {
     const int o = (int)B->off[b], k = (int)B->off[b + 1] - o;
     int kd;
     if (!B->soc[b]) {
-      kd = z[o] > s[o] ? 1 : 0;
+      kd = z[o] > ratio * s[o] ? 1 : 0;
     } else {
       double ns = 0.0, nz = 0.0;
       for (int i = 1; i < k; ++i) {
@@ -747,13 +748,13 @@ static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_bloc
     }
     if (kd == 0) continue;
     const int add = (B->soc[b] && kd == 2) ? k : 1;
-    if (na >= GPSAFE_IPM_PMAX || nvar + add > GPSAFE_IPM_PMAX) return;
+    if (na >= GPSAFE_IPM_PMAX || nvar + add > GPSAFE_IPM_PMAX) return 0;
     act[na] = b;
     kind[na] = kd;
     idx[na++] = nvar;
     nvar += add;
   }
-  if (nvar == n) return;
+  if (nvar == n) return 0;
   double y[GPSAFE_IPM_PMAX], J[GPSAFE_IPM_PMAX * GPSAFE_IPM_PMAX], F[GPSAFE_IPM_PMAX];
   double* zn = X->ps1;
   double* sv = X->ps2;
@@ -795,7 +796,7 @@ static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_bloc
       double nv = 0.0;
       for (int i = 1; i < k; ++i) nv += sv[o + i] * sv[o + i];
       nv = sqrt(nv);
-      if (!(nv > 0.0)) return;
+      if (!(nv > 0.0)) return 0;
       const double nu = y[c];
       double grad[GPSAFE_IPM_PMAX]; /* d(t - |v|)/dx = -G_t + vhat' G_v */
       for (int j = 0; j < n; ++j) {
@@ -823,7 +824,7 @@ static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_bloc
         }
     }
     for (int i = 0; i < nvar; ++i) F[i] = -F[i];
-    if (!gpsafe_ipm_lu_solve(J, F, nvar)) return;
+    if (!gpsafe_ipm_lu_solve(J, F, nvar)) return 0;
     for (int i = 0; i < nvar; ++i) y[i] += F[i];
   }
   /* the polished multipliers in the conic convention, then accept only if consistent and better */
@@ -840,21 +841,41 @@ static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_bloc
       double nv = 0.0;
       for (int i = 1; i < k; ++i) nv += sv[o + i] * sv[o + i];
       nv = sqrt(nv);
-      if (!(nv > 0.0)) return;
+      if (!(nv > 0.0)) return 0;
       zn[o] = y[c];
       for (int i = 1; i < k; ++i) zn[o + i] = -y[c] * sv[o + i] / nv;
     }
   }
   /* dual feasibility (the Newton step knows no signs) */
   const double zscale = fmax(1.0, gpsafe_ipm_amax(zn, m));
-  if (gpsafe_ipm_min_margin(B, zn) < -1e-12 * zscale) return;
+  if (gpsafe_ipm_min_margin(B, zn) < -1e-12 * zscale) return 0;
   const double before = gpsafe_ipm_kkt_norm(R, B, X, x, z), after = gpsafe_ipm_kkt_norm(R, B, X, y, zn);
-  if (!(after < before)) return;
+  if (!(after < before)) return 0;
   for (int j = 0; j < n; ++j) x[j] = y[j];
   for (int i = 0; i < m; ++i) {
     s[i] = sv[i];
     z[i] = zn[i];
   }
+  return 1;
+}
+
+/* Polish with the guess z > s; if that is not accepted, once more with rows whose z/s is above
+ * sqrt(mu) also active.  Near the answer an active row's z/s grows like z*^2/mu and an inactive
+ * one's falls like mu/s*^2: a row with a small multiplier (z* ~ 1e-4, the second-to-last step of
+ * an input at its bound) is active by the second guess long before z > s.  Without it an iterate
+ * that stopped early (the Newton matrix of a row with z/s ~ 1e17 beside one with z/s ~ 0.3 is
+ * singular in floating point) was left unpolished, and rounding decided whether a step was verified
+ * (issue 26: the Python step and the C++ episode parted at one such step). */
+static void gpsafe_ipm_polish(const gpsafe_ipm_problem* R, const gpsafe_ipm_blocks* B, gpsafe_ipm_scratch* X, double* x,
+                              double* s, double* z) {
+  if (gpsafe_ipm_polish_set(R, B, X, x, s, z, 1.0)) return;
+  const int m = R->m;
+  const double mu = gpsafe_ipm_dot(s, z, m) / (B->nb > 0 ? B->nb : 1);
+  if (!(mu > 0.0 && mu < 1.0)) return;
+  const double ratio = sqrt(mu);
+  int differs = 0; /* only when the second guess is another set */
+  for (int i = 0; i < B->nlin; ++i) differs |= z[i] > ratio * s[i] && !(z[i] > s[i]);
+  if (differs) gpsafe_ipm_polish_set(R, B, X, x, s, z, ratio);
 }
 
 /* ---------------------------------------------------------------- workspace */

@@ -216,6 +216,43 @@ static void test_invalid(void) {
   check_work(&W3, "invalid separable");
 }
 
+/* a vertex with a small box multiplier (issue 26: the closed-loop step where the Python loop and the
+ * C++ episode parted): min 1/2 p |u|^2 + q'u, box [-1, 1]^2, one row g'u <= h.  The answer is the
+ * vertex u = (1, (g_0 - h) / -g_1) with the box multiplier ~5e-5.  The Newton matrix becomes
+ * singular in floating point (the row's z/s ~ 1e17 beside the box row's ~0.3) before the box row's
+ * z exceeds its s; most data a few ulps apart ended in an unpolished iterate off the vertex by
+ * ~2e-4.  Every perturbation must land on the vertex. */
+static void test_small_multiplier_vertex(void) {
+  const double d0[9] = {0.07558893450700423,
+                        0.0,
+                        0.0,
+                        0.07558893450700423,
+                        -1.0,
+                        0.8719349241037202,
+                        0.4808781225017468,
+                        -0.4898496139020459,
+                        0.02927226359620726};
+  const double lb[2] = {-1.0, -1.0}, ub[2] = {1.0, 1.0};
+  gpsafe_ipm_dims D = {2, 0, 1, 0, 0, 0, 50, 1e-13};
+  work W = make_work(&D);
+  int off = 0;
+  unsigned state = 12345u;
+  for (int trial = 0; trial < 500; ++trial) {
+    double d[9];
+    for (int i = 0; i < 9; ++i) {
+      state = state * 1103515245u + 12345u; /* a few ulps: |relative| <= 4e-16 */
+      const double r = trial ? ((double)(state >> 8) / 16777216.0 - 0.5) * 8e-16 : 0.0;
+      d[i] = d0[i] * (1.0 + r);
+    }
+    double x[2], z[1], zl[2], zu[2], info[5];
+    gpsafe_ipm_solve(&D, d, 0, d + 4, d + 6, 0, d + 8, lb, ub, x, z, zl, zu, info, W.w, W.iw);
+    const double x1 = (d[6] - d[8]) / -d[7];
+    off += !(fabs(x[0] - 1.0) <= 1e-12 && fabs(x[1] - x1) <= 1e-12);
+  }
+  CHECK(off == 0, "small-multiplier vertex: %d of 500 perturbations off the vertex", off);
+  check_work(&W, "small-multiplier vertex");
+}
+
 int main(void) {
   test_half_line(1, 3.0);
   test_half_line(10, 3.0);
@@ -230,6 +267,7 @@ int main(void) {
   test_separable_relaxation(1e3);
   test_infeasible();
   test_invalid();
+  test_small_multiplier_vertex();
   if (failures) {
     fprintf(stderr, "%d check(s) failed\n", failures);
     return 1;
