@@ -68,6 +68,45 @@ def test_fault_tolerant_margin_from_the_detection_time(walls):
     ft.reset()
 
 
+def test_every_way_of_writing_the_state_gives_the_same_step(walls):
+    """The front door copies a plain vector (float64 array, list/tuple of floats and ints) straight
+    into the step; every other spelling goes through the full check: the same input where numpy
+    reads numbers, the named refusal otherwise (bools, strings, complex, NaN/Inf, ints beyond the
+    float range), for ``safe(x, u_ref)`` and ``safe.h(x)`` alike."""
+    _, safe, _ = walls
+    lo, hi = _interval(3.0, 0.5)
+    want = [min(max(2.0, lo), hi)]  # by hand: the right wall binds
+    same = (
+        ([3.0, 0.5], [2.0]),
+        ((3, 0.5), (2,)),
+        (np.array([3.0, 0.5]), np.array([2.0])),
+        (np.array([[3.0], [0.5]]), np.array([[2.0]])),  # a column: its entries, as step reads it
+        (np.array([3.0, 0.5], dtype=np.float32), np.array([2], dtype=np.int64)),
+        ([np.float64(3.0), np.float32(0.5)], [np.int32(2)]),
+    )
+    for x, u_ref in same:
+        assert safe(x, u_ref) == pytest.approx(want, abs=1e-6), (x, u_ref)
+        assert safe.h(x) == pytest.approx({"right": 2.0, "left": 8.0}), x
+    bad_states = (
+        [True, False],
+        ["3", 0.5],
+        [3.0 + 0j, 0.5],
+        [3.0, math.nan],
+        (math.inf, 0.5),
+        [10**400, 0.5],
+    )
+    for bad in bad_states:
+        with pytest.raises(ValueError, match="state"):
+            safe(bad, [2.0])
+        with pytest.raises(ValueError, match="state"):
+            safe.h(bad)
+    for bad in ([True], ["2"], [math.nan], np.array([math.inf]), [10**400]):
+        with pytest.raises(ValueError, match="u_ref"):
+            safe([3.0, 0.5], bad)
+    assert safe([3.0, 0.5], [2.0]) == pytest.approx(want, abs=1e-6)  # the refusals left nothing behind
+    assert safe.status == "optimal" and safe.last.diagnostics["status"] == 0.0
+
+
 def test_bad_input_is_refused(walls):
     cart, safe, _ = walls
     for bad_x in ([0.0], [math.nan, 0.0], [0.0, math.inf]):

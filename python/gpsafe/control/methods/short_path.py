@@ -329,6 +329,30 @@ def compose_barriers(
     return ctrl
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _fill(buf: np.ndarray, value: Any) -> bool:
+    """Copy ``value`` into ``buf`` when it is a plain real vector of ``buf``'s size — a float64
+    ndarray, or a list/tuple of floats and ints — and say so; anything else (strings, bools,
+    complex, mappings, other sizes) is left to the full check, which names the problem."""
+    if type(value) is np.ndarray:
+        if value.dtype is not _F64 or value.size != buf.size:
+            return False
+        buf[:] = value.reshape(-1)
+        return True
+    if (type(value) is not list and type(value) is not tuple) or len(value) != buf.size:
+        return False
+    for v in value:
+        if type(v) is not float and type(v) is not int:
+            return False
+    try:
+        buf[:] = value
+    except OverflowError:  # an int beyond the float range
+        return False
+    return True
+
+
 class BarrierFilter:
     """``u = safe(x, u_ref, t=0.0)``: a composed safety filter with the call of a function.
 
@@ -353,6 +377,7 @@ class BarrierFilter:
         self._last: ControlOutput | None = None
         self._snap: tuple[np.ndarray, np.ndarray, float] | None = None  # a lean call's (u, diagnostics)
         self._u_ref = np.zeros(self.m)
+        self._post_prog: Any = None  # the program the lean post buffer reads (see _bind_post)
         # the lean call (see __call__) needs the filter's plain verified solve: no cone diagnostics
         self._lean = not controller.filter.diagnostics
         x = controller.system.x
@@ -379,35 +404,41 @@ class BarrierFilter:
         """The safe input at state ``x`` closest to ``u_ref`` (default: the ``reference``, else 0).
 
         The same step as :meth:`SafeController.step` on the controller's own compiled pieces (the
-        pre function, the filter's verified program, the post function), without building the
-        diagnostics dict and the filter result of every call: :attr:`last` is made from the step's
-        numbers when read.  Any step that is not a verified optimum (recovery, fallback, invalid
-        data) is redone by ``SafeController.step`` itself, so statuses, errors and fallbacks are its
-        own; ``controller.last`` (the FilterResult) is only kept on those steps."""
+        pre function, the filter's verified program, the post function reading the program's answer
+        buffers), without building the diagnostics dict and the filter result of every call:
+        :attr:`last` is made from the step's numbers when read.  A plain real vector (a float64
+        array, or a list/tuple of floats and ints) is copied straight into the step's buffer; any
+        other argument goes through the full check.  Any step that is not a verified optimum
+        (recovery, fallback, invalid or non-finite data) is redone by ``SafeController.step`` itself,
+        so statuses, errors and fallbacks are its own; ``controller.last`` (the FilterResult) is only
+        kept on those steps."""
         c = self.controller
         if not self._lean:
             return self._full(x, u_ref, t)
-        xv = real_vector(x, self.n, "state")
+        xin = c._xin
+        if not _fill(xin, x):
+            xin[:] = real_vector(x, self.n, "state")
         if type(t) is not float:
             t = real_seconds(t, "t")
-        if not (math.isfinite(xv.sum()) and math.isfinite(t)):
-            return self._full(x, u_ref, t)  # non-finite (or overflowing) state: the step's own error
+        # sum() of the entries: non-finite (or overflowing) -> the step's own error on the full path
+        if not (math.isfinite(sum(xin.tolist())) and math.isfinite(t)):
+            return self._full(x, u_ref, t)
+        rin = c._rin
         if u_ref is None:
-            rv = c.reference_value(t, xv)
+            rin[:] = c.reference_value(t, xin)
         else:
-            rv = real_vector(u_ref, self.m, "u_ref")
-            if not math.isfinite(rv.sum()):
+            if not _fill(rin, u_ref):
+                rin[:] = real_vector(u_ref, self.m, "u_ref")
+            if not math.isfinite(sum(rin.tolist())):
                 return self._full(x, u_ref, t)
-        c._xin[:] = xv
         c._tin[0] = t
         if c.learners:
-            c._gin[:] = c.posterior_input(xv)
-        if c.s.size:
+            c._gin[:] = c.posterior_input(xin)
+        if c._sin.size:
             c._sin[:] = c.s
-        if c.k.size:
+        if c._kin.size:
             c._kin[:] = c.k
-        c._rin[:] = rv
-        c.check_state(xv)  # the unsafe-start / singular-step warnings (one compiled call)
+        c.check_state(xin)  # the unsafe-start / singular-step warnings (one compiled call)
         c._pre_go()
         F = c.filter
         if c._inside[0] > 0 or not F._busy.acquire(blocking=False):
@@ -425,19 +456,41 @@ class BarrierFilter:
             F._busy.release()
         if not ok:
             return self._full(x, u_ref, t)
-        m, nw = self.m, F.n_w
-        c._us[:] = prog.w[:m]
-        c._sl[:] = prog.w[m:nw]
-        c._code[0] = _OPTIMAL_CODE
-        c._mg[:] = prog.margins
-        c._post_go()
-        c.s = c._snext.copy()
+        if self._post_prog is not prog:
+            self._bind_post(prog)
+        self._post_go()  # reads u, slack and margins from the program's own buffers
+        if c._snext.size:
+            c.s = c._snext.copy()
         c.last = None
-        u = c._u.copy()
-        self._u_ref[:] = rv
+        self._u_ref[:] = rin
         self._last = None
-        self._snap = (u, c._dvec.copy(), dt)
-        return u.copy()
+        self._snap = (self._pu, self._pdiag, dt)  # overwritten only by the next lean call
+        return self._pu.copy()
+
+    def _bind_post(self, prog: Any) -> None:
+        """The controller's post function on the verified program's buffers (no copies per call)."""
+        c = self.controller
+        m, nw = self.m, c.filter.n_w
+        self._pu, self._pdiag = np.zeros(self.m), np.zeros(c._dvec.size)
+        self._post_args = (  # kept alive: the buffer holds views of them
+            c._xin,
+            c._tin,
+            c._gin,
+            c._sin,
+            c._kin,
+            c._rin,
+            c._dpre,
+            prog.w[:m],
+            prog.w[m:nw],
+            np.full(1, _OPTIMAL_CODE),
+            prog.margins,
+        )
+        self._post_buf, self._post_go = c._post.buffer()
+        for i, a in enumerate(self._post_args):
+            self._post_buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self._pu, self._pdiag, c._snext)):
+            self._post_buf.set_res(i, memoryview(a))
+        self._post_prog = prog
 
     def _full(self, x: Any, u_ref: Any, t: float) -> np.ndarray:
         out = self.controller.step(t, x, u_ref=u_ref)
@@ -504,15 +557,11 @@ class BarrierFilter:
     def h(self, x: Any) -> dict[str, float]:
         """Every barrier's ``h(x)`` by name (≥ 0 is safe; a family's members as ``"<name>[i]"``, at
         its current data); a non-finite state is refused, as by ``safe(x, u_ref)``."""
-        if isinstance(x, np.ndarray) and x.dtype == np.float64:
-            xv = x.reshape(-1)
-        else:  # a mapping, a string, complex numbers ...: the message safe(x, u_ref) gives
-            xv = real_vector(x, self.n, "state")
-        if xv.size != self.n:
-            raise ValueError(f"state must have {self.n} entries, got {xv.size}")
-        if not math.isfinite(xv.sum()) and not np.isfinite(xv).all():
-            raise ValueError(f"non-finite state x = {xv}: h not evaluated")
-        self._hx[:] = xv
+        hx = self._hx
+        if not _fill(hx, x):  # a mapping, a string, complex numbers ...: the message safe(x, u_ref) gives
+            hx[:] = real_vector(x, self.n, "state")
+        if not math.isfinite(sum(hx.tolist())) and not np.isfinite(hx).all():
+            raise ValueError(f"non-finite state x = {hx}: h not evaluated")
         self._hgo()
         return dict(zip(self._h_names, self._hv.tolist(), strict=True))
 
