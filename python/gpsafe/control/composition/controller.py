@@ -427,6 +427,27 @@ class SafeController:
             ["x", "t", "g", "s", "k", "r"],
             ["p", "backup", "inside", "diag"],
         )
+        # the same with check_state's [min h, any barrier singular] on the same terms (shared nodes:
+        # the state check costs nothing beside the pre function; hundreds of barriers evaluated once)
+        self._pre_checked = None
+        if self.terms is not None and (self.barriers or self.families):
+            parts = [
+                (
+                    ctx.term(f"{bar.name}.beta")[0],
+                    ctx.term(f"{bar.name}.a")[0],
+                    ca.sum1(ca.fabs(ctx.term(f"{bar.name}.b"))),
+                    ctx.term(f"{bar.name}.Lf_beta")[0],
+                )
+                for bar in self.barriers
+            ]
+            for fam in self.families:  # the members' terms the rows use (built once per context)
+                h, _, a, b, lf_beta = ctx.family_terms(fam)
+                parts.append((ca.vec(h), ca.vec(a), ca.sum1(ca.fabs(b)).T, ca.vec(lf_beta)))
+            self._pre_checked = ca.Function(
+                f"{self.filter.name}_pre_checked",
+                [*ctx.inputs, r],
+                [p, bk, inside, dpre, self._state_check_expr(parts)],
+            )
         # -- post: the input, the solve-dependent diagnostics, the next state -----------------------
         us = ca.SX.sym("u_s", m)
         st = ca.SX.sym("status")
@@ -529,6 +550,11 @@ class SafeController:
         self._dpre = np.zeros(sum(n for _, n in self._pre_layout))
         ins = (self._xin, self._tin, self._gin, self._sin, self._kin, self._rin)
         self._pre_buf, self._pre_go = _buffer(self._pre, ins, (F.p, self._bk, self._inside, self._dpre))
+        self._pre_check_out = np.zeros(self._pre_checked.size1_out(4) if self._pre_checked is not None else 2)
+        if self._pre_checked is not None:
+            self._prec_buf, self._prec_go = _buffer(
+                self._pre_checked, ins, (F.p, self._bk, self._inside, self._dpre, self._pre_check_out)
+            )
         self._us = np.zeros(self.m)
         self._sl = np.zeros(F.n_slack)
         self._code = np.zeros(1)
@@ -683,8 +709,7 @@ class SafeController:
         self._sin[:] = self.s
         self._kin[:] = self.k
         self._rin[:] = self.reference_value(t, xv) if u_ref is None else rv
-        self.check_state(xv)
-        self._pre_go()
+        self.pre_and_check(xv)
         F = self.filter
         if self._inside[0] > 0:
             res = None
@@ -793,6 +818,40 @@ class SafeController:
                     stacklevel=user_stacklevel(),
                 )
 
+    def pre_and_check(self, x: np.ndarray) -> None:
+        """The pre function on the step's input buffers (``x`` already in them) and
+        :meth:`check_state`'s test in the same compiled call; :meth:`check_state` itself (its own
+        evaluation, the warnings' wording) runs only when there is something to warn about."""
+        if self._pre_checked is None:
+            self.check_state(x)
+            self._pre_go()
+            return
+        self._prec_go()
+        hmin, singular = self._pre_check_out[:2].tolist()
+        if singular != 0.0 or (hmin < 0.0 and "first" not in self._warned):
+            self.check_state(x)
+        else:
+            self._warned.add("first")
+
+    def _state_check_expr(self, parts: Sequence[tuple[ca.SX, ca.SX, ca.SX, ca.SX]]) -> ca.SX:
+        """``[min h, any barrier flagged, each barrier's flag]`` from ``(h, a, Σ|b|, L_f β)`` column
+        vectors, one tuple per single barrier or family: what :meth:`check_state` tests — singular
+        (``Σ|b| · max|u| <= 64 eps (|a| + Σ|b| · max|u|)``: no input moves ``a + b u`` beyond
+        rounding) where the constraint needs the input (``a`` violated or active relative to its
+        own terms)."""
+        u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
+        eps64 = 64 * np.finfo(float).eps
+        ftol = self.filter.tol.feasibility
+        hs, flags = [], []
+        for h, a, bsum, lf_beta in parts:
+            hs.append(h)
+            effect = bsum * u_scale  # the most u moves a + b u
+            singular = effect <= eps64 * (ca.fabs(a) + effect)
+            needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))  # violated or active
+            flags.append(ca.logic_and(singular, needed))  # 1.0 or 0.0
+        flag = ca.vertcat(*flags)
+        return ca.vertcat(ca.mmin(ca.vertcat(*hs)), ca.mmax(flag), flag)
+
     def _build_state_check(self) -> None:
         """The compiled check of :meth:`check_state` on the terms' packed input ``z`` and the
         run-time values ``k`` (a family's data): the least ``h``, whether any barrier is flagged,
@@ -803,33 +862,25 @@ class SafeController:
             (bar, lay[f"{bar.name}.beta"].start, lay[f"{bar.name}.a"].start, lay[f"{bar.name}.b"])
             for bar in self.barriers
         ]
-        u_scale = float(np.max(np.abs(np.concatenate([self.lb, self.ub]))))
         z = ca.SX.sym("z", T.z.size)
         K = ca.SX.sym("k", self.k.size)
         flat = T.packed(z)
-        eps64 = 64 * np.finfo(float).eps
-        ftol = self.filter.tol.feasibility
-        hs, flags = [], []
-        for bar, ih, ia, sb in self._singular_idx:
-            hs.append(flat[ih])
-            a, lf_beta = flat[ia], flat[lay[f"{bar.name}.Lf_beta"].start]
-            effect = ca.sum1(ca.fabs(flat[sb.start : sb.stop])) * u_scale  # the most u moves a + b u
-            singular = effect <= eps64 * (ca.fabs(a) + effect)
-            needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))  # violated or active
-            flags.append(ca.logic_and(singular, needed))  # 1.0 or 0.0
+        parts = [
+            (
+                flat[ih],
+                flat[ia],
+                ca.sum1(ca.fabs(flat[sb.start : sb.stop])),
+                flat[lay[f"{bar.name}.Lf_beta"].start],
+            )
+            for bar, ih, ia, sb in self._singular_idx
+        ]
         for fam in self.families:  # every member at once, at the run-time data in k
             sl, _ = self._family_slices[fam.name]
             h, _, a, b, lf_beta = fam.terms(z[: T.n_x], ca.reshape(K[sl], fam.d, fam.k))
-            hs.append(ca.vec(h))
-            a, lf_beta = ca.vec(a), ca.vec(lf_beta)
-            effect = ca.sum1(ca.fabs(b)).T * u_scale
-            singular = effect <= eps64 * (ca.fabs(a) + effect)
-            needed = a <= ftol * (ca.fabs(lf_beta) + ca.fabs(a - lf_beta))
-            flags.append(ca.logic_and(singular, needed))
-        hmin = ca.mmin(ca.vertcat(*hs))
-        flag = ca.vertcat(*flags)
-        fn = ca.Function(f"{self.filter.name}_state_check", [z, K], [ca.vertcat(hmin, ca.mmax(flag), flag)])
-        self._check_out = np.zeros(2 + flag.numel())
+            parts.append((ca.vec(h), ca.vec(a), ca.sum1(ca.fabs(b)).T, ca.vec(lf_beta)))
+        out = self._state_check_expr(parts)
+        fn = ca.Function(f"{self.filter.name}_state_check", [z, K], [out])
+        self._check_out = np.zeros(out.numel())
         self._check_buf, self._check_go = _buffer(fn, (T.z, self.k), (self._check_out,))
 
     def __call__(self, t: float, x: Any) -> np.ndarray:

@@ -438,8 +438,7 @@ class BarrierFilter:
             c._sin[:] = c.s
         if c._kin.size:
             c._kin[:] = c.k
-        c.check_state(xin)  # the unsafe-start / singular-step warnings (one compiled call)
-        c._pre_go()
+        c.pre_and_check(xin)  # the pre function and the unsafe-start / singular-step test, one call
         F = c.filter
         if c._inside[0] > 0 or not F._busy.acquire(blocking=False):
             return self._full(x, u_ref, t)
