@@ -20,7 +20,10 @@ contender to gpsafe's answer.  Build: gpsafe's cold build (a fresh compile cache
 door ``gpsafe.safety_filter``: a point robot (n = 4, m = 2) among k discs, and a 7-DOF-like arm
 (n = 14, m = 7: double integrator in joint space) with 50 barriers; per ``safe(x, u_ref)`` call and
 per ``safe.h(x)``; the build of that filter for k = 1 … 1000 discs written as k expressions and as
-one :class:`gpsafe.BarrierFamily` (cold and cached, wall and CPU seconds).  cbfpy (JAX) is in the package index but needs jax/jaxlib; it is not installed
+one :class:`gpsafe.BarrierFamily` (cold and cached, wall and CPU seconds).  First, the README's
+ten-line cart (one barrier, m = 1): its compiled program alone, ``SafetyFilter.solve()``,
+``safe(x, u_ref)`` and ``safe.h(x)`` along the README's loop (the README quotes these numbers).
+cbfpy (JAX) is in the package index but needs jax/jaxlib; it is not installed
 here, so it is not compared.
 
 Run ``python bench/bench_scale.py`` (``--quick`` for a smoke run: k ≤ 50, fewer instances);
@@ -248,6 +251,41 @@ def _loop(safe, x0: np.ndarray, u_ref_of, steps: int, dt: float, m: int) -> dict
     return {"call": _stats(ts), "h": _stats(th), "statuses": statuses, "hmin": min(h.values())}
 
 
+def cart(calls: int) -> None:
+    """The README's cart (one barrier, m = 1) along the README's own loop: the compiled program alone
+    (data, solve, verification), ``SafetyFilter.solve()``, ``safe(x, u_ref)``, ``safe.h(x)``."""
+    print("\n## README cart (one barrier, m = 1): per call, median / p90 us")
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    system = ControlAffineSystem(x, u, f=ca.vertcat(x[1], 0), g=ca.vertcat(0, 1), u_bounds=(-2, 2))
+    safe = safety_filter(system, h=5.0 - x[0])
+    states, state = [], [0.0, 0.0]
+    for _ in range(600):  # the README loop: full throttle towards the wall at 5
+        states.append(list(state))
+        u_safe = safe(state, u_ref=[2.0])
+        state = [state[0] + 0.01 * state[1], state[1] + 0.01 * u_safe[0]]
+    F = safe.controller.filter
+    prog = F._fast[0]
+    parts = {
+        "compiled program (data, solve, verification)": lambda s: prog.arm(),
+        "SafetyFilter.solve()": lambda s: F.solve(),
+        "safe(x, u_ref)": lambda s: safe(s, u_ref=[2.0]),
+        "safe.h(x)": lambda s: safe.h(s),
+    }
+    res = {}
+    for name, fn in parts.items():
+        ts = []
+        for i in range(calls):
+            s = states[i % 600]
+            safe(s, u_ref=[2.0])  # the filter's parameters at this state
+            t0 = time.perf_counter()
+            fn(s)
+            ts.append(time.perf_counter() - t0)
+        res[name] = _stats(ts)
+        print(f"{name:>46} | {res[name][0]:6.1f} / {res[name][1]:6.1f}", flush=True)
+    ratio = res["safe(x, u_ref)"][0] / res["compiled program (data, solve, verification)"][0]
+    print(f"safe(x, u_ref) / compiled program: {ratio:.2f}x (load {os.getloadavg()[0]:.1f})")
+
+
 def robot(ks: list[int], steps: int) -> None:
     print("\n## point robot (n = 4, m = 2) among k discs through safety_filter (compiled)")
     print(f"{'k':>5} | {'build s':>8} | {'safe() us med/p90':>18} | {'safe.h() us':>12} | statuses")
@@ -446,12 +484,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=500, help="closed-loop steps")
     ap.add_argument("--accuracy", type=int, default=0, help="judge N random k = 200 programs instead")
     ap.add_argument("--builds", type=str, default="", help="only the build table, at these k (e.g. 1,10,50)")
+    ap.add_argument("--cart", action="store_true", help="only the README cart")
     args = ap.parse_args()
     if args.accuracy:
         accuracy(args.accuracy, loop_steps=args.accuracy)
         return
     if args.builds:
         builds([int(v) for v in args.builds.split(",")], 100 if args.quick else args.steps)
+        return
+    cart(1000 if args.quick else 5000)
+    if args.cart:
         return
     ks = [1, 10, 50] if args.quick else [1, 10, 50, 200, 1000]
     ms = [2] if args.quick else [2, 7, 12]

@@ -378,6 +378,7 @@ class BarrierFilter:
         self._snap: tuple[np.ndarray, np.ndarray, float] | None = None  # a lean call's (u, diagnostics)
         self._u_ref = np.zeros(self.m)
         self._post_prog: Any = None  # the program the lean post buffer reads (see _bind_post)
+        self._goal = controller.goal is not None  # a hybrid goal set: the step may not solve at all
         # the lean call (see __call__) needs the filter's plain verified solve: no cone diagnostics
         self._lean = not controller.filter.diagnostics
         x = controller.system.x
@@ -440,16 +441,18 @@ class BarrierFilter:
             c._kin[:] = c.k
         c.pre_and_check(xin)  # the pre function and the unsafe-start / singular-step test, one call
         F = c.filter
-        if c._inside[0] > 0 or not F._busy.acquire(blocking=False):
+        if (self._goal and c._inside[0] > 0) or not F._busy.acquire(blocking=False):
             return self._full(x, u_ref, t)
         try:
             t0 = time.perf_counter()
             F._pre_trigger()
             prog = F._fast[0]
-            ok = F._pre[0] == 0.0 and F._pre[1] >= 0.0
+            bad, box = F._pre.tolist()
+            ok = bad == 0.0 and box >= 0.0
             if ok:
                 prog.arm()
-                ok = bool(prog.check[0] <= F._ftol and prog.check[1] <= F._ktol)  # NaN: False
+                viol, kkt = prog.check[:2].tolist()
+                ok = viol <= F._ftol and kkt <= F._ktol  # NaN: False
             dt = time.perf_counter() - t0
         finally:
             F._busy.release()
