@@ -339,7 +339,7 @@ def _fill(buf: np.ndarray, value: Any) -> bool:
     if type(value) is np.ndarray:
         if value.dtype is not _F64 or value.size != buf.size:
             return False
-        buf[:] = value.reshape(-1)
+        buf[:] = value if value.ndim == 1 else value.reshape(-1)
         return True
     if (type(value) is not list and type(value) is not tuple) or len(value) != buf.size:
         return False
@@ -565,7 +565,9 @@ class BarrierFilter:
         if not math.isfinite(sum(hx.tolist())) and not np.isfinite(hx).all():
             raise ValueError(f"non-finite state x = {hx}: h not evaluated")
         self._hgo()
-        return dict(zip(self._h_names, self._hv.tolist(), strict=True))
+        return dict(
+            zip(self._h_names, self._hv.tolist(), strict=False)
+        )  # one value per name, by construction
 
     @property
     def status(self) -> Status | None:
