@@ -194,7 +194,7 @@ def test_a_speed_limit_at_rest_does_not_warn(v_max):
         warnings.simplefilter("error")
         safe([0.0, 0.0], u_ref=[1.0])
         simulate(NativePlant(sys_), safe, 0.5, 0.05, x0=[0.0, 0.0], progress=False)
-    assert safe.controller._check_out[2] == 0.0  # singular, but not flagged
+    assert safe.controller._pre_check_out[2] == 0.0  # singular, but not flagged (the check in the pre call)
 
 
 def test_the_certify_example_runs_without_a_warning():
@@ -217,7 +217,7 @@ def test_the_certify_example_runs_without_a_warning():
                 warnings.simplefilter("error")
                 tr = run_scenario(sc, ctrl, seed)[0]
             assert np.all(tr.x[0, 2:] == 0.0)  # from rest: b = -2v of the speed limit is 0 at the start
-            assert ctrl.controller._singular_idx is not None  # and the check did run
+            assert ctrl.controller._pre_check_out[0] > 0.0  # and the check ran (min h, in the pre call)
 
 
 # -- statuses by name in trajectories ---------------------------------------------------------------
