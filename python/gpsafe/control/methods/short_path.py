@@ -343,11 +343,13 @@ def _fill(buf: np.ndarray, value: Any) -> bool:
         return True
     if (type(value) is not list and type(value) is not tuple) or len(value) != buf.size:
         return False
-    for v in value:
-        if type(v) is not float and type(v) is not int:
-            return False
+    i = 0
     try:
-        buf[:] = value
+        for v in value:  # checked and copied in one pass (faster than numpy's sequence conversion)
+            if type(v) is not float and type(v) is not int:
+                return False  # what was written is overwritten by the full check
+            buf[i] = v
+            i += 1
     except OverflowError:  # an int beyond the float range
         return False
     return True
