@@ -20,6 +20,7 @@ median over all calls, µs; before timing, both sides' answers are compared (max
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib.util
 import os
 import subprocess
@@ -31,6 +32,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+import gpsafe.control.program._codegen as codegen
 import gpsafe.control.program.conic as conic
 from gpsafe import ControlAffineSystem, safety_filter
 from gpsafe.control.methods import short_path as front_here
@@ -65,15 +67,18 @@ FRONTS: dict[str, object] = {}
 
 
 def _with_solver(side: str, build):
-    """Build with the solver C of ``side`` (the instance cache is emptied around it)."""
-    original = conic.ipm_core_source
+    """Build with the solver C of ``side``: the instance cache is emptied around it, and the
+    programs' structural cache key carries the side's solver C (else the second side would load
+    the first side's library)."""
+    original, digest = conic.ipm_core_source, codegen._code_digest
     conic._INSTANCES.clear()
     conic.ipm_core_source = lambda: SOURCES[side]
+    codegen._code_digest = lambda: digest() + hashlib.sha256(SOURCES[side].encode()).hexdigest()
     try:
         return build()
     finally:
         conic._INSTANCES.clear()
-        conic.ipm_core_source = original
+        conic.ipm_core_source, codegen._code_digest = original, digest
 
 
 def _chunks(fns: dict, reps: int, nchunk: int) -> dict[str, tuple[float, float]]:
