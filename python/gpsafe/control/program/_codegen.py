@@ -22,7 +22,7 @@ __all__ = ["LARGE_SOURCE", "CompileError", "compile_functions", "load_cached", "
 
 #: generated C larger than this (characters, constant tables aside) is compiled at -O0: gcc's time
 #: on long straight-line functions grows faster than linearly with -O1 (an SX program of k = 100
-#: rows: 12 s at -O0, 38 s at -O1), while the conic solver inside keeps -O3 through its own pragma.
+#: rows: 12 s at -O0, 38 s at -O1), while the conic solver inside keeps -O2 through its own pragma.
 #: Programs of many rows are MX (loops) since issue 26 and stay far below it
 LARGE_SOURCE = 400_000
 
@@ -88,7 +88,7 @@ def compile_functions(
         flags = _cc.GENERATED_FLAGS
         # constant tables (sparsity patterns, index arrays: one line each) cost the compiler little
         code = sum(len(line) for line in source.splitlines() if not line.startswith("static const "))
-        if code > LARGE_SOURCE:  # hundreds of straight-line rows: -O0 (the solver keeps -O3, its pragma)
+        if code > LARGE_SOURCE:  # hundreds of straight-line rows: -O0 (the solver keeps -O2, its pragma)
             flags = tuple("-O0" if f.startswith("-O") else f for f in flags)
         so_path = _cc.shared_library(source, stem=tag, flags=flags)
     except (_cc.CompilerNotFoundError, RuntimeError) as exc:

@@ -203,10 +203,11 @@ def conic_solver(
     key = hashlib.sha256(repr((n, n_linear, cones, srows, max_iter, tol)).encode()).hexdigest()[:12]
     name = f"gpsafe_ipm_{key}"
     if name not in _INSTANCES:
-        # -O3 for the solver's loops (vectorised down the columns of G) even inside generated code
-        # compiled at -O1 or -O0 (gpsafe._cc, _codegen.LARGE_SOURCE)
+        # -O2 for the solver's loops even inside generated code compiled at -O1 or -O0 (gpsafe._cc,
+        # _codegen.LARGE_SOURCE); -O3 ran a 200-row solve 7 % faster but took 2.5 s more to compile
+        # per instance (3.2 -> 5.8 s, loaded), in every program
         _INSTANCES[name] = (
-            '\n#pragma GCC optimize ("O3")\n'
+            '\n#pragma GCC optimize ("O2")\n'
             + ipm_core_source()
             + _wrapper(name, n, n_linear, cones, srows, max_iter, tol)
         )
