@@ -234,7 +234,7 @@ PYBIND11_MODULE(_core, m) {
       "run_episode",
       [](CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault, const py::sequence& gps,
          const Eigen::VectorXd& x0, double t0, double dt, int steps, const RowMatrixXd& noise,
-         const Eigen::VectorXd& s0, const CompiledFunction* learn) {
+         const Eigen::VectorXd& s0, const CompiledFunction* learn, int fault_substeps) {
         // Own a reference to every GP while the GIL is released (the list may change meanwhile);
         // plant, policy, fault and learn are held by this call's arguments.
         std::vector<py::object> owned;
@@ -247,12 +247,14 @@ PYBIND11_MODULE(_core, m) {
           raw.push_back(owned.back().cast<StructuredGP*>());
         }
         py::gil_scoped_release release;
-        return gpsafe::run_episode(plant, policy, fault, raw, x0, t0, dt, steps, noise, s0, learn);
+        return gpsafe::run_episode(plant, policy, fault, raw, x0, t0, dt, steps, noise, s0, learn, fault_substeps);
       },
       "Run a closed-loop episode in C++ without the GIL. Holds the plant and the GPs for the whole run (the GPs "
       "exclusively when learn is given): a conflicting call from another thread raises ConcurrentUseError; Ctrl-C "
       "is polled every 64 steps. s0: initial controller state (empty for a policy (x, t, g)); learn: None or "
-      "(x, t, s, u_prev) -> (flags, points).",
+      "(x, t, s, u_prev) -> (flags, points); fault_substeps: 1 holds the fault model's output over the step, N > 1 "
+      "advances the plant N sub-steps of dt / N with the fault at each sub-step's midpoint.",
       py::arg("plant"), py::arg("policy"), py::arg("fault"), py::arg("gps"), py::arg("x0"), py::arg("t0"),
-      py::arg("dt"), py::arg("steps"), py::arg("noise"), py::arg("s0") = Eigen::VectorXd(), py::arg("learn") = nullptr);
+      py::arg("dt"), py::arg("steps"), py::arg("noise"), py::arg("s0") = Eigen::VectorXd(), py::arg("learn") = nullptr,
+      py::arg("fault_substeps") = 1);
 }

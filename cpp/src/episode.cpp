@@ -22,7 +22,8 @@ void require(bool ok, const std::string& msg) {
 
 EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
                        const std::vector<StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt,
-                       int steps, const RowMatrixXd& noise, const Eigen::VectorXd& s0, const CompiledFunction* learn) {
+                       int steps, const RowMatrixXd& noise, const Eigen::VectorXd& s0, const CompiledFunction* learn,
+                       int fault_substeps) {
   // Every array handed to a compiled function below is sized from these checks.
   const int n = plant.n_states(), m = plant.n_inputs();
   require(steps >= 0 && steps < INT_MAX, "steps must be >= 0 and < " + std::to_string(INT_MAX));
@@ -51,6 +52,9 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
   }
   require(s0.allFinite(), "s0 must be finite");
   if (fault) fault->require_shape("run_episode: the fault model (t, u) -> u", {1, m}, {m});
+  require(fault_substeps >= 1 && fault_substeps <= (1 << 20),
+          "fault_substeps must be in [1, 2^20], got " + std::to_string(fault_substeps));
+  require(fault_substeps == 1 || fault, "fault_substeps > 1 needs a fault model");
   const long long K = static_cast<long long>(gps.size());
   long long n_points = 0;  // entries of the learner's points output: sum over GPs of n + W_j + 1
   if (learn) {
@@ -93,7 +97,7 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
 
   Eigen::VectorXd xm(n), g(G), u(m), ua(m), d(D), mean, s = s0, s_next(S), flags(learn ? K : 0),
                                                         points(learn ? n_points : 0);
-  Eigen::MatrixXd cov;
+  Eigen::MatrixXd cov, u_sub(m, fault ? fault_substeps : 0);
   // GPs whose posterior covariance equals an earlier GP's at every x (one data set, other
   // targets): their covariance is that GP's of the same step, and their mean comes from that
   // GP's cross-covariances (the same kernel values): only alpha is their own. Not in a learning
@@ -177,7 +181,17 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
     }
     if (!u.allFinite()) fail("the policy returned a non-finite input", k);
     if (!s_next.allFinite()) fail("the policy returned a non-finite controller state", k);
-    if (fault) {
+    if (fault && fault_substeps > 1) {
+      // the fault varying within the step: the command held, the fault model evaluated at the
+      // midpoint of each sub-step (column j of u_sub); ua logs their mean, the input over the step
+      for (int j = 0; j < fault_substeps; ++j) {
+        const double tj = t + (j + 0.5) * (dt / fault_substeps);
+        const double* arg[2] = {&tj, u.data()};
+        double* res[1] = {u_sub.col(j).data()};
+        fault->call(arg, res);
+      }
+      ua = u_sub.rowwise().mean();
+    } else if (fault) {
       const double* arg[2] = {&t, u.data()};
       double* res[1] = {ua.data()};
       fault->call(arg, res);
@@ -192,7 +206,11 @@ EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const 
       s.swap(s_next);
       log.controller_state.row(k + 1) = s.transpose();
     }
-    plant.advance(ua, dt);
+    if (fault && fault_substeps > 1) {
+      for (int j = 0; j < fault_substeps; ++j) plant.advance(u_sub.col(j), dt / fault_substeps);
+    } else {
+      plant.advance(ua, dt);
+    }
   }
   log.t[steps] = t0 + steps * dt;
   log.x.row(steps) = plant.x().transpose();

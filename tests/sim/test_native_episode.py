@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -193,3 +195,66 @@ def test_twin_gps_share_the_covariance_and_keep_their_means():
         np.testing.assert_array_equal(G[k], gp_input(gps, res.x_measured[k]))
     assert np.ptp(G[:, 0]) > 0 and not np.array_equal(G[:, 0], G[:, 6])  # moving x, own means
     np.testing.assert_array_equal(G[:, 2:6], G[:, 8:12])  # the twins' covariances agree
+
+
+def _acc_true_rhs(t, s, u, bias):
+    """The Chapter 6 ACC's true plant in closed form (mass 1650 + 550 kg, drag (0.1 + 0.2)
+    + (5 + 2.5) v + (0.25 + 7) v², leader 16 m/s) with the bias inside the ODE."""
+    v = s[0]
+    return [(u + bias(t) - (0.3 + 7.5 * v + 7.25 * v * v)) / 2200.0, 16.0 - v]
+
+
+def test_a_fault_varying_within_the_step_matches_the_bias_inside_the_ode():
+    """``fault_substeps=N``: the command held over the step, the plant sees the bias at the
+    midpoint of each of N sub-steps. Against scipy (DOP853) on the closed-form true ACC with the
+    bias continuous inside the ODE, started at each logged state with the logged command: the per
+    step error falls like N^-2 (midpoint rule) and at N = 64 is below 1 % of the zero-order
+    hold's (N = 1, the bias at the control instant); u_applied logs the sub-steps' mean."""
+    from scipy.integrate import solve_ivp
+
+    pm = plants.acc_ch6()
+    onset, dt, t_final = 1.025, 0.1, 4.0  # the onset off the control grid, on every sub-step grid below
+    t, u = ca.MX.sym("t"), ca.MX.sym("u")
+    fault = ca.Function("fault_3t", [t, u], [ca.if_else(t >= onset, u + 800 * ca.cos(3 * t), u)])
+
+    def bias(s):
+        return 800 * np.cos(3 * s) if s >= onset else 0.0
+
+    policy = _acc_policy(pm, 0)
+    runs = {
+        n: run_native_episode(NativePlant(pm.true), policy, t_final, dt, pm.x0, fault=fault, fault_substeps=n)
+        for n in (1, 4, 16, 64)
+    }
+    errors = {}
+    for n, r in runs.items():
+        ref = []
+        for k in range(len(r.t) - 1):
+            tk, x = r.t[k], r.x[k]
+            cuts = [tk, *([onset] if tk < onset < tk + dt else []), tk + dt]  # the onset splits its step
+            for a, b in itertools.pairwise(cuts):
+                sol = solve_ivp(
+                    _acc_true_rhs, (a, b), x, "DOP853", args=(r.u_command[k, 0], bias), rtol=1e-12, atol=1e-12
+                )
+                x = sol.y[:, -1]
+            ref.append(x)
+        step = np.abs(np.diff(r.x, axis=0)).max(axis=0)  # each state's largest change over one step
+        errors[n] = float(np.max(np.abs(r.x[1:] - np.array(ref)) / step))
+        h = dt / n
+        mids = r.t[:-1, None] + (np.arange(n) + 0.5) * h if n > 1 else r.t[:-1, None]
+        applied = r.u_command[:, :1] + np.vectorize(bias)(mids)
+        np.testing.assert_allclose(r.u_applied[:, 0], applied.mean(axis=1), rtol=1e-12, atol=1e-9)
+        assert r.meta["fault_substeps"] == n
+    assert errors[1] > 1e-3  # the zero-order hold differs measurably from the bias inside the ODE
+    assert errors[64] < 0.01 * errors[1]
+    assert errors[4] / errors[16] > 8 and errors[16] / errors[64] > 8  # second order (16 in theory)
+
+
+def test_fault_substeps_is_checked():
+    pm = plants.acc_ch6()
+    plant, policy = NativePlant(pm.true), _acc_policy(pm, 0)
+    with pytest.raises(ValueError, match="fault_substeps=4 needs a fault model"):
+        run_native_episode(plant, policy, 1.0, 0.1, pm.x0, fault_substeps=4)
+    with pytest.raises(ValueError, match="fault_substeps must be in"):
+        run_native_episode(plant, policy, 1.0, 0.1, pm.x0, fault=_fault(), fault_substeps=0)
+    with pytest.raises(TypeError, match="fault_substeps must be an int"):
+        run_native_episode(plant, policy, 1.0, 0.1, pm.x0, fault=_fault(), fault_substeps=2.0)

@@ -32,6 +32,9 @@ struct EpisodeLog {
 // Or, with controller state (S >= 1 entries, s0 of size S, empty s0 for the first form):
 //   policy: (x[n], t[1], g[G], s[S]) -> (u[m], diagnostics[D], s_next[S]); step k gets s_k.
 // fault (may be null): (t[1], u[m]) -> applied u[m]. noise: steps x n (or empty for none).
+// fault_substeps (1: the fault model at the control instant t_k, its output held over the step):
+// N > 1 lets the fault vary within the step: the plant advances N sub-steps of dt / N, each with
+// fault(t_k + (j + 1/2) dt / N, u_k) (the command u_k held); u_applied logs their mean.
 // learn (may be null): (x[n], t[1], s[S], u_prev[m]) -> (flags[K], points[sum_j n + W_j + 1]),
 // K = gps.size(), W_j = n_parts of GP j if it is weighted, else 0 (S = 0 without state). At the
 // start of each step k >= 1, before the posteriors: x measured, s = s_k, u_prev = applied u of
@@ -48,6 +51,6 @@ struct EpisodeLog {
 EpisodeLog run_episode(CvodePlant& plant, const CompiledFunction& policy, const CompiledFunction* fault,
                        const std::vector<StructuredGP*>& gps, const Eigen::VectorXd& x0, double t0, double dt,
                        int steps, const RowMatrixXd& noise, const Eigen::VectorXd& s0 = Eigen::VectorXd(),
-                       const CompiledFunction* learn = nullptr);
+                       const CompiledFunction* learn = nullptr, int fault_substeps = 1);
 
 }  // namespace gpsafe

@@ -135,13 +135,24 @@ def cached_policy(key: tuple[Any, ...], build: Callable[[], Policy]) -> Policy:
 
 
 def fault_function(
-    key: str, m: int, bias: Callable[[Any], Any], onset: float, dt: float, scale: float = 1.0
+    key: str,
+    m: int,
+    bias: Callable[[Any], Any],
+    onset: float,
+    dt: float,
+    scale: float = 1.0,
+    within_step: bool = False,
 ) -> ca.Function:
     """``(t, u) -> u + scale·bias(t)`` from the first control instant ``≥ onset`` on (``bias`` in
     generic arithmetic, ``m`` inputs), as the Python loop's ``ActuatorFault(onset, bias=...)`` on
-    the grid; ``key`` names the plant (the Function's name)."""
+    the grid; ``key`` names the plant (the Function's name). ``within_step``: for an episode whose
+    fault varies within the step (``fault_substeps > 1``, evaluated at sub-step times): the bias
+    acts from ``onset`` itself (up to 1e-9·dt) instead of from the grid instant."""
     k_on = max(0, math.ceil(onset / dt - 1e-9))
-    t_on = (k_on - 0.5) * dt if k_on > 0 else -1.0
+    if within_step:
+        t_on = float(onset) - 1e-9 * dt
+    else:
+        t_on = (k_on - 0.5) * dt if k_on > 0 else -1.0
     t, u = ca.MX.sym("t"), ca.MX.sym("u", m)
     with warnings.catch_warnings():  # numpy ufuncs on a CasADi symbol: the symbolic result is wanted
         warnings.simplefilter("ignore", FutureWarning)
@@ -152,7 +163,9 @@ def fault_function(
     if b.numel() == 1 and m > 1:
         b = ca.repmat(b, m, 1)
     plant = re.sub(r"[^A-Za-z0-9]+", "_", key).strip("_")  # a user plant's key is "module:factory"
-    name = f"campaign_fault_{plant}_{k_on}_{abs(hash((round(dt, 12), float(scale)))) % 10**8}"
+    tag = (round(dt, 12), float(scale)) + ((round(t_on, 12),) if within_step else ())
+    kind = "v" if within_step else ""  # the held fault keeps the name it had before within_step
+    name = f"campaign_fault_{plant}_{kind}{k_on}_{abs(hash(tag)) % 10**8}"
     return ca.Function(name, [t, u], [ca.if_else(t >= t_on, u + float(scale) * b, u)], ["t", "u"], ["u_F"])
 
 
@@ -165,13 +178,20 @@ def compiled(fn: ca.Function) -> ca.Function:
 
 
 def compiled_fault(
-    key: str, m: int, bias: Callable[[Any], Any], onset: float, dt: float, scale: float
+    key: str,
+    m: int,
+    bias: Callable[[Any], Any],
+    onset: float,
+    dt: float,
+    scale: float,
+    within_step: bool = False,
 ) -> ca.Function:
-    """:func:`fault_function`, compiled once per process and onset instant on the grid."""
+    """:func:`fault_function`, compiled once per process and onset instant on the grid (per onset
+    with ``within_step``)."""
     k_on = max(0, math.ceil(onset / dt - 1e-9))
-    ck = (key, k_on, round(dt, 12), float(scale))
+    ck = (key, k_on, round(dt, 12), float(scale), round(float(onset), 12) if within_step else None)
     if ck not in _FAULTS:
-        _FAULTS[ck] = compiled(fault_function(key, m, bias, onset, dt, scale))
+        _FAULTS[ck] = compiled(fault_function(key, m, bias, onset, dt, scale, within_step))
     return _FAULTS[ck]
 
 
@@ -184,9 +204,11 @@ def run_episode(
     dt: float,
     fault_time: float | None,
     fault: ca.Function | None = None,
+    fault_substeps: int = 1,
 ) -> Any:
     """One C++ episode of a compiled policy (no code generation, no compile: both are cached per
-    process): :func:`~gpsafe.sim.episode.run_native_episode` with the seed's GPs and fault time."""
+    process): :func:`~gpsafe.sim.episode.run_native_episode` with the seed's GPs and fault time
+    (``fault_substeps``: see there)."""
     from gpsafe.sim.episode import run_native_episode
 
     return run_native_episode(
@@ -200,6 +222,7 @@ def run_episode(
         diagnostic_names=pol.diagnostic_names,
         s0=pol.state0(fault_time),
         state_names=pol.state_names,
+        fault_substeps=fault_substeps,
     )
 
 

@@ -190,6 +190,7 @@ def run_native_episode(
     learn: ca.Function | None = None,
     t0: float = 0.0,
     noise_samples: object | None = None,
+    fault_substeps: int = 1,
 ) -> EpisodeResult:
     """Simulate ``t_final`` seconds at period ``dt`` entirely in C++.
 
@@ -203,6 +204,11 @@ def run_native_episode(
     ``noise_samples`` (``(steps, n)``, instead of ``noise_std``) is the measurement noise added
     to the state at each step, as drawn by the caller (a run continued from another episode, a
     :class:`~gpsafe.faults.MeasurementNoise` with a mean or a covariance).
+
+    ``fault_substeps``: 1 (default) evaluates ``fault`` at the control instant and holds its output
+    over the step (zero-order hold); ``N > 1`` lets the fault vary within the step: the plant
+    advances ``N`` sub-steps of ``dt / N``, each with ``fault(t_k + (j + ½)·dt/N, u_k)`` (the command
+    held), and ``u_applied`` logs the mean of the ``N`` inputs.
 
     The policy, learner, fault model, GPs and ``s0`` are checked against the plant's sizes before
     the first step (``ValueError`` naming the function and the sizes it should have). A
@@ -226,6 +232,13 @@ def run_native_episode(
     t0 = real_seconds(t0, "t0")
     if not math.isfinite(t0):
         raise ValueError(f"t0 must be finite, got {t0!r}")
+    if isinstance(fault_substeps, bool) or not isinstance(fault_substeps, (int, np.integer)):
+        raise TypeError(f"fault_substeps must be an int, got {type(fault_substeps).__name__}")
+    fault_substeps = int(fault_substeps)
+    if not 1 <= fault_substeps <= 2**20:
+        raise ValueError(f"fault_substeps must be in [1, 2**20], got {fault_substeps}")
+    if fault_substeps > 1 and fault is None:
+        raise ValueError(f"fault_substeps={fault_substeps} needs a fault model (fault=None)")
     noise = np.zeros((0, 0))
     if noise_samples is not None:
         if noise_std is not None:
@@ -265,6 +278,7 @@ def run_native_episode(
         noise,
         s_init,
         learn_c,
+        fault_substeps,
     )
     return EpisodeResult(
         t=log.t,
@@ -291,6 +305,7 @@ def run_native_episode(
             "integrator": plant.options,
             "policy": policy.name(),
             "fault": None if fault is None else fault.name(),
+            "fault_substeps": fault_substeps,
             "s0": s_init.tolist() if s_init.size else None,
             "learn": None if learn is None else learn.name(),
             "versions": package_versions(),
