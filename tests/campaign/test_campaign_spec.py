@@ -98,6 +98,12 @@ def test_added_options_keep_the_keys_of_earlier_tasks():
         "k", ["robot"], ["egpbarrier"], seeds=[0], options={"u_ref_clip": False, "seed_jitter": 1}
     )
     assert same.tasks()[0]["key"] == task["key"]
+    defaults = {"ft_from": "onset", "fault_in_step": "held", "clf_rate": 1}  # (issue 29)
+    assert (
+        Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options=defaults).tasks()[0]["key"] == task["key"]
+    )
+    other = Campaign("k", ["acc"], ["egpbarrier"], seeds=[0], grid={"clf_rate": [1, 2]}).tasks()
+    assert "clf_rate" not in other[0]["options"] and other[1]["options"]["clf_rate"] == 2.0
     grid = Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], grid={"u_ref_clip": [False, True]})
     keys = [t["key"] for t in grid.tasks()]
     assert keys[0] == task["key"] and keys[1] != task["key"]
@@ -106,6 +112,10 @@ def test_added_options_keep_the_keys_of_earlier_tasks():
         Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"u_ref_clip": 1})
     with pytest.raises(ValueError, match="seed_jitter"):
         Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"seed_jitter": -1.0})
+    with pytest.raises(ValueError, match="fault_in_step"):
+        Campaign("k", ["robot"], ["egpbarrier"], seeds=[0], options={"fault_in_step": "continuous"})
+    with pytest.raises(ValueError, match="clf_rate"):
+        Campaign("k", ["acc"], ["egpbarrier"], seeds=[0], options={"clf_rate": 0.0})
 
 
 def test_scenarios_say_their_family():

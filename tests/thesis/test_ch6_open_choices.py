@@ -132,6 +132,12 @@ def test_a_sweep_runs_only_the_methods_it_names(sweep):
     assert list(rows["method"]) == ["ch6-nominal"]
 
 
+def _applied_minus_commanded(tr: Trajectory) -> np.ndarray:
+    """(steps, m): the input the plant got minus the controller's command, per control step."""
+    cols = [c for c in tr.columns if c.startswith("u.")]
+    return np.stack([tr[c][:-1] - tr[c.replace("u.", "u_cmd.", 1)][:-1] for c in cols], axis=1)
+
+
 def test_ft_terms_from_the_onset_or_from_the_start(tmp_path):
     """The FT-from choice (issue 29, R6.4): each verdict is claim_r64 on the saved runs; with
     'start' the FT terms are active (``fault_active``) before the onset, with 'onset' not, and
@@ -163,10 +169,7 @@ def test_ft_terms_from_the_onset_or_from_the_start(tmp_path):
         active = ft.diag("fault_active")[:-1]
         after = t > onset + 1e-9  # (the instant of the onset itself is left out: rounding of k·dt)
         assert np.all(active[before] == (1 if value == "start" else 0)) and np.all(active[after] == 1)
-        bias = ft["u"][:-1] - ft["u_cmd"][:-1] if "u" in ft.columns else None
-        if bias is None:
-            cols = [c for c in ft.columns if c.startswith("u.")]
-            bias = np.stack([ft[c][:-1] - ft[c.replace("u.", "u_cmd.", 1)][:-1] for c in cols], axis=1)
+        bias = _applied_minus_commanded(ft)
         assert np.all(bias[before] == 0) and np.abs(bias[after]).max() > 0
 
 
@@ -212,3 +215,101 @@ def test_r61_r62_quick_sweeps_come_from_the_saved_runs(tmp_path):
             a, b = seen[0][1], seen[1][1]
             assert np.array_equal(a.x[0], b.x[0])
             assert any(not np.allclose(a[c], b[c], equal_nan=True) for c in a.columns if c in b.columns)
+
+
+#: the short robot runs of the fault-in-step tests (the onset at 1 s, the thesis x0)
+_ROBOT_FAULT = {"robot-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"]}
+_SHORT = {"dt": 0.05, "max_points": 60, "t_final": 4.0}
+
+
+def test_fault_bias_held_per_step_or_varying_within_it(tmp_path):
+    """The fault-in-step choice (issue 29, R6.2/R6.4): each verdict is claim_r64 on the saved runs;
+    'held' gives the plant the bias at the control instant for the whole step, 'varying' the mean
+    of the bias at the midpoints of ch6.FAULT_SUBSTEPS sub-steps (closed form of the robot's
+    0.2 (cos t, sin t)), from the onset on either way; the two runs differ."""
+    from gpsafe.thesis import choices
+
+    (sw,) = [s for s in choices.plan(True) if s.option == "fault_in_step"]
+    assert sw.values == ("held", "varying") and sw.used == "held" and sw.methods == choices.FAULTED_METHODS
+    assert sw.plants == ("acc", "robot")
+    for cid in ("R6.2", "R6.4"):
+        assert any(o.startswith(sw.label) for o in ch6.OPEN_CHOICES[cid]), cid
+    plan = [choices.OptionSweep(sw.option, sw.values, sw.label, sw.used, ("robot",))]
+    res = choices.sweep_claims(tmp_path, plan, _ROBOT_FAULT, _SHORT, ch6.claims_of)
+    assert set(res) == {"R6.4"}
+    (row,) = res["R6.4"]
+    assert row.choice == sw.label and row.values == ["held", "varying"]
+    onset, dt, n = ch6.robot_setup().fault_onset, _SHORT["dt"], ch6.FAULT_SUBSTEPS
+    xs = {}
+    for value, verdict in zip(sw.values, row.verdicts, strict=True):
+        _, df = choices.run_option(tmp_path, "robot", sw.option, value, _ROBOT_FAULT, _SHORT)  # resumed
+        assert len(df) == 3 and df["error"].isna().all()
+        runs = choices.runs_from_table(df, "robot")
+        assert ch6.claim_r64(runs["robot-fault"]).verdict == verdict
+        tr = Trajectory.load(df[df["method"] == "ft-egpbarrier"].iloc[0]["trajectory"])
+        assert tr.meta["task"]["options"].get(sw.option, "held") == value
+        assert tr.meta["fault_substeps"] == (n if value == "varying" else 1)
+        t = tr.t[:-1]
+        times = t[:, None] + ((np.arange(n) + 0.5) * dt / n if value == "varying" else np.zeros(1))
+        on = times >= onset - 1e-9 * dt
+        expect = np.stack([(0.2 * np.cos(times) * on).mean(1), (0.2 * np.sin(times) * on).mean(1)], axis=1)
+        got = _applied_minus_commanded(tr)
+        assert np.abs(expect).max() > 0.1  # the fault acted
+        np.testing.assert_allclose(got, expect, rtol=0, atol=1e-12 * 0.2)
+        xs[value] = tr.x
+    assert np.array_equal(xs["held"][0], xs["varying"][0])
+    assert not np.allclose(xs["held"], xs["varying"], rtol=0, atol=1e-6)
+
+
+def test_fault_substeps_are_converged():
+    """ch6.FAULT_SUBSTEPS is converged (the 'varying' reading at the quick period 0.02 s, robot
+    with the fault from 1 s, FT-EGPBarrier): against 4x as many sub-steps the states agree to
+    1e-5 of each state's range, a hundredth of what holding the bias per step changes."""
+    from gpsafe.thesis.ch6 import family
+
+    opts = {**family.ALL_DEFAULTS, "dt": 0.02, "max_points": 60, "seed_jitter": 0.0}
+    setup = family.setup_for("robot", opts)
+    data = family.FAMILY.collect(setup, opts, 0)
+    pol = family._policy("ft-egpbarrier", setup, data.gps, opts["alpha_gains"])
+
+    def run(n: int) -> np.ndarray:
+        fault = family.compiled_fault(setup, data.onset, opts["dt"], 1.0, within_step=n > 1)
+        return family.run_episode(setup, pol, data.gps, data.x0, 4.0, opts["dt"], data.onset, fault, n).x
+
+    held, chosen, finer = run(1), run(ch6.FAULT_SUBSTEPS), run(4 * ch6.FAULT_SUBSTEPS)
+    scale = np.ptp(finer, axis=0)
+    assert np.all(scale > 0)
+    err = np.max(np.abs(chosen - finer) / scale)
+    assert err < 1e-5
+    assert np.max(np.abs(held - finer) / scale) > 100 * err
+
+
+def test_clf_rate_sweep_comes_from_the_saved_runs(tmp_path):
+    """The CLF rate ξ of R6.1/R6.2 (issue 29): the quick plan sweeps 0.5, 1, 2 on the ACC; each
+    verdict is the claim function on the saved runs, the rate reached the setup (the reference's
+    CLF constraint) and changed the runs."""
+    from gpsafe.thesis import choices
+    from gpsafe.thesis.ch6 import family
+
+    (sw,) = [s for s in choices.plan(True) if s.option == "clf_rate"]
+    assert sw.values == (0.5, 1.0, 2.0) and sw.used == ch6.CLF_RATE == 1.0 and sw.plants == ("acc",)
+    for cid in ("R6.1", "R6.2"):
+        assert any(o.startswith(sw.label) for o in ch6.OPEN_CHOICES[cid]), cid
+    methods = {"acc": ["egpbarrier"], "acc-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"]}
+    res = choices.sweep_claims(tmp_path, [sw], methods, _SHORT, ch6.claims_of)
+    assert {cid: [r.values for r in rows] for cid, rows in res.items()} == {
+        "R6.1": [["0.5", "1", "2"]],
+        "R6.2": [["0.5", "1", "2"]],
+    }
+    us = []
+    for i, value in enumerate(sw.values):
+        _, df = choices.run_option(tmp_path, "acc", sw.option, value, methods, _SHORT)  # resumed
+        assert len(df) == 4 and df["error"].isna().all()
+        runs = choices.runs_from_table(df, "acc")
+        assert res["R6.1"][0].verdicts[i] == ch6.claim_r61(runs["acc"]).verdict
+        assert res["R6.2"][0].verdicts[i] == ch6.claim_r62(runs["acc-fault"]).verdict
+        tr = Trajectory.load(df[df["method"] == "egpbarrier"].iloc[0]["trajectory"])
+        assert tr.meta["task"]["options"].get(sw.option, ch6.CLF_RATE) == value
+        assert family.setup_for("acc", {"clf_rate": value}).clf_rate == value
+        us.append(tr["diag.u_ref"])  # the reference (GP-CLF program) the barrier filters
+    assert not np.allclose(us[0], us[1]) and not np.allclose(us[1], us[2])

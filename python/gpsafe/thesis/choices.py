@@ -66,16 +66,30 @@ class OptionSweep:
 #: the faulted scenarios' quick methods: a choice that acts only after a fault runs only these
 FAULTED_METHODS = {sc: ms for sc, ms in QUICK_METHODS.items() if sc.endswith("-fault")}
 FT_FROM_LABEL = "FT terms from (onset / t = 0)"
+FAULT_IN_STEP_LABEL = "fault bias held per control step"
+CLF_RATE_LABEL = "CLF rate ξ"
+#: the CLF rates swept (the package's ξ = 1, the thesis prints none, and a factor 2 either side)
+CLF_RATES = (0.5, 1.0, 2.0)
 
 
 def plan(quick: bool, dt: float = 0.02) -> list[OptionSweep]:
-    """Quick mode: the reference clipping (robot), when the FT terms act (onset or t = 0, both
-    plants' faulted runs), and for R6.1/R6.2 (ACC) the class-K gains, the ACC reference and the
-    control period, one other value each. Full mode: wider gain grids on both plants."""
+    """Quick mode: the reference clipping (robot), when the FT terms act (onset or t = 0) and
+    whether the fault bias is held per control step or varies within it (both plants' faulted
+    runs), and for R6.1/R6.2 (ACC) the class-K gains, the ACC reference and the control period
+    (one other value each) and the CLF rate ξ (0.5, 1, 2). Full mode: wider gain grids on both
+    plants."""
     gains = ([1.0, 1.0], [2.0, 2.0]) if quick else ([0.5, 0.5], [1.0, 1.0], [2.0, 2.0])
     return [
         OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",)),
         OptionSweep("ft_from", ("onset", "start"), FT_FROM_LABEL, "onset", ("acc", "robot"), FAULTED_METHODS),
+        OptionSweep(
+            "fault_in_step",
+            ("held", "varying"),
+            FAULT_IN_STEP_LABEL,
+            "held",
+            ("acc", "robot"),
+            FAULTED_METHODS,
+        ),
         OptionSweep(
             "alpha_gains", gains, "class-K gains α1, α2", [1.0, 1.0], ("acc",) if quick else ("acc", "robot")
         ),
@@ -83,6 +97,7 @@ def plan(quick: bool, dt: float = 0.02) -> list[OptionSweep]:
             "acc_reference", ("gp", "nominal"), "ACC reference (GP-CLF / nominal CLF)", "gp", ("acc",)
         ),
         OptionSweep("dt", tuple(sorted({dt, dt / 2}, reverse=True)), "control period dt", dt, ("acc",)),
+        OptionSweep("clf_rate", CLF_RATES, CLF_RATE_LABEL, ch6.CLF_RATE, ("acc",)),
     ]
 
 
@@ -91,6 +106,8 @@ def _fmt(v: Any) -> str:
         return "yes" if v else "no"
     if isinstance(v, list):
         return "/".join(f"{x:g}" for x in v)
+    if isinstance(v, float):
+        return f"{v:g}"
     return str(v)
 
 

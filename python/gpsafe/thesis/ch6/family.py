@@ -14,7 +14,9 @@ the policy does not depend on the seed — the GP data are read from the GPs han
 ``setting.fault_time`` entry of the policy's state (``ctrl.episode_s0``). The fault model
 ``u + bias(t)`` for ``t ≥ t_F`` is a CasADi Function applied by the episode at the control
 instants (zero-order hold), so it starts at the first control instant ``≥ t_F``; it is compiled
-once per onset instant on the control grid.
+once per onset instant on the control grid. With the option ``fault_in_step = "varying"`` the
+bias varies within the step instead: the episode advances the plant in ``ch6.FAULT_SUBSTEPS``
+sub-steps, the bias at each sub-step's midpoint, from ``t_F`` itself.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from gpsafe.campaign.families import (
     Option,
     flag,
     one_of,
+    positive,
     register_family,
     row_metrics,
 )
@@ -109,9 +112,15 @@ ADDED_OPTIONS: dict[str, Any] = {
     "u_ref_clip": False,
     "seed_jitter": 1.0,
     "ft_from": "onset",
+    "fault_in_step": "held",
+    "clf_rate": ch6.CLF_RATE,
 }
 #: when the FT methods' fault terms act: from the fault onset (detection = onset, the chapter) or from t = 0
 FT_FROM = ("onset", "start")
+#: the true fault bias within a control step: held from the control instant (zero-order hold, the
+#: package's reading) or varying (the plant sees Δu(t) at every sub-step of FAULT_SUBSTEPS)
+FAULT_IN_STEP = ("held", "varying")
+FAULT_SUBSTEPS = ch6.FAULT_SUBSTEPS
 ALL_DEFAULTS: dict[str, Any] = {**DEFAULT_OPTIONS, **ADDED_OPTIONS}
 
 OPTION_HELP: dict[str, str] = {
@@ -124,6 +133,9 @@ OPTION_HELP: dict[str, str] = {
     "u_ref_clip": "robot: u_ref = -K x clipped to the input box before the program (false: as (6.19a) reads)",
     "seed_jitter": "factor on a seed's x0 and fault-onset jitter (0: the thesis x0 and onset, data noise only)",
     "ft_from": "faulted runs: the FT terms act from the onset ('onset', detection = onset) or from t = 0 ('start')",
+    "fault_in_step": "faulted runs: the true bias held over each control step from its control instant "
+    f"('held') or varying within it ('varying': {FAULT_SUBSTEPS} plant sub-steps, the bias at each, from the onset itself)",
+    "clf_rate": "ACC: the CLF rate ξ of the reference's constraint L_fV + L_gV u + ξ V ≤ δ (not printed)",
 }
 
 
@@ -147,9 +159,12 @@ def setup_for(plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
         return _SETUPS[plant]
     ref = str(options.get("acc_reference", "gp")) if plant == "acc" else "-"
     clip = bool(options.get("u_ref_clip", False)) and plant == "robot"  # the ACC reference is a CLF-QP
-    key = (plant, ref, clip)
+    rate = float(options.get("clf_rate", ch6.CLF_RATE)) if plant == "acc" else None  # the robot has no CLF
+    key = (plant, ref, clip, rate)
     if key not in _SETUPS:
-        _SETUPS[key] = ch6.acc_setup(ref) if plant == "acc" else ch6.robot_setup(clip_reference=clip)
+        _SETUPS[key] = (
+            ch6.acc_setup(ref, clf_rate=rate) if plant == "acc" else ch6.robot_setup(clip_reference=clip)
+        )
     return _SETUPS[key]
 
 
@@ -194,6 +209,7 @@ def _policy(method: str, setup: ch6.PlantSetup, gps: Mapping[str, Any], alphas: 
         setup.key,
         setup.reference_mode,
         setup.clip_reference,
+        setup.clf_rate,
         method,
         tuple(float(a) for a in alphas),
     )
@@ -215,9 +231,12 @@ def run_episode(
     dt: float,
     fault_time: float | None,
     fault: Any = None,
+    fault_substeps: int = 1,
 ) -> Any:
     """One C++ episode of a compiled policy on the setup's true plant (see :func:`pipeline.run_episode`)."""
-    return pipeline.run_episode(native_plant(setup), pol, gps, x0, t_final, dt, fault_time, fault)
+    return pipeline.run_episode(
+        native_plant(setup), pol, gps, x0, t_final, dt, fault_time, fault, fault_substeps
+    )
 
 
 def fault_function(setup: ch6.PlantSetup, onset: float, dt: float, scale: float = 1.0) -> Any:
@@ -225,8 +244,12 @@ def fault_function(setup: ch6.PlantSetup, onset: float, dt: float, scale: float 
     return pipeline.fault_function(setup.key, setup.models.true.m, setup.fault_bias, onset, dt, scale)
 
 
-def compiled_fault(setup: ch6.PlantSetup, onset: float, dt: float, scale: float) -> Any:
-    return pipeline.compiled_fault(setup.key, setup.models.true.m, setup.fault_bias, onset, dt, scale)
+def compiled_fault(
+    setup: ch6.PlantSetup, onset: float, dt: float, scale: float, within_step: bool = False
+) -> Any:
+    return pipeline.compiled_fault(
+        setup.key, setup.models.true.m, setup.fault_bias, onset, dt, scale, within_step
+    )
 
 
 # ------------------------------------------------------------------------------------ data
@@ -323,6 +346,12 @@ class Chapter6(Family):
             ADDED_OPTIONS["seed_jitter"], OPTION_HELP["seed_jitter"], COMMON_OPTIONS["seed_jitter"].check
         ),
         "ft_from": Option(ADDED_OPTIONS["ft_from"], OPTION_HELP["ft_from"], one_of("ft_from", FT_FROM)),
+        "fault_in_step": Option(
+            ADDED_OPTIONS["fault_in_step"],
+            OPTION_HELP["fault_in_step"],
+            one_of("fault_in_step", FAULT_IN_STEP),
+        ),
+        "clf_rate": Option(ADDED_OPTIONS["clf_rate"], OPTION_HELP["clf_rate"], positive("clf_rate")),
     }
     seed_text = (
         "Seed s: initial state and fault onset jittered with `numpy.random.default_rng([s, 6])` "
@@ -363,11 +392,14 @@ class Chapter6(Family):
         dt = float(options["dt"])
         t_final = float(options["t_final"] or setup.t_final)
         pol = _policy(method, setup, data.gps, options["alpha_gains"])
-        fault = compiled_fault(setup, data.onset, dt, float(options["bias_scale"])) if faulted else None
+        varying = faulted and options.get("fault_in_step", "held") == "varying"
+        scale = float(options["bias_scale"])
+        fault = compiled_fault(setup, data.onset, dt, scale, varying) if faulted else None
         fault_time = data.onset if faulted else None
         if faulted and options.get("ft_from", "onset") == "start":
             fault_time = 0.0  # the FT terms (detection) from the start, before the fault
-        res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, fault_time, fault)
+        substeps = FAULT_SUBSTEPS if varying else 1
+        res = run_episode(setup, pol, data.gps, data.x0, t_final, dt, fault_time, fault, substeps)
         traj = pipeline.with_monitors(res.to_trajectory(), setup.models)
         traj.meta["bound"] = bound_metrics(method, setup, data)
         return traj, float(res.seconds)

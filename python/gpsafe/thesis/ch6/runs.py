@@ -57,6 +57,11 @@ ALPHA_GAINS = (1.0, 1.0)
 #: CLF rate ξ(V) = k V of the ACC reference (not printed)
 CLF_RATE = 1.0
 NOISE_STD = 0.5  # variance 0.25 (6.32)
+#: plant sub-steps per control step when the fault bias varies within the step (the campaign option
+#: ``fault_in_step = "varying"``; the bias at each sub-step's midpoint). Converged: on both plants'
+#: faulted runs at dt = 0.02 s, 16 and 64 sub-steps agree to < 4e-6 of each state's range and to
+#: 5 digits in min h and min β1 (docs/chapter6.md; tests/thesis/test_ch6_open_choices.py)
+FAULT_SUBSTEPS = 16
 #: ACC reference: "gp" = the thesis's GP-CLF (6.13) learned from the collection data, "nominal" = the
 #: CLF-QP of the nominal model (the collection run always uses the nominal one: no GP exists yet)
 ACC_REFERENCE = "gp"
@@ -104,14 +109,18 @@ class PlantSetup:
     x0_jitter: np.ndarray = field(default_factory=lambda: np.zeros(0))
     target_tol: float = 0.1
     clip_reference: bool = False  # u_ref clipped to the input box before the program (open choice)
+    clf_rate: float | None = None  # ACC: the CLF rate ξ of the reference (open choice); None: no CLF
 
     @property
     def h(self) -> Any:
         return next(iter(self.models.safety.values()))
 
 
-def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
+def acc_setup(reference: str = ACC_REFERENCE, clf_rate: float = CLF_RATE) -> PlantSetup:
     """ACC (6.32)/(6.33) with the thesis's GP, Robust, GP-SK and GP-ADP settings.
+
+    ``clf_rate``: ξ of the reference's CLF constraint ``L_fV + L_gV u + ξ V ≤ δ`` (not printed;
+    an open choice of R6.1/R6.2).
 
     ``reference="gp"``: every method's reference is the GP-CLF (``setup.reference(gps)`` with the
     fitted ``gps["clf"]``); ``"nominal"``: the CLF-QP of the nominal model.  ``setup.reference()``
@@ -119,6 +128,9 @@ def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
     """
     if reference not in REFERENCES:
         raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
+    clf_rate = float(clf_rate)
+    if not (math.isfinite(clf_rate) and clf_rate > 0):
+        raise ValueError(f"clf_rate must be finite and > 0, got {clf_rate!r}")
     pm = acc_ch6()
     P = pm.nominal.params.as_dict()
     psi_f, psi_g = 1.5, 0.1
@@ -136,7 +148,7 @@ def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
             "clf-qp",
             pm.nominal,
             pm.clf["speed"],
-            rate=CLF_RATE,
+            rate=clf_rate,
             weight=P["m"] ** 2,
             u_nominal=drag,
             params=pm.objective_params,
@@ -168,6 +180,7 @@ def acc_setup(reference: str = ACC_REFERENCE) -> PlantSetup:
         x0_jitter=np.array([0.5, 2.0]),
         clf=pm.clf["speed"],
         reference_mode=reference,
+        clf_rate=clf_rate,
     )
 
 
@@ -227,7 +240,7 @@ def _barrier(setup: PlantSetup) -> HOCBF:
 
 def _clf(setup: PlantSetup) -> CLF:
     pm = setup.models
-    return CLF(pm.nominal, setup.clf, CLF_RATE, params=pm.objective_params, name="clf")
+    return CLF(pm.nominal, setup.clf, setup.clf_rate or CLF_RATE, params=pm.objective_params, name="clf")
 
 
 def _common(
@@ -831,7 +844,8 @@ OPEN_CHOICES = {
         "ACC reference (GP-CLF / nominal CLF)",
         "CLF rate ξ",
         "FT terms from (onset / t = 0): the chapter switches them on at the onset (detection = onset)",
-        "fault bias held per control step (zero-order hold at the control instants) or varying within it",
+        "fault bias held per control step (zero-order hold at the control instants) or varying within it "
+        f"(the plant sees Δu(t) at {FAULT_SUBSTEPS} sub-steps of each step)",
         "control period dt",
     ],
     "R6.3": [
@@ -844,7 +858,8 @@ OPEN_CHOICES = {
         "u_ref clipped to the input box",
         "class-K gains α1, α2",
         "FT terms from (onset / t = 0): the chapter switches them on at the onset (detection = onset)",
-        "fault bias held per control step (zero-order hold at the control instants) or varying within it",
+        "fault bias held per control step (zero-order hold at the control instants) or varying within it "
+        f"(the plant sees Δu(t) at {FAULT_SUBSTEPS} sub-steps of each step)",
         "control period dt",
     ],
 }
