@@ -180,7 +180,15 @@ def test_r61_r62_quick_sweeps_come_from_the_saved_runs(tmp_path):
     from gpsafe.thesis import choices
 
     quick = {sw.option: sw for sw in choices.plan(True, 0.05)}
-    assert list(quick) == ["u_ref_clip", "ft_from", "alpha_gains", "acc_reference", "dt"]
+    assert list(quick) == [
+        "u_ref_clip",
+        "ft_from",
+        "fault_in_step",
+        "alpha_gains",
+        "acc_reference",
+        "dt",
+        "clf_rate",
+    ]
     for name in ("alpha_gains", "acc_reference", "dt"):
         sw = quick[name]
         assert sw.plants == ("acc",) and len(sw.values) == 2
