@@ -293,21 +293,24 @@ def test_fault_substeps_are_converged():
 
 
 def test_clf_rate_sweep_comes_from_the_saved_runs(tmp_path):
-    """The CLF rate ξ of R6.1/R6.2 (issue 29): the quick plan sweeps 0.5, 1, 2 on the ACC; each
-    verdict is the claim function on the saved runs, the rate reached the setup (the reference's
-    CLF constraint) and changed the runs."""
+    """The CLF rate ξ of R6.1/R6.2 (issue 29): full mode sweeps 0.5, 1, 2 on the ACC, quick mode
+    1, 2 (run here); each verdict is the claim function on the saved runs, the rate reached
+    the setup (the reference's CLF constraint) and changed the runs."""
     from gpsafe.thesis import choices
     from gpsafe.thesis.ch6 import family
 
-    (sw,) = [s for s in choices.plan(True) if s.option == "clf_rate"]
+    (quick,) = [s for s in choices.plan(True) if s.option == "clf_rate"]
+    (sw,) = [s for s in choices.plan(False) if s.option == "clf_rate"]
+    assert quick.values == (1.0, 2.0) and quick.label == sw.label and quick.used == sw.used
     assert sw.values == (0.5, 1.0, 2.0) and sw.used == ch6.CLF_RATE == 1.0 and sw.plants == ("acc",)
     for cid in ("R6.1", "R6.2"):
         assert any(o.startswith(sw.label) for o in ch6.OPEN_CHOICES[cid]), cid
     methods = {"acc": ["egpbarrier"], "acc-fault": ["ch6-nominal", "ft-egpbarrier", "ch6-ft-robust"]}
+    sw = quick
     res = choices.sweep_claims(tmp_path, [sw], methods, _SHORT, ch6.claims_of)
     assert {cid: [r.values for r in rows] for cid, rows in res.items()} == {
-        "R6.1": [["0.5", "1", "2"]],
-        "R6.2": [["0.5", "1", "2"]],
+        "R6.1": [["1", "2"]],
+        "R6.2": [["1", "2"]],
     }
     us = []
     for i, value in enumerate(sw.values):
@@ -320,4 +323,4 @@ def test_clf_rate_sweep_comes_from_the_saved_runs(tmp_path):
         assert tr.meta["task"]["options"].get(sw.option, ch6.CLF_RATE) == value
         assert family.setup_for("acc", {"clf_rate": value}).clf_rate == value
         us.append(tr["diag.u_ref"])  # the reference (GP-CLF program) the barrier filters
-    assert not np.allclose(us[0], us[1]) and not np.allclose(us[1], us[2])
+    assert not np.allclose(us[0], us[1])

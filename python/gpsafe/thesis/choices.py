@@ -68,16 +68,18 @@ FAULTED_METHODS = {sc: ms for sc, ms in QUICK_METHODS.items() if sc.endswith("-f
 FT_FROM_LABEL = "FT terms from (onset / t = 0)"
 FAULT_IN_STEP_LABEL = "fault bias held per control step"
 CLF_RATE_LABEL = "CLF rate ξ"
-#: the CLF rates swept (the package's ξ = 1, the thesis prints none, and a factor 2 either side)
-CLF_RATES = (0.5, 1.0, 2.0)
+#: the CLF rates swept in full mode (the package's ξ = 1, the thesis prints none, and a factor 2
+#: either side); quick mode one other value, as its other R6.1/R6.2 sweeps (each rate compiles the
+#: nine ACC policies anew: the quick job's time, issue 29)
+CLF_RATES = {False: (0.5, 1.0, 2.0), True: (1.0, 2.0)}
 
 
 def plan(quick: bool, dt: float = 0.02) -> list[OptionSweep]:
     """Quick mode: the reference clipping (robot), when the FT terms act (onset or t = 0) and
     whether the fault bias is held per control step or varies within it (both plants' faulted
-    runs), and for R6.1/R6.2 (ACC) the class-K gains, the ACC reference and the control period
-    (one other value each) and the CLF rate ξ (0.5, 1, 2). Full mode: wider gain grids on both
-    plants."""
+    runs), and for R6.1/R6.2 (ACC) the class-K gains, the ACC reference, the control period and
+    the CLF rate ξ (one other value each). Full mode: wider gain grids on both plants and
+    ξ = 0.5, 1, 2."""
     gains = ([1.0, 1.0], [2.0, 2.0]) if quick else ([0.5, 0.5], [1.0, 1.0], [2.0, 2.0])
     return [
         OptionSweep("u_ref_clip", (False, True), "u_ref clipped to the input box", False, ("robot",)),
@@ -97,7 +99,7 @@ def plan(quick: bool, dt: float = 0.02) -> list[OptionSweep]:
             "acc_reference", ("gp", "nominal"), "ACC reference (GP-CLF / nominal CLF)", "gp", ("acc",)
         ),
         OptionSweep("dt", tuple(sorted({dt, dt / 2}, reverse=True)), "control period dt", dt, ("acc",)),
-        OptionSweep("clf_rate", CLF_RATES, CLF_RATE_LABEL, ch6.CLF_RATE, ("acc",)),
+        OptionSweep("clf_rate", CLF_RATES[quick], CLF_RATE_LABEL, ch6.CLF_RATE, ("acc",)),
     ]
 
 
