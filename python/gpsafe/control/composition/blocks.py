@@ -10,8 +10,8 @@ constraints (``on=``).  All data are in the filter's convention ``a + bᵀu (+ �
 block                       constraint                                                 thesis
 ==========================  ========================================================  ==============
 :class:`HOCBFRow`           ``a(x) + b(x) u ≥ 0`` (nominal HOCBF)                      (4.3), (6.3)
-:class:`HOCBFFamilyRows`    one such row per member of a :class:`~gpsafe.barriers.HOCBFFamily`
-                            (data ``θ_i`` run-time values of the controller)            (4.3), (6.3)
+:class:`HOCBFFamilyRows`    one such row per member of a barrier family                (4.3), (6.3)
+                            (data ``θ_i``: run-time values of the controller)
 :class:`CLFRow`             ``−(L_fV + L_gV u + ξ(V)) + δ ≥ 0`` (slack ``δ``)          (4.4), (4.14b)
 :class:`GPResidual`         + ``sign·μ − ψσ`` of any GP with ``predict`` (modifier)    (4.14), GP-SK
 :class:`CompoundGPCone`     compound-GP cone, thesis or joint bound                    (6.19)
