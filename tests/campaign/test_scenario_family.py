@@ -22,6 +22,10 @@ from gpsafe.sim import run_scenario
 HERE = Path(__file__).resolve().parent
 SC = f"{HERE / 'user_scenario.py'}:scenario"
 FMU_SC = f"{HERE / 'user_scenario.py'}:fmu_scenario"
+GOAL_SC, SC_AGAIN = (
+    f"{HERE / 'user_scenario.py'}:goal_scenario",
+    f"{HERE / 'user_scenario.py'}:scenario_again",
+)
 NOM, FT, BROKEN = (f"{HERE / 'user_scenario.py'}:{n}" for n in ("nominal", "fault_tolerant", "broken"))
 
 
@@ -131,6 +135,69 @@ def test_the_fmu_plant_gives_the_native_outcome_where_they_agree():
         assert oa.violated == ob.violated
         for k in oa.min_h:
             assert ob.min_h[k] == pytest.approx(oa.min_h[k], abs=1e-6 * oa.extra["scale"][k])
+
+
+def test_the_filter_is_certified_on_the_fmu_plant(tmp_path, client):
+    """The same three barriers certified on the FMU of the true plant (the campaign path, not only
+    one run): 0 violations in 4 runs, upper bound 1 - 0.025^(1/4) = 0.60 < 0.7."""
+    c = Campaign("mine-fmu", [FMU_SC], [FT], seeds=4, rho=0.7)
+    run = run_campaign(c, tmp_path, client=client, progress=False)
+    assert run.errors == 0 and run.ran == 4
+    (cert,) = certificates(ResultStore(tmp_path).read(), c.rho)
+    assert cert.violations == 0 and cert.verdict == "certified"
+    assert cert.interval[1] == pytest.approx(1 - 0.025 ** (1 / 4), rel=1e-9)
+    section = (tmp_path / "report.md").read_text().split("## Per safety function")[1]
+    for name in ("disc1", "disc2", "speed"):
+        assert f"| robot-fmu | fault_tolerant | defaults | {name} | 4 | 0 |" in section
+
+
+def _certificate_rows(text):
+    table = text.split("| scenario | method |")[1].split("\n\n")[0]
+    return [ln for ln in table.splitlines()[2:] if ln.startswith("|")]
+
+
+def test_the_report_names_the_scenario_and_says_it_has_no_goal(certified):
+    out, _, _ = certified
+    text = (out / "report.md").read_text()
+    header = text[text.index("| scenario | method |") :].splitlines()[0]
+    assert "reached target" not in header and "time to target" not in header  # no goal: no columns
+    rows = _certificate_rows(text)
+    assert len(rows) == 2 and all(r.startswith("| robot | ") for r in rows)  # the name, not the path
+    assert all(len(r.split("|")) == len(header.split("|")) for r in rows)
+    assert "user_scenario.py:scenario" not in text.split("## Options")[0].split("## Errors")[0]
+    certs = json.loads((out / "certificates.json").read_text())
+    assert {x["scenario"] for x in certs} == {SC}  # the JSON keeps the factory spec
+
+
+def test_a_goal_is_reported_where_the_scenario_has_one(tmp_path, client):
+    import user_scenario as us
+
+    c = Campaign("goals", [SC, GOAL_SC], [FT], seeds=3, rho=0.9)
+    run_campaign(c, tmp_path, client=client, progress=False)
+    rows = _certificate_rows((tmp_path / "report.md").read_text())
+    by_name = {r.split("|")[1].strip(): [x.strip() for x in r.split("|")[1:-1]] for r in rows}
+    assert set(by_name) == {"robot", "robot-goal"}
+    header = [x.strip() for x in (tmp_path / "report.md").read_text().split("| scenario | method |")[1]
+              .splitlines()[0].split("|")[:-1]]  # fmt: skip
+    col = ["scenario", "method", *header].index("reached target")
+    assert by_name["robot"][col] == "no goal" and by_name["robot"][col + 1] == "—"
+    # the fraction reached, against the goal predicate on runs replayed here
+    sc = load_scenario(GOAL_SC)
+    from gpsafe.campaign.scenarios import SCENARIO_FAMILY
+
+    ctrl = SCENARIO_FAMILY.controller(GOAL_SC, sc, FT, None)
+    hits = [us.reached_goal(run_scenario(sc, ctrl, s)[0]) for s in range(3)]
+    cert = {x.scenario: x for x in certificates(ResultStore(tmp_path).read(), c.rho)}
+    assert 0 < sum(hits) < 3  # the goal tells runs apart
+    assert cert[GOAL_SC].reached == pytest.approx(sum(hits) / 3)
+    assert by_name["robot-goal"][col] == f"{sum(hits) / 3:.3g}"
+
+
+def test_two_scenarios_of_one_name_keep_their_specs_apart():
+    from gpsafe.campaign.report import scenario_names
+
+    assert scenario_names(Campaign("x", [SC, FMU_SC], [FT], seeds=1)) == {SC: "robot", FMU_SC: "robot-fmu"}
+    assert scenario_names(Campaign("x", [SC, SC_AGAIN], [FT], seeds=1)) == {SC: SC, SC_AGAIN: SC_AGAIN}
 
 
 def test_failing_tasks_are_errors_not_results(tmp_path, client):

@@ -60,3 +60,21 @@ def fault_tolerant(sc):
 
 def broken(sc):
     raise ValueError("this controller factory fails on purpose")
+
+
+def scenario_again() -> Scenario:
+    """The same scenario under a second factory (two specs that a report would name alike)."""
+    return ex.scenario()
+
+
+def goal_scenario() -> Scenario:
+    """The example with a goal: the run ends within 0.8 m of the target (9, 0) (seed 0 of the
+    fault-tolerant filter does, seeds 1 and 2 do not)."""
+    import dataclasses
+
+    return dataclasses.replace(ex.scenario(), name="robot-goal", goal=reached_goal)
+
+
+def reached_goal(traj) -> bool:
+    x = traj.x[-1]
+    return bool((x[0] - 9.0) ** 2 + x[1] ** 2 < 0.64)

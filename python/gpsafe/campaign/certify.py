@@ -56,13 +56,19 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     return lo, hi
 
 
-def implied_of(metrics: Any) -> float:
-    """The ``rho_implied`` entry of a row's metrics (a dict, or its JSON in a stored table); NaN
-    when the method's ψ implies none (or it has no GP bound)."""
+def _metric(metrics: Any, name: str) -> float:
+    """The ``name`` entry of a row's metrics (a dict, or its JSON in a stored table); NaN when
+    absent."""
     if isinstance(metrics, str):
         metrics = json.loads(metrics) if metrics else {}
-    v = (metrics or {}).get("rho_implied", math.nan)
+    v = (metrics or {}).get(name, math.nan)
     return float(v) if v is not None else math.nan
+
+
+def implied_of(metrics: Any) -> float:
+    """The ``rho_implied`` entry of a row's metrics; NaN when the method's ψ implies none (or it
+    has no GP bound)."""
+    return _metric(metrics, "rho_implied")
 
 
 def cell_target(rho: float | None, implied: Iterable[float]) -> tuple[float, str]:
@@ -107,7 +113,7 @@ class Certificate:
     min_h_mean: float
     min_h_min: float
     time_to_target_median: float
-    reached: float  # fraction of runs that reached the target
+    reached: float  # fraction of runs that reached the target (NaN: no runs)
     mean_margin: float
     rho_source: str = STATED  # where the target rho comes from (cell_target)
 
@@ -139,6 +145,10 @@ def certificates(df: Any, rho: float | None) -> list[Certificate]:
         target, source = cell_target(rho, (implied_of(m) for m in ok["metrics"]))
         ttt = ok["time_to_target"].to_numpy(dtype=float)
         reached = np.isfinite(ttt)
+        # a scenario's goal is a predicate without a time: its rows carry metrics["goal"] (0 or 1)
+        goal = np.array([_metric(m, "goal") for m in ok["metrics"]], dtype=float)
+        if not reached.any() and np.isfinite(goal).any():
+            reached = goal == 1.0
         out.append(
             Certificate(
                 scenario=sc,

@@ -207,6 +207,15 @@ class Family(ABC):
     def label(self, method: str) -> str:
         return self.labels.get(method, method)
 
+    def display_name(self, scenario: str) -> str:
+        """How the report names ``scenario`` (default: as the campaign names it)."""
+        return scenario
+
+    def has_goal(self, scenario: str) -> bool:
+        """Whether runs of ``scenario`` have a target to reach (the report's "reached target"
+        columns; default: yes, as every thesis scenario has)."""
+        return True
+
     def all_options(self) -> dict[str, Option]:
         return {**self.options, **self.added_options}
 

@@ -6,6 +6,8 @@ import datetime as _dt
 import json
 import math
 import re
+from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -36,16 +38,25 @@ def _opts_label(opts: str, defaults: dict[str, Any]) -> str:
 
 
 def figures(
-    out: Path, certs: list[Certificate], df: Any, rho: float | None, defaults: dict[str, Any] | None = None
+    out: Path,
+    certs: list[Certificate],
+    df: Any,
+    rho: float | None,
+    defaults: dict[str, Any] | None = None,
+    names: Mapping[str, str] | None = None,
+    goal: bool = True,
 ) -> list[Path]:
     """Violation rate with its interval per method, min-h distribution, conservativeness
-    (``defaults``: the family's option defaults, to label cells by what differs); units on every
-    value axis (h in the plant's unit: :func:`_h_unit`), one legend per figure."""
+    (``defaults``: the family's option defaults, to label cells by what differs; ``names``: the
+    panel title of each scenario; ``goal``: whether any scenario has a target, else no
+    time-to-target panels); units on every value axis (h in the plant's unit: :func:`_h_unit`),
+    one legend per figure."""
     from gpsafe.sim import plot
 
     if not certs:
         return []
     defaults = defaults or {}
+    names = names or {}
     scenarios = list(dict.fromkeys(c.scenario for c in certs))
     written: list[Path] = []
     ns = len(scenarios)
@@ -84,7 +95,7 @@ def figures(
         a.set_ylim(-0.02, 1.02)
         _categorical(a)
         a.set_ylabel("P(violation) [-]")
-        a.set_title(sc)
+        a.set_title(names.get(sc, sc))
     plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "violation_rate.png", formats=("png",), dpi=110)
 
@@ -100,16 +111,19 @@ def figures(
         _boxes(a, data, [c.label for c in cs])
         a.axhline(0.0, color="k", lw=0.8, label="h = 0 (safety boundary)")
         a.set_ylabel(f"min true h(x) [{_h_unit(sc)}]")
-        a.set_title(sc)
+        a.set_title(names.get(sc, sc))
     plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "min_h.png", formats=("png",), dpi=110)
 
-    fig, ax = plot.figure_grid(2, ns, title="Conservativeness: mean true h and time to target")
+    panels = ["mean_margin", "time_to_target"] if goal else ["mean_margin"]
+    fig, ax = plot.figure_grid(
+        len(panels), ns, title="Conservativeness: mean true h" + (" and time to target" if goal else "")
+    )
     for j, sc in enumerate(scenarios):
         cs = [c for c in certs if c.scenario == sc]
-        for i, (col, ylabel) in enumerate(
-            [("mean_margin", f"mean true h [{_h_unit(sc)}]"), ("time_to_target", "time to target [s]")]
-        ):
+        ylabels = {"mean_margin": f"mean true h [{_h_unit(sc)}]", "time_to_target": "time to target [s]"}
+        for i, col in enumerate(panels):
+            ylabel = ylabels[col]
             a = ax[i, j]
             data = []
             for c in cs:
@@ -118,7 +132,7 @@ def figures(
                 data.append(v[np.isfinite(v)])
             _boxes(a, data, [c.label for c in cs])
             a.set_ylabel(ylabel)
-            a.set_title(sc)
+            a.set_title(names.get(sc, sc))
     plot.figure_legend(fig, fontsize=8)
     written += plot.save_figure(fig, out / "conservativeness.png", formats=("png",), dpi=110)
     return written
@@ -171,7 +185,10 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         certificates(df, campaign.rho), key=lambda c: (order.get((c.scenario, c.method), 1e9), c.options)
     )
     defaults = campaign.defaults()
-    figs = figures(out, certs, df, campaign.rho, defaults)
+    names = scenario_names(campaign)
+    goals = {sc: campaign.family.has_goal(sc) for sc in campaign.scenarios}
+    any_goal = any(goals.values())
+    figs = figures(out, certs, df, campaign.rho, defaults, names, any_goal)
     total = len(campaign.tasks())
     when = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
@@ -207,17 +224,24 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "**undecided**: the interval contains ρ; **error**: a task of the cell failed (no certificate).",
         "",
         "| scenario | method | options | runs | violations | rate | 95 % interval | target ρ | verdict vs ρ | "
-        "mean min h | worst min h | reached target | median time to target [s] | mean h | errors |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "mean min h | worst min h | "
+        + ("reached target | median time to target [s] | " if any_goal else "")
+        + "mean h | errors |",
+        "|---|---|---|---|---|---|---|---|---|---|---|" + ("---|---|" if any_goal else "") + "---|---|",
     ]
     for c in certs:
         lo, hi = c.interval
+        if not any_goal:
+            target = ""
+        elif goals.get(c.scenario, True):
+            target = f"{_fmt(c.reached)} | {_fmt(c.time_to_target_median)} | "
+        else:
+            target = "no goal | — | "
         lines.append(
-            f"| {c.scenario} | {c.label} | {_opts_label(c.options, defaults)} | {c.runs} | {c.violations} | "
+            f"| {names.get(c.scenario, c.scenario)} | {c.label} | {_opts_label(c.options, defaults)} | "
+            f"{c.runs} | {c.violations} | "
             f"{_fmt(c.rate)} | [{_fmt(lo)}, {_fmt(hi)}] | {c.rho:.3g} ({c.rho_source}) | **{c.verdict}** | "
-            f"{_fmt(c.min_h_mean)} | "
-            f"{_fmt(c.min_h_min)} | {_fmt(c.reached)} | {_fmt(c.time_to_target_median)} | "
-            f"{_fmt(c.mean_margin)} | {c.errors} |"
+            f"{_fmt(c.min_h_mean)} | {_fmt(c.min_h_min)} | {target}{_fmt(c.mean_margin)} | {c.errors} |"
         )
     lines += [
         "",
@@ -235,7 +259,7 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
         "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figs),
         "",
     ]
-    lines += per_function_lines(df, defaults)
+    lines += per_function_lines(df, defaults, names)
     lines += error_lines(df)
     lines += ["## Options", ""]
     lines += [f"* `{k}` (default `{o.default}`): {o.help}" for k, o in campaign.family.all_options().items()]
@@ -254,6 +278,15 @@ def write_report(out: str | Path, campaign: Campaign, run: Any = None) -> Path:
     text = json.dumps(strict_json(payload), indent=2, allow_nan=False)  # null, never a bare NaN
     atomic_write(out / "certificates.json", lambda p: p.write_text(text))
     return path
+
+
+def scenario_names(campaign: Campaign) -> dict[str, str]:
+    """How the report names each scenario of ``campaign``: the family's display name (a user
+    scenario's own ``name``, not its factory path), the campaign's name for it where two would
+    read the same."""
+    shown = {sc: campaign.family.display_name(sc) for sc in campaign.scenarios}
+    counts = Counter(shown.values())
+    return {sc: (n if counts[n] == 1 else sc) for sc, n in shown.items()}
 
 
 def strict_json(obj: Any) -> Any:
@@ -290,10 +323,14 @@ def error_kinds(df: Any) -> list[tuple[str, int, str, list[str]]]:
     return [tuple(e) for e in out.values()]  # type: ignore[misc]
 
 
-def per_function_lines(df: Any, defaults: dict[str, Any]) -> list[str]:
+def per_function_lines(
+    df: Any, defaults: dict[str, Any], names: Mapping[str, str] | None = None
+) -> list[str]:
     """``## Per safety function``: for campaigns whose rows keep each safety function's verdict
     (``metrics["violated.<name>"]``, the scenario family), the violation count and rate of each
-    function per cell, beside the any-function count the certificate uses."""
+    function per cell, beside the any-function count the certificate uses (``names``: how each
+    scenario is named)."""
+    names = names or {}
     ok = df[df["error"].isna()] if "error" in df.columns else df
     cells: dict[tuple[str, str, str], dict[str, list[int]]] = {}
     for _, row in ok.iterrows():
@@ -315,7 +352,7 @@ def per_function_lines(df: Any, defaults: dict[str, Any]) -> list[str]:
     ]
     for (sc, label, opts), per in cells.items():
         for name, vs in per.items():
-            cell = f"| {sc} | {label} | {_opts_label(opts, defaults)} | {name} |"
+            cell = f"| {names.get(sc, sc)} | {label} | {_opts_label(opts, defaults)} | {name} |"
             out.append(f"{cell} {len(vs)} | {sum(vs)} | {_fmt(sum(vs) / len(vs))} |")
     return [*out, ""]
 

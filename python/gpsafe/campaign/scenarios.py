@@ -103,6 +103,13 @@ class ScenarioFamily(Family):
     def label(self, method: str) -> str:
         return method.rpartition(":")[2]
 
+    def display_name(self, scenario: str) -> str:
+        """The scenario's own ``name`` (its factory spec stays in the rows and the JSON)."""
+        return load_scenario(scenario).name
+
+    def has_goal(self, scenario: str) -> bool:
+        return load_scenario(scenario).goal is not None
+
     def describe_seeds(self, scenarios: Any) -> str:
         return " ".join(load_scenario(sc).seed_text() + "." for sc in scenarios) + (
             " Each run is the C++ episode where the controller has a compiled policy, the plant is a "
