@@ -211,6 +211,20 @@ def test_failing_tasks_are_errors_not_results(tmp_path, client):
     assert main([*argv, "--seeds", "2", "--rho", "0.5", "--report-only"]) != 0
 
 
+def test_the_cli_run_of_failing_tasks_exits_non_zero(tmp_path, client, capsys):
+    """Not only the report of an earlier run: ``gpsafe campaign`` running the failing tasks
+    itself (on the test's in-process scheduler) exits 1, the cell's verdict is ``error``."""
+    argv = ["campaign", str(tmp_path), "--name", "broken-cli", "--scenarios", SC, "--methods", BROKEN]
+    argv += ["--seeds", "2", "--rho", "0.5", "--scheduler", client.scheduler.address, "--no-progress"]
+    assert main(argv) == 1
+    assert (
+        "2 task(s) failed with ValueError; first: ValueError: this controller factory fails on purpose"
+        in (capsys.readouterr().err)
+    )
+    (cert,) = json.loads((tmp_path / "certificates.json").read_text())
+    assert cert["verdict"] == "error" and cert["errors"] == 2 and cert["runs"] == 0
+
+
 def test_bad_scenarios_and_controllers_are_refused_at_definition():
     with pytest.raises(ValueError, match="name the controllers"):
         Campaign("x", [SC], None, seeds=1)
