@@ -1,30 +1,49 @@
-"""Falsification (CMA-ES) against random sampling, side by side (issue 25 target).
+"""Falsification (CMA-ES) against random sampling, over several optimiser seeds (issue 25 target).
 
 On two nominal filters — the user example's (``examples/certify_my_filter.py``: point robot, two
 discs, speed limit; 5 variables) and the Chapter 6 ACC with ``make("ch6-nominal", ...)``
-(``gpsafe.thesis.ch6.scenario``; 8 variables) — CMA-ES gets ``B`` episodes and random sampling
-(uniform in the box, the scenario's own law) ``10 B``. Printed per problem:
+(``gpsafe.thesis.ch6.scenario``; 8 variables) — CMA-ES runs ``--seeds`` times (optimiser seeds
+0, 1, ...) with ``B`` episodes each, and random sampling (uniform in the box: the scenario's own
+law) draws one pool of ``--pool`` episodes. The question is how many episodes each needs to reach
+a level ``L`` of ``Outcome.worst`` (the lowest safety value of a run in units of its scale):
 
-* at the same budget ``B``: violations found, the first violation's episode, the lowest
-  ``Outcome.worst`` (min h in units of its scale) of each;
-* the target "a lower min h with ≤ 1/10 of the episodes random sampling needs": met when CMA-ES's
-  best after ``B`` is at or below random's best after ``10 B`` (random did not get there with ten
-  times the episodes);
-* random's best level after ``10 B`` and the episodes each needed to reach it: CMA-ES's count, and
-  random's — the episode it first got there (one draw of a geometric variable) and the expected
-  count ``10 B / k`` (``k`` of its runs at or below the level), with the ratios.
+* for CMA-ES, counted per seed (``Search.episodes_to``; a seed that does not get there within
+  ``B`` counts as ``> B``): the median and the range over seeds;
+* for random sampling, the *expected* count ``1/p_L`` with ``p_L = k/M`` the pool's fraction at or
+  below ``L`` (``k`` of ``M``; the first hit of one random run is one draw of a geometric
+  variable, too noisy to compare), with the interval from the Clopper–Pearson 95 % interval of
+  ``p_L``; with ``k = 0`` only a lower bound (``> 1/p_hi``).
 
-Every episode is a keyed Dask task in a row store (``--out``; a rerun reads them back instead).
+Three levels per problem:
 
-    python bench/bench_falsify.py [--budget 60] [--workers 2] [--out DIR] [--only robot|acc]
+* ``violation``: any violation (``worst < -tolerance``, the scenario's own criterion);
+* ``random 10 B``: random sampling's best after ``10 B`` episodes — the median over the pool's
+  disjoint blocks of ``10 B`` (the pool must hold at least one);
+* ``depth d``: a violation at least ``d`` deep (``worst <= -d``; ``--depth``), a level random
+  sampling reaches rarely — the meaningful "first violation" when plain violations are common
+  (on the robot 87 % of uniform runs violate, on the ACC about 4 %: random sampling finds *a*
+  violation within a few dozen episodes, and no population method can win by 10x on that).
+
+The target "≤ 1/10 of the episodes random sampling needs" holds at a level when the ratio
+(CMA-ES's median over random's expected count) is ≤ 0.1. Also printed: the lowest ``worst`` after
+``B`` episodes, CMA-ES per seed against random's blocks of ``B``.
+
+Every episode is a keyed Dask task in a row store (``--out``; a rerun reads them back instead, so
+the levels can be changed and the table reprinted without running anything).
+
+    python bench/bench_falsify.py [--budget 50] [--seeds 5] [--pool 1500] [--workers 2]
+        [--out DIR] [--only robot|acc] [--depth robot=0.36 acc=0.01] [--sigma0 0.3] [--popsize N]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = {
@@ -34,75 +53,120 @@ PROBLEMS = {
     ),
     "acc": ("gpsafe.thesis.ch6.scenario:acc_scenario", "gpsafe.thesis.ch6.scenario:nominal"),
 }
+DEPTH = {"robot": 0.36, "acc": 0.01}
 
 
-def one(name: str, budget: int, out: Path, client: object, seed: int) -> dict[str, object]:
+def expected_episodes(k: int, m: int) -> tuple[float, float, float]:
+    """Random sampling's expected episodes to a level ``k`` of ``m`` pool runs reached: ``m/k`` and
+    the interval ``1/p`` over the Clopper–Pearson 95 % interval of ``p = k/m`` (``inf``: unbounded)."""
+    from gpsafe.campaign.certify import clopper_pearson
+
+    lo, hi = clopper_pearson(k, m)
+    return (m / k if k else math.inf), 1.0 / hi, (1.0 / lo if lo > 0 else math.inf)
+
+
+def spread(counts: list[int | None], budget: int) -> tuple[float, str]:
+    """Median (censored counts as ``inf``) and ``min–max`` text of CMA-ES's per-seed counts."""
+    x = np.array([math.inf if c is None else c for c in counts], dtype=float)
+    med = float(np.median(x))
+    hi = f">{budget}" if np.isinf(x.max()) else f"{x.max():.0f}"
+    lo = f">{budget}" if np.isinf(x.min()) else f"{x.min():.0f}"
+    return med, f"{lo}–{hi}"
+
+
+def one(name: str, a: argparse.Namespace, out: Path, client: object) -> dict[str, object]:
     from gpsafe.campaign.falsify import falsify, random_search
 
     sc, ctrl = PROBLEMS[name]
     t0 = time.perf_counter()
-    cma = falsify(sc, ctrl, out / name, budget=budget, seed=seed, client=client)
+    kw = {"sigma0": a.sigma0, "popsize": a.popsize}
+    cmas = [
+        falsify(sc, ctrl, out / name, budget=a.budget, seed=s, client=client, **kw) for s in range(a.seeds)
+    ]
     t1 = time.perf_counter()
-    rnd = random_search(sc, ctrl, out / name, budget=10 * budget, seed=seed, client=client)
+    pool = random_search(sc, ctrl, out / name, budget=a.pool, seed=0, batch_size=256, client=client)
     t2 = time.perf_counter()
-    same = rnd.evaluations[:budget]
-    level = rnd.best.worst
-    n_cma, n_rnd = cma.episodes_to(level), rnd.episodes_to(level)
-    return {
-        "name": name,
-        "cma": cma,
-        "rnd": rnd,
-        "same_best": min(e.worst for e in same),
-        "same_violations": sum(e.violated for e in same),
-        "same_first": next((i + 1 for i, e in enumerate(same) if e.violated), None),
-        "level": level,
-        "n_cma": n_cma,
-        "n_rnd": n_rnd,
-        "seconds": (t1 - t0, t2 - t1),
-    }
+    return {"name": name, "cmas": cmas, "pool": pool, "seconds": (t1 - t0, t2 - t1)}
 
 
-def show(r: dict[str, object], budget: int) -> None:
-    cma, rnd = r["cma"], r["rnd"]
-    print(f"\n== {r['name']}: CMA-ES {cma.episodes} episodes ({r['seconds'][0]:.0f} s), "
-          f"random {rnd.episodes} ({r['seconds'][1]:.0f} s) ==")  # fmt: skip
-    print(f"  same budget B = {budget}:      {'CMA-ES':>12} {'random':>12}")
-    print(f"    violations found        {cma.violations:>12} {r['same_violations']:>12}")
-    print(f"    first violation at      {cma.first_violation!s:>12} {r['same_first']!s:>12}")
-    print(f"    lowest worst (min h)    {cma.best.worst:>12.4g} {r['same_best']:>12.4g}")
-    print(f"  random with 10 B = {rnd.episodes}: lowest worst {r['level']:.4g} (first reached at episode "
-          f"{r['n_rnd']}), violations {rnd.violations}, first at {rnd.first_violation}")  # fmt: skip
-    k = sum(e.worst <= r["level"] for e in rnd.evaluations)
-    expected = rnd.episodes / k
-    print(f"  episodes to reach random's 10 B level: CMA-ES {r['n_cma']}; random first at {r['n_rnd']} "
-          f"(one draw), expected {expected:.0f} (= {rnd.episodes} / {k} runs at or below it)")  # fmt: skip
-    if r["n_cma"] is not None:
-        print(f"    ratios CMA-ES / random: {r['n_cma'] / r['n_rnd']:.3f} (first hit), "
-              f"{r['n_cma'] / expected:.3f} (expected)")  # fmt: skip
-    deeper = cma.best.worst <= r["level"]
-    print(f"  target (a lower min h with <= 1/10 of random's episodes): CMA-ES's best after B = {budget} "
-          f"is {cma.best.worst:.4g}, random's after 10 B is {r['level']:.4g} -> "
-          f"{'met' if deeper else 'NOT met'} (random did {'not ' if deeper else ''}reach CMA-ES's level "
-          f"in 10 B episodes)")  # fmt: skip
-    print(f"  counterexample: {cma.best.to_json()}")
+def _n(x: float) -> str:
+    return "∞" if math.isinf(x) else f"{x:.3g}"
+
+
+def show(r: dict[str, object], a: argparse.Namespace, depth: float) -> list[str]:
+    """Print one problem's table; return its markdown rows (for docs)."""
+    cmas, pool, b = r["cmas"], r["pool"], a.budget
+    w = np.array([e.worst for e in pool.evaluations])
+    blocks = [w[i : i + 10 * b].min() for i in range(0, len(w) - 10 * b + 1, 10 * b)]
+    if not blocks:
+        raise SystemExit(f"--pool {a.pool} holds no block of 10 B = {10 * b} episodes")
+    level_10b = float(np.median(blocks))
+    print(f"\n== {r['name']}: CMA-ES {len(cmas)} seeds x {b} episodes ({r['seconds'][0]:.0f} s), "
+          f"random pool {len(w)} ({r['seconds'][1]:.0f} s) ==")  # fmt: skip
+    levels = [
+        ("any violation", None),
+        (f"random's best after 10 B = {10 * b} (median of {len(blocks)} blocks): {level_10b:.4g}", level_10b),
+        (f"violation of depth d = {depth:g} (worst <= {-depth:g})", -depth),
+    ]
+    md = []
+    for text, level in levels:
+        if level is None:
+            counts, k = [c.first_violation for c in cmas], pool.violations
+        else:
+            counts, k = [c.episodes_to(level) for c in cmas], int(np.sum(w <= level))
+        exp, elo, ehi = expected_episodes(k, len(w))
+        med, rng = spread(counts, b)
+        reached = sum(c is not None for c in counts)
+        if math.isinf(exp):
+            rnd = f">{elo:.3g} (0 of {len(w)})"
+            ratio = f"< {med / elo:.3g}" if not math.isinf(med) else "—"
+        else:
+            rnd = f"{exp:.3g} [{elo:.3g}, {_n(ehi)}] ({k} of {len(w)})"
+            ratio = f"{med / exp:.3g}" if not math.isinf(med) else f"> {b / exp:.3g}"
+        cma = f"{'>' + str(b) if math.isinf(med) else f'{med:g}'} [{rng}], {reached}/{len(cmas)} reached"
+        print(
+            f"  {text}\n    CMA-ES episodes: {cma}\n    random expected: {rnd}\n    ratio CMA-ES/random: {ratio}"
+        )
+        md.append(f"| {r['name']} | {text} | {cma} | {rnd} | {ratio} |")
+    best_c = [c.best.worst for c in cmas]
+    best_r = [w[i : i + b].min() for i in range(0, len(w) - b + 1, b)]
+    print(f"  lowest worst after B = {b}: CMA-ES median {np.median(best_c):.4g} [{min(best_c):.4g}, "
+          f"{max(best_c):.4g}]; random median {np.median(best_r):.4g} [{min(best_r):.4g}, {max(best_r):.4g}] "
+          f"over {len(best_r)} blocks; random's best of all {len(w)}: {w.min():.4g}")  # fmt: skip
+    md.append(
+        f"| {r['name']} | lowest worst after B = {b} | {np.median(best_c):.4g} [{min(best_c):.4g}, "
+        f"{max(best_c):.4g}] | {np.median(best_r):.4g} [{min(best_r):.4g}, {max(best_r):.4g}] "
+        f"({len(best_r)} blocks; best of {len(w)}: {w.min():.4g}) | |"
+    )
+    worst = min(cmas, key=lambda c: c.best.worst).best
+    print(f"  deepest counterexample: {worst.to_json()}")
+    return md
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=60)
+    ap.add_argument("--budget", type=int, default=50, help="CMA-ES episodes per seed (B)")
+    ap.add_argument("--seeds", type=int, default=5, help="CMA-ES runs (optimiser seeds 0, 1, ...)")
+    ap.add_argument("--pool", type=int, default=1500, help="random episodes (at least 10 B)")
+    ap.add_argument("--sigma0", type=float, default=0.3)
+    ap.add_argument("--popsize", type=int, default=None)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--only", choices=sorted(PROBLEMS), default=None)
+    ap.add_argument("--depth", nargs="*", default=[], help="NAME=d: the deep level per problem")
     a = ap.parse_args()
+    depth = {**DEPTH, **{k: float(v) for k, v in (s.split("=") for s in a.depth)}}
     from dask.distributed import Client
 
     from gpsafe.campaign import local_cluster
 
     out = a.out or Path(tempfile.mkdtemp(prefix="bench-falsify-"))
+    md = ["| problem | level | CMA-ES: episodes, median [range] | random: expected [95 %] | ratio |",
+          "|---|---|---|---|---|"]  # fmt: skip
     with local_cluster(a.workers) as cluster, Client(cluster) as client:
         for name in [a.only] if a.only else list(PROBLEMS):
-            show(one(name, a.budget, out, client, a.seed), a.budget)
+            md += show(one(name, a, out, client), a, depth[name])
+    print("\n" + "\n".join(md))
     print(f"\nrows: {out}")
 
 
