@@ -194,3 +194,26 @@ def test_falsify_can_stop_at_the_first_violation(tmp_path, client):
     s = falsify(LINE, P_CTRL, tmp_path, budget=200, popsize=6, seed=0, stop_on_violation=True, client=client)
     assert s.violations >= 1 and s.episodes < 200 and s.episodes % 6 == 0
     assert s.first_violation > s.episodes - 6  # the generation holding it is the last one
+
+
+def test_falsify_restarts_a_stalled_run_from_a_new_point(tmp_path, client):
+    """``restart_after=1``: a generation without a lower ``worst`` starts a fresh CMA-ES at the next
+    uniform start point; until then the search is the one without restarts, point for point."""
+    import cma
+
+    plain = falsify(LINE, P_CTRL, tmp_path, budget=48, popsize=4, seed=1, client=client)
+    s = falsify(LINE, P_CTRL, tmp_path, budget=48, popsize=4, seed=1, restart_after=1, client=client)
+    assert plain.extra["restarts"] == 0 and s.episodes == 48
+    assert s.extra["restarts"] >= 1 and len(s.extra["restarted_at"]) == s.extra["restarts"]
+    first = s.extra["restarted_at"][0]
+    assert first % 4 == 0 and first >= 8  # whole generations, the first run had one to stall in
+    assert [e.key for e in s.evaluations[:first]] == [e.key for e in plain.evaluations[:first]]
+    # the first generation after the restart: a fresh CMA-ES from the documented start point
+    start = np.random.default_rng([1, 3]).uniform(size=2)
+    es = cma.CMAEvolutionStrategy(list(start), 0.3, {"bounds": [0.0, 1.0], "seed": 1 + 1 + 1000,
+                                                     "verbose": -9, "maxfevals": 48, "popsize": 4})  # fmt: skip
+    from gpsafe.campaign.scenarios import load_scenario
+
+    lo, hi = load_scenario(LINE).bounds()
+    got = np.array([[e.values[k] for k in ("x0", "b")] for e in s.evaluations[first : first + 4]])
+    np.testing.assert_allclose(got, lo + np.clip(es.ask(), 0, 1) * (hi - lo), rtol=1e-12, atol=1e-12)

@@ -162,6 +162,7 @@ def falsify(
     popsize: int | None = None,
     seed: int = 0,
     stop_on_violation: bool = False,
+    restart_after: int | None = None,
     **cluster: Any,
 ) -> Search:
     """CMA-ES on ``scenario.space`` for the lowest ``Outcome.worst`` of ``controller`` (module doc).
@@ -169,13 +170,19 @@ def falsify(
     ``budget``: episodes at most (whole generations; the last one is cut to fit). ``sigma0``: the
     initial step as a fraction of each side of the box. ``popsize``: candidates per generation
     (default CMA-ES's ``4 + 3 ln d``). ``seed``: of the optimiser and of every episode.
-    ``stop_on_violation``: stop after the generation holding the first violation. ``cluster``:
-    ``client=``, ``scheduler=``, ``n_workers=``, ``batch=`` of :class:`PointRunner`."""
+    ``stop_on_violation``: stop after the generation holding the first violation.
+    ``restart_after``: restart CMA-ES from a uniform random point of the box (same ``sigma0`` and
+    population, seeded from ``seed``) after that many generations without a lower ``worst`` in
+    the current run, or when CMA-ES stops by itself (default ``None``: no restarts; a run that
+    stops ends the search). ``cluster``: ``client=``, ``scheduler=``, ``n_workers=``, ``batch=``
+    of :class:`PointRunner`."""
     import cma
 
     budget = count_arg(budget, "budget (episodes)")
     if not (isinstance(sigma0, (int, float)) and 0 < sigma0 <= 1):
         raise ValueError(f"sigma0 is a fraction of the box: in (0, 1], got {sigma0!r}")
+    if restart_after is not None:
+        restart_after = count_arg(restart_after, "restart_after (generations)")
     runner = _runner(scenario, controller, out, cluster)
     try:
         names = runner.names
@@ -193,18 +200,31 @@ def falsify(
         if popsize is not None:
             opts["popsize"] = int(popsize)
         es = cma.CMAEvolutionStrategy([0.5] * d, float(sigma0), opts)
+        starts = np.random.default_rng([int(seed), 3])
         evals: list[Evaluation] = []
         c0, r0 = runner.cached, runner.ran
-        while len(evals) < budget and not es.stop():
+        restarts, stale, run_best, starts_at = 0, 0, math.inf, []
+        while len(evals) < budget:
+            if es.stop() or (restart_after is not None and stale >= restart_after):
+                if restart_after is None:
+                    break
+                restarts += 1
+                starts_at.append(len(evals))
+                opts["seed"] = int(seed) + 1 + 1000 * restarts
+                es = cma.CMAEvolutionStrategy(list(starts.uniform(size=d)), float(sigma0), opts)
+                stale, run_best = 0, math.inf
             cand = es.ask()
             cand = cand[: budget - len(evals)]
             got = runner.evaluate_unit(np.clip(cand, 0.0, 1.0), [int(seed)] * len(cand))
             evals.extend(got)
             if len(cand) == es.popsize:
                 es.tell(cand, [e.worst for e in got])
+            low = min(e.worst for e in got)
+            stale, run_best = (0, low) if low < run_best else (stale + 1, run_best)
             if stop_on_violation and any(e.violated for e in got):
                 break
-        return Search("cma-es", evals, runner.ran - r0, runner.cached - c0, {"seed": int(seed)})
+        extra = {"seed": int(seed), "restarts": restarts, "restarted_at": starts_at}
+        return Search("cma-es", evals, runner.ran - r0, runner.cached - c0, extra)
     finally:
         runner.close()
 
