@@ -28,11 +28,16 @@ The target "≤ 1/10 of the episodes random sampling needs" holds at a level whe
 (CMA-ES's median over random's expected count) is ≤ 0.1. Also printed: the lowest ``worst`` after
 ``B`` episodes, CMA-ES per seed against random's blocks of ``B``.
 
+``--rare`` also estimates random sampling's rate at the ACC's depth level by cross-entropy
+importance sampling (``rare_event`` on :func:`acc_deep`, the ACC with ``tolerance=d``): ``1/p`` is
+random's expected episodes there, sharper than the pool's few hits.
+
 Every episode is a keyed Dask task in a row store (``--out``; a rerun reads them back instead, so
 the levels can be changed and the table reprinted without running anything).
 
     python bench/bench_falsify.py [--budget 50] [--seeds 5] [--pool 1500] [--workers 2]
         [--out DIR] [--only robot|acc] [--depth robot=0.36 acc=0.01] [--sigma0 0.3] [--popsize N]
+        [--rare [--n-level 300] [--n-final 600]]
 """
 
 from __future__ import annotations
@@ -54,6 +59,33 @@ PROBLEMS = {
     "acc": ("gpsafe.thesis.ch6.scenario:acc_scenario", "gpsafe.thesis.ch6.scenario:nominal"),
 }
 DEPTH = {"robot": 0.36, "acc": 0.01}
+
+
+def acc_deep() -> object:
+    """The ACC whose violations are those of depth ``DEPTH["acc"]``: the same scenario with
+    ``tolerance=d`` (a violation is ``worst < -tolerance``, both in units of the run's scale)."""
+    import dataclasses
+
+    from gpsafe.thesis.ch6.scenario import acc_scenario
+
+    return dataclasses.replace(acc_scenario(), name="ch6-acc-deep", tolerance=DEPTH["acc"])
+
+
+def deep_rate(a: argparse.Namespace, out: Path, client: object) -> None:
+    """``--rare``: random sampling's rate at the ACC's depth level estimated by cross-entropy
+    importance sampling (``rare_event`` on :func:`acc_deep`): its ``1/p`` is random's expected
+    episodes to that level, sharper than the pool's few hits."""
+    from gpsafe.campaign.rare import rare_event
+
+    t0 = time.perf_counter()
+    est = rare_event(f"{__file__}:acc_deep", PROBLEMS["acc"][1], out / "acc-deep", n_level=a.n_level,
+                     n_final=a.n_final, client=client)  # fmt: skip
+    lo, hi = est.interval
+    print(f"\n== acc, depth {DEPTH['acc']:g}: {est.label} ({time.perf_counter() - t0:.0f} s) ==\n"
+          f"  p = {est.p:.3g} [{lo:.3g}, {hi:.3g}] (95 %), {est.episodes} episodes, {est.hits} violations in "
+          f"the final {est.n_final}, levels {[round(x, 4) for x in est.levels]}, reliable: {est.reliable}\n"
+          f"  random's expected episodes 1/p = {1 / est.p:.3g} [{1 / hi:.3g}, "
+          f"{(1 / lo) if lo > 0 else math.inf:.3g}]")  # fmt: skip
 
 
 def expected_episodes(k: int, m: int) -> tuple[float, float, float]:
@@ -154,8 +186,13 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--only", choices=sorted(PROBLEMS), default=None)
     ap.add_argument("--depth", nargs="*", default=[], help="NAME=d: the deep level per problem")
+    ap.add_argument("--rare", action="store_true", help="also the ACC's depth rate by importance sampling")
+    ap.add_argument("--n-level", type=int, default=300, help="--rare: episodes per cross-entropy level")
+    ap.add_argument("--n-final", type=int, default=600, help="--rare: episodes of the final estimate")
     a = ap.parse_args()
     depth = {**DEPTH, **{k: float(v) for k, v in (s.split("=") for s in a.depth)}}
+    if a.rare and depth["acc"] != DEPTH["acc"]:
+        raise SystemExit(f"--rare estimates the rate at the module's depth {DEPTH['acc']:g} (acc_deep)")
     from dask.distributed import Client
 
     from gpsafe.campaign import local_cluster
@@ -166,6 +203,8 @@ def main() -> None:
     with local_cluster(a.workers) as cluster, Client(cluster) as client:
         for name in [a.only] if a.only else list(PROBLEMS):
             md += show(one(name, a, out, client), a, depth[name])
+        if a.rare:
+            deep_rate(a, out, client)
     print("\n" + "\n".join(md))
     print(f"\nrows: {out}")
 
