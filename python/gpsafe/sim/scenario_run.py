@@ -121,7 +121,8 @@ def tell_detection(scenario: Scenario, controller: Any, draw: ScenarioDraw) -> N
     scenario leaves detection to the controller or the controller has no detection time."""
     if scenario.detection_delay is None:
         return
-    target = controller if hasattr(controller, "set_run_values") else getattr(controller, "controller", None)
+    # the composed controller holds the run values (a front-door filter forwards to its .controller)
+    target = controller if hasattr(controller, "knob_names") else getattr(controller, "controller", None)
     if "fault_time" not in getattr(target, "knob_names", ()):
         return
     onset = draw.onset
