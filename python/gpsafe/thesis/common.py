@@ -4,6 +4,7 @@ thinning, the runs of one scenario and the helpers the claims are written with."
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -118,3 +119,17 @@ def campaign_engine(module: str) -> Any:
     except ImportError:
         return None
     return engine
+
+
+def method_factory(method: Callable[..., Any], name: str, doc: str, module: str) -> Callable[..., Any]:
+    """The factory ``(scenario, data=None) -> method(name, scenario, data)`` of a chapter's method
+    ``name`` (a chapter scenario module's ``method``), importable as ``module:<name with _>``: a
+    campaign loads a controller factory by that name, and pickles it by reference."""
+
+    def factory(sc: Any, data: Any = None) -> Any:
+        return method(name, sc, data)
+
+    factory.__name__ = factory.__qualname__ = name.replace("-", "_")
+    factory.__module__ = module
+    factory.__doc__ = doc
+    return factory

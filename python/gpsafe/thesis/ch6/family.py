@@ -142,7 +142,7 @@ OPTION_HELP: dict[str, str] = {
 #: methods a campaign can run (the Chapter 6 registry names)
 METHODS: tuple[str, ...] = tuple(ch6.LABELS)
 #: fault onset jitter per plant (half-width, s), as in ch6.seed_study
-ONSET_JITTER = {"acc": 0.5, "robot": 0.2}
+ONSET_JITTER = ch6.ONSET_JITTER
 #: ACC "time to target": |v − v_d| ≤ this [m/s] (v_d = 24 m/s) from then on
 ACC_SPEED_TOL = 0.5
 ACC_SPEED = 24.0
@@ -168,13 +168,8 @@ def setup_for(plant: str, options: Mapping[str, Any]) -> ch6.PlantSetup:
     return _SETUPS[key]
 
 
-def seed_variation(setup: ch6.PlantSetup, seed: int, jitter: float = 1.0) -> tuple[np.ndarray, float, int]:
-    """``(x0, fault onset, data noise seed)`` of ``seed`` (see the module doc); ``jitter`` scales
-    the x0 and onset jitter (option ``seed_jitter``; 0: the thesis x0 and onset)."""
-    rng = np.random.default_rng([int(seed), 6])
-    x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
-    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER.get(setup.key, 0.0)
-    return np.asarray(x0, dtype=float), float(onset), 1000 + int(seed)
+#: a seed's ``(x0, fault onset, data noise seed)`` (the module doc; ``jitter``: option ``seed_jitter``)
+seed_variation = ch6.seed_variation
 
 
 # ------------------------------------------------------------------------------------ controllers

@@ -399,6 +399,26 @@ def run_metrics(traj: Trajectory, setup_key: str) -> dict[str, float]:
     return out
 
 
+#: fault onset jitter of a seed per plant (half-width, s; a user plant: none)
+ONSET_JITTER = {"acc": 0.5, "robot": 0.2}
+
+
+def seed_variation(setup: PlantSetup, seed: int, jitter: float = 1.0) -> tuple[np.ndarray, float, int]:
+    """``(x0, fault onset, data noise seed)`` of ``seed``: with ``rng = default_rng([seed, 6])`` the
+    initial state ``x0 + jitter·U(−1, 1)·x0_jitter`` and the onset ``t_F + jitter·U(−1, 1)·j``
+    (:data:`ONSET_JITTER`); the data noise seed is ``1000 + seed`` (``jitter`` 0: the thesis x0 and
+    onset)."""
+    rng = np.random.default_rng([int(seed), 6])
+    x0 = setup.models.x0 + jitter * rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
+    onset = setup.fault_onset + jitter * rng.uniform(-1, 1) * ONSET_JITTER.get(setup.key, 0.0)
+    return np.asarray(x0, dtype=float), float(onset), 1000 + int(seed)
+
+
+def bias_fault(setup: PlantSetup, onset: float) -> ActuatorFault:
+    """The plant's bias fault ``Δu_F(t)`` from ``onset`` (the chapter's runs; the scenario's too)."""
+    return ActuatorFault(onset, bias=setup.fault_bias, name=f"bias@{onset:g}")
+
+
 def run_scenario(
     scenario: str,
     figure: str,
@@ -414,9 +434,7 @@ def run_scenario(
     extra_meta: dict[str, Any] | None = None,
 ) -> ScenarioRun:
     """Every method of one scenario on the true plant; trajectories saved with the run id."""
-    faults = None
-    if fault_onset is not None:
-        faults = ActuatorFault(fault_onset, bias=setup.fault_bias, name=f"bias@{fault_onset:g}")
+    faults = None if fault_onset is None else bias_fault(setup, fault_onset)
     return run_methods(
         scenario,
         figure,
@@ -936,14 +954,11 @@ def _seed_stats(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> li
 def seed_study(config: RunConfig, st: Settings, setups: list[PlantSetup]) -> list[SeedStat]:
     """Repeat the pipeline over ``config.seeds`` seeds; count true-h violations per method."""
     counts: dict[tuple[str, str], list[int]] = {}
-    jit_onset = {"acc": 0.5, "robot": 0.2}
     for setup in setups:
         plant = true_plant(setup.models.true, config)
         for s in range(1, config.seeds + 1):
-            rng = np.random.default_rng([s, 6])
-            x0 = setup.models.x0 + rng.uniform(-1, 1, setup.x0_jitter.size) * setup.x0_jitter
-            onset = setup.fault_onset + rng.uniform(-1, 1) * jit_onset[setup.key]
-            clean, fault, _ = _pipeline(setup, st, config, plant, 1000 + s, x0, onset, None, ("", ""))
+            x0, onset, data_seed = seed_variation(setup, s)
+            clean, fault, _ = _pipeline(setup, st, config, plant, data_seed, x0, onset, None, ("", ""))
             for r in (clean, fault):
                 for method, m in r.metrics.items():
                     c = counts.setdefault((r.scenario, method), [0, 0])
