@@ -234,3 +234,12 @@ def test_bad_scenarios_and_controllers_are_refused_at_definition():
     with pytest.raises(ValueError, match="outside its range"):
         sc.draw_at({**sc.draw(0).values, "bias": 1.0})
     assert math.isfinite(sc.draw(0).fault.onset)
+
+
+def test_a_fault_drawn_from_the_space_marks_the_scenario_faulted():
+    """The Chapter 6 ACC's fault comes from its space (realise), not from ``fault=``: its rows are a
+    faulted scenario's, as one with ``fault=`` given."""
+    from gpsafe.campaign.scenarios import SCENARIO_FAMILY as fam
+
+    spec = "gpsafe.thesis.ch6.scenario:acc_scenario"
+    assert fam.scenario_info(spec) == (spec, True)

@@ -86,7 +86,8 @@ class ScenarioFamily(Family):
                 "'package.module:make_scenario' or 'path/to/file.py:make_scenario'"
             )
         sc = load_scenario(scenario)
-        return scenario, sc.fault is not None
+        # a fault may come with the scenario or from its space (realise): the first draw says
+        return scenario, sc.fault is not None or (bool(sc.space) and sc.draw(0).fault is not None)
 
     def check_scenario(self, scenario: str) -> None:
         self.scenario_info(scenario)
