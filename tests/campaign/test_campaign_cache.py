@@ -47,4 +47,5 @@ def test_two_processes_build_the_same_controller_on_a_cold_cache(tmp_path):
     names = sorted(p.name for p in native.iterdir())
     libs = [n for n in names if n.endswith(".so")]
     assert libs and all(n[:-3] + ".c" in names for n in libs)  # each library with its source
-    assert all(n.endswith((".so", ".c")) for n in names), names  # no temporary file or folder left
+    # no temporary file or folder left: libraries, their sources, and the structural keys naming them
+    assert all(n.endswith((".so", ".c", ".key")) for n in names), names

@@ -109,7 +109,8 @@ def test_certify_my_filter(tmp_path):
         timeout=900,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    certs = [line for line in proc.stdout.splitlines() if line.startswith("| /") and "(stated)" in line]
+    # the scenario column names the scenario by its own name ("robot"), not by its factory path
+    certs = [line for line in proc.stdout.splitlines() if line.startswith("| robot |") and "(stated)" in line]
     rows = {line.split("|")[2].strip(): line for line in certs}  # the certificate table's rows
     assert set(rows) == {"nominal", "fault_tolerant"}
     assert "| 20 | 0 | 0 |" in rows["fault_tolerant"] and "**refuted**" in rows["nominal"]

@@ -130,7 +130,7 @@ def test_sweep_verdicts_come_from_the_saved_runs(quick_run):
         for plant in sw.plants:
             cid, fn = {"acc-push": ("R5.1p", ch5.claim_r51), "robot": ("R5.2", ch5.claim_r52)}[plant]
             (row,) = [r for r in claims[cid].sweeps if r.choice == sw.label]
-            assert row.values == [str(v) for v in sw.values] and len(row.verdicts) == len(sw.values)
+            assert row.values == [choices._fmt(v) for v in sw.values] and len(row.verdicts) == len(sw.values)
             thetas, early = [], []
             for v, verdict in zip(sw.values, row.verdicts, strict=True):
                 opts = {"dt": st.dt, "max_points": st.max_points}
