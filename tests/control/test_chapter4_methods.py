@@ -161,7 +161,7 @@ def test_ft_keeps_levels_positive_where_baseline_goes_negative(models, true_plan
     base = make("gp-hocbf-no-ft", models, gp_h=gp_h, gp_V=gp_V)
     traj_b = _run(true_plant, base, models, fault)
     assert min(_levels(traj_b)) < 0
-    assert not traj_b.has_diag("hocbf.fault_margin")  # the baseline has no fault terms
+    assert not traj_b.has_diag("h.fault_margin")  # the baseline has no fault terms
     assert np.all(traj_b.diag("fault_active")[:-1] == 0.0)
 
 
@@ -175,22 +175,21 @@ def test_ft_terms_exactly_zero_before_detection(models, true_plant, gps):
     b = _run(true_plant, gp, models, t_final=8.0)
     before = a.t[:-1] < t_det
     assert before.sum() == 250
-    for key in ("hocbf.fault_margin", "clf.fault_margin", "fault_active"):
+    for key in ("h.fault_margin", "clf.fault_margin", "fault_active"):
         assert np.all(a.diag(key)[:-1][before] == 0.0)
     assert np.array_equal(a.u_cmd[:-1][before], b.u_cmd[:-1][before])
     after = ~before
     assert np.all(
-        a.diag("hocbf.fault_margin")[:-1][after]
-        == pytest.approx(400.0 / models.nominal.params.as_dict()["m"])
+        a.diag("h.fault_margin")[:-1][after] == pytest.approx(400.0 / models.nominal.params.as_dict()["m"])
     )
     assert np.all(a.diag("clf.fault_margin")[:-1][after] > 0)
     assert not np.array_equal(a.u_cmd[:-1][after], b.u_cmd[:-1][after])
     # a manual detection (no detection_time) switches at the call
     ctrl = make("ft-gp-clf-hocbf-qp", models, gp_h=gp_h, du_max=400.0, detection_time=None)
     ctrl.reset()
-    assert ctrl.step(1.0, models.x0).diagnostics["hocbf.fault_margin"] == 0.0
+    assert ctrl.step(1.0, models.x0).diagnostics["h.fault_margin"] == 0.0
     ctrl.detect(1.0)
-    assert ctrl.step(1.02, models.x0).diagnostics["hocbf.fault_margin"] > 0.0
+    assert ctrl.step(1.02, models.x0).diagnostics["h.fault_margin"] > 0.0
 
 
 def test_no_data_is_added_after_a_detected_fault(models, true_plant, settings):
@@ -241,7 +240,7 @@ def test_step_reports_and_matches_closed_form(models):
         "V",
         "slack",
         "status",
-        "margin_hocbf",
+        "margin_h",
         "margin_clf",
         "u_ref",
         "solve_time",
@@ -256,7 +255,7 @@ def test_step_reports_and_matches_closed_form(models):
     assert d["u_ref"][0] == pytest.approx(fr)
     # HOCBF row: F_r/m + (v0 − v) + β1 − u/m ≥ 0
     u_cap = fr + p["m"] * ((p["v0"] - v) + d["beta_1"])
-    assert out.u[0] <= u_cap + 1e-6 and d["margin_hocbf"] >= -1e-9
+    assert out.u[0] <= u_cap + 1e-6 and d["margin_h"] >= -1e-9
     # the CLF slack makes its row tight at the optimum: δ = L_fV + L_gV u + V
     lfv = 2 * (v - 18) * (-fr / p["m"])
     lgv = 2 * (v - 18) / p["m"]

@@ -103,7 +103,7 @@ def test_ft_terms_are_exactly_zero_before_the_fault(robot):
         for key in ("egp.a", "egp.b", "egp.M", "egp.c"):
             np.testing.assert_array_equal(ft.filter.view(key), base.filter.view(key))
         d_after = ft.step(1.5, x).diagnostics
-        b = ft.terms.evaluate(x)["hocbf.b"]
+        b = ft.terms.evaluate(x)["h.b"]
         hat = setup.psi_g if bound == "thesis" else max(setup.psi_f, setup.psi_g)
         expect = forms.fault_margin(b, d_after["egp.mu_g"], d_after["egp.sigma_g"], hat, setup.du_max)
         assert d_after["egp.fault_margin"] == pytest.approx(expect, rel=1e-12) and expect > 0
@@ -176,7 +176,7 @@ def test_gp_sk_row_matches_a_hand_built_qp(robot):
     x = np.array([-2.4, 2.4, 0.6, -0.6])
     out = ctrl.step(0.0, x)
     T = ctrl.terms.evaluate(x)
-    a, b = float(T["hocbf.a"]), T["hocbf.b"]
+    a, b = float(T["h.a"]), T["h.b"]
     mean, std = gps["sk"].predict(x[None], return_std=True)
     filt = SafetyFilter(2, [LinearConstraint("r")], (-4.5, 4.5))
     forms.set_row(filt, "r", forms.hocbf_row(a, b, mean[0], std[0], setup.psi_sk))
@@ -202,7 +202,7 @@ def test_robust_rows_bound_the_true_constraint(robot):
         ]
         theta = {k: rng.uniform(lo, hi) for k, (lo, hi) in setup.intervals.items()}
         ev = TT.evaluate(x, {**dict(zip(TT.param_names, TT.z[TT.n_x :], strict=True)), **theta})
-        true_val = float(ev["hocbf.a_true"] + ev["hocbf.b_true"].reshape(-1) @ u)
+        true_val = float(ev["h.a_true"] + ev["h.b_true"].reshape(-1) @ u)
         assert min(rows) <= true_val + 1e-9
 
 

@@ -258,8 +258,8 @@ def test_a_scikit_learn_gp_runs_in_python_and_is_refused_by_the_episode(plants):
     ctrl = make("gp-sk", *args, **kw)
     out = ctrl.step(0.0, s.models.x0)
     mean, std = sk.predict(s.models.x0[None], return_std=True)
-    assert out.diagnostics["hocbf.gp_mean"] == pytest.approx(mean[0])
-    assert out.diagnostics["hocbf.gp_std"] == pytest.approx(std[0])
+    assert out.diagnostics["h.gp_mean"] == pytest.approx(mean[0])
+    assert out.diagnostics["h.gp_std"] == pytest.approx(std[0])
     with pytest.raises(TypeError, match="Python loop only"):
         ctrl.policy()
 

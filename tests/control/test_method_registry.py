@@ -126,9 +126,8 @@ def test_fault_time_reads_the_same_through_both_doors():
     for kw in ({}, {"fault_time": None}):
         a = make("ft-hocbf", cart, h, du_max=0.5, **kw)
         b = safety_filter(cart, h, "ft-hocbf", du_max=0.5, **kw).controller
+        assert a.diagnostic_names == b.diagnostic_names
         for ctrl in (a, b):
             ctrl.reset()
-            margin = ctrl.step(0.0, x, u_ref=u).diagnostics[
-                "h.fault_margin" if ctrl is b else "hocbf.fault_margin"
-            ]
+            margin = ctrl.step(0.0, x, u_ref=u).diagnostics["h.fault_margin"]  # one name, both doors
             assert (margin > 0) == ("fault_time" not in kw), (kw, ctrl is b)

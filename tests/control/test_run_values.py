@@ -30,12 +30,12 @@ def test_one_call_sets_the_detection_time_for_both_engines():
         NativePlant(cart), t_final=3.0, dt=0.02, x0=[0.0, 0.0], **ctrl.native_episode_args()
     )
     assert np.allclose(py.x, cc.x, rtol=0, atol=1e-8)
-    margin = py["diag.hocbf.fault_margin"][:-1]
+    margin = py["diag.h.fault_margin"][:-1]
     t = py.t[:-1]
     assert np.all(margin[t < 1.0 - 1e-9] == 0.0) and np.all(margin[t >= 1.0] == pytest.approx(0.5))
     ctrl.set_run_values(fault_time=None)  # back to "only after detect()": no rebuild, no margin
     again = simulate(NativePlant(cart), ctrl, 3.0, 0.02, x0=[0.0, 0.0], progress=False)
-    assert np.all(again["diag.hocbf.fault_margin"][:-1] == 0.0)
+    assert np.all(again["diag.h.fault_margin"][:-1] == 0.0)
 
 
 def test_unknown_or_bad_run_values_are_refused():

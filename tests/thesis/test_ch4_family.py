@@ -233,7 +233,7 @@ def test_sweep_verdicts_come_from_the_saved_runs(sweep):
     )
     ta, tb = (Trajectory.load(x[1].iloc[0]["trajectory"]) for x in (a, b))
     assert np.array_equal(ta.x[0], tb.x[0])  # (far from the boundary the late detection moves no input)
-    assert not np.array_equal(ta.diag("hocbf.fault_margin")[:-1], tb.diag("hocbf.fault_margin")[:-1])
+    assert not np.array_equal(ta.diag("h.fault_margin")[:-1], tb.diag("h.fault_margin")[:-1])
 
 
 def test_policy_compiled_on_one_seed_serves_another():

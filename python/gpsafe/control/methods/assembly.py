@@ -104,11 +104,16 @@ def plant_options(models: Any, safety: str | None = None, clf: str | None = None
 
 
 # ------------------------------------------------------------------------------ assembly
+#: the name of the one safety function of ``make(name, system, h)``: the short path's name for one
+#: ``h`` too, so both front doors name its rows and diagnostics alike (``margin_h``, ``h.gp_mean``)
+BARRIER = "h"
+
+
 def _barrier(system: Any, h: Any, alphas: Any, form: Any, gains: Any, params: Any) -> HOCBF:
     if form is not None:
-        probe = HOCBF(system, h, None, params=params, name="hocbf")
+        probe = HOCBF(system, h, None, params=params, name=BARRIER)
         alphas = class_k_form(form, 1.0 if gains is None else gains, probe.r)
-    return HOCBF(system, h, alphas, params=params, name="hocbf")
+    return HOCBF(system, h, alphas, params=params, name=BARRIER)
 
 
 def _backup(system: Any, backup: Any, velocity_index: int | Sequence[int]) -> Any:
@@ -163,7 +168,7 @@ def compose(
     detection_time: Any = None,
     ft_default: float = -math.inf,
     fault_time_tol: float = 0.0,
-    ft_on: Sequence[str] = ("hocbf",),
+    ft_on: Sequence[str] = (BARRIER,),
     fault_form: str = "bound",
     psi_g_hat: Any = None,
     solver: str = "ipm",
@@ -211,7 +216,7 @@ def compose(
     if online:
         from gpsafe.control.composition.online import OnlineResiduals
 
-        pairs = [(b.gp, barrier if b.on == "hocbf" else clf_obj) for b in blocks if isinstance(b, GPResidual)]
+        pairs = [(b.gp, barrier if b.on == BARRIER else clf_obj) for b in blocks if isinstance(b, GPResidual)]
         learning = OnlineResiduals(pairs)
     ctrl = SafeController(
         system,

@@ -19,6 +19,7 @@ from gpsafe.control.composition.controller import SafeController
 from gpsafe.control.methods.assembly import (
     _CH4,
     _CH6,
+    BARRIER,
     _several,
     compose,
     recipe,
@@ -28,7 +29,7 @@ from gpsafe.control.methods.registry import several_barriers
 
 def _gp_rows(gp_h: Any, gp_V: Any, psi: float) -> Callable[[HOCBF, CLF | None], list[Block]]:
     def core(barrier: HOCBF, clf: CLF | None) -> list[Block]:
-        blocks: list[Block] = [HOCBFRow(barrier), GPResidual(gp_h, psi, "hocbf")]
+        blocks: list[Block] = [HOCBFRow(barrier), GPResidual(gp_h, psi, BARRIER)]
         if clf is not None:
             blocks.append(CLFRow(clf))
             if gp_V is not None:
@@ -58,7 +59,7 @@ def _gp_hocbf(
         h,
         _gp_rows(gp_h, gp_V, psi),
         method=method,
-        ft_on=("hocbf", "clf"),
+        ft_on=(BARRIER, "clf"),
         ft_default=ft_default,
         **kw,
     )
